@@ -1,0 +1,178 @@
+"""The map of a scenario: lane graph, stop lines, crosswalks, drivable area (global frame)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+import shapely
+
+from .types import BoundaryType
+from .validation import as_array, check_positive
+
+
+def polyline_headings(points: np.ndarray) -> np.ndarray:
+    """Heading `(P,)` of a polyline `(P, 2)` at each vertex (forward difference, last repeats)."""
+    d = np.diff(points, axis=0)
+    h = np.arctan2(d[:, 1], d[:, 0])
+    return np.concatenate([h, h[-1:]]) if len(h) else np.zeros(len(points))
+
+
+def polyline_arclength(points: np.ndarray) -> np.ndarray:
+    """Cumulative arc length `(P,)` of a polyline `(P, 2)`, starting at 0."""
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(seg)])
+
+
+@dataclass
+class Lane:
+    """One lane or lane connector. Polylines are `(P, 2)` in the global frame, ordered along travel."""
+
+    id: int
+    centerline: np.ndarray
+    left_boundary: np.ndarray
+    right_boundary: np.ndarray
+    speed_limit: float = float("nan")  # m/s; nan = unknown
+    predecessors: tuple[int, ...] = ()
+    successors: tuple[int, ...] = ()
+    left_neighbor: int | None = None
+    right_neighbor: int | None = None
+    left_boundary_type: BoundaryType = BoundaryType.DASHED
+    right_boundary_type: BoundaryType = BoundaryType.DASHED
+    is_intersection: bool = False  # a connector inside an intersection
+    turn: str = "straight"  # straight | left | right | u_turn
+
+    def __post_init__(self) -> None:
+        where = f"lane {self.id}"
+        self.id = int(self.id)
+        self.centerline = as_array(f"{where}.centerline", self.centerline, (None, 2))
+        self.left_boundary = as_array(f"{where}.left_boundary", self.left_boundary, (None, 2))
+        self.right_boundary = as_array(f"{where}.right_boundary", self.right_boundary, (None, 2))
+        if len(self.centerline) < 2:
+            raise ValueError(f"{where}.centerline: needs at least 2 points, got {len(self.centerline)}")
+        self.speed_limit = float(self.speed_limit)
+        if not np.isnan(self.speed_limit) and not self.speed_limit > 0:
+            raise ValueError(f"{where}.speed_limit: must be > 0 m/s or nan, got {self.speed_limit!r}")
+        self.predecessors = tuple(int(i) for i in self.predecessors)
+        self.successors = tuple(int(i) for i in self.successors)
+        self.left_boundary_type = BoundaryType(self.left_boundary_type)
+        self.right_boundary_type = BoundaryType(self.right_boundary_type)
+        if self.turn not in ("straight", "left", "right", "u_turn"):
+            raise ValueError(f"{where}.turn: unknown turn {self.turn!r}")
+
+    @cached_property
+    def length(self) -> float:
+        return float(polyline_arclength(self.centerline)[-1])
+
+    @cached_property
+    def polygon(self) -> shapely.Polygon:
+        """Lane surface between its boundaries."""
+        ring = np.concatenate([self.left_boundary, self.right_boundary[::-1]])
+        poly = shapely.Polygon(ring)
+        return poly if poly.is_valid else shapely.make_valid(poly).buffer(0)
+
+
+@dataclass
+class StopLine:
+    """A stop line `(2, 2)` [start, end] that controls the lanes in `lane_ids` (the lanes it stops)."""
+
+    id: int
+    line: np.ndarray
+    lane_ids: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        self.id = int(self.id)
+        self.line = as_array(f"stop_line {self.id}.line", self.line, (2, 2))
+        self.lane_ids = tuple(int(i) for i in self.lane_ids)
+
+
+@dataclass
+class MapArea:
+    """A typed polygon `(P, 2)`: crosswalk, pickup_dropoff, carpark, intersection, walkway."""
+
+    id: int
+    kind: str
+    polygon: np.ndarray
+
+    def __post_init__(self) -> None:
+        self.id = int(self.id)
+        self.polygon = as_array(f"area {self.id} ({self.kind}).polygon", self.polygon, (None, 2))
+        if len(self.polygon) < 3:
+            raise ValueError(f"area {self.id} ({self.kind}).polygon: needs at least 3 points, got {len(self.polygon)}")
+
+
+@dataclass
+class MapData:
+    """Everything static about a scenario's world."""
+
+    lanes: dict[int, Lane]
+    stop_lines: list[StopLine] = field(default_factory=list)
+    areas: list[MapArea] = field(default_factory=list)
+    drivable_area: list[np.ndarray] = field(default_factory=list)  # polygons (P, 2); empty = union of lanes
+    default_speed_limit: float = 13.41  # m/s (30 mph), used where a lane has none
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.lanes, dict):
+            self.lanes = {lane.id: lane for lane in self.lanes}
+        for key, lane in self.lanes.items():
+            if key != lane.id:
+                raise ValueError(f"map.lanes: key {key} holds lane with id {lane.id}")
+        lane_ids = set(self.lanes)
+        for lane in self.lanes.values():
+            for ref in (*lane.predecessors, *lane.successors, lane.left_neighbor, lane.right_neighbor):
+                if ref is not None and ref not in lane_ids:
+                    raise ValueError(f"lane {lane.id}: refers to unknown lane id {ref}")
+        for sl in self.stop_lines:
+            for ref in sl.lane_ids:
+                if ref not in lane_ids:
+                    raise ValueError(f"stop_line {sl.id}.lane_ids: unknown lane id {ref}")
+        self.drivable_area = [as_array(f"map.drivable_area[{i}]", p, (None, 2)) for i, p in enumerate(self.drivable_area)]
+        check_positive("map.default_speed_limit", np.array([self.default_speed_limit]))
+
+    def speed_limit(self, lane_id: int) -> float:
+        limit = self.lanes[lane_id].speed_limit
+        return self.default_speed_limit if np.isnan(limit) else limit
+
+    @property
+    def crosswalks(self) -> list[MapArea]:
+        return [a for a in self.areas if a.kind == "crosswalk"]
+
+    @cached_property
+    def drivable_geometry(self) -> shapely.Geometry:
+        """Union of the drivable polygons (or of the lane surfaces when none are given)."""
+        if self.drivable_area:
+            polys = [shapely.Polygon(p).buffer(0) for p in self.drivable_area]
+        else:
+            polys = [lane.polygon for lane in self.lanes.values()]
+        geom = shapely.union_all(polys)
+        shapely.prepare(geom)
+        return geom
+
+    @cached_property
+    def lane_ids_array(self) -> np.ndarray:
+        return np.array(sorted(self.lanes), dtype=np.int64)
+
+    @cached_property
+    def _lane_tree(self) -> tuple[shapely.STRtree, list[int]]:
+        ids = [int(i) for i in self.lane_ids_array]
+        return shapely.STRtree([self.lanes[i].polygon for i in ids]), ids
+
+    def lanes_containing(self, point: np.ndarray) -> list[int]:
+        """Ids of the lanes whose surface contains the point `(2,)`."""
+        tree, ids = self._lane_tree
+        hits = tree.query(shapely.Point(point[0], point[1]), predicate="intersects")
+        return [ids[i] for i in hits]
+
+    def nearest_lane(self, pose: np.ndarray, heading_weight: float = 2.0) -> int:
+        """The lane closest to a pose `(3,)`: lateral distance plus a heading-misalignment penalty (m/rad)."""
+        best, best_cost = -1, np.inf
+        for lane_id, lane in self.lanes.items():
+            d = np.linalg.norm(lane.centerline - pose[:2], axis=1)
+            i = int(np.argmin(d))
+            heading = polyline_headings(lane.centerline)[i]
+            diff = abs(np.arctan2(np.sin(pose[2] - heading), np.cos(pose[2] - heading)))
+            cost = d[i] + heading_weight * diff
+            if cost < best_cost:
+                best, best_cost = lane_id, cost
+        return best

@@ -1,0 +1,274 @@
+"""The Scene: what a planner sees at one simulation step. The contract between every stage.
+
+Everything here is in the **global (map) frame**; `align2act.frames` converts to the ego frame
+(origin at the rear axle, x forward, y left) where a stage needs it (prompt, shield).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from .frames import wrap_angle
+from .map import MapData, polyline_arclength, polyline_headings
+from .types import AGENT_STATE_DIM, EGO_STATE_DIM, AgentIndex, AgentType, EgoIndex, LightState
+from .validation import as_array, check_increasing, check_positive, finite_mask_error
+from .vehicle import PACIFICA, VehicleParameters
+
+
+@dataclass
+class EgoState:
+    """The ego at one instant: `state (11,)` with columns `EgoIndex` (rear axle, body-frame velocity)."""
+
+    state: np.ndarray
+    time: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.state = as_array("ego.state", self.state, (EGO_STATE_DIM,))
+
+    @classmethod
+    def from_values(cls, x: float, y: float, heading: float, speed: float = 0.0, acceleration: float = 0.0,
+                    steering: float = 0.0, yaw_rate: float = 0.0, time: float = 0.0) -> "EgoState":
+        s = np.zeros(EGO_STATE_DIM)
+        s[[EgoIndex.X, EgoIndex.Y, EgoIndex.HEADING]] = x, y, heading
+        s[EgoIndex.VELOCITY_X] = speed
+        s[EgoIndex.ACCELERATION_X] = acceleration
+        s[EgoIndex.STEERING_ANGLE] = steering
+        s[EgoIndex.ANGULAR_VELOCITY] = yaw_rate
+        return cls(s, time)
+
+    @property
+    def pose(self) -> np.ndarray:
+        return self.state[: EgoIndex.HEADING + 1]
+
+    @property
+    def speed(self) -> float:
+        return float(np.hypot(self.state[EgoIndex.VELOCITY_X], self.state[EgoIndex.VELOCITY_Y]))
+
+    @property
+    def acceleration(self) -> float:
+        return float(self.state[EgoIndex.ACCELERATION_X])
+
+    @property
+    def steering(self) -> float:
+        return float(self.state[EgoIndex.STEERING_ANGLE])
+
+
+@dataclass
+class Agents:
+    """The other road users at one instant, nearest first.
+
+    ids: (N,) int; types: (N,) AgentType values; sizes: (N, 2) [length, width];
+    states: (N, 5) `AgentIndex` (box centre pose, global velocity);
+    history: (N, H, 5) at `history_times (H,)` (s, <= 0, increasing) with `history_valid (N, H)`;
+    predictions: (N, P, 3) box centre poses at `prediction_times (P,)` (s, > 0) with `prediction_valid (N, P)`.
+    """
+
+    ids: np.ndarray
+    types: np.ndarray
+    sizes: np.ndarray
+    states: np.ndarray
+    history: np.ndarray | None = None
+    history_times: np.ndarray | None = None
+    history_valid: np.ndarray | None = None
+    predictions: np.ndarray | None = None
+    prediction_times: np.ndarray | None = None
+    prediction_valid: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.ids = as_array("agents.ids", self.ids, (None,), dtype=np.int64)
+        n = len(self.ids)
+        types = list(self.types) if isinstance(self.types, (list, tuple)) else list(np.asarray(self.types).reshape(-1))
+        if len(types) != n:
+            raise ValueError(f"agents.types: expected {n} entries, got {len(types)}")
+        self.types = np.array([AgentType.parse(t, f"agents.types[{i}]") for i, t in enumerate(types)], dtype=np.int64)
+        self.sizes = as_array("agents.sizes", self.sizes, (n, 2))
+        check_positive("agents.sizes", self.sizes)
+        self.states = as_array("agents.states", self.states, (n, AGENT_STATE_DIM))
+        if self.history is not None:
+            self.history_times = as_array("agents.history_times", self.history_times, (None,))
+            check_increasing("agents.history_times", self.history_times)
+            h = len(self.history_times)
+            self.history = as_array("agents.history", self.history, (n, h, AGENT_STATE_DIM), finite=False)
+            self.history_valid = (np.ones((n, h), bool) if self.history_valid is None
+                                  else as_array("agents.history_valid", self.history_valid, (n, h), dtype=bool))
+            finite_mask_error("agents.history", self.history, self.history_valid)
+        if self.predictions is not None:
+            self.prediction_times = as_array("agents.prediction_times", self.prediction_times, (None,))
+            check_increasing("agents.prediction_times", self.prediction_times)
+            p = len(self.prediction_times)
+            self.predictions = as_array("agents.predictions", self.predictions, (n, p, 3), finite=False)
+            self.prediction_valid = (np.ones((n, p), bool) if self.prediction_valid is None
+                                     else as_array("agents.prediction_valid", self.prediction_valid, (n, p), dtype=bool))
+            finite_mask_error("agents.predictions", self.predictions, self.prediction_valid)
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    @classmethod
+    def empty(cls) -> "Agents":
+        return cls(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros((0, AGENT_STATE_DIM)))
+
+    @property
+    def speeds(self) -> np.ndarray:
+        return np.hypot(self.states[:, AgentIndex.VELOCITY_X], self.states[:, AgentIndex.VELOCITY_Y])
+
+    def select(self, index: np.ndarray) -> "Agents":
+        """A subset (e.g. the k nearest) keeping every per-agent array aligned."""
+        def take(a):
+            return None if a is None else a[index]
+        return Agents(self.ids[index], self.types[index], self.sizes[index], self.states[index],
+                      take(self.history), self.history_times, take(self.history_valid),
+                      take(self.predictions), self.prediction_times, take(self.prediction_valid))
+
+
+class Predictor(Protocol):
+    """Pluggable agent prediction: fills `predictions` for the given times."""
+
+    def __call__(self, agents: Agents, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return predicted box centre poses `(N, P, 3)` and validity `(N, P)`."""
+
+
+@dataclass(frozen=True)
+class ConstantVelocityPredictor:
+    """Each agent keeps its current velocity vector; heading follows the velocity when moving."""
+
+    min_speed_for_heading: float = 0.5
+
+    def __call__(self, agents: Agents, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        s = agents.states
+        t = np.asarray(times, dtype=np.float64)[None, :]
+        x = s[:, None, AgentIndex.X] + s[:, None, AgentIndex.VELOCITY_X] * t
+        y = s[:, None, AgentIndex.Y] + s[:, None, AgentIndex.VELOCITY_Y] * t
+        speed = agents.speeds
+        heading = np.where(speed > self.min_speed_for_heading,
+                           np.arctan2(s[:, AgentIndex.VELOCITY_Y], s[:, AgentIndex.VELOCITY_X]),
+                           s[:, AgentIndex.HEADING])
+        h = np.broadcast_to(heading[:, None], x.shape)
+        return np.stack([x, y, h], axis=-1), np.ones(x.shape, dtype=bool)
+
+
+def predict(agents: Agents, predictor: Predictor | None = None, horizon_s: float = 8.0, dt: float = 0.1) -> Agents:
+    """Return `agents` with predictions at dt..horizon_s filled in by `predictor` (constant velocity)."""
+    predictor = predictor or ConstantVelocityPredictor()
+    times = dt * np.arange(1, int(round(horizon_s / dt)) + 1)
+    preds, valid = predictor(agents, times)
+    return Agents(agents.ids, agents.types, agents.sizes, agents.states, agents.history, agents.history_times,
+                  agents.history_valid, preds, times, valid)
+
+
+@dataclass
+class TrafficLights:
+    """Light state of each controlled lane at one instant: `lane_ids (L,)`, `states (L,)` LightState."""
+
+    lane_ids: np.ndarray
+    states: np.ndarray
+
+    def __post_init__(self) -> None:
+        self.lane_ids = as_array("traffic_lights.lane_ids", self.lane_ids, (None,), dtype=np.int64)
+        self.states = as_array("traffic_lights.states", self.states, (len(self.lane_ids),), dtype=np.int64)
+        bad = ~np.isin(self.states, [s.value for s in LightState])
+        if np.any(bad):
+            raise ValueError(f"traffic_lights.states: unknown light state {int(self.states[bad][0])}")
+
+    def state_of(self, lane_id: int) -> LightState | None:
+        hit = np.nonzero(self.lane_ids == lane_id)[0]
+        return LightState(int(self.states[hit[0]])) if len(hit) else None
+
+    @classmethod
+    def empty(cls) -> "TrafficLights":
+        return cls(np.zeros(0, np.int64), np.zeros(0, np.int64))
+
+
+@dataclass
+class Route:
+    """The ego's route: lane ids in travel order and the route centerline `(P, 3)` [x, y, heading]
+    through them, plus the mission as text. `goal` is an optional target pose `(3,)`."""
+
+    lane_ids: tuple[int, ...]
+    centerline: np.ndarray
+    instruction: str = "follow the route"
+    goal: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.lane_ids = tuple(int(i) for i in self.lane_ids)
+        c = np.asarray(self.centerline, dtype=np.float64)
+        if c.ndim == 2 and c.shape[1] == 2:
+            c = np.column_stack([c, polyline_headings(c)])
+        self.centerline = as_array("route.centerline", c, (None, 3))
+        if len(self.centerline) < 2:
+            raise ValueError(f"route.centerline: needs at least 2 points, got {len(self.centerline)}")
+        if self.goal is not None:
+            self.goal = as_array("route.goal", self.goal, (3,))
+
+    @property
+    def arclength(self) -> np.ndarray:
+        return polyline_arclength(self.centerline[:, :2])
+
+    def project(self, point: np.ndarray) -> tuple[float, float]:
+        """Arc length along the route and signed lateral offset (left positive) of a point `(2,)`."""
+        c = self.centerline[:, :2]
+        seg = np.diff(c, axis=0)
+        seg_len2 = np.maximum(np.sum(seg**2, axis=1), 1e-12)
+        rel = point[None, :2] - c[:-1]
+        u = np.clip(np.sum(rel * seg, axis=1) / seg_len2, 0.0, 1.0)
+        foot = c[:-1] + u[:, None] * seg
+        d = np.linalg.norm(point[None, :2] - foot, axis=1)
+        i = int(np.argmin(d))
+        s = self.arclength[i] + u[i] * np.sqrt(seg_len2[i])
+        cross = seg[i, 0] * rel[i, 1] - seg[i, 1] * rel[i, 0]
+        return float(s), float(np.sign(cross) * d[i])
+
+
+@dataclass
+class Scene:
+    """What the planner sees at one step (global frame; times relative to now, t = 0)."""
+
+    ego: EgoState
+    ego_history: np.ndarray  # (H, 11) EgoIndex, oldest first, ending with the current state
+    history_times: np.ndarray  # (H,) s, <= 0, increasing, last = 0
+    agents: Agents
+    map: MapData
+    traffic_lights: TrafficLights
+    route: Route
+    speed_limit: float  # m/s, of the lane the ego is in
+    iteration: int = 0
+    time_s: float = 0.0  # since the scenario's first simulated step
+    vehicle: VehicleParameters = field(default_factory=lambda: PACIFICA)
+    scenario_token: str = ""
+    scenario_type: str = ""
+
+    def __post_init__(self) -> None:
+        self.history_times = as_array("scene.history_times", self.history_times, (None,))
+        check_increasing("scene.history_times", self.history_times)
+        self.ego_history = as_array("scene.ego_history", self.ego_history, (len(self.history_times), EGO_STATE_DIM))
+        check_positive("scene.speed_limit", np.array([self.speed_limit]))
+
+    @property
+    def ego_pose(self) -> np.ndarray:
+        return self.ego.pose
+
+
+def ego_state_array_from_poses(poses: np.ndarray, dt: float) -> np.ndarray:
+    """Ego states `(T, 11)` from rear-axle poses `(T, 3)` at a fixed step, by finite differences.
+
+    Used to turn logged or planned poses into full states (speed, acceleration, yaw rate)."""
+    poses = np.asarray(poses, dtype=np.float64)
+    n = len(poses)
+    out = np.zeros((n, EGO_STATE_DIM))
+    out[:, :3] = poses
+    if n < 2:
+        return out
+    heading = np.unwrap(poses[:, 2])
+    vx_g = np.gradient(poses[:, 0], dt)
+    vy_g = np.gradient(poses[:, 1], dt)
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    out[:, EgoIndex.VELOCITY_X] = c * vx_g + s * vy_g
+    out[:, EgoIndex.VELOCITY_Y] = -s * vx_g + c * vy_g
+    out[:, EgoIndex.ACCELERATION_X] = np.gradient(out[:, EgoIndex.VELOCITY_X], dt)
+    out[:, EgoIndex.ANGULAR_VELOCITY] = np.gradient(heading, dt)
+    out[:, EgoIndex.ANGULAR_ACCELERATION] = np.gradient(out[:, EgoIndex.ANGULAR_VELOCITY], dt)
+    out[:, 2] = wrap_angle(poses[:, 2])
+    return out

@@ -1,0 +1,47 @@
+"""Checks that turn bad input into a clear ValueError naming the field and the offending value."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+
+def as_array(name: str, value, shape: Sequence[int | None], dtype=np.float64, finite: bool = True) -> np.ndarray:
+    """Convert `value` to an array of `dtype` and check its shape (None = any size) and finiteness.
+
+    `name` is the field path used in the error, e.g. ``"agents.sizes"``.
+    """
+    try:
+        arr = np.asarray(value, dtype=dtype)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name}: cannot be read as a {np.dtype(dtype).name} array ({exc})") from None
+    if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
+        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"{name}: expected shape {want}, got {arr.shape}")
+    if finite and arr.dtype.kind == "f" and arr.size and not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise ValueError(f"{name}: non-finite value {arr[tuple(bad)].item()!r} at index {tuple(int(i) for i in bad)}")
+    return arr
+
+
+def check_positive(name: str, arr: np.ndarray) -> None:
+    """Every entry strictly positive."""
+    if arr.size and not np.all(arr > 0):
+        bad = np.argwhere(~(arr > 0))[0]
+        raise ValueError(f"{name}: must be > 0, got {arr[tuple(bad)].item()!r} at index {tuple(int(i) for i in bad)}")
+
+
+def check_increasing(name: str, arr: np.ndarray) -> None:
+    """Strictly increasing along the first axis (time stamps in order)."""
+    if arr.size > 1 and not np.all(np.diff(arr) > 0):
+        i = int(np.argmax(~(np.diff(arr) > 0)))
+        raise ValueError(f"{name}: must be strictly increasing, but [{i}]={arr[i].item()!r} then [{i + 1}]={arr[i + 1].item()!r}")
+
+
+def finite_mask_error(name: str, arr: np.ndarray, mask: np.ndarray) -> None:
+    """Non-finite values where `mask` says the entry is valid."""
+    rows = ~np.all(np.isfinite(arr), axis=-1) & mask
+    if np.any(rows):
+        bad = tuple(int(i) for i in np.argwhere(rows)[0])
+        raise ValueError(f"{name}: non-finite value at valid index {bad}: {arr[bad].tolist()!r}")

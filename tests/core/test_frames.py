@@ -1,0 +1,53 @@
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from align2act import frames
+
+coord = st.floats(-1e4, 1e4, allow_nan=False)
+angle = st.floats(-10, 10, allow_nan=False)
+
+
+def test_convention_x_forward_y_left_ccw():
+    # Ego at (10, 5) facing +y (north): a point 3 m further north is 3 m ahead (x), one to the west is left (y > 0).
+    origin = np.array([10.0, 5.0, np.pi / 2])
+    ahead = frames.points_to_frame(np.array([10.0, 8.0]), origin)
+    left = frames.points_to_frame(np.array([7.0, 5.0]), origin)
+    np.testing.assert_allclose(ahead, [3.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(left, [0.0, 3.0], atol=1e-12)
+    # A global heading of pi (west) is a left turn of +pi/2 in this frame (counter-clockwise positive).
+    pose = frames.poses_to_frame(np.array([0.0, 0.0, np.pi]), origin)
+    assert np.isclose(pose[2], np.pi / 2)
+
+
+def test_wrap_angle_range():
+    a = frames.wrap_angle(np.array([np.pi, -np.pi, 3 * np.pi, 0.0, -3 * np.pi / 2]))
+    np.testing.assert_allclose(a, [np.pi, np.pi, np.pi, 0.0, np.pi / 2])
+    assert np.all(a > -np.pi) and np.all(a <= np.pi)
+
+
+@given(coord, coord, angle, coord, coord, angle)
+def test_pose_round_trip(ox, oy, oh, px, py, ph):
+    origin = np.array([ox, oy, oh])
+    pose = np.array([px, py, ph])
+    back = frames.poses_from_frame(frames.poses_to_frame(pose, origin), origin)
+    np.testing.assert_allclose(back[:2], pose[:2], atol=1e-6)
+    assert abs(frames.wrap_angle(back[2] - ph)) < 1e-9
+
+
+def test_vectors_rotate_without_translation():
+    origin = np.array([100.0, -50.0, np.pi / 2])
+    v = frames.vectors_to_frame(np.array([0.0, 2.0]), origin)
+    np.testing.assert_allclose(v, [2.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(frames.vectors_from_frame(v, origin), [0.0, 2.0], atol=1e-12)
+
+
+def test_rear_axle_to_center_and_corners():
+    pose = np.array([0.0, 0.0, 0.0])
+    center = frames.rear_axle_to_center(pose, 1.461)
+    np.testing.assert_allclose(center, [1.461, 0.0, 0.0])
+    corners = frames.box_corners(center, 5.176, 2.297)
+    # Front bumper 1.461 + 2.588 = 4.049 m ahead of the rear axle, rear bumper 1.127 m behind it.
+    assert np.isclose(corners[:, 0].max(), 4.049) and np.isclose(corners[:, 0].min(), -1.127)
+    assert np.isclose(corners[:, 1].max(), 2.297 / 2)
+    np.testing.assert_allclose(frames.center_to_rear_axle(center, 1.461), pose, atol=1e-12)
