@@ -1,0 +1,132 @@
+"""ego_progress_along_expert_route and ego_is_making_progress.
+
+nuPlan measures the progress of the ego centre and of the expert centre along the baselines of the
+roadblocks the expert drove, step by step, and bridges steps where the pose is in none of them. Here the
+expert's route is the scenario's route centerline, its "roadblocks" the route lanes and their left/right
+neighbours: per step, the centre is projected onto the centerline (extended beyond its ends, and kept near
+the previous projection so a route passing near itself cannot jump); steps outside the route's lanes add
+nothing and the next step on the route picks up from the last one on it.
+ratio = min(1, max(ego, 2) / max(expert, 2)), and 0 when the ego's progress is below −2 m;
+making progress: ratio >= 0.2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..map import MapData, polyline_arclength
+from ..scene import Route
+from ..vehicle import PACIFICA, VehicleParameters
+from .geometry import ego_centers
+from .lanes import LaneLookup
+
+SCORE_PROGRESS_THRESHOLD_M = 2.0
+MIN_PROGRESS_RATIO = 0.2
+_MAX_JUMP_M = 30.0  # far more than 0.1 s of driving: a farther projection is another part of the route
+
+
+@dataclass
+class ProgressResult:
+    """score = ratio in [0, 1]; ego / expert progress (m); making_progress 1/0."""
+
+    score: float
+    ego_progress_m: float
+    expert_progress_m: float
+    making_progress: float
+
+
+def _project_sequence(points: np.ndarray, line: np.ndarray) -> np.ndarray:
+    """Arc length `(S,)` of each point, extending the end segments, preferring projections near the last."""
+    seg = np.diff(line, axis=0)
+    seg_len = np.linalg.norm(seg, axis=1)
+    cum = polyline_arclength(line)
+    seg_len2 = np.maximum(seg_len**2, 1e-12)
+    rel = points[:, None, :] - line[None, :-1, :]
+    u = np.einsum("pqd,qd->pq", rel, seg) / seg_len2
+    lo = np.zeros_like(u)
+    hi = np.ones_like(u)
+    lo[:, 0], hi[:, -1] = -np.inf, np.inf
+    u = np.clip(u, lo, hi)
+    s_all = cum[None, :-1] + u * seg_len[None]
+    dist = np.linalg.norm(points[:, None, :] - (line[None, :-1] + u[..., None] * seg[None]), axis=-1)
+    out = np.empty(len(points))
+    prev = None
+    for k in range(len(points)):
+        d = dist[k]
+        if prev is not None:
+            near = np.abs(s_all[k] - prev) <= _MAX_JUMP_M
+            if np.any(near):
+                d = np.where(near, d, np.inf)
+        i = int(np.argmin(d))
+        out[k] = prev = s_all[k, i]
+    return out
+
+
+def route_lane_set(map_data: MapData, route: Route) -> set[int]:
+    """Route lanes and, transitively, their left/right neighbours (the roadblocks of the route)."""
+    todo = [i for i in route.lane_ids if i in map_data.lanes]
+    seen: set[int] = set()
+    while todo:
+        i = todo.pop()
+        if i in seen:
+            continue
+        seen.add(i)
+        lane = map_data.lanes[i]
+        todo += [j for j in (lane.left_neighbor, lane.right_neighbor) if j is not None and j not in seen]
+    return seen
+
+
+def progress_along_route(centers: np.ndarray, route: Route, on_route: np.ndarray | None = None) -> float:
+    """Total progress (m) of centre positions `(S, 2)` along the route, bridging steps not `on_route (S,)`."""
+    if len(centers) < 2:
+        return 0.0
+    s = _project_sequence(np.asarray(centers, dtype=np.float64)[:, :2], route.centerline[:, :2])
+    on = np.ones(len(s), bool) if on_route is None else np.asarray(on_route, bool).copy()
+    on[0] = True  # nuPlan starts from the first pose's projection
+    return float(s[np.nonzero(on)[0][-1]] - s[0])
+
+
+def progress_ratio(ego_progress: float, expert_progress: float,
+                   threshold: float = SCORE_PROGRESS_THRESHOLD_M) -> float:
+    if ego_progress < -threshold:
+        return 0.0
+    return min(1.0, max(ego_progress, threshold) / max(expert_progress, threshold))
+
+
+def _on_route(map_data: MapData, route: Route, centers: np.ndarray, lookup: LaneLookup) -> np.ndarray | None:
+    lanes = route_lane_set(map_data, route)
+    if not lanes:
+        return None
+    return np.array([bool(set(c) & lanes) for c in lookup.containing(centers[:, :2])], dtype=bool)
+
+
+def progress_from_states(map_data: MapData, route: Route, ego_states: np.ndarray, expert_states: np.ndarray,
+                         vehicle: VehicleParameters = PACIFICA, expert_valid: np.ndarray | None = None,
+                         min_ratio: float = MIN_PROGRESS_RATIO) -> ProgressResult:
+    """Progress of ego states `(S, 11)` against the expert `(T, 11)` (its valid rows) along the route."""
+    lookup = LaneLookup(map_data)
+    ego_c = ego_centers(ego_states, vehicle)
+    if expert_valid is not None:
+        expert_states = expert_states[np.asarray(expert_valid, bool)]
+    if len(expert_states) < 2:
+        # No expert to compare with (nuPlan: no expert route) -> the ego gets the score.
+        ego_p = progress_along_route(ego_c, route, _on_route(map_data, route, ego_c, lookup))
+        return ProgressResult(1.0, ego_p, 0.0, 1.0)
+    exp_c = ego_centers(expert_states, vehicle)
+    ego_on = _on_route(map_data, route, ego_c, lookup)
+    exp_on = _on_route(map_data, route, exp_c, lookup)
+    if exp_on is not None and not np.any(exp_on):
+        ego_on = exp_on = None  # the route's lanes do not cover the expert: use the centerline alone
+    ego_p = progress_along_route(ego_c, route, ego_on)
+    exp_p = progress_along_route(exp_c, route, exp_on)
+    ratio = progress_ratio(ego_p, exp_p)
+    return ProgressResult(ratio, ego_p, exp_p, float(ratio >= min_ratio))
+
+
+def ego_progress_along_expert_route(history, scenario) -> ProgressResult:
+    """Progress metrics of a SimulationHistory against its scenario's expert over the simulated frames."""
+    lo, hi = scenario.start_index, scenario.start_index + len(history.times)
+    return progress_from_states(scenario.map, scenario.route, history.ego_states, scenario.ego_states[lo:hi],
+                                scenario.vehicle, scenario.ego_valid[lo:hi])

@@ -1,0 +1,151 @@
+"""Run every enabled rule on one trajectory against a prepared scene."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from .config import ShieldConfig
+from .geometry import box_corners, polyline_arclength, polyline_headings, rear_axle_to_center
+from .motion import Motion, interp_predictions
+from .rules import (collision_rule, drivable_area_rule, kinematics_rule, lane_boundary_rule, limits_at,
+                    prepare_boundaries, prepare_drivable_area, speed_limit_rule, traffic_light_rule)
+from .types import (Agents, CollisionReport, EgoSpec, Level, Map, Maneuver, TrafficLights, Violation)
+
+
+class PreparedScene:
+    """The scene in array form, with per-call caches (interpolated predictions, prepared geometry).
+    Build one per planning step; it is cheap to build and reused by every rule and correction."""
+
+    def __init__(self, ego: EgoSpec, agents: Optional[Agents], lights: Optional[TrafficLights],
+                 map_: Optional[Map]):
+        self.ego = ego
+        self.pose0 = np.asarray(ego.pose, float).reshape(3)
+        self.v0 = float(ego.speed)
+        self.a0 = float(ego.acceleration)
+        agents = agents if agents is not None else Agents.empty()
+        self.agent_ids = np.asarray(agents.ids).astype(int).reshape(-1)
+        self.agent_types = np.asarray(agents.types).astype(int).reshape(-1)
+        self.agent_sizes = np.abs(np.asarray(agents.sizes, float).reshape(-1, 2))
+        self.agent_boxes = np.asarray(agents.boxes, float)
+        self.agent_times = np.asarray(agents.times, float).reshape(-1)
+        n, h = self.agent_boxes.shape[:2] if self.agent_boxes.ndim == 3 else (0, self.agent_times.size)
+        if self.agent_boxes.ndim != 3:
+            self.agent_boxes = np.zeros((0, h, 3))
+        valid = np.ones((n, h), bool) if agents.valid is None else np.asarray(agents.valid, bool)
+        # non-finite predictions are treated as missing samples
+        self.agent_valid = valid & np.isfinite(self.agent_boxes).all(axis=2) & \
+            np.isfinite(self.agent_sizes).all(axis=1)[:, None]
+        self.agent_boxes = np.where(np.isfinite(self.agent_boxes), self.agent_boxes, 0.0)
+        self.agent_sizes = np.where(np.isfinite(self.agent_sizes), self.agent_sizes, 0.0)
+        lights = lights if lights is not None else TrafficLights.empty()
+        self.stop_lines = np.asarray(lights.stop_lines, float).reshape(-1, 2, 2)
+        self.light_times = np.asarray(lights.times, float).reshape(-1)
+        m = self.stop_lines.shape[0]
+        self.light_states = (np.asarray(lights.states).astype(int).reshape(m, -1) if m
+                             else np.zeros((0, self.light_times.size), int))
+        self.on_route = np.ones(m, bool) if lights.on_route is None else np.asarray(lights.on_route, bool)
+        map_ = map_ if map_ is not None else Map()
+        self.route_xy = self.route_limits = self.route_headings = self.route_s = None
+        if map_.route is not None and np.asarray(map_.route.centerline).shape[0] >= 2:
+            self.route_xy = np.asarray(map_.route.centerline, float)
+            self.route_limits = np.asarray(map_.route.speed_limits, float).reshape(-1)
+            self.route_headings = (polyline_headings(self.route_xy) if map_.route.headings is None
+                                   else np.asarray(map_.route.headings, float))
+            self.route_s = polyline_arclength(self.route_xy)
+        self.area = prepare_drivable_area(map_.drivable_area)
+        self.segments, self.crossable, self.boundary_index = prepare_boundaries(map_.boundaries)
+        self._agents_cache: dict = {}
+
+    def agents_at(self, times: np.ndarray):
+        """Agent box centres (N, T, 3) and validity (N, T) at the given times (cached per times array)."""
+        key = (times.size, float(times[0]) if times.size else 0.0, float(times[-1]) if times.size else 0.0,
+               float(times.sum()))
+        hit = self._agents_cache.get(key)
+        if hit is None:
+            hit = interp_predictions(self.agent_boxes, self.agent_valid, self.agent_times, times)
+            self._agents_cache[key] = hit
+        return hit
+
+    def speed_limits_at(self, xy: np.ndarray) -> np.ndarray:
+        if self.route_xy is None:
+            return np.full(xy.shape[0], np.nan)
+        return limits_at(xy, self.route_xy, self.route_limits)
+
+
+@dataclass
+class CheckResult:
+    violations: list                         # list[Violation]
+    motion: Optional[Motion]                 # None when the trajectory is structurally unusable
+    collision: Optional[CollisionReport]
+    skipped: list                            # rules that could not run (missing context)
+
+    @property
+    def blocking(self) -> list:
+        """Violations that require a correction: everything except collision hazards (advisory)."""
+        return [v for v in self.violations if not (v.rule == "collision" and v.level == Level.HAZARD)]
+
+    @property
+    def passes(self) -> bool:
+        return not self.blocking
+
+    def count(self, level: Level) -> int:
+        return sum(1 for v in self.violations if v.level == level)
+
+    @property
+    def severity_key(self) -> tuple:
+        """Lower is better: (#collision, #critical, #blocking, summed relative excess of the blocking ones)."""
+        excess = 0.0
+        for v in self.blocking:
+            if np.isfinite(v.value) and np.isfinite(v.threshold) and v.threshold >= 0 and v.rule != "lane_boundary":
+                excess += abs(v.value - v.threshold) / max(abs(v.threshold), 1.0)
+        return (self.count(Level.COLLISION), self.count(Level.CRITICAL), len(self.blocking), round(excess, 6))
+
+
+def check_trajectory(prep: PreparedScene, times, poses, maneuver=Maneuver.FOLLOW_LANE,
+                     cfg: Optional[ShieldConfig] = None) -> CheckResult:
+    """All enabled rules on (times (T,), poses (T, 3) rear axle). Never raises on malformed trajectories:
+    those give a CRITICAL kinematics violation and stop the other rules."""
+    cfg = cfg or ShieldConfig()
+    sw = cfg.rules
+    viol, motion = kinematics_rule(prep.pose0, prep.v0, prep.a0, times, poses, cfg)
+    if motion is None:
+        return CheckResult(viol, None, None, ["collision", "traffic_light", "speed_limit", "drivable_area",
+                                              "lane_boundary"])
+    if not sw.kinematics:
+        viol = []
+    times = np.asarray(times, float)
+    poses = np.asarray(poses, float)
+    ego = prep.ego
+    skipped = []
+    centers = rear_axle_to_center(poses, ego.rear_axle_to_center)
+    corners = box_corners(centers, ego.length, ego.width)
+    report = None
+    if sw.collision:
+        ac, av = prep.agents_at(times)
+        report = collision_rule(times, centers, ego.length, ego.width, prep.agent_ids, prep.agent_sizes, ac, av,
+                                cfg.hazard_distance, cfg.critical_distance, ego_corners=corners)
+        viol += report.violations
+    if sw.traffic_light and prep.stop_lines.shape[0]:
+        viol += traffic_light_rule(prep.pose0, times, poses, motion.speed, prep.v0, ego.front_offset,
+                                   0.5 * ego.width, prep.stop_lines, prep.light_states, prep.light_times,
+                                   prep.on_route, cfg.comfort_decel, cfg.stop_line_margin)
+    if sw.speed_limit:
+        if prep.route_xy is None:
+            skipped.append("speed_limit")
+        else:
+            lim = prep.speed_limits_at(poses[:, :2])
+            viol += speed_limit_rule(times, motion.speed, motion.accel, lim, cfg.speed_tolerance,
+                                     cfg.at_limit_band, cfg.accel_at_limit_tolerance)
+    if sw.drivable_area:
+        if prep.area is None:
+            skipped.append("drivable_area")
+        else:
+            viol += drivable_area_rule(times, corners, prep.area, cfg.drivable_tolerance)
+    if sw.lane_boundary and prep.segments.shape[0]:
+        c_all = np.concatenate([rear_axle_to_center(prep.pose0[None], ego.rear_axle_to_center), centers])
+        viol += lane_boundary_rule(times, c_all, prep.segments, prep.crossable, prep.boundary_index,
+                                   Maneuver.parse(maneuver))
+    return CheckResult(viol, motion, report, skipped)

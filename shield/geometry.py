@@ -1,0 +1,152 @@
+"""Vectorised planar geometry: oriented boxes, exact box-to-box distance, polyline projection, crossings."""
+
+from __future__ import annotations
+
+import numpy as np
+
+_TINY = 1e-300
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Wrap radians to (-pi, pi]."""
+    w = np.remainder(np.asarray(a, dtype=float) + np.pi, 2.0 * np.pi) - np.pi
+    return np.where(w == -np.pi, np.pi, w)
+
+
+def box_corners(centers: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:
+    """centers: (..., 3) [x, y, heading] of box centres; length, width broadcastable to (...).
+    Returns (..., 4, 2) corners in order front-left, rear-left, rear-right, front-right (counter-clockwise)."""
+    c = np.asarray(centers, dtype=float)
+    hl = 0.5 * np.asarray(length, dtype=float)
+    hw = 0.5 * np.asarray(width, dtype=float)
+    cos, sin = np.cos(c[..., 2]), np.sin(c[..., 2])
+    fx, fy = hl * cos, hl * sin       # half-length along heading
+    lx, ly = -hw * sin, hw * cos      # half-width to the left
+    x, y = c[..., 0], c[..., 1]
+    out = np.empty(c.shape[:-1] + (4, 2))
+    out[..., 0, 0], out[..., 0, 1] = x + fx + lx, y + fy + ly
+    out[..., 1, 0], out[..., 1, 1] = x - fx + lx, y - fy + ly
+    out[..., 2, 0], out[..., 2, 1] = x - fx - lx, y - fy - ly
+    out[..., 3, 0], out[..., 3, 1] = x + fx - lx, y + fy - ly
+    return out
+
+
+def rear_axle_to_center(poses: np.ndarray, offset: float) -> np.ndarray:
+    """poses: (..., 3) rear axle -> (..., 3) box centres `offset` m ahead along heading."""
+    p = np.asarray(poses, dtype=float)
+    out = p.copy()
+    out[..., 0] += offset * np.cos(p[..., 2])
+    out[..., 1] += offset * np.sin(p[..., 2])
+    return out
+
+
+def _local_extent(points: np.ndarray, center: np.ndarray, half_l: np.ndarray, half_w: np.ndarray):
+    """points (K, 4, 2) in the frame of boxes (center (K, 3), half sizes (K,)).
+    Returns (separated (K,): the box's own axes separate the points from it,
+    d2 (K,): smallest squared distance of a point to the box)."""
+    c, s = np.cos(center[:, 2])[:, None], np.sin(center[:, 2])[:, None]
+    rx = points[..., 0] - center[:, 0, None]
+    ry = points[..., 1] - center[:, 1, None]
+    x = c * rx + s * ry
+    y = c * ry - s * rx
+    hl, hw = half_l[:, None], half_w[:, None]
+    sep = (x.min(1) > half_l) | (x.max(1) < -half_l) | (y.min(1) > half_w) | (y.max(1) < -half_w)
+    ex = np.maximum(np.abs(x) - hl, 0.0)
+    ey = np.maximum(np.abs(y) - hw, 0.0)
+    return sep, (ex * ex + ey * ey).min(1)
+
+
+def box_distance(ca: np.ndarray, la, wa, cb: np.ndarray, lb, wb, corners_a: np.ndarray | None = None,
+                 corners_b: np.ndarray | None = None) -> np.ndarray:
+    """Exact distance between oriented rectangles A and B, 0 where they overlap or touch (as shapely's
+    `distance`). ca, cb: (K, 3) centres [x, y, heading]; la, wa, lb, wb: lengths/widths broadcastable to (K,);
+    corners_*: optional precomputed (K, 4, 2) corners. Returns (K,).
+    Why this is exact: two disjoint convex polygons are closest at a vertex of one of them, and rectangles
+    are disjoint iff one of their four edge normals separates them (separating-axis theorem)."""
+    ca = np.asarray(ca, dtype=float).reshape(-1, 3)
+    cb = np.asarray(cb, dtype=float).reshape(-1, 3)
+    k = max(ca.shape[0], cb.shape[0])
+    ca, cb = np.broadcast_to(ca, (k, 3)), np.broadcast_to(cb, (k, 3))
+    hla, hwa = (0.5 * np.broadcast_to(np.asarray(v, float), (k,)) for v in (la, wa))
+    hlb, hwb = (0.5 * np.broadcast_to(np.asarray(v, float), (k,)) for v in (lb, wb))
+    pa = box_corners(ca, 2 * hla, 2 * hwa) if corners_a is None else corners_a
+    pb = box_corners(cb, 2 * hlb, 2 * hwb) if corners_b is None else corners_b
+    sep_b, d2_a_to_b = _local_extent(pa, cb, hlb, hwb)
+    sep_a, d2_b_to_a = _local_extent(pb, ca, hla, hwa)
+    return np.where(sep_a | sep_b, np.sqrt(np.minimum(d2_a_to_b, d2_b_to_a)), 0.0)
+
+
+# -------------------------------------------------------------------------------------- polylines
+
+
+def polyline_arclength(points: np.ndarray) -> np.ndarray:
+    """points: (P, 2) -> (P,) cumulative arc length from the first point."""
+    p = np.asarray(points, dtype=float)
+    if p.shape[0] == 0:
+        return np.zeros(0)
+    seg = np.hypot(*np.diff(p, axis=0).T) if p.shape[0] > 1 else np.zeros(0)
+    return np.concatenate([[0.0], np.cumsum(seg)])
+
+
+def polyline_headings(points: np.ndarray) -> np.ndarray:
+    """(P, 2) -> (P,) heading of each point (of the segment leaving it; the last copies the previous)."""
+    p = np.asarray(points, dtype=float)
+    if p.shape[0] < 2:
+        return np.zeros(p.shape[0])
+    d = np.diff(p, axis=0)
+    h = np.arctan2(d[:, 1], d[:, 0])
+    return np.concatenate([h, h[-1:]])
+
+
+def project_to_polyline(points: np.ndarray, polyline: np.ndarray, cum_s: np.ndarray | None = None):
+    """Nearest point on a polyline for each query point.
+    points: (K, 2); polyline: (P, 2) with P >= 2. Returns (s (K,), lateral (K,) signed, + left of the
+    polyline's direction, seg (K,) segment index). Points beyond the ends are projected onto the extended
+    first/last segment, so s can be < 0 or > length."""
+    q = np.asarray(points, dtype=float).reshape(-1, 2)
+    line = np.asarray(polyline, dtype=float)
+    cs = polyline_arclength(line) if cum_s is None else cum_s
+    a = line[:-1]
+    d = line[1:] - a                                              # (S, 2)
+    dd = np.maximum(np.einsum("sd,sd->s", d, d), _TINY)
+    rel = q[:, None, :] - a[None, :, :]                           # (K, S, 2)
+    t_raw = np.einsum("ksd,sd->ks", rel, d) / dd
+    t = np.clip(t_raw, 0.0, 1.0)
+    diff = rel - t[..., None] * d
+    dist2 = np.einsum("ksd,ksd->ks", diff, diff)
+    seg = np.argmin(dist2, axis=1)
+    k = np.arange(q.shape[0])
+    tr = t_raw[k, seg]
+    last = d.shape[0] - 1
+    tr = np.where((seg == 0) & (tr < 0), tr, np.where((seg == last) & (tr > 1), tr, np.clip(tr, 0, 1)))
+    seglen = np.sqrt(dd[seg])
+    s = cs[seg] + tr * seglen
+    r = rel[k, seg]
+    lateral = (d[seg, 0] * r[:, 1] - d[seg, 1] * r[:, 0]) / seglen
+    return s, lateral, seg
+
+
+def interpolate_polyline(polyline: np.ndarray, cum_s: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Points (K, 2) and headings (K,) at arc lengths s along a polyline (linear extrapolation past ends)."""
+    line = np.asarray(polyline, dtype=float)
+    s = np.asarray(s, dtype=float)
+    seg = np.clip(np.searchsorted(cum_s, s, side="right") - 1, 0, line.shape[0] - 2)
+    d = line[seg + 1] - line[seg]
+    seglen = np.maximum(cum_s[seg + 1] - cum_s[seg], 1e-12)
+    t = (s - cum_s[seg]) / seglen
+    pts = line[seg] + t[:, None] * d
+    return pts, np.arctan2(d[:, 1], d[:, 0])
+
+
+def segment_crossings(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray):
+    """Proper-or-touching intersection of segments p0->p1 and q0->q1 (broadcast (..., 2)).
+    Returns (hit (...) bool, u (...) fraction along p where it hits)."""
+    r = p1 - p0
+    s = q1 - q0
+    denom = r[..., 0] * s[..., 1] - r[..., 1] * s[..., 0]
+    qp = q0 - p0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = (qp[..., 0] * s[..., 1] - qp[..., 1] * s[..., 0]) / denom
+        v = (qp[..., 0] * r[..., 1] - qp[..., 1] * r[..., 0]) / denom
+    hit = (np.abs(denom) > 1e-12) & (u >= 0) & (u <= 1) & (v >= 0) & (v <= 1)
+    return hit, np.where(hit, u, np.nan)

@@ -1,0 +1,177 @@
+"""Motion from poses (finite differences over time), prediction interpolation, and path re-timing (IDM)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import polyline_arclength, wrap_angle
+
+
+@dataclass
+class Motion:
+    """Quantities at each proposal time (T,), derived with the current state prepended at t = 0.
+    s: arc length of the rear axle from now; speed signed (+ forward); curvature nan where the step is too
+    short to measure it."""
+
+    s: np.ndarray
+    speed: np.ndarray
+    accel: np.ndarray
+    jerk: np.ndarray
+    yaw_rate: np.ndarray
+    curvature: np.ndarray
+
+
+def derive_motion(pose0: np.ndarray, v0: float, a0: float, times: np.ndarray, poses: np.ndarray,
+                  min_step: float = 0.2) -> Motion:
+    """pose0: (3,) now; times: (T,); poses: (T, 3). Speeds from segment displacement over time (at segment
+    mid-times, then interpolated to the pose times), accelerations and jerks by differences of those."""
+    t = np.concatenate([[0.0], times])
+    p = np.concatenate([np.asarray(pose0, float)[None, :3], poses], axis=0)
+    dt = np.diff(t)
+    dxy = np.diff(p[:, :2], axis=0)
+    dist = np.hypot(dxy[:, 0], dxy[:, 1])
+    # sign: backward if the displacement points against the mean heading of the step
+    hmid = p[:-1, 2] + 0.5 * wrap_angle(p[1:, 2] - p[:-1, 2])
+    sign = np.where(dxy[:, 0] * np.cos(hmid) + dxy[:, 1] * np.sin(hmid) < 0, -1.0, 1.0)
+    ds = sign * dist
+    u = ds / dt
+    mid = t[:-1] + 0.5 * dt
+    speed = np.interp(times, np.concatenate([[0.0], mid]), np.concatenate([[v0], u]))
+    v_all = np.concatenate([[v0], speed])
+    accel = np.diff(v_all) / dt
+    # the first jerk would mix the measured a0 with a finite-difference estimate (off by ~25 % on a 0.1 s
+    # grid): leave it out; continuity with the current state is the reach check's job
+    jerk = np.diff(np.concatenate([[a0], accel])) / dt
+    jerk[0] = np.nan
+    dpsi = wrap_angle(np.diff(p[:, 2]))
+    yaw_rate = dpsi / dt
+    with np.errstate(divide="ignore", invalid="ignore"):
+        curvature = np.where(dist >= min_step, dpsi / np.maximum(dist, 1e-12), np.nan)
+    return Motion(np.cumsum(dist), speed, accel, jerk, yaw_rate, curvature)
+
+
+def interp_predictions(boxes: np.ndarray, valid: np.ndarray, pred_times: np.ndarray, times: np.ndarray):
+    """Linear interpolation of predicted box centres to query times.
+    boxes: (N, H, 3); valid: (N, H); pred_times: (H,) increasing; times: (T,).
+    Returns (N, T, 3) and validity (N, T): both neighbours valid and t within one grid step of the range
+    (within one step outside the range the first/last two samples are extrapolated)."""
+    n, h = boxes.shape[:2]
+    if n == 0 or h == 0:
+        return np.zeros((n, times.size, 3)), np.zeros((n, times.size), bool)
+    if h == 1:
+        return np.repeat(boxes, times.size, axis=1), np.repeat(valid, times.size, axis=1)
+    i1 = np.clip(np.searchsorted(pred_times, times, side="left"), 1, h - 1)
+    i0 = i1 - 1
+    span = pred_times[i1] - pred_times[i0]
+    # up to one grid step outside the prediction range is extrapolated linearly (t = 0 before a 0.1 s grid)
+    w = np.clip((times - pred_times[i0]) / np.where(span > 0, span, 1.0), -1.0, 2.0)
+    b0, b1 = boxes[:, i0], boxes[:, i1]
+    out = b0 + w[None, :, None] * (b1 - b0)
+    out[..., 2] = b0[..., 2] + w[None, :] * wrap_angle(b1[..., 2] - b0[..., 2])
+    step = float(np.median(np.diff(pred_times)))
+    in_range = (times >= pred_times[0] - step - 1e-9) & (times <= pred_times[-1] + step + 1e-9)
+    ok = valid[:, i0] & valid[:, i1] & in_range[None, :]
+    return out, ok
+
+
+# ------------------------------------------------------------------------------------- paths
+
+
+@dataclass
+class Path:
+    """A rear-axle path: xy (S, 2), headings (S,) unwrapped, cum_s (S,) arc length from the first point."""
+
+    xy: np.ndarray
+    headings: np.ndarray
+    cum_s: np.ndarray
+
+    @classmethod
+    def from_poses(cls, poses: np.ndarray, extend: float = 0.0) -> "Path":
+        """Poses (S, 3) -> path, dropping repeated points; `extend` m appended along the final heading."""
+        p = np.asarray(poses, float)
+        keep = np.concatenate([[True], np.hypot(*np.diff(p[:, :2], axis=0).T) > 1e-6])
+        p = p[keep]
+        if extend > 0:
+            h = p[-1, 2]
+            p = np.vstack([p, [p[-1, 0] + extend * np.cos(h), p[-1, 1] + extend * np.sin(h), h]])
+        hd = np.unwrap(p[:, 2])
+        return cls(p[:, :2].copy(), hd, polyline_arclength(p[:, :2]))
+
+    @property
+    def length(self) -> float:
+        return float(self.cum_s[-1])
+
+    def at(self, s: np.ndarray) -> np.ndarray:
+        """Poses (K, 3) at arc lengths s (clamped to [0, length]; a 1-point path repeats its point)."""
+        s = np.clip(np.asarray(s, float), 0.0, self.length)
+        if self.xy.shape[0] == 1:
+            return np.repeat(np.concatenate([self.xy[0], self.headings[:1]])[None], s.size, axis=0)
+        x = np.interp(s, self.cum_s, self.xy[:, 0])
+        y = np.interp(s, self.cum_s, self.xy[:, 1])
+        h = np.interp(s, self.cum_s, self.headings)
+        return np.stack([x, y, wrap_angle(h)], axis=1)
+
+
+def idm_rollout(v0: float, a0: float, dt: float, steps: int, v_target, obstacle_fn, *,
+                accel_max: float, decel: float, min_gap: float, headway: float, delta: float,
+                a_min: float, jerk_max: float, hard_decel: float, s_max=None):
+    """Longitudinal IDM rollout for K candidates at once.
+    v_target(step, s (K,)) -> (K,) desired speed; obstacle_fn(step, s (K,), v (K,)) -> (gap (K, J), v_obs (K, J), s0 (K, J))
+    with gap measured from the ego's front bumper to the obstacle (inf for none).
+    Comfortable decelerations are jerk-limited; when the IDM asks for more than `decel`, the jerk limit is
+    lifted (emergency), still capped at `hard_decel`. Returns s, v, a: (K, steps+1), index 0 = now.
+    s_max (K,) optional: the ego never moves beyond it (end of a path that stops)."""
+    vt0 = np.asarray(v_target(0, np.zeros(1)), float)
+    k = vt0.size
+    s = np.zeros((k, steps + 1))
+    v = np.zeros((k, steps + 1))
+    a = np.zeros((k, steps + 1))
+    v[:, 0] = max(v0, 0.0)
+    a[:, 0] = a0
+    sqrt_ab = np.sqrt(accel_max * decel)
+    for i in range(steps):
+        si, vi = s[:, i], v[:, i]
+        vt = np.maximum(v_target(i, si), 0.05)
+        # above the target speed, brake gently towards it (bounded by the comfort decel) instead of the
+        # plain IDM's -a_max (v/v0)^delta, which explodes when the target is far below the current speed
+        a_free = np.where(vi <= vt, accel_max * (1.0 - (vi / vt) ** delta),
+                          -decel * (1.0 - (vt / np.maximum(vi, 1e-6)) ** delta))
+        gap, vo, s0 = obstacle_fn(i, si, vi)          # each (K, J): J obstacles per candidate
+        vv = vi[:, None]
+        star = s0 + np.maximum(0.0, vv * headway + vv * (vv - vo) / (2 * sqrt_ab))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inter = np.where(np.isfinite(gap), (star / np.maximum(gap, 1e-3)) ** 2, 0.0)
+        inter = inter.max(axis=1) if inter.shape[1] else np.zeros(k)
+        acc = np.clip(a_free - accel_max * inter, -hard_decel, accel_max)
+        dj = jerk_max * dt
+        # the jerk limit is lifted only when an obstacle demands more than the comfort deceleration
+        urgent = accel_max * inter > decel
+        lo = np.where(urgent, -hard_decel, np.maximum(a[:, i] - dj, -hard_decel))
+        acc = np.clip(acc, lo, a[:, i] + dj)
+        acc = np.maximum(acc, np.where(urgent, -hard_decel, a_min))
+        vn = np.maximum(vi + acc * dt, 0.0)
+        ds = 0.5 * (vi + vn) * dt
+        if s_max is not None:
+            ds = np.minimum(ds, np.maximum(s_max - si, 0.0))
+            vn = np.where(si + ds >= s_max - 1e-9, np.minimum(vn, ds / dt), vn)
+        s[:, i + 1] = si + ds
+        v[:, i + 1] = vn
+        a[:, i + 1] = (vn - vi) / dt
+    return s, v, a
+
+
+def stop_profile(v0: float, a0: float, dt: float, steps: int, decel: float, jerk_max: float):
+    """Deceleration to standstill: jerk-limited ramp from a0 to -decel, then hold until v = 0.
+    Returns s, v, a: (steps+1,) with index 0 = now."""
+    s = np.zeros(steps + 1)
+    v = np.zeros(steps + 1)
+    a = np.zeros(steps + 1)
+    v[0], a[0] = max(v0, 0.0), min(a0, 0.0)
+    for i in range(steps):
+        ai = max(a[i] - jerk_max * dt, -decel) if v[i] > 0 else 0.0
+        vn = max(v[i] + ai * dt, 0.0)
+        s[i + 1] = s[i] + 0.5 * (v[i] + vn) * dt
+        v[i + 1], a[i + 1] = vn, (vn - v[i]) / dt
+    return s, v, a

@@ -1,0 +1,96 @@
+"""Collision rule: ego footprint vs every agent's predicted footprint at the same times."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..geometry import box_corners, box_distance
+from ..types import CollisionReport, Level, Side, Violation
+
+RULE = "collision"
+
+
+def pair_distances(ego_centers: np.ndarray, ego_length: float, ego_width: float, agent_centers: np.ndarray,
+                   agent_sizes: np.ndarray, agent_valid: np.ndarray, cutoff: float,
+                   ego_corners: np.ndarray | None = None) -> np.ndarray:
+    """Footprint distances for B ego trajectories against N agents.
+    ego_centers: (B, T, 3) box centres; agent_centers: (N, T, 3); agent_sizes: (N, 2); agent_valid: (N, T).
+    Returns (B, N, T): exact box distance where the bounding-circle lower bound is < cutoff, otherwise that
+    lower bound (>= cutoff); inf where the prediction is invalid."""
+    b, t = ego_centers.shape[:2]
+    n = agent_centers.shape[0]
+    sizes = np.abs(agent_sizes)
+    r_ego = 0.5 * np.hypot(ego_length, ego_width)
+    r_ag = 0.5 * np.hypot(sizes[:, 0], sizes[:, 1])                          # (N,)
+    dx = agent_centers[None, :, :, 0] - ego_centers[:, None, :, 0]            # (B, N, T)
+    dy = agent_centers[None, :, :, 1] - ego_centers[:, None, :, 1]
+    lb = np.sqrt(dx * dx + dy * dy) - r_ego - r_ag[None, :, None]
+    out = np.where(agent_valid[None], np.maximum(lb, 0.0), np.inf)
+    near = agent_valid[None] & (lb < cutoff)
+    if near.any():
+        bi, ni, ti = np.nonzero(near)
+        if ego_corners is None:
+            ego_corners = box_corners(ego_centers, ego_length, ego_width)      # (B, T, 4, 2)
+        out[bi, ni, ti] = box_distance(ego_centers[bi, ti], ego_length, ego_width, agent_centers[ni, ti],
+                                       sizes[ni, 0], sizes[ni, 1], corners_a=ego_corners[bi, ti])
+    return out
+
+
+def side_of(ego_center: np.ndarray, ego_length: float, ego_width: float, point: np.ndarray) -> np.ndarray:
+    """Side of the ego (front/rear/left/right) facing each point. ego_center (K, 3), point (K, 2) -> (K,)."""
+    c, s = np.cos(ego_center[:, 2]), np.sin(ego_center[:, 2])
+    rx, ry = point[:, 0] - ego_center[:, 0], point[:, 1] - ego_center[:, 1]
+    lon, lat = c * rx + s * ry, -s * rx + c * ry
+    # compare offsets relative to the ego's half extents, so deep overlaps still classify sensibly
+    longitudinal = np.abs(lon) / ego_length >= np.abs(lat) / ego_width
+    return np.where(longitudinal, np.where(lon >= 0, Side.FRONT, Side.REAR),
+                    np.where(lat >= 0, Side.LEFT, Side.RIGHT)).astype(int)
+
+
+def classify(distance: np.ndarray, hazard: float, critical: float) -> np.ndarray:
+    """Level per distance: 0 -> COLLISION, < critical -> CRITICAL, < hazard -> HAZARD, else NONE."""
+    d = np.asarray(distance, float)
+    return np.where(d <= 0.0, Level.COLLISION,
+                    np.where(d < critical, Level.CRITICAL, np.where(d < hazard, Level.HAZARD, Level.NONE))
+                    ).astype(int)
+
+
+def collision_rule(times: np.ndarray, ego_centers: np.ndarray, ego_length: float, ego_width: float,
+                   agent_ids: np.ndarray, agent_sizes: np.ndarray, agent_centers: np.ndarray,
+                   agent_valid: np.ndarray, hazard: float = 3.0, critical: float = 1.5,
+                   ego_corners: np.ndarray | None = None) -> CollisionReport:
+    """times: (T,); ego_centers: (T, 3) ego box centres; agent_centers: (N, T, 3) agent box centres at the
+    same times (interpolate first with motion.interp_predictions); agent_valid: (N, T).
+    Per agent: min footprint distance over the horizon, its time, the ego side facing the agent, the level.
+    The distance is exact when below `hazard`; otherwise it is the exact distance at the time of the closest
+    bounding circles (>= hazard, so the level is NONE either way)."""
+    n, t = agent_centers.shape[0], times.shape[0]
+    ids = np.asarray(agent_ids).astype(int)
+    if n == 0 or t == 0:
+        e = np.zeros(0)
+        return CollisionReport(ids[:0], e, e.copy(), e.astype(int), e.astype(int), [])
+    ec = ego_corners[None] if ego_corners is not None else None
+    d = pair_distances(ego_centers[None], ego_length, ego_width, agent_centers, agent_sizes, agent_valid,
+                       hazard, ec)[0]                                         # (N, T)
+    k = np.argmin(d, axis=1)
+    rows = np.arange(n)
+    dmin = d[rows, k]
+    # far agents: replace the circle bound by the exact distance at its argmin (one pair per agent)
+    far = np.isfinite(dmin) & (dmin >= hazard)
+    if far.any():
+        fi, fk = rows[far], k[far]
+        sz = np.abs(agent_sizes[fi])
+        ecor = ego_corners[fk] if ego_corners is not None else None
+        dmin = dmin.copy()
+        dmin[far] = box_distance(ego_centers[fk], ego_length, ego_width, agent_centers[fi, fk], sz[:, 0],
+                                 sz[:, 1], corners_a=ecor)
+    tmin = np.where(np.isfinite(dmin), times[k], np.nan)
+    side = side_of(ego_centers[k], ego_length, ego_width, agent_centers[rows, k, :2])
+    level = classify(dmin, hazard, critical)
+    viol = []
+    for i in np.nonzero(level > Level.NONE)[0]:
+        lv = Level(int(level[i]))
+        thr = 0.0 if lv == Level.COLLISION else (critical if lv == Level.CRITICAL else hazard)
+        viol.append(Violation(RULE, lv, float(tmin[i]), int(ids[i]), float(dmin[i]), float(thr),
+                              Side(int(side[i])).name.lower()))
+    return CollisionReport(ids, dmin, tmin, side, level, viol)

@@ -1,0 +1,101 @@
+"""Kinematic sanity: well-formed, finite, reachable from the current state, within the MPC's bounds."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..motion import Motion, derive_motion
+from ..types import Level, Violation
+
+RULE = "kinematics"
+
+
+def structure_violations(times, poses, pose_counts=(16, 80), max_horizon: float = 8.05) -> list:
+    """Shape/finite/ordering checks on raw inputs; any finding is CRITICAL (the trajectory is unusable)."""
+    def bad(detail, value=float("nan"), thr=float("nan")):
+        return [Violation(RULE, Level.CRITICAL, float("nan"), -1, float(value), float(thr), detail)]
+    try:
+        t = np.asarray(times, dtype=float)
+        p = np.asarray(poses, dtype=float)
+    except (TypeError, ValueError):
+        return bad("not_numeric")
+    if p.ndim != 2 or p.shape[1] != 3:
+        return bad(f"poses_shape {tuple(p.shape)}")
+    if t.ndim != 1 or t.shape[0] != p.shape[0]:
+        return bad(f"times_shape {tuple(t.shape)} vs poses {tuple(p.shape)}")
+    if p.shape[0] not in tuple(pose_counts):
+        return bad("pose_count", p.shape[0], max(pose_counts) if pose_counts else 0)
+    if not (np.isfinite(p).all() and np.isfinite(t).all()):
+        return bad("non_finite", int((~np.isfinite(p)).any(axis=1).sum() + (~np.isfinite(t)).sum()), 0)
+    if t[0] <= 0 or (np.diff(t) <= 0).any():
+        return bad("times_not_increasing", float(t[0]), 0.0)
+    if t[-1] > max_horizon:
+        return bad("horizon_too_long", float(t[-1]), max_horizon)
+    return []
+
+
+def reach_violation(pose0, v0, a0, t1, pose1, accel_min, accel_max, max_curvature, yaw_rate_max, tolerance,
+                    heading_tolerance) -> list:
+    """Is the first pose (at t1) reachable from the current state within the acceleration, curvature and
+    yaw-rate bounds (+ tolerances)?"""
+    c, s = np.cos(pose0[2]), np.sin(pose0[2])
+    dx, dy = pose1[0] - pose0[0], pose1[1] - pose0[1]
+    lon, lat = c * dx + s * dy, -s * dx + c * dy
+    v0p = max(v0, 0.0)
+    if v0p + accel_min * t1 >= 0:
+        s_min = v0p * t1 + 0.5 * accel_min * t1 * t1
+    else:
+        s_min = v0p * v0p / (2 * -accel_min)
+    s_max = v0p * t1 + 0.5 * accel_max * t1 * t1
+    out = []
+    if lon < s_min - tolerance or lon > s_max + tolerance:
+        thr = s_min - tolerance if lon < s_min - tolerance else s_max + tolerance
+        out.append(Violation(RULE, Level.CRITICAL, float(t1), -1, float(lon), float(thr), "first_pose_longitudinal"))
+    # a constant-curvature arc bounds the lateral reach; so does the heading change the yaw rate allows
+    lat_max = min(0.5 * max_curvature * s_max * s_max, s_max * np.sin(min(yaw_rate_max * t1, np.pi) / 2)) + tolerance
+    if abs(lat) > lat_max:
+        out.append(Violation(RULE, Level.CRITICAL, float(t1), -1, float(abs(lat)), float(lat_max),
+                             "first_pose_lateral"))
+    dpsi = abs(float(np.angle(np.exp(1j * (pose1[2] - pose0[2])))))
+    psi_max = yaw_rate_max * t1 + heading_tolerance
+    if dpsi > psi_max:
+        out.append(Violation(RULE, Level.CRITICAL, float(t1), -1, dpsi, float(psi_max), "first_pose_heading"))
+    return out
+
+
+def _worst(times, values, bound, detail, out, absolute=True):
+    v = np.abs(values) if absolute else values
+    v = np.where(np.isfinite(v), v, -np.inf)
+    if v.size and v.max() > bound:
+        i = int(np.argmax(v))
+        out.append(Violation(RULE, Level.HAZARD, float(times[i]), -1, float(values[i]), float(bound), detail))
+
+
+def bounds_violations(times: np.ndarray, motion: Motion, cfg) -> list:
+    """Speed, acceleration, jerk, curvature and yaw-rate bounds (x (1 + kinematic_bound_slack)); HAZARD."""
+    k = 1.0 + cfg.kinematic_bound_slack
+    out = []
+    _worst(times, motion.speed, cfg.speed_max * k, "speed", out)
+    _worst(times, -motion.speed, cfg.max_reverse_speed, "reversing", out, absolute=False)
+    _worst(times, motion.accel, cfg.accel_max * k, "accel", out, absolute=False)
+    _worst(times, -motion.accel, -cfg.accel_min * k, "decel", out, absolute=False)
+    _worst(times, motion.jerk, cfg.jerk_max * k, "jerk", out)
+    _worst(times, motion.curvature, cfg.max_curvature * k, "curvature", out)
+    _worst(times, motion.yaw_rate, cfg.yaw_rate_max * k, "yaw_rate", out)
+    return out
+
+
+def kinematics_rule(pose0: np.ndarray, v0: float, a0: float, times: np.ndarray, poses: np.ndarray, cfg,
+                    motion: Motion | None = None) -> tuple:
+    """All kinematic checks. cfg: ShieldConfig. Returns (violations, motion or None when unusable)."""
+    out = structure_violations(times, poses, cfg.pose_counts, cfg.max_horizon)
+    if out:
+        return out, None
+    times = np.asarray(times, float)
+    poses = np.asarray(poses, float)
+    out = reach_violation(pose0, v0, a0, float(times[0]), poses[0], cfg.accel_min, cfg.accel_max,
+                          cfg.max_curvature, cfg.yaw_rate_max, cfg.reach_tolerance, cfg.reach_heading_tolerance)
+    if motion is None:
+        motion = derive_motion(pose0, v0, a0, times, poses, cfg.min_step_for_curvature)
+    out += bounds_violations(times, motion, cfg)
+    return out, motion

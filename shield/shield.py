@@ -1,0 +1,172 @@
+"""The shield: check a proposal with every rule, correct it least-intervention-first, never raise."""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+
+from .check import CheckResult, PreparedScene, check_trajectory
+from .config import ShieldConfig, load_config
+from .corrections import emergency_stop, pull_back, retime
+from .motion import derive_motion
+from .proposals import plan_with_rules, score_proposals
+from .rules.kinematics import structure_violations
+from .types import (Agents, EgoSpec, InterventionLevel, Level, Map, Maneuver, Proposal, ShieldResult,
+                    TrafficLights)
+
+_DEFAULT_TIMES = 0.1 * np.arange(1, 81)
+
+
+def _summary(violations: list, limit: int = 2) -> str:
+    order = sorted(violations, key=lambda v: (-int(v.level), v.time if np.isfinite(v.time) else 1e9))
+    parts = []
+    for v in order[:limit]:
+        who = f" agent {v.agent_id}" if v.agent_id >= 0 else ""
+        when = f" at {v.time:.1f}s" if np.isfinite(v.time) else ""
+        parts.append(f"{v.rule} {v.level.name.lower()}{who} ({v.detail.split(' ')[0]}){when}")
+    more = f" +{len(order) - limit} more" if len(order) > limit else ""
+    return "; ".join(parts) + more
+
+
+class Shield:
+    """Shield(config).check_and_correct(ego, proposal, agents, lights, map_) -> ShieldResult."""
+
+    def __init__(self, config: Optional[ShieldConfig] = None):
+        self.cfg = config if config is not None else load_config()
+
+    def check(self, ego: EgoSpec, proposal: Proposal, agents: Optional[Agents] = None,
+              lights: Optional[TrafficLights] = None, map_: Optional[Map] = None) -> CheckResult:
+        """Rules only (no correction). Raises only on an unusable scene; see check_and_correct."""
+        prep = PreparedScene(ego, agents, lights, map_)
+        return check_trajectory(prep, proposal.times, proposal.poses, proposal.maneuver, self.cfg)
+
+    def check_and_correct(self, ego: EgoSpec, proposal: Proposal, agents: Optional[Agents] = None,
+                          lights: Optional[TrafficLights] = None, map_: Optional[Map] = None) -> ShieldResult:
+        try:
+            return self._run(ego, proposal, agents, lights, map_)
+        except Exception as exc:  # the planner must always get a trajectory: last-resort stop, say why
+            return self._last_resort(ego, proposal, f"internal error: {type(exc).__name__}: {exc}")
+
+    # ----------------------------------------------------------------------------------------------
+
+    def _run(self, ego, proposal, agents, lights, map_) -> ShieldResult:
+        cfg = self.cfg
+        maneuver = Maneuver.parse(proposal.maneuver)
+        pose0 = np.asarray(ego.pose, float).reshape(-1)
+        if pose0.shape != (3,) or not np.isfinite(pose0).all() or not np.isfinite([ego.speed, ego.acceleration]).all():
+            return self._last_resort(ego, proposal, f"invalid ego state: pose {pose0}, speed {ego.speed!r}")
+        notes = []
+        sizes = np.asarray(agents.sizes, float) if agents is not None else np.zeros((0, 2))
+        if sizes.size and ((sizes < 0) | ~np.isfinite(sizes)).any():
+            notes.append("agent sizes < 0 or non-finite taken as |size| / ignored")
+        prep = PreparedScene(ego, agents, lights, map_)
+        structural = structure_violations(proposal.times, proposal.poses, cfg.pose_counts, cfg.max_horizon)
+        if structural:
+            times = _DEFAULT_TIMES
+            before = CheckResult(structural, None, None, [])
+            usable = False
+        else:
+            times = np.asarray(proposal.times, float)
+            before = check_trajectory(prep, times, proposal.poses, maneuver, cfg)
+            usable = True
+        if usable and before.passes:
+            poses = np.asarray(proposal.poses, float)
+            hz = [v for v in before.violations]
+            why = f"no change; hazards noted: {_summary(hz)}" if hz else "no change; all rules pass"
+            return self._result(prep, times, poses, InterventionLevel.NONE, before, before, [],
+                                f"5. Shield: {why}.", "passes")
+
+        tried = []  # (level, description, poses, check)
+        interventions = []
+
+        def consider(level, desc, poses):
+            res = check_trajectory(prep, times, poses, maneuver, cfg)
+            tried.append((level, desc, poses, res))
+            interventions.append(f"{level.name.lower()}: {desc} -> "
+                                 f"{'ok' if res.passes else _summary(res.blocking, 1)}")
+            return res.passes
+
+        sw = cfg.corrections
+        poses_in = np.asarray(proposal.poses, float) if usable else None
+        done = False
+        # a path fault (outside the area, across a lane line, too curved) must not be "fixed" by driving so
+        # slowly that it falls beyond the horizon: re-timing alone is skipped then
+        path_fault = any(v.rule in ("drivable_area", "lane_boundary") or v.detail in
+                         ("curvature", "first_pose_lateral", "first_pose_heading") for v in before.blocking)
+        if usable and sw.retime and not path_fault:
+            for f, p in retime(prep, times, poses_in, before.motion, cfg):
+                if consider(InterventionLevel.RETIME, f"re-timed path (speed x{f:.2f}, stop for lines/agents)", p):
+                    done = True
+                    break
+        if not done and usable and sw.pull_back and prep.route_xy is not None:
+            p = pull_back(prep, times, before.motion)
+            if consider(InterventionLevel.PULL_BACK, "pulled back to the route centerline", p):
+                done = True
+            elif sw.retime:
+                m = derive_motion(prep.pose0, prep.v0, prep.a0, times, p, cfg.min_step_for_curvature)
+                for f, q in retime(prep, times, p, m, cfg):
+                    if consider(InterventionLevel.PULL_BACK, f"pulled back + re-timed (x{f:.2f})", q):
+                        done = True
+                        break
+        if not done and sw.replace:
+            plan = plan_with_rules(ego, map_, agents, lights, cfg, times=times, prep=prep)
+            desc = (f"replaced by rule proposal (offset {plan.lateral_offset:+.1f} m, "
+                    f"{plan.speed_fraction:.0%} of limit, score {plan.score:.2f})")
+            if consider(InterventionLevel.REPLACE, desc, plan.poses):
+                done = True
+        if not done and sw.emergency:
+            p = emergency_stop(prep, times, poses_in, cfg)
+            done = consider(InterventionLevel.EMERGENCY, f"comfortable stop ({cfg.emergency_decel:.1f} m/s2)", p)
+            if not done:
+                if tried[-1][3].count(Level.COLLISION):
+                    done = consider(InterventionLevel.EMERGENCY,
+                             f"hard stop ({cfg.hard_emergency_decel:.1f} m/s2): collision otherwise certain",
+                             emergency_stop(prep, times, poses_in, cfg, hard=True))
+        if not tried:
+            return self._last_resort(ego, proposal, "every correction is switched off", prep=prep)
+        if done:
+            level, desc, poses, after = tried[-1]
+            reason = "corrected"
+        else:
+            # nothing fully clean: the least severe option (the input too, if usable), least intervention on ties
+            options = list(tried)
+            if usable:
+                options.append((InterventionLevel.NONE, "kept the proposal", poses_in, before))
+            level, desc, poses, after = min(options, key=lambda o: (o[3].severity_key, int(o[0])))
+            reason = "no correction removed every violation; kept the least severe"
+        why = _summary(before.blocking or before.violations)
+        tail = "" if done else " (still: " + _summary(after.blocking, 1) + ")"
+        chain = f"5. Shield: {level.name.lower().replace('_', ' ')} — {why}; {desc}{tail}."
+        if notes:
+            reason += "; " + "; ".join(notes)
+        return self._result(prep, times, poses, level, before, after, interventions, chain, reason)
+
+    def _result(self, prep, times, poses, level, before, after, interventions, chain, reason) -> ShieldResult:
+        m = derive_motion(prep.pose0, prep.v0, prep.a0, times, poses, self.cfg.min_step_for_curvature)
+        try:
+            score = float(score_proposals(prep, times, poses[None], self.cfg).total[0])
+        except Exception:  # the score is informative only
+            score = float("nan")
+        return ShieldResult(times, poses, m.speed, level, before.violations, after.violations, interventions,
+                            chain, reason, score)
+
+    def _last_resort(self, ego, proposal, reason: str, prep: Optional[PreparedScene] = None) -> ShieldResult:
+        """Stop along the current heading from whatever state is finite; used when nothing else can run."""
+        pose0 = np.asarray(getattr(ego, "pose", np.zeros(3)), float).reshape(-1)
+        if pose0.shape != (3,) or not np.isfinite(pose0).all():
+            pose0 = np.zeros(3)
+        v0 = float(ego.speed) if np.isfinite(getattr(ego, "speed", np.nan)) else 0.0
+        safe = EgoSpec(pose0, max(v0, 0.0), 0.0)
+        prep = prep or PreparedScene(safe, None, None, None)
+        try:
+            t = np.asarray(proposal.times, float)
+            times = t if not structure_violations(t, proposal.poses, self.cfg.pose_counts,
+                                                  self.cfg.max_horizon) else _DEFAULT_TIMES
+        except Exception:
+            times = _DEFAULT_TIMES
+        poses = emergency_stop(prep, times, None, self.cfg)
+        m = derive_motion(prep.pose0, prep.v0, 0.0, times, poses)
+        return ShieldResult(times, poses, m.speed, InterventionLevel.EMERGENCY, [], [],
+                            ["emergency: comfortable stop straight ahead"],
+                            f"5. Shield: emergency — {reason}; comfortable stop straight ahead.", reason)

@@ -1,0 +1,252 @@
+"""Input and output contracts of the shield: small dataclasses over numpy arrays.
+
+Every array is float64 (bool/int where stated) in ONE planar frame chosen by the caller; the pipeline passes
+the ego frame (origin at the rear axle, x forward, y left, heading counter-clockwise from +x).
+Constructors do not validate (the shield must never raise on garbage); use `shield.validate` for that.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import Optional, Sequence, Union
+
+import numpy as np
+
+# --------------------------------------------------------------------------------------------- enums
+
+
+class AgentType(IntEnum):
+    VEHICLE = 0
+    PEDESTRIAN = 1
+    BICYCLE = 2
+    STATIC_OBJECT = 3
+
+
+class LightState(IntEnum):
+    GREEN = 0
+    YELLOW = 1
+    RED = 2
+    UNKNOWN = 3
+
+
+class Level(IntEnum):
+    """Severity. Collision rule: NONE (>= hazard m), HAZARD (< 3 m), CRITICAL (< 1.5 m), COLLISION (overlap).
+    Other rules use HAZARD for soft breaches (speed, comfort bounds, unannounced lane change) and CRITICAL for
+    hard gates (red light, outside drivable area, unusable trajectory)."""
+
+    NONE = 0
+    HAZARD = 1
+    CRITICAL = 2
+    COLLISION = 3
+
+
+class Maneuver(IntEnum):
+    FOLLOW_LANE = 0
+    CHANGE_LANE_LEFT = 1
+    CHANGE_LANE_RIGHT = 2
+    TURN_LEFT = 3
+    TURN_RIGHT = 4
+    STOP = 5
+    START = 6
+
+    @classmethod
+    def parse(cls, value: Union["Maneuver", str, int, None]) -> "Maneuver":
+        """Accept the enum, its int, or a name such as 'change_lane_left'; unknown -> FOLLOW_LANE."""
+        if isinstance(value, Maneuver):
+            return value
+        if isinstance(value, str):
+            return cls.__members__.get(value.strip().upper(), cls.FOLLOW_LANE)
+        try:
+            return cls(int(value))  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            return cls.FOLLOW_LANE
+
+
+class InterventionLevel(IntEnum):
+    NONE = 0
+    RETIME = 1
+    PULL_BACK = 2
+    REPLACE = 3
+    EMERGENCY = 4
+
+
+class Side(IntEnum):
+    FRONT = 0
+    REAR = 1
+    LEFT = 2
+    RIGHT = 3
+
+
+# ------------------------------------------------------------------------------------------- inputs
+
+PACIFICA_LENGTH = 5.176
+PACIFICA_WIDTH = 2.297
+PACIFICA_WHEELBASE = 3.089
+PACIFICA_REAR_AXLE_TO_CENTER = 1.461
+
+
+@dataclass
+class EgoSpec:
+    """Ego state now (t = 0). pose: (3,) rear axle [x, y, heading]; speed m/s (signed, + forward);
+    acceleration m/s^2 (longitudinal). The footprint box centre is rear_axle_to_center ahead of the rear axle."""
+
+    pose: np.ndarray
+    speed: float
+    acceleration: float = 0.0
+    length: float = PACIFICA_LENGTH
+    width: float = PACIFICA_WIDTH
+    wheelbase: float = PACIFICA_WHEELBASE
+    rear_axle_to_center: float = PACIFICA_REAR_AXLE_TO_CENTER
+
+    @property
+    def front_offset(self) -> float:
+        """Distance rear axle -> front bumper along heading."""
+        return self.rear_axle_to_center + 0.5 * self.length
+
+
+@dataclass
+class Proposal:
+    """times: (T,) s after now, strictly increasing; poses: (T, 3) rear axle [x, y, heading];
+    maneuver: the announced preliminary plan (enum, int or name)."""
+
+    times: np.ndarray
+    poses: np.ndarray
+    maneuver: Union[Maneuver, str, int] = Maneuver.FOLLOW_LANE
+
+
+@dataclass
+class Agents:
+    """ids: (N,) int; types: (N,) AgentType ints; sizes: (N, 2) [length, width];
+    boxes: (N, H, 3) predicted box centres [x, y, heading] at times (H,) (0.1 s grid);
+    valid: (N, H) bool (missing prediction samples are ignored)."""
+
+    ids: np.ndarray
+    types: np.ndarray
+    sizes: np.ndarray
+    boxes: np.ndarray
+    times: np.ndarray
+    valid: Optional[np.ndarray] = None
+
+    @classmethod
+    def empty(cls, times: Optional[np.ndarray] = None) -> "Agents":
+        t = np.arange(1, 81) * 0.1 if times is None else np.asarray(times, float)
+        return cls(np.zeros(0, int), np.zeros(0, int), np.zeros((0, 2)), np.zeros((0, t.size, 3)), t,
+                   np.zeros((0, t.size), bool))
+
+    def __len__(self) -> int:
+        return int(np.asarray(self.ids).shape[0])
+
+
+@dataclass
+class TrafficLights:
+    """stop_lines: (M, 2, 2) segments [[x0, y0], [x1, y1]]; states: (M, H) LightState ints at times (H,);
+    on_route: (M,) bool — only lights on the ego's route are enforced."""
+
+    stop_lines: np.ndarray
+    states: np.ndarray
+    times: np.ndarray
+    on_route: Optional[np.ndarray] = None
+
+    @classmethod
+    def empty(cls) -> "TrafficLights":
+        t = np.arange(1, 81) * 0.1
+        return cls(np.zeros((0, 2, 2)), np.zeros((0, t.size), int), t, np.zeros(0, bool))
+
+    def __len__(self) -> int:
+        return int(np.asarray(self.stop_lines).shape[0])
+
+
+@dataclass
+class Route:
+    """centerline: (P, 2) the route's lane centerline in driving order; speed_limits: (P,) m/s at each point
+    (non-finite = unknown, not enforced); headings: (P,) optional (computed from the points when None)."""
+
+    centerline: np.ndarray
+    speed_limits: np.ndarray
+    headings: Optional[np.ndarray] = None
+
+
+@dataclass
+class LaneBoundary:
+    """points: (Q, 2) polyline; crossable: True for a lane divider, False for a road edge."""
+
+    points: np.ndarray
+    crossable: bool = True
+
+
+DrivableArea = Union["object", Sequence[np.ndarray]]  # shapely (Multi)Polygon, or a list of (P, 2) rings
+
+
+@dataclass
+class Map:
+    """Static context: route (with limits), lane boundaries, drivable area (shapely (Multi)Polygon or a list
+    of (P, 2) exterior rings, unioned). Any part may be None: that rule is then skipped and reported."""
+
+    route: Optional[Route] = None
+    boundaries: Sequence[LaneBoundary] = field(default_factory=list)
+    drivable_area: Optional[DrivableArea] = None
+
+
+# ------------------------------------------------------------------------------------------ outputs
+
+
+@dataclass(frozen=True)
+class Violation:
+    """One broken rule. time: s after now (nan when not tied to a time); agent_id: -1 when not an agent;
+    value/threshold: the measured quantity and the bound it broke (units in `detail`)."""
+
+    rule: str
+    level: Level
+    time: float
+    agent_id: int
+    value: float
+    threshold: float
+    detail: str = ""
+
+    def __str__(self) -> str:  # compact, for logs and the chain line
+        who = f" agent {self.agent_id}" if self.agent_id >= 0 else ""
+        return (f"{self.rule}:{self.level.name.lower()}{who} t={self.time:.1f}s "
+                f"{self.detail} {self.value:.2f} vs {self.threshold:.2f}").strip()
+
+
+@dataclass
+class CollisionReport:
+    """Per-agent result of the collision rule (arrays over the N agents).
+    min_distance: (N,) m (inf when no valid prediction overlaps the proposal times); time: (N,) s of it;
+    side: (N,) Side ints; level: (N,) Level ints."""
+
+    agent_ids: np.ndarray
+    min_distance: np.ndarray
+    time: np.ndarray
+    side: np.ndarray
+    level: np.ndarray
+    violations: list
+
+
+@dataclass
+class Trajectory:
+    """times: (T,) s; poses: (T, 3) rear axle; speeds: (T,) m/s; accelerations: (T,) m/s^2."""
+
+    times: np.ndarray
+    poses: np.ndarray
+    speeds: np.ndarray
+    accelerations: np.ndarray
+
+
+@dataclass
+class ShieldResult:
+    times: np.ndarray              # (T,) s
+    poses: np.ndarray              # (T, 3) rear axle [x, y, heading]
+    speeds: np.ndarray             # (T,) m/s (finite differences of the output poses)
+    level: InterventionLevel
+    violations_before: list        # list[Violation] of the input proposal
+    violations_after: list         # list[Violation] of the output
+    interventions: list            # list[str], one per correction tried/applied, in order
+    chain_step: str                # "5. Shield: ..."
+    reason: str = ""               # why this level (e.g. "invalid input: poses contain NaN")
+    score: float = float("nan")    # score of the output (same scorer as the rule proposals)
+
+    @property
+    def changed(self) -> bool:
+        return self.level != InterventionLevel.NONE
