@@ -7,6 +7,7 @@ neighbours: per step, the centre is projected onto the centerline (extended beyo
 the previous projection so a route passing near itself cannot jump); steps outside the route's lanes add
 nothing and the next step on the route picks up from the last one on it.
 ratio = min(1, max(ego, 2) / max(expert, 2)), and 0 when the ego's progress is below −2 m;
+without a logged expert (CommonRoad) the expert's progress is replaced by the route distance to the goal;
 making progress: ratio >= 0.2.
 """
 
@@ -111,9 +112,15 @@ def progress_from_states(map_data: MapData, route: Route, ego_states: np.ndarray
     if expert_valid is not None:
         expert_states = expert_states[np.asarray(expert_valid, bool)]
     if len(expert_states) < 2:
-        # No expert to compare with (nuPlan: no expert route) -> the ego gets the score.
+        # No expert to compare with (CommonRoad: a planning problem, no logged ego). With a goal, the
+        # reference progress is the route distance from the start to the goal's centre: reaching the goal
+        # region scores 1. With neither (nuPlan: no expert route) the ego gets the score.
         ego_p = progress_along_route(ego_c, route, _on_route(map_data, route, ego_c, lookup))
-        return ProgressResult(1.0, ego_p, 0.0, 1.0)
+        if route.goal is None:
+            return ProgressResult(1.0, ego_p, 0.0, 1.0)
+        goal_p = route.project(route.goal[:2])[0] - route.project(ego_c[0, :2])[0]
+        ratio = progress_ratio(ego_p, goal_p)
+        return ProgressResult(ratio, ego_p, goal_p, float(ratio >= min_ratio))
     exp_c = ego_centers(expert_states, vehicle)
     ego_on = _on_route(map_data, route, ego_c, lookup)
     exp_on = _on_route(map_data, route, exp_c, lookup)

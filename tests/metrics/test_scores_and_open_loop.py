@@ -167,3 +167,25 @@ def test_evaluate_rejects_bad_histories():
     h.scenario_token = "other"
     with pytest.raises(ValueError, match="history.scenario_token"):
         evaluate(h, scn)
+
+
+def test_progress_without_expert_uses_the_goal():
+    import numpy as np
+
+    from align2act.metrics.progress import progress_from_states
+    from align2act.map import Lane, MapData
+    from align2act.scene import Route
+
+    line = np.column_stack([np.linspace(0, 100, 11), np.zeros(11)])
+    world = MapData(lanes={1: Lane(1, line, line + [0, 2], line - [0, 2])})
+    ego = np.zeros((11, 11))
+    ego[:, 0] = np.linspace(0, 20, 11)  # drives 20 m
+    no_expert = np.zeros((0, 11))
+    far_goal = Route((1,), line, goal=np.array([80.0, 0.0, 0.0]))
+    near_goal = Route((1,), line, goal=np.array([10.0, 0.0, 0.0]))
+    r_far = progress_from_states(world, far_goal, ego, no_expert)
+    r_near = progress_from_states(world, near_goal, ego, no_expert)
+    # progress is measured from the box centre, 1.461 m ahead of the rear axle
+    assert np.isclose(r_far.expert_progress_m, 80.0 - 1.461) and np.isclose(r_far.score, 20.0 / (80.0 - 1.461))
+    assert r_near.score == 1.0
+    assert progress_from_states(world, Route((1,), line), ego, no_expert).score == 1.0
