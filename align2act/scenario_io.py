@@ -15,6 +15,7 @@ corrupt file gives an error naming the file and the field.
 
 from __future__ import annotations
 
+import io
 import json
 import zipfile
 from dataclasses import asdict
@@ -86,9 +87,24 @@ def save_scenario(scenario: Scenario, path: str | Path) -> Path:
                         ("lane_right", [ln.right_boundary for ln in lanes]), ("stop_line", [s.line for s in m.stop_lines]),
                         ("area", [a.polygon for a in m.areas]), ("drivable", m.drivable_area)):
         arrays[f"{name}_points"], arrays[f"{name}_offsets"] = _pack(polys)
-    # Fixed member order and no compression timestamps would vary: np.savez writes deterministic zips.
-    np.savez_compressed(path, **arrays)
+    _write_npz(path, arrays)
     return path
+
+
+_ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)
+
+
+def _write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """Like np.savez_compressed, but byte-reproducible: fixed member order and a fixed zip date
+    (np.savez stamps the current time into every member)."""
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name in sorted(arrays):
+            buf = io.BytesIO()
+            np.lib.format.write_array(buf, np.ascontiguousarray(arrays[name]), allow_pickle=False)
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_EPOCH)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            zf.writestr(info, buf.getvalue())
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -46,8 +46,13 @@ def test_round_trip_is_equal(tmp_path):
     assert (back.token, back.scenario_type, back.start_index, back.num_iterations) == ("tok", sc.scenario_type, 20, 30)
 
 
-def test_same_scenario_same_bytes(tmp_path):
+def test_same_scenario_same_bytes(tmp_path, monkeypatch):
+    import time
+
     a = save_scenario(tiny_scenario(), tmp_path / "a").read_bytes()
+    real = time.time
+    monkeypatch.setattr(time, "time", lambda: real() + 3600.0)  # a save an hour later
+    monkeypatch.setattr(time, "localtime", lambda *a: __import__("time").gmtime(real() + 3600.0))
     b = save_scenario(tiny_scenario(), tmp_path / "b").read_bytes()
     assert a == b
 
