@@ -1,0 +1,41 @@
+"""`align2act demo`: the main job on the embedded defaults — one closed-loop simulation, metrics and a PNG."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+DEFAULT_SCENARIO = "handbuilt/straight_lead_car"
+DEFAULT_PLANNER = "rules"
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("demo", help="run the main job on the embedded defaults (no downloads)",
+                              formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--scenario", default=DEFAULT_SCENARIO, help="scenario id or .a2a.npz path")
+    p.add_argument("--planner", default=DEFAULT_PLANNER, help="planner name (see `align2act simulate --help`)")
+    p.add_argument("--mode", default="nonreactive", choices=["nonreactive", "reactive", "open_loop"])
+    p.add_argument("--out", type=Path, default=Path("out/demo"))
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..metrics import evaluate
+    from ..render import render_simulation
+    from ..scenarios.registry import get_scenario
+    from ..sim.planners import get_planner
+    from ..sim.simulator import simulate
+
+    scenario = get_scenario(args.scenario)
+    planner = get_planner(args.planner, scenario=scenario)
+    history = simulate(scenario, planner, mode=args.mode, progress=True)
+    metrics = evaluate(history, scenario)
+    args.out.mkdir(parents=True, exist_ok=True)
+    result = {"scenario": args.scenario, "planner": args.planner, "mode": args.mode,
+              "planner_failures": [vars(f) for f in history.failures], **metrics.to_dict()}
+    (args.out / "metrics.json").write_text(json.dumps(result, indent=2))
+    png = render_simulation(scenario, history, args.out / "simulation.png")
+    score = result.get("cls", result.get("ols"))
+    print(f"{args.scenario} with {args.planner} ({args.mode}): score {score} -> {args.out / 'metrics.json'}, {png}")
+    return 0

@@ -1,0 +1,92 @@
+"""`align2act scenarios list|render|export|import`."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("scenarios", help="list, render, export and import scenarios")
+    sub = p.add_subparsers(dest="scenarios_command", required=True)
+
+    ls = sub.add_parser("list", help="print scenario ids")
+    ls.add_argument("--split", default=None, help="handbuilt | builtin-test14 | builtin-train (default: all fixed)")
+    ls.add_argument("-n", type=int, default=None, help="how many builtin-train ids")
+    ls.add_argument("--json", action="store_true")
+    ls.set_defaults(func=_list)
+
+    rd = sub.add_parser("render", help="render a scenario to PNG (or the whole log to GIF)")
+    rd.add_argument("id", help="scenario id or .a2a.npz path")
+    rd.add_argument("--out", required=True)
+    rd.add_argument("--gif", action="store_true")
+    rd.add_argument("--frame", type=int, default=None, help="frame index (default: first simulated frame)")
+    rd.set_defaults(func=_render)
+
+    ex = sub.add_parser("export", help="write a split's scenarios as .a2a.npz files")
+    ex.add_argument("--split", required=True)
+    ex.add_argument("-n", type=int, default=None)
+    ex.add_argument("--out", required=True)
+    ex.set_defaults(func=_export)
+
+    im = sub.add_parser("import", help="convert real logs (ScenarioNet pickles, CommonRoad XML) to .a2a.npz")
+    im.add_argument("--source", required=True, choices=["scenarionet", "commonroad"])
+    im.add_argument("paths", nargs="+")
+    im.add_argument("--out", required=True)
+    im.set_defaults(func=_import)
+
+
+def _list(args) -> int:
+    from ..scenarios.registry import list_scenarios
+    try:
+        ids = list_scenarios(args.split, n=args.n) if args.split == "builtin-train" else list_scenarios(args.split)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(ids) if args.json else "\n".join(ids))
+    return 0
+
+
+def _render(args) -> int:
+    from ..render import render_gif, render_scenario
+    from ..scenarios.registry import get_scenario
+    try:
+        scenario = get_scenario(args.id)
+        out = render_gif(scenario, args.out) if args.gif else render_scenario(scenario, args.frame, args.out)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(out)
+    return 0
+
+
+def _export(args) -> int:
+    from ..scenario_io import save_scenario
+    from ..scenarios.registry import get_scenario, list_scenarios
+    try:
+        ids = list_scenarios(args.split, n=args.n) if args.split == "builtin-train" else list_scenarios(args.split)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    for sid in ids:
+        save_scenario(get_scenario(sid), out / sid.replace("/", "__"))
+    print(f"wrote {len(ids)} scenarios to {out}")
+    return 0
+
+
+def _import(args) -> int:
+    try:
+        from ..importers import import_files  # another module's job; imported lazily
+    except ImportError as exc:
+        print(f"error: the importers are not available ({exc})", file=sys.stderr)
+        return 2
+    try:
+        written = import_files(args.source, [Path(p) for p in args.paths], Path(args.out))
+    except (ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for p in written:
+        print(p)
+    return 0

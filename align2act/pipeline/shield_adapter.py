@@ -1,0 +1,132 @@
+"""Scene -> the shield's array inputs. The shield works in the global frame here: the map's prepared
+geometry is built once per scenario instead of being transformed into the ego frame at every step."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+import shield
+
+from ..map import MapData, polyline_arclength
+from ..scene import Route, Scene
+from ..types import BoundaryType, LightState
+
+ROUTE_SPACING_M = 1.0  # the shield reads limits at the nearest centerline vertex
+ROUTE_BEHIND_M = 20.0
+ROUTE_AHEAD_M = 250.0
+
+
+@dataclass
+class ShieldInputs:
+    ego: shield.EgoSpec
+    agents: shield.Agents
+    lights: shield.TrafficLights
+    map: shield.Map
+
+
+@dataclass
+class _StaticMap:
+    """Per-scenario arrays: the route resampled at 1 m with its limits, lane boundaries, drivable area."""
+
+    route_points: np.ndarray  # (P, 2)
+    route_s: np.ndarray  # (P,)
+    route_limits: np.ndarray  # (P,)
+    boundaries: list
+    boundary_centers: np.ndarray  # (B, 2) midpoint of each boundary, for cropping
+    boundary_radius: np.ndarray  # (B,)
+    drivable: shapely.Geometry
+
+
+_CACHE: dict[tuple[int, int], _StaticMap] = {}
+
+
+def _route_limits(map_data: MapData, route: Route, points: np.ndarray) -> np.ndarray:
+    """Speed limit at each route point: the route lane whose centerline passes nearest."""
+    lanes = [map_data.lanes[i] for i in route.lane_ids] or list(map_data.lanes.values())
+    dist = np.full(len(points), np.inf)
+    limits = np.full(len(points), map_data.default_speed_limit)
+    for lane in lanes:
+        d = shapely.distance(shapely.LineString(lane.centerline), shapely.points(points))
+        better = d < dist
+        dist[better] = d[better]
+        limits[better] = map_data.speed_limit(lane.id)
+    return limits
+
+
+def _static(map_data: MapData, route: Route) -> _StaticMap:
+    key = (id(map_data), id(route))
+    hit = _CACHE.get(key)
+    if hit is not None:
+        return hit
+    c = route.centerline[:, :2]
+    s = polyline_arclength(c)
+    grid = np.arange(0.0, s[-1] + 1e-9, ROUTE_SPACING_M)
+    pts = np.column_stack([np.interp(grid, s, c[:, 0]), np.interp(grid, s, c[:, 1])])
+    bounds, centers, radius = [], [], []
+    for lane in map_data.lanes.values():
+        for line, kind in ((lane.left_boundary, lane.left_boundary_type), (lane.right_boundary, lane.right_boundary_type)):
+            if len(line) < 2 or kind == BoundaryType.VIRTUAL:
+                continue
+            bounds.append(shield.LaneBoundary(line, crossable=kind != BoundaryType.ROAD_EDGE))
+            mid = 0.5 * (line.min(axis=0) + line.max(axis=0))
+            centers.append(mid)
+            radius.append(float(np.max(np.linalg.norm(line - mid, axis=1))))
+    static = _StaticMap(pts, grid, _route_limits(map_data, route, pts), bounds,
+                        np.array(centers).reshape(-1, 2), np.array(radius), map_data.drivable_geometry)
+    if len(_CACHE) > 64:
+        _CACHE.clear()
+    _CACHE[key] = static
+    return static
+
+
+def _lights(scene: Scene, horizon_times: np.ndarray) -> shield.TrafficLights:
+    """Stop lines whose lanes have a light; the current state is held over the horizon (nothing better is known)."""
+    lines, states, on_route = [], [], []
+    route_lanes = set(scene.route.lane_ids)
+    for sl in scene.map.stop_lines:
+        lane_states = [(lane, scene.traffic_lights.state_of(lane)) for lane in sl.lane_ids]
+        lane_states = [(lane, st) for lane, st in lane_states if st is not None]
+        if not lane_states:
+            continue
+        routed = [st for lane, st in lane_states if lane in route_lanes]
+        relevant = routed or [st for _, st in lane_states]
+        # The most restrictive known state of the lanes it controls (UNKNOWN counts as nothing known).
+        known = [int(st) for st in relevant if st != LightState.UNKNOWN]
+        state = max(known) if known else int(LightState.UNKNOWN)
+        lines.append(sl.line)
+        states.append(np.full(len(horizon_times), state))
+        on_route.append(bool(routed))
+    if not lines:
+        return shield.TrafficLights.empty()
+    return shield.TrafficLights(np.array(lines), np.array(states), horizon_times, np.array(on_route))
+
+
+def scene_to_shield(scene: Scene, crop_radius_m: float = 120.0) -> ShieldInputs:
+    """Build the shield's inputs for a Scene (global frame)."""
+    v = scene.vehicle
+    pose = scene.ego.pose.copy()
+    ego = shield.EgoSpec(pose, scene.ego.speed, scene.ego.acceleration, v.length, v.width, v.wheelbase,
+                         v.rear_axle_to_center)
+    a = scene.agents
+    if len(a) and a.predictions is not None:
+        times = np.concatenate([[0.0], a.prediction_times])
+        boxes = np.concatenate([a.states[:, None, :3], a.predictions], axis=1)
+        valid = np.concatenate([np.ones((len(a), 1), bool), a.prediction_valid], axis=1)
+        agents = shield.Agents(a.ids, a.types, a.sizes, boxes, times, valid)
+        horizon = times
+    else:
+        agents = shield.Agents.empty()
+        horizon = np.arange(0.0, 8.0 + 1e-9, 0.1)
+    static = _static(scene.map, scene.route)
+    s0, _ = scene.route.project(pose[:2])
+    keep = (static.route_s >= s0 - ROUTE_BEHIND_M) & (static.route_s <= s0 + ROUTE_AHEAD_M)
+    if keep.sum() < 2:
+        keep = np.zeros(len(static.route_s), bool)
+        keep[-2:] = True
+    route = shield.Route(static.route_points[keep], static.route_limits[keep])
+    near = np.linalg.norm(static.boundary_centers - pose[:2], axis=1) <= crop_radius_m + static.boundary_radius
+    boundaries = [b for b, k in zip(static.boundaries, near) if k]
+    return ShieldInputs(ego, agents, _lights(scene, horizon), shield.Map(route, boundaries, static.drivable))
