@@ -9,6 +9,9 @@ At fault: active front and stopped track always; active lateral only when the eg
 (its corners not in one common or connected lane). Score: the product of max(0, 1 − n / (allowed + 1)) for
 VRUs (pedestrian, bicycle; 0 allowed), vehicles (0) and objects (1), so one VRU/vehicle collision → 0 and
 one object collision → 0.5.
+The verdict is a function of the ego and track states at the contact step only (never of the agent mode):
+"stopped track" reads the track's recorded velocity, as nuPlan's is_track_stopped does, so a simulator must
+record the velocity it moves each track with.
 """
 
 from __future__ import annotations

@@ -1,0 +1,134 @@
+"""The Align2Act planner: proposal (LLM, or the rule fallback) -> shield -> MPC -> Plan.
+
+Each stage can be switched off by config. The LLM replans every `replan_every` steps; in between, the
+last proposal is re-anchored: its poses stay where they are in the world and its times shift by the time
+elapsed, so shield and MPC see a proposal that starts now.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+import mpc
+import shield
+
+from ..frames import poses_from_frame, poses_to_frame
+from ..planning import PLAN_DT, PLAN_HORIZON_S, Plan, Planner
+from ..scene import Scene
+from .config import PipelineConfig, load_pipeline_config
+from .shield_adapter import scene_to_shield
+
+PLAN_TIMES = PLAN_DT * np.arange(int(round(PLAN_HORIZON_S / PLAN_DT)) + 1)  # 0 .. 8 s
+
+
+@dataclass
+class _Anchored:
+    """A proposal in the global frame with absolute times (s since the scenario start)."""
+
+    times: np.ndarray
+    poses: np.ndarray
+    maneuver: str
+    chain_text: str
+    source: str  # llm | rules
+
+
+class Align2ActPlanner(Planner):
+    name = "align2act"
+
+    def __init__(self, config: str | Path | dict | PipelineConfig | None = None, proposer=None):
+        self.config = load_pipeline_config(config)
+        self.shield = shield.Shield(shield.load_config(self.config.shield_config)) if self.config.shield else None
+        self.rules_config = shield.load_config(self.config.shield_config)
+        mpc_cfg = mpc.MPCConfig.from_yaml(self.config.mpc_config) if self.config.mpc_config else mpc.MPCConfig()
+        self.smoother = mpc.make_smoother(mpc_cfg) if self.config.mpc else None
+        self._proposer = proposer
+        self._last: _Anchored | None = None
+        self._last_llm_iteration: int | None = None
+        self.stats = {"llm_calls": 0, "parse_failures": 0, "rule_fallbacks": 0, "shield_interventions": 0,
+                      "mpc_fallbacks": 0}
+
+    # -- stages ------------------------------------------------------------------------------------
+
+    def _get_proposer(self):
+        if self._proposer is None:
+            from ..llm.default import load_default_proposer  # torch is imported only here
+
+            c = self.config.llm
+            self._proposer = load_default_proposer(model=c.model, adapter=c.adapter, temperature=c.temperature,
+                                                   top_p=c.top_p, constrained=c.constrained,
+                                                   max_new_tokens=c.max_new_tokens)
+        return self._proposer
+
+    def _rules_proposal(self, scene: Scene, inputs) -> _Anchored:
+        best = shield.plan_with_rules(inputs.ego, inputs.map, inputs.agents, inputs.lights, self.rules_config)
+        return _Anchored(scene.time_s + best.times, best.poses, "follow_lane", "", "rules")
+
+    def _llm_proposal(self, scene: Scene) -> _Anchored | None:
+        result = self._get_proposer().propose(scene)
+        self.stats["llm_calls"] += 1
+        if not result.ok:
+            self.stats["parse_failures"] += 1
+            return None
+        p = result.proposal
+        poses = poses_from_frame(p.poses, scene.ego.pose)
+        return _Anchored(scene.time_s + np.asarray(p.times), poses, p.maneuver, result.generation.text, "llm")
+
+    def _proposal(self, scene: Scene, inputs) -> _Anchored:
+        c = self.config.llm
+        due = (self._last is None or self._last.source != "llm" or self._last_llm_iteration is None
+               or scene.iteration - self._last_llm_iteration >= c.replan_every)
+        if c.enabled and due:
+            proposal = self._llm_proposal(scene)
+            self._last_llm_iteration = scene.iteration
+            if proposal is not None:
+                return proposal
+        if c.enabled and not due and self._last is not None:
+            ahead = self._last.times > scene.time_s + 1e-6
+            if ahead.sum() >= 2:  # re-anchor the last LLM proposal: drop what is past
+                return _Anchored(self._last.times[ahead], self._last.poses[ahead], self._last.maneuver,
+                                 self._last.chain_text, self._last.source)
+        self.stats["rule_fallbacks"] += int(c.enabled)
+        return self._rules_proposal(scene, inputs)
+
+    # -- the planner -------------------------------------------------------------------------------
+
+    def plan(self, scene: Scene) -> Plan:
+        t0 = time.perf_counter()
+        inputs = scene_to_shield(scene)
+        proposal = self._proposal(scene, inputs)
+        self._last = proposal
+        rel_times = proposal.times - scene.time_s
+        times, poses, info = rel_times, proposal.poses, {"source": proposal.source, "chain": proposal.chain_text}
+        if self.shield is not None:
+            result = self.shield.check_and_correct(inputs.ego, shield.Proposal(rel_times, poses, proposal.maneuver),
+                                                   inputs.agents, inputs.lights, inputs.map)
+            times, poses = result.times, result.poses
+            info.update(shield_level=result.level.name.lower(), shield_step=result.chain_step)
+            self.stats["shield_interventions"] += int(result.changed)
+        plan_poses, speeds = self._smooth(scene, times, poses, info)
+        info["runtime_s"] = time.perf_counter() - t0
+        return Plan(PLAN_TIMES.copy(), plan_poses, speeds, info=info)
+
+    def _smooth(self, scene: Scene, times: np.ndarray, poses: np.ndarray, info: dict) -> tuple[np.ndarray, np.ndarray | None]:
+        """MPC in the ego frame (small, well-scaled numbers); resampling when the MPC is off or fails."""
+        ego = scene.ego
+        local = poses_to_frame(poses, ego.pose)
+        if self.smoother is not None:
+            res = self.smoother.solve(mpc.Reference(times, local),
+                                      mpc.InitialState(0.0, 0.0, 0.0, ego.speed, ego.acceleration, ego.steering))
+            info.update(mpc_status=res.status, mpc_fallback=res.fallback)
+            self.stats["mpc_fallbacks"] += int(res.fallback)
+            if not res.fallback and len(res.times) >= 2 and res.times[-1] >= PLAN_HORIZON_S - 1e-6:
+                out = np.column_stack([np.interp(PLAN_TIMES, res.times, res.states[:, i]) for i in range(4)])
+                return poses_from_frame(out[:, :3], ego.pose), np.maximum(out[:, 3], 0.0)
+        # Resample the shield's trajectory onto the plan grid, starting at the current pose.
+        t = np.concatenate([[0.0], times])
+        p = np.concatenate([np.zeros((1, 3)), local])
+        heading = np.unwrap(p[:, 2])
+        out = np.column_stack([np.interp(PLAN_TIMES, t, p[:, 0]), np.interp(PLAN_TIMES, t, p[:, 1]),
+                               np.interp(PLAN_TIMES, t, heading)])
+        return poses_from_frame(out, ego.pose), None

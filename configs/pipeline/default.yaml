@@ -1,0 +1,14 @@
+# The full Align2Act pipeline: LLM proposal -> shield -> MPC.
+llm:
+  enabled: true
+  model: null          # null = the embedded default model
+  adapter: null
+  replan_every: 10     # steps (0.1 s each) between LLM calls; shield and MPC run every step
+  temperature: 0.0     # the paper decodes greedily ...
+  top_p: 0.75          # ... with top-p 0.75 when sampling
+  constrained: true
+  max_new_tokens: 400
+shield: true
+shield_config: null    # configs/shield/default.yaml defaults
+mpc: true
+mpc_config: null       # configs/mpc/default.yaml defaults (OSQP)

@@ -1,0 +1,5 @@
+# Ablation: LLM + shield, the shield's trajectory resampled without smoothing.
+llm:
+  enabled: true
+shield: true
+mpc: false
