@@ -20,6 +20,8 @@ def register(subparsers) -> None:
                    help="tokenizer folder for the length filter, or 'smollm2' (the converted SmolLM2)")
     b.add_argument("--frame-mode", choices=("ego", "route"), default="ego")
     b.add_argument("--max-agents", type=int, default=32)
+    b.add_argument("--instruction-style", choices=("full", "short"), default="full",
+                   help="short: ~60-token instruction for models trained from scratch")
     b.add_argument("--seed", type=int, default=0)
     b.set_defaults(func=_data_build)
 
@@ -78,7 +80,8 @@ def _data_build(args: argparse.Namespace) -> int:
     tok = AutoTokenizer.from_pretrained(_model_path(args.tokenizer))
     length = lambda s: len(tok(s, add_special_tokens=False)["input_ids"])  # noqa: E731
     samples, card = build_samples(scenarios_from_split(args.split, seed=args.seed), args.n, length,
-                                  PromptConfig(max_agents=args.max_agents, frame_mode=args.frame_mode),
+                                  PromptConfig(max_agents=args.max_agents, frame_mode=args.frame_mode,
+                                               instruction_style=args.instruction_style),
                                   config=DataConfig(args.frames_per_scenario, max_tokens=args.max_tokens,
                                                     seed=args.seed), progress=True)
     _, md = write_dataset(samples, card, args.out)

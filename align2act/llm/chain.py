@@ -1,0 +1,365 @@
+"""THE output grammar of the Align2ActChain, in one place: render labels + trajectory to text, parse text back.
+
+The answer the model writes (every number an integer; units stated in the instruction context):
+
+    Plan: turn_left decelerate
+    Hazards: a3 front 24 15 hazard; a7 left 12 30 critical      (or `Hazards: none`; at most 4, nearest first)
+    Traffic: light red 234; speed below; lane keep              (`light none` when no light; stop line in dm)
+    Action: stop_at_line
+    Trajectory ego:                                             (or `Trajectory route:`)
+    85 0 0                                                      16 lines, t = 0.5 ... 8.0 s
+    ...
+
+Hazard fields: prompt index of the agent (`a3` = the 4th agent listed in the prompt), side of the ego it is
+on, footprint-to-footprint distance (dm) and time (0.1 s) of closest approach, level. Trajectory lines:
+`ego` mode `x y heading` (dm, dm, 0.01 rad) in the ego frame; `route` mode `progress lateral` (dm, dm) along
+the route centerline from the ego's projection on it, lateral positive to the left; the parser converts
+route poses to ego-frame poses given the route centerline in the ego frame.
+
+`parse` is total: it never raises; it returns a `Proposal` or a `ParseFailure(reason)`.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+NUM_POSES = 16
+POSE_DT = 0.5
+POSE_TIMES = POSE_DT * np.arange(1, NUM_POSES + 1)  # (16,) s
+MAX_HAZARDS = 4
+
+MANEUVERS = ("follow_lane", "change_lane_left", "change_lane_right", "turn_left", "turn_right", "stop", "start")
+SPEED_INTENTS = ("accelerate", "keep", "decelerate", "stop")
+SIDES = ("front", "rear", "left", "right")
+LEVELS = ("hazard", "critical", "collision")
+LIGHTS = ("none", "green", "yellow", "red", "unknown")
+SPEED_STATES = ("below", "at", "above")
+LANE_STATES = ("keep", "cross_left", "cross_right")
+ACTIONS = ("proceed", "follow", "yield", "slow_down", "stop", "stop_at_line", "start",
+           "change_lane_left", "change_lane_right", "turn_left", "turn_right")
+FRAME_MODES = ("ego", "route")
+FrameMode = Literal["ego", "route"]
+
+# Bounds on the integers of a pose line (beyond them the line is rejected as implausible).
+MAX_XY_DM = 9999  # 1 km
+MAX_HEADING_CRAD = 315  # pi = 314.16 crad
+MAX_LATERAL_DM = 999
+
+
+@dataclass(frozen=True)
+class Hazard:
+    """One agent the ego's footprint comes near: prompt index, side, distance (m), time (s), level."""
+
+    index: int
+    side: str
+    distance: float
+    time: float
+    level: str
+
+
+@dataclass(frozen=True)
+class Chain:
+    """The four chain steps (labels for training, or what the model said)."""
+
+    maneuver: str = "follow_lane"
+    speed_intent: str = "keep"
+    hazards: tuple[Hazard, ...] = ()
+    light: str = "none"
+    stop_line: float | None = None  # m ahead of the rear axle along the route; None = no stop line
+    speed_state: str = "below"
+    lane: str = "keep"
+    action: str = "proceed"
+
+    def __post_init__(self) -> None:
+        for name, allowed in (("maneuver", MANEUVERS), ("speed_intent", SPEED_INTENTS), ("light", LIGHTS),
+                              ("speed_state", SPEED_STATES), ("lane", LANE_STATES), ("action", ACTIONS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"chain.{name}: {getattr(self, name)!r} is not one of {allowed}")
+        object.__setattr__(self, "hazards", tuple(self.hazards))
+
+
+@dataclass
+class Proposal:
+    """A parsed answer: the chain and `poses (16, 3)` [x, y, heading] in the ego frame (rear axle at t = 0),
+    at `times (16,)` = 0.5 ... 8.0 s. `route_poses (16, 2)` [progress, lateral] when written in route mode."""
+
+    chain: Chain
+    poses: np.ndarray
+    frame_mode: str = "ego"
+    route_poses: np.ndarray | None = None
+    times: np.ndarray = field(default_factory=lambda: POSE_TIMES.copy())
+
+    @property
+    def maneuver(self) -> str:
+        return self.chain.maneuver
+
+    @property
+    def hazards(self) -> tuple[Hazard, ...]:
+        return self.chain.hazards
+
+    @property
+    def action(self) -> str:
+        return self.chain.action
+
+
+@dataclass(frozen=True)
+class ParseFailure:
+    """Why a text is not a valid answer (for counting and for the fallback's report)."""
+
+    reason: str
+
+    def __bool__(self) -> bool:  # `if result:` reads as "parsed"
+        return False
+
+
+# ------------------------------------------------------------------------------------------ helpers
+
+
+def _alt(options: tuple[str, ...]) -> str:
+    # longest first so that e.g. `stop_at_line` is tried before `stop`
+    return "(" + "|".join(sorted(options, key=len, reverse=True)) + ")"
+
+
+_INT = r"-?(?:0|[1-9]\d{0,3})"
+_UINT = r"(?:0|[1-9]\d{0,3})"
+_HEAD = r"-?(?:0|[1-9]\d?|[12]\d\d|30\d|31[0-5])"  # |heading| <= 315 centirad
+_LAT = r"-?(?:0|[1-9]\d{0,2})"  # |lateral| <= 999 dm
+HAZARD_RE = rf"a(\d{{1,2}}) {_alt(SIDES)} ({_UINT}) ({_UINT}) {_alt(LEVELS)}"
+PLAN_RE = rf"Plan: {_alt(MANEUVERS)} {_alt(SPEED_INTENTS)}"
+HAZARDS_RE = rf"Hazards: (none|{HAZARD_RE}(?:; {HAZARD_RE}){{0,{MAX_HAZARDS - 1}}})"
+TRAFFIC_RE = (rf"Traffic: light {_alt(LIGHTS)}(?: ({_UINT}))?; speed {_alt(SPEED_STATES)}; "
+              rf"lane {_alt(LANE_STATES)}")
+ACTION_RE = rf"Action: {_alt(ACTIONS)}"
+HEADER_RE = rf"Trajectory {_alt(FRAME_MODES)}:"
+EGO_POSE_RE = rf"({_INT}) ({_INT}) ({_HEAD})"
+ROUTE_POSE_RE = rf"({_INT}) ({_LAT})"
+
+_SECTIONS = ("Plan", "Hazards", "Traffic", "Action", "Trajectory")
+
+
+def grammar_regex(frame_mode: str = "ego", num_poses: int = NUM_POSES) -> str:
+    """The whole answer as one regular expression (used by constrained decoding)."""
+    pose = EGO_POSE_RE if frame_mode == "ego" else ROUTE_POSE_RE
+    # strip capture groups: the decoder only needs acceptance
+    plain = lambda r: r.replace("(?:", "\x00").replace("(", "(?:").replace("\x00", "(?:")  # noqa: E731
+    lines = [PLAN_RE, HAZARDS_RE, TRAFFIC_RE, ACTION_RE, f"Trajectory {frame_mode}:"]
+    return "\n".join(plain(x) for x in lines) + "\n" + f"(?:{plain(pose)}\n){{{num_poses - 1}}}{plain(pose)}\n?"
+
+
+def _dm(value: float) -> int:
+    return int(round(float(value) * 10.0))
+
+
+def route_arclength(centerline: np.ndarray) -> np.ndarray:
+    seg = np.linalg.norm(np.diff(centerline[:, :2], axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(seg)])
+
+
+def project_points(points: np.ndarray, line: np.ndarray, cum: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Arc length and signed lateral offset (left +) of points (K, 2) on a polyline (P, 2); extrapolates
+    past the ends along the end segments so a plan running off the centerline stays meaningful."""
+    a, d = line[:-1], np.diff(line, axis=0)
+    dd = np.maximum(np.sum(d * d, axis=1), 1e-12)
+    rel = points[:, None, :] - a[None]
+    t_raw = np.sum(rel * d[None], axis=2) / dd
+    t = np.clip(t_raw, 0.0, 1.0)
+    dist2 = np.sum((rel - t[..., None] * d[None]) ** 2, axis=2)
+    seg = np.argmin(dist2, axis=1)
+    k = np.arange(len(points))
+    tr = t_raw[k, seg]
+    last = len(d) - 1
+    tr = np.where((seg == 0) & (tr < 0), tr, np.where((seg == last) & (tr > 1), tr, np.clip(tr, 0, 1)))
+    seglen = np.sqrt(dd[seg])
+    r = rel[k, seg]
+    lateral = (d[seg, 0] * r[:, 1] - d[seg, 1] * r[:, 0]) / seglen
+    return cum[seg] + tr * seglen, lateral
+
+
+def interp_polyline(line: np.ndarray, cum: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    seg = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(line) - 2)
+    d = line[seg + 1] - line[seg]
+    seglen = np.maximum(cum[seg + 1] - cum[seg], 1e-12)
+    t = (s - cum[seg]) / seglen
+    return line[seg] + t[:, None] * d, np.arctan2(d[:, 1], d[:, 0])
+
+
+def ego_to_route(poses: np.ndarray, centerline: np.ndarray) -> np.ndarray:
+    """Ego-frame poses (T, 3) -> (T, 2) [progress from the ego's own projection, lateral] along the route
+    centerline given in the ego frame (P, 2|3)."""
+    line = _dedupe(np.asarray(centerline, float)[:, :2])
+    cum = route_arclength(line)
+    s0, _ = project_points(np.zeros((1, 2)), line, cum)
+    s, lat = project_points(np.asarray(poses, float)[:, :2], line, cum)
+    return np.column_stack([s - s0[0], lat])
+
+
+def route_to_ego(route_poses: np.ndarray, centerline: np.ndarray) -> np.ndarray:
+    """(T, 2) [progress, lateral] -> ego-frame poses (T, 3); heading from the direction of travel
+    (the previous heading where the ego barely moves, 0 = the current heading at the start)."""
+    line = _dedupe(np.asarray(centerline, float)[:, :2])
+    cum = route_arclength(line)
+    s0, _ = project_points(np.zeros((1, 2)), line, cum)
+    rp = np.asarray(route_poses, float)
+    pts, head = interp_polyline(line, cum, s0[0] + rp[:, 0])
+    normal = np.column_stack([-np.sin(head), np.cos(head)])
+    xy = pts + rp[:, 1:2] * normal
+    prev, h_prev = np.zeros(2), 0.0
+    headings = np.empty(len(xy))
+    for i, p in enumerate(xy):
+        step = p - prev
+        if np.hypot(*step) > 0.2:
+            h_prev = math.atan2(step[1], step[0])
+            prev = p
+        headings[i] = h_prev
+    return np.column_stack([xy, headings])
+
+
+def _dedupe(line: np.ndarray) -> np.ndarray:
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(line, axis=0), axis=1) > 1e-6])
+    line = line[keep]
+    if len(line) < 2:
+        raise ValueError(f"route centerline: needs 2 distinct points, got {len(line)}")
+    return line
+
+
+# ------------------------------------------------------------------------------------------- render
+
+
+def render_chain(chain: Chain) -> str:
+    """The four chain lines (no trailing newline)."""
+    if chain.hazards:
+        hz = "; ".join(f"a{h.index} {h.side} {max(0, _dm(h.distance))} {max(0, _dm(h.time))} {h.level}"
+                       for h in chain.hazards[:MAX_HAZARDS])
+    else:
+        hz = "none"
+    stop = "" if chain.stop_line is None or chain.light == "none" else f" {min(MAX_XY_DM, max(0, _dm(chain.stop_line)))}"
+    return "\n".join([
+        f"Plan: {chain.maneuver} {chain.speed_intent}",
+        f"Hazards: {hz}",
+        f"Traffic: light {chain.light}{stop}; speed {chain.speed_state}; lane {chain.lane}",
+        f"Action: {chain.action}",
+    ])
+
+
+def render_trajectory(poses: np.ndarray, frame_mode: str = "ego", route_centerline: np.ndarray | None = None) -> str:
+    """`Trajectory <mode>:` and 16 integer lines from ego-frame poses (16, 3)."""
+    poses = np.asarray(poses, dtype=np.float64)
+    if poses.shape != (NUM_POSES, 3):
+        raise ValueError(f"poses: expected shape ({NUM_POSES}, 3), got {poses.shape}")
+    if frame_mode == "ego":
+        h = np.arctan2(np.sin(poses[:, 2]), np.cos(poses[:, 2]))
+        rows = [(_clip(_dm(x), MAX_XY_DM), _clip(_dm(y), MAX_XY_DM), _clip(int(round(a * 100)), MAX_HEADING_CRAD))
+                for x, y, a in zip(poses[:, 0], poses[:, 1], h)]
+    elif frame_mode == "route":
+        if route_centerline is None:
+            raise ValueError("route_centerline: needed to render a trajectory in route mode")
+        rp = ego_to_route(poses, route_centerline)
+        rows = [(_clip(_dm(s), MAX_XY_DM), _clip(_dm(lat), MAX_LATERAL_DM)) for s, lat in rp]
+    else:
+        raise ValueError(f"frame_mode: {frame_mode!r} is not one of {FRAME_MODES}")
+    return f"Trajectory {frame_mode}:\n" + "\n".join(" ".join(str(v) for v in r) for r in rows)
+
+
+def _clip(v: int, bound: int) -> int:
+    return max(-bound, min(bound, v))
+
+
+def render(chain: Chain, poses: np.ndarray, frame_mode: str = "ego", route_centerline: np.ndarray | None = None) -> str:
+    """The whole answer text."""
+    return render_chain(chain) + "\n" + render_trajectory(poses, frame_mode, route_centerline)
+
+
+# -------------------------------------------------------------------------------------------- parse
+
+
+def parse(text: object, frame_mode: str | None = None, route_centerline: np.ndarray | None = None,
+          num_poses: int = NUM_POSES) -> Proposal | ParseFailure:
+    """Text -> Proposal, or ParseFailure(reason). Never raises.
+
+    frame_mode: the mode the caller expects (None = accept the one the header names);
+    route_centerline: (P, 2|3) the route centerline in the ego frame, needed for route mode."""
+    try:
+        return _parse(text, frame_mode, route_centerline, num_poses)
+    except Exception as exc:  # noqa: BLE001 - totality is the contract; a bug here must not crash planning
+        return ParseFailure(f"internal parser error: {type(exc).__name__}: {exc}")
+
+
+def _parse(text, frame_mode, route_centerline, num_poses) -> Proposal | ParseFailure:
+    if not isinstance(text, str):
+        return ParseFailure(f"not text: {type(text).__name__}")
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    if not lines:
+        return ParseFailure("empty answer")
+    seen: list[str] = []
+    for ln in lines:
+        head = ln.split(":", 1)[0].split(" ", 1)[0]
+        if head in _SECTIONS and ":" in ln:
+            if head in seen:
+                return ParseFailure(f"repeated section {head!r}")
+            seen.append(head)
+    if seen[:5] != list(_SECTIONS):
+        missing = [s for s in _SECTIONS if s not in seen]
+        return ParseFailure(f"missing section {missing[0]!r}" if missing else f"sections out of order: {seen}")
+    if len(lines) < 5:
+        return ParseFailure("truncated before the trajectory")
+    m = re.fullmatch(PLAN_RE, lines[0])
+    if not m:
+        return ParseFailure(f"bad Plan line: {lines[0][:80]!r}")
+    maneuver, intent = m.group(1), m.group(2)
+    hz_line = re.fullmatch(HAZARDS_RE, lines[1])
+    if not hz_line:
+        return ParseFailure(f"bad Hazards line: {lines[1][:80]!r}")
+    hazards = []
+    if hz_line.group(1) != "none":
+        for hm in re.finditer(HAZARD_RE, lines[1]):
+            hazards.append(Hazard(int(hm.group(1)), hm.group(2), int(hm.group(3)) / 10.0, int(hm.group(4)) / 10.0,
+                                  hm.group(5)))
+    m = re.fullmatch(TRAFFIC_RE, lines[2])
+    if not m:
+        return ParseFailure(f"bad Traffic line: {lines[2][:80]!r}")
+    light, stop, speed_state, lane = m.group(1), m.group(2), m.group(3), m.group(4)
+    m = re.fullmatch(ACTION_RE, lines[3])
+    if not m:
+        return ParseFailure(f"bad Action line: {lines[3][:80]!r}")
+    action = m.group(1)
+    m = re.fullmatch(HEADER_RE, lines[4])
+    if not m:
+        return ParseFailure(f"bad Trajectory header: {lines[4][:80]!r}")
+    mode = m.group(1)
+    if frame_mode is not None and mode != frame_mode:
+        return ParseFailure(f"trajectory in {mode!r} mode, expected {frame_mode!r}")
+    pose_lines = lines[5:]
+    if len(pose_lines) != num_poses:
+        return ParseFailure(f"expected {num_poses} poses, got {len(pose_lines)}")
+    pose_re = EGO_POSE_RE if mode == "ego" else ROUTE_POSE_RE
+    values = []
+    for i, ln in enumerate(pose_lines):
+        pm = re.fullmatch(pose_re, ln)
+        if not pm:
+            return ParseFailure(f"bad pose line {i + 1}: {ln[:40]!r}")
+        values.append([int(g) for g in pm.groups()])
+    arr = np.asarray(values, dtype=np.float64)
+    chain = Chain(maneuver, intent, tuple(hazards), light, None if stop is None else int(stop) / 10.0,
+                  speed_state, lane, action)
+    if mode == "ego":
+        if np.any(np.abs(arr[:, 2]) > MAX_HEADING_CRAD):
+            return ParseFailure("heading outside (-pi, pi]")
+        poses = np.column_stack([arr[:, :2] / 10.0, arr[:, 2] / 100.0])
+        return Proposal(chain, poses, "ego")
+    if route_centerline is None:
+        return ParseFailure("route mode needs the route centerline")
+    if np.any(np.abs(arr[:, 1]) > MAX_LATERAL_DM):
+        return ParseFailure("lateral offset beyond 100 m")
+    rp = arr / 10.0
+    try:
+        poses = route_to_ego(rp, route_centerline)
+    except ValueError as exc:
+        return ParseFailure(f"route centerline unusable: {exc}")
+    if not np.all(np.isfinite(poses)):
+        return ParseFailure("non-finite pose after route conversion")
+    return Proposal(chain, poses, "route", route_poses=rp)

@@ -1,0 +1,108 @@
+"""Constrained decoding: a transformers `LogitsProcessor` that only lets the model write text the chain
+grammar (`chain.grammar_regex`) can still complete, and end-of-sequence only once the answer is complete.
+
+How: the grammar is one regular expression; `regex` answers "is this text a prefix of some match" with
+`partial=True`. Per step we find the characters that may come next, take the tokens that start with one of
+them (indexed once per tokenizer), and check those in descending logit order until `keep` pass — for
+greedy decoding that is usually the first one checked. Everything else is set to -inf. The result is still
+parsed afterwards (`chain.parse`); the grammar makes a parse failure impossible unless the token budget
+runs out.
+"""
+
+from __future__ import annotations
+
+import string
+
+import numpy as np
+import regex
+import torch
+from transformers import LogitsProcessor
+
+from .chain import grammar_regex
+
+_CHARSET = set(string.ascii_letters + string.digits + " _:;-\n")
+
+
+def token_strings(tokenizer) -> list[str]:
+    """The text each token id adds when decoded after others (byte-level BPE and sentencepiece)."""
+    n = len(tokenizer)
+    toks = tokenizer.convert_ids_to_tokens(list(range(n)))
+    if any(isinstance(t, str) and t.startswith("\u2581") for t in toks[:5000]):  # sentencepiece
+        out = []
+        for t in toks:
+            t = t or ""
+            if t.startswith("<0x") and t.endswith(">") and len(t) == 6:
+                out.append(chr(int(t[3:5], 16)))
+            else:
+                out.append(t.replace("\u2581", " "))
+        return out
+    return [tokenizer.decode([i], skip_special_tokens=False, clean_up_tokenization_spaces=False) for i in range(n)]
+
+
+class GrammarLogitsProcessor(LogitsProcessor):
+    """Masks logits to the chain grammar. Usable with `model.generate(logits_processor=[...])` (pass
+    `prompt_length`) or step by step through `mask(new_ids, logits)`."""
+
+    def __init__(self, tokenizer, frame_mode: str = "ego", pattern: str | None = None, prompt_length: int = 0):
+        self.pattern = regex.compile(pattern or grammar_regex(frame_mode))
+        self.eos = tokenizer.eos_token_id
+        self.special = set(tokenizer.all_special_ids)
+        strings = token_strings(tokenizer)
+        self.strings = strings
+        usable = np.array([bool(s) and i not in self.special and set(s) <= _CHARSET for i, s in enumerate(strings)])
+        self.by_first: dict[str, np.ndarray] = {}
+        for c in _CHARSET:
+            self.by_first[c] = np.array([i for i, s in enumerate(strings) if usable[i] and s[0] == c], dtype=np.int64)
+        self.prompt_length = prompt_length
+        self.vocab = len(strings)
+
+    def reset(self) -> None:
+        pass  # stateless: the text is rebuilt from the ids
+
+    def text_of(self, new_ids) -> str:
+        return "".join(self.strings[int(i)] for i in new_ids)
+
+    def _ok(self, text: str) -> bool:
+        return self.pattern.fullmatch(text, partial=True) is not None
+
+    def is_complete(self, new_ids) -> bool:
+        return self.pattern.fullmatch(self.text_of(new_ids)) is not None
+
+    def can_continue(self, new_ids) -> bool:
+        text = self.text_of(new_ids)
+        return any(self._ok(text + c) for c in _CHARSET)
+
+    def allowed(self, text: str, scores: np.ndarray, keep: int) -> list[int]:
+        """Up to `keep` allowed token ids, the highest-scoring first (EOS included when complete)."""
+        firsts = [c for c in _CHARSET if self._ok(text + c)]
+        out: list[int] = []
+        if self.pattern.fullmatch(text) is not None and self.eos is not None:
+            out.append(self.eos)
+        cand = np.concatenate([self.by_first[c] for c in firsts]) if firsts else np.zeros(0, np.int64)
+        cand = cand[cand < len(scores)]
+        if len(cand):
+            order = cand[np.argsort(-scores[cand], kind="stable")]
+            for i in order:
+                if self._ok(text + self.strings[i]):
+                    out.append(int(i))
+                    if len(out) >= keep + (1 if out[0] == self.eos else 0):
+                        break
+        if not out and self.eos is not None:
+            out.append(self.eos)  # grammar dead end (cannot happen for a well-formed pattern): stop
+        return out
+
+    def mask(self, new_ids, logits: torch.Tensor, keep: int = 1) -> torch.Tensor:
+        """logits (1, V) -> logits with every disallowed token at -inf."""
+        text = self.text_of(new_ids)
+        row = logits[0].detach().float().cpu().numpy()
+        ok = self.allowed(text, row, keep)
+        masked = torch.full_like(logits, float("-inf"))
+        idx = torch.tensor(ok, dtype=torch.long, device=logits.device)
+        masked[0, idx] = logits[0, idx]
+        return masked
+
+    def __call__(self, input_ids: torch.LongTensor, scores: torch.FloatTensor) -> torch.FloatTensor:
+        out = torch.empty_like(scores)
+        for b in range(scores.shape[0]):
+            out[b: b + 1] = self.mask(input_ids[b, self.prompt_length:].tolist(), scores[b: b + 1], keep=32)
+        return out

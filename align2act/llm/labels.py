@@ -1,0 +1,200 @@
+"""Chain labels by rules over the logged expert future and the scene (DESIGN §4).
+
+Hazards use the shield's geometry (`shield.geometry.box_corners` / `box_distance`, exact footprint-to-footprint
+distance) against the agents' predictions in the Scene — the boxes the shield checks — so "the chain says
+hazard" and "the shield sees hazard" are the same test. `footprint_distances` is the one place that geometry
+is called; switch it if the shield grows a dedicated collision function.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from shield.geometry import box_distance
+
+from ..frames import poses_to_frame, rear_axle_to_center, wrap_angle
+from ..scenario import Scenario
+from ..scene import Scene
+from ..types import EgoIndex
+from ..vehicle import VehicleParameters
+from .chain import MAX_HAZARDS, NUM_POSES, POSE_DT, POSE_TIMES, Chain, Hazard, project_points, render, route_arclength
+from .prompt import Prompt, PromptConfig, build_prompt, route_context
+
+
+@dataclass(frozen=True)
+class LabelConfig:
+    hazard_m: float = 3.0
+    critical_m: float = 1.5
+    moving_mps: float = 0.5  # below this the ego counts as standing
+    stopped_mps: float = 0.3
+    start_moved_m: float = 2.0
+    lane_change_m: float = 2.0  # lateral shift against the route that counts as a lane change
+    turn_rad: float = 0.5  # heading change over 8 s that counts as a turn
+    intent_mps: float = 0.8  # mean speed change over 0.5-4 s that counts as accelerating / decelerating
+    at_limit_mps: float = 0.5
+
+
+def footprint_distances(ego_poses: np.ndarray, vehicle: VehicleParameters, agent_centres: np.ndarray,
+                        agent_sizes: np.ndarray) -> np.ndarray:
+    """Footprint-to-footprint distance `(N, T)` (0 = overlap) between the ego at rear-axle poses `(T, 3)`
+    and agents with box centres `(N, T, 3)` and sizes `(N, 2)` [length, width], all in one frame."""
+    n, t = agent_centres.shape[:2]
+    ego_c = rear_axle_to_center(ego_poses, vehicle.rear_axle_to_center)
+    ca = np.broadcast_to(ego_c[None], (n, t, 3)).reshape(-1, 3)
+    cb = agent_centres.reshape(-1, 3)
+    lb = np.broadcast_to(agent_sizes[:, None, 0], (n, t)).reshape(-1)
+    wb = np.broadcast_to(agent_sizes[:, None, 1], (n, t)).reshape(-1)
+    return box_distance(ca, vehicle.length, vehicle.width, cb, lb, wb).reshape(n, t)
+
+
+def _side(ego_pose: np.ndarray, point: np.ndarray) -> str:
+    local = poses_to_frame(np.array([point[0], point[1], 0.0]), ego_pose)
+    ang = np.arctan2(local[1], local[0])
+    if abs(ang) <= np.pi / 4:
+        return "front"
+    if abs(ang) >= 3 * np.pi / 4:
+        return "rear"
+    return "left" if ang > 0 else "right"
+
+
+def hazards_for(scene: Scene, prompt_agent_ids: np.ndarray, ego_poses_ego: np.ndarray,
+                config: LabelConfig = LabelConfig()) -> tuple[Hazard, ...]:
+    """Agents (by prompt index) within `hazard_m` of the ego footprint along `ego_poses_ego (16, 3)`."""
+    ag = scene.agents
+    if len(prompt_agent_ids) == 0 or ag.predictions is None:
+        return ()
+    pos = {int(i): k for k, i in enumerate(ag.ids)}
+    rows = np.array([pos[int(i)] for i in prompt_agent_ids])
+    pt = ag.prediction_times
+    cols = np.array([int(np.argmin(np.abs(pt - t))) for t in POSE_TIMES])
+    preds = ag.predictions[rows][:, cols]  # (K, 16, 3) global
+    valid = ag.prediction_valid[rows][:, cols]
+    local = poses_to_frame(preds, scene.ego_pose)
+    d = footprint_distances(ego_poses_ego, scene.vehicle, np.where(valid[..., None], local, 1e6), ag.sizes[rows])
+    d = np.where(valid, d, np.inf)
+    out = []
+    for k in range(len(rows)):
+        j = int(np.argmin(d[k]))
+        dist = float(d[k, j])
+        if dist >= config.hazard_m:
+            continue
+        level = "collision" if dist <= 0.0 else ("critical" if dist < config.critical_m else "hazard")
+        out.append((dist, Hazard(k, _side(ego_poses_ego[j], local[k, j]), dist, float(POSE_TIMES[j]), level)))
+    out.sort(key=lambda x: (x[0], x[1].index))
+    return tuple(h for _, h in out[:MAX_HAZARDS])
+
+
+def chain_labels(scene: Scene, prompt: Prompt, future_poses: np.ndarray, future_speeds: np.ndarray,
+                 config: LabelConfig = LabelConfig(), prompt_config: PromptConfig = PromptConfig()) -> Chain:
+    """The chain for the expert future: `future_poses (16, 3)` in the ego frame, `future_speeds (16,)` m/s."""
+    v0 = scene.ego.speed
+    v_end = float(future_speeds[-1])
+    path = np.concatenate([np.zeros((1, 2)), future_poses[:, :2]])
+    moved = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+    dheading = float(wrap_angle(future_poses[-1, 2]))
+    ctx = route_context(scene, prompt_config)
+    dlat = _lateral_shift(scene, ctx.lane_id, future_poses[-1])
+
+    if v0 < config.moving_mps and moved > config.start_moved_m:
+        maneuver = "start"
+    elif (v0 >= config.moving_mps and v_end < config.stopped_mps) or (v0 < config.moving_mps and moved <= config.start_moved_m):
+        maneuver = "stop"
+    elif abs(dlat) > config.lane_change_m and abs(dheading) < config.turn_rad:
+        maneuver = "change_lane_left" if dlat > 0 else "change_lane_right"
+    elif abs(dheading) > config.turn_rad:
+        maneuver = "turn_left" if dheading > 0 else "turn_right"
+    else:
+        maneuver = "follow_lane"
+
+    early = float(np.mean(future_speeds[: int(round(4.0 / POSE_DT))]))
+    if maneuver == "stop":
+        intent = "stop"
+    elif early > v0 + config.intent_mps:
+        intent = "accelerate"
+    elif early < v0 - config.intent_mps:
+        intent = "decelerate"
+    else:
+        intent = "keep"
+
+    hazards = hazards_for(scene, prompt.agent_ids, future_poses, config)
+    limit = scene.speed_limit
+    speed_state = ("above" if v0 > limit + config.at_limit_mps else
+                   "at" if v0 >= limit - config.at_limit_mps else "below")
+    lane = {"change_lane_left": "cross_left", "change_lane_right": "cross_right"}.get(maneuver, "keep")
+
+    stops = maneuver == "stop"
+    if stops and ctx.light in ("red", "yellow") and ctx.stop_line is not None and ctx.stop_line <= moved + 8.0:
+        action = "stop_at_line"
+    elif maneuver in ("stop", "start", "change_lane_left", "change_lane_right", "turn_left", "turn_right"):
+        action = maneuver
+    elif any(h.side == "front" for h in hazards):
+        action = "yield" if intent == "decelerate" else "follow"
+    elif intent == "decelerate":
+        action = "slow_down"
+    else:
+        action = "proceed"
+    return Chain(maneuver, intent, hazards, ctx.light, ctx.stop_line, speed_state, lane, action)
+
+
+def _lateral_shift(scene: Scene, lane_id: int | None, end_pose_ego: np.ndarray) -> float:
+    """Lateral move (m, left +) of the expert over the horizon against the centerline of the lane the ego is
+    in now (the route centerline where the lane is unknown): a lane change shows up even when the route
+    centerline itself switches lanes."""
+    end = _to_global(scene, end_pose_ego)
+    if lane_id is None or lane_id not in scene.map.lanes:
+        return scene.route.project(end)[1] - scene.route.project(scene.ego_pose[:2])[1]
+    line = scene.map.lanes[lane_id].centerline
+    cum = route_arclength(line)
+    _, lat = project_points(np.stack([scene.ego_pose[:2], end]), line, cum)
+    return float(lat[1] - lat[0])
+
+
+def _to_global(scene: Scene, pose_ego: np.ndarray) -> np.ndarray:
+    o = scene.ego_pose
+    c, s = np.cos(o[2]), np.sin(o[2])
+    return np.array([o[0] + c * pose_ego[0] - s * pose_ego[1], o[1] + s * pose_ego[0] + c * pose_ego[1]])
+
+
+def expert_future(scenario: Scenario, frame: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """The logged ego at t = 0.5 ... 8.0 s after `frame`: poses `(16, 3)` in the ego frame at `frame`,
+    speeds `(16,)`; None when the log ends earlier or the expert is unknown there."""
+    step = int(round(POSE_DT / scenario.dt))
+    idx = frame + step * np.arange(1, NUM_POSES + 1)
+    if idx[-1] >= scenario.num_frames or not scenario.ego_valid[frame] or not np.all(scenario.ego_valid[idx]):
+        return None
+    st = scenario.ego_states
+    poses = poses_to_frame(st[idx, :3], st[frame, :3])
+    speeds = np.hypot(st[idx, EgoIndex.VELOCITY_X], st[idx, EgoIndex.VELOCITY_Y])
+    return poses, speeds
+
+
+@dataclass
+class Sample:
+    """One training pair and what it came from."""
+
+    prompt: Prompt
+    output: str
+    chain: Chain
+    poses: np.ndarray  # (16, 3) expert future, ego frame
+    scenario_token: str
+    scenario_type: str
+    frame: int
+
+    def record(self) -> dict:
+        return {"instruction": self.prompt.instruction, "input": self.prompt.input, "output": self.output,
+                "scenario": self.scenario_token, "scenario_type": self.scenario_type, "frame": int(self.frame)}
+
+
+def sample_from_scenario(scenario: Scenario, frame: int, prompt_config: PromptConfig = PromptConfig(),
+                         label_config: LabelConfig = LabelConfig()) -> Sample | None:
+    """The (prompt, answer) pair at one frame of a logged scenario, or None without 8 s of future."""
+    fut = expert_future(scenario, frame)
+    if fut is None:
+        return None
+    scene = scenario.scene_at(frame, max_agents=prompt_config.max_agents)
+    prompt = build_prompt(scene, prompt_config)
+    chain = chain_labels(scene, prompt, fut[0], fut[1], label_config, prompt_config)
+    out = render(chain, fut[0], prompt_config.frame_mode, prompt.route_centerline)
+    return Sample(prompt, out, chain, fut[0], scenario.token, scenario.scenario_type, frame)

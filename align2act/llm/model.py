@@ -1,0 +1,221 @@
+"""Load a Hugging Face causal LM + tokenizer, build a tiny random LLaMA for tests, and decode.
+
+Decoding is our own loop (greedy, or temperature + top-p) so that the KV cache of the fixed instruction
+prefix can be computed once and reused: after each call the cache is cropped back to the prefix length.
+Prompt and answer are tokenized as separate pieces (prefix | suffix | answer) in training and in decoding,
+so the token boundary at the prefix is the same in both.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from .prompt import alpaca_prefix, alpaca_suffix
+
+DTYPES = {"fp32": torch.float32, "float32": torch.float32, "bf16": torch.bfloat16, "bfloat16": torch.bfloat16}
+
+
+@dataclass(frozen=True)
+class GenerationConfig:
+    max_new_tokens: int = 400
+    temperature: float = 0.0  # 0 = greedy (the paper)
+    top_p: float = 0.75
+    constrained: bool = True
+    prefix_cache: bool = True
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.max_new_tokens < 1:
+            raise ValueError(f"generation.max_new_tokens: must be >= 1, got {self.max_new_tokens!r}")
+        if self.temperature < 0:
+            raise ValueError(f"generation.temperature: must be >= 0, got {self.temperature!r}")
+        if not 0 < self.top_p <= 1:
+            raise ValueError(f"generation.top_p: must be in (0, 1], got {self.top_p!r}")
+
+
+@dataclass
+class GenerationResult:
+    text: str
+    prompt_tokens: int
+    new_tokens: int
+    seconds: float
+    prefill_seconds: float
+    prefix_cached: bool
+    stopped: str  # "eos" | "max_new_tokens" | "grammar_complete"
+    token_ids: list[int] = field(default_factory=list)
+
+
+def resolve_dtype(dtype: str | torch.dtype) -> torch.dtype:
+    if isinstance(dtype, torch.dtype):
+        return dtype
+    if dtype not in DTYPES:
+        raise ValueError(f"dtype: {dtype!r} is not one of {sorted(DTYPES)}")
+    return DTYPES[dtype]
+
+
+def tiny_llama(tokenizer, hidden_size: int = 64, layers: int = 2, heads: int = 4, kv_heads: int = 2,
+               intermediate_size: int = 128, seed: int = 0, max_position_embeddings: int = 4096,
+               attention_bias: bool = False, mlp_bias: bool = False):
+    """A random-weight LLaMA sized for tests (seconds on a CPU)."""
+    from transformers import LlamaConfig, LlamaForCausalLM
+
+    torch.manual_seed(seed)
+    cfg = LlamaConfig(vocab_size=len(tokenizer), hidden_size=hidden_size, intermediate_size=intermediate_size,
+                      num_hidden_layers=layers, num_attention_heads=heads, num_key_value_heads=kv_heads,
+                      max_position_embeddings=max_position_embeddings, eos_token_id=tokenizer.eos_token_id,
+                      pad_token_id=tokenizer.pad_token_id, bos_token_id=None, tie_word_embeddings=True,
+                      attention_bias=attention_bias, mlp_bias=mlp_bias)
+    return LlamaForCausalLM(cfg).eval()
+
+
+def load_model(path: str | Path, dtype: str = "fp32", adapter: str | Path | None = None,
+               add_biases: bool = False):
+    """Any HF causal LM folder (config + safetensors) and its tokenizer. `add_biases` loads a LLaMA with
+    `attention_bias=True, mlp_bias=True` and zero biases (the analogue of LLaMA-Accessory's bias tuning);
+    `adapter` is a peft LoRA folder (safetensors)."""
+    from transformers import AutoConfig, AutoModelForCausalLM, AutoTokenizer
+
+    path = Path(path)
+    if not path.exists():
+        raise ValueError(f"model path: {str(path)!r} does not exist")
+    tokenizer = AutoTokenizer.from_pretrained(path)
+    kwargs = {}
+    if add_biases:
+        cfg = AutoConfig.from_pretrained(path)
+        cfg.attention_bias, cfg.mlp_bias = True, True
+        kwargs["config"] = cfg
+    model = AutoModelForCausalLM.from_pretrained(path, dtype=resolve_dtype(dtype), **kwargs)
+    if add_biases:
+        zero_new_biases(model)
+    if adapter is not None:
+        from .lora import load_adapter
+        model = load_adapter(model, adapter)
+    return model.eval(), tokenizer
+
+
+def zero_new_biases(model) -> None:
+    """Biases that the checkpoint did not have come up randomly initialised; make them zero."""
+    with torch.no_grad():
+        for name, mod in model.named_modules():
+            if isinstance(mod, torch.nn.Linear) and mod.bias is not None and name.split(".")[-1] != "lm_head":
+                mod.bias.zero_()
+
+
+def encode_pieces(tokenizer, instruction: str, inp: str, output: str | None = None) -> tuple[list[int], list[int], list[int]]:
+    """Token ids of (prefix, suffix, answer + eos), each tokenized on its own."""
+    enc = lambda s: tokenizer(s, add_special_tokens=False)["input_ids"]  # noqa: E731
+    bos = [tokenizer.bos_token_id] if getattr(tokenizer, "bos_token_id", None) is not None else []
+    prefix = bos + enc(alpaca_prefix(instruction))
+    suffix = enc(alpaca_suffix(inp))
+    answer = [] if output is None else enc(output) + [tokenizer.eos_token_id]
+    return prefix, suffix, answer
+
+
+class Generator:
+    """Decodes answers for prompts with one model; keeps the KV cache of the last instruction prefix."""
+
+    def __init__(self, model, tokenizer, config: GenerationConfig = GenerationConfig(), frame_mode: str = "ego"):
+        self.model, self.tokenizer, self.config = model.eval(), tokenizer, config
+        self.frame_mode = frame_mode
+        self._prefix_key: tuple[int, ...] | None = None
+        self._prefix_cache = None
+        self._processor = None
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.model.parameters()).device
+
+    def _grammar(self):
+        if self._processor is None:
+            from .constrained import GrammarLogitsProcessor
+            self._processor = GrammarLogitsProcessor(self.tokenizer, frame_mode=self.frame_mode)
+        return self._processor
+
+    def _cache_kw(self) -> str:
+        # transformers >= 5.2x names the argument `cache`; older releases `past_key_values`
+        if not hasattr(self, "_cache_name"):
+            import inspect
+            base = getattr(self.model, "get_base_model", lambda: self.model)()
+            params = inspect.signature(type(base).forward).parameters
+            self._cache_name = "cache" if "cache" in params else "past_key_values"
+        return self._cache_name
+
+    @torch.no_grad()
+    def _forward(self, ids: list[int], cache):
+        x = torch.tensor([ids], device=self.device)
+        return self.model(input_ids=x, use_cache=True, **{self._cache_kw(): cache})
+
+    _prefill = _forward
+
+    @torch.no_grad()
+    def generate(self, instruction: str, inp: str, config: GenerationConfig | None = None) -> GenerationResult:
+        from transformers import DynamicCache
+
+        cfg = config or self.config
+        t0 = time.perf_counter()
+        prefix, suffix, _ = encode_pieces(self.tokenizer, instruction, inp)
+        key = tuple(prefix)
+        cached = False
+        if cfg.prefix_cache and self._prefix_key == key and self._prefix_cache is not None:
+            cache = self._prefix_cache
+            _crop_to(cache, len(prefix))
+            cached = True
+            out = self._prefill(suffix, cache)
+        elif cfg.prefix_cache:
+            cache = DynamicCache()
+            self._prefill(prefix, cache)
+            self._prefix_key, self._prefix_cache = key, cache
+            out = self._prefill(suffix, cache)
+        else:
+            cache = DynamicCache()
+            out = self._prefill(prefix + suffix, cache)
+        t_prefill = time.perf_counter() - t0
+        processor = self._grammar() if cfg.constrained else None
+        if processor is not None:
+            processor.reset()
+        gen = torch.Generator().manual_seed(cfg.seed)
+        eos = self.tokenizer.eos_token_id
+        new: list[int] = []
+        stopped = "max_new_tokens"
+        logits = out.logits[:, -1, :].float()
+        for _ in range(cfg.max_new_tokens):
+            if processor is not None:
+                logits = processor.mask(new, logits, keep=1 if cfg.temperature == 0 else 32)
+            tok = _choose(logits, cfg, gen)
+            if tok == eos:
+                stopped = "eos"
+                break
+            new.append(tok)
+            if processor is not None and processor.is_complete(new) and not processor.can_continue(new):
+                stopped = "grammar_complete"
+                break
+            out = self._forward([tok], cache)
+            logits = out.logits[:, -1, :].float()
+        if cfg.prefix_cache:
+            _crop_to(cache, len(prefix))
+        text = self.tokenizer.decode(new, skip_special_tokens=True, clean_up_tokenization_spaces=False)
+        return GenerationResult(text, len(prefix) + len(suffix), len(new), time.perf_counter() - t0, t_prefill,
+                                cached, stopped, new)
+
+
+def _crop_to(cache, length: int) -> None:
+    """Drop cached positions past `length` (transformers 5 `crop` takes a negative count to remove)."""
+    extra = cache.get_seq_length() - length
+    if extra > 0:
+        cache.crop(-extra)
+
+
+def _choose(logits: torch.Tensor, cfg: GenerationConfig, gen: torch.Generator) -> int:
+    if cfg.temperature == 0:
+        return int(torch.argmax(logits[0]))
+    probs = torch.softmax(logits[0] / cfg.temperature, dim=-1)
+    sp, si = torch.sort(probs, descending=True)
+    cum = torch.cumsum(sp, dim=0)
+    keep = cum - sp < cfg.top_p  # always keeps the most likely token
+    sp = torch.where(keep, sp, torch.zeros_like(sp))
+    j = int(torch.multinomial(sp / sp.sum(), 1, generator=gen))
+    return int(si[j])

@@ -1,0 +1,326 @@
+"""The prompt: instruction context (fixed, cacheable) + planning input (this step), all in the ego frame.
+
+Numbers are integers: positions/sizes in decimetres (0.1 m), headings in centiradians (0.01 rad), speeds in
+0.1 m/s, accelerations in 0.1 m/s^2. Measured with the SmolLM2 tokenizer (one token per digit) this costs
+about half the tokens of `[[x.xx, y.yy, h.hh], ...]` (see benchmarks/bench_llm.py).
+
+The `instruction` text never changes between calls (so its KV cache is reused); the route maneuver ahead and
+any user instruction open the `input` as the `Mission:` line.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..frames import points_to_frame, poses_to_frame, vectors_to_frame
+from ..scene import Scene
+from ..types import AgentType, EgoIndex, LightState
+from ..vehicle import PACIFICA, VehicleParameters
+from .chain import ACTIONS, MANEUVERS, NUM_POSES, project_points, route_arclength
+
+AGENT_WORDS = {AgentType.VEHICLE: "vehicle", AgentType.PEDESTRIAN: "pedestrian", AgentType.BICYCLE: "bicycle",
+               AgentType.STATIC_OBJECT: "object"}
+LIGHT_WORDS = {LightState.GREEN: "green", LightState.YELLOW: "yellow", LightState.RED: "red",
+               LightState.UNKNOWN: "unknown"}
+
+
+@dataclass(frozen=True)
+class PromptConfig:
+    max_agents: int = 32  # k nearest agents listed
+    agent_range_m: float = 80.0  # agents farther than this are left out
+    route_step_m: float = 10.0  # route centerline sampled every this many metres ahead
+    route_min_ahead_m: float = 40.0
+    route_max_ahead_m: float = 120.0
+    history_step_s: float = 0.5
+    history_s: float = 2.0
+    turn_lookahead_m: float = 300.0
+    frame_mode: str = "ego"  # trajectory frame the answer uses (stated in the instruction)
+    instruction_style: str = "full"  # full (pretrained instruct models) | short (~60 tokens, models trained here)
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.max_agents <= 32:
+            raise ValueError(f"prompt.max_agents: must be 0..32, got {self.max_agents!r}")
+        if self.frame_mode not in ("ego", "route"):
+            raise ValueError(f"prompt.frame_mode: 'ego' or 'route', got {self.frame_mode!r}")
+        if self.instruction_style not in ("full", "short"):
+            raise ValueError(f"prompt.instruction_style: 'full' or 'short', got {self.instruction_style!r}")
+        if not self.route_step_m > 0:
+            raise ValueError(f"prompt.route_step_m: must be > 0, got {self.route_step_m!r}")
+
+
+@dataclass
+class Prompt:
+    instruction: str  # fixed for a given config and vehicle
+    input: str  # this step's mission + planning input
+    agent_ids: np.ndarray  # (K,) scene agent ids in prompt order: `a{i}` is agent_ids[i]
+    route_centerline: np.ndarray  # (P, 3) route centerline in the ego frame (for route-mode parsing)
+
+    def text(self) -> str:
+        return format_alpaca(self.instruction, self.input)
+
+
+def format_alpaca(instruction: str, inp: str, output: str = "") -> str:
+    """Alpaca layout; `prefix` (instruction part) ends with a newline so it tokenizes on its own."""
+    return alpaca_prefix(instruction) + alpaca_suffix(inp) + output
+
+
+def alpaca_prefix(instruction: str) -> str:
+    return f"### Instruction:\n{instruction}\n"
+
+
+def alpaca_suffix(inp: str) -> str:
+    return f"\n### Input:\n{inp}\n\n### Response:\n"
+
+
+def _i(v: float, scale: float = 10.0) -> str:
+    return str(int(round(float(v) * scale)))
+
+
+def instruction_text(config: PromptConfig = PromptConfig(), vehicle: VehicleParameters = PACIFICA) -> str:
+    """The motion-system description (frame, units, vehicle quadrilateral) and the answer format."""
+    front, rear, half_w = vehicle.front_length, -vehicle.rear_axle_to_rear_bumper, vehicle.width / 2
+    quad = ", ".join(f"{_i(x)} {_i(y)}" for x, y in
+                     ((front, half_w), (rear, half_w), (rear, -half_w), (front, -half_w)))
+    if config.instruction_style == "short":
+        # the same facts, terse: a model trained from scratch gains nothing from prose, and every prefix
+        # token costs training time (the prefix is cached at inference)
+        mode = "x y heading" if config.frame_mode == "ego" else "progress lateral"
+        return (f"Ego frame: origin rear axle, x forward, y left, heading counter-clockwise. Integers: dm, "
+                f"centirad, 0.1 m/s. Footprint: {quad}. Agents: aN type x y heading speed length width x1 y1. "
+                f"Answer: Plan, Hazards, Traffic, Action, Trajectory {config.frame_mode} ({mode}, t = 0.5..8 s).")
+    if config.frame_mode == "ego":
+        traj = "'Trajectory ego:' then 16 lines 'x y heading' (dm, dm, centirad) in the ego frame"
+    else:
+        traj = ("'Trajectory route:' then 16 lines 'progress lateral' (dm) along the route centerline from "
+                "the ego's projection on it, lateral positive to the left")
+    return (
+        "You are the motion planner of an autonomous car. Frame: origin at the ego rear axle, x forward, "
+        "y left, heading counter-clockwise from x, in (-pi, pi]. Units: metres, seconds, radians; every number "
+        "is an integer in decimetres (0.1 m), centiradians (0.01 rad), 0.1 m/s or 0.1 m/s2. "
+        f"Ego footprint corners x y: {quad}. Agents aN are listed nearest first as "
+        "'aN type x y heading speed length width x1 y1' (box centre; x1 y1 = predicted centre in 1 s). "
+        "Answer with: 'Plan: maneuver speed_intent'; 'Hazards:' agents whose footprint comes within 3 m of "
+        "yours (critical within 1.5 m) as 'aN side distance time level' or none; 'Traffic: light state "
+        "stop_line; speed below|at|above limit; lane keep|cross_left|cross_right'; 'Action: decision'; then "
+        f"{traj}, at t = 0.5 to 8.0 s every 0.5 s. Maneuvers: {' '.join(MANEUVERS)}. "
+        f"Actions: {' '.join(ACTIONS)}."
+    )
+
+
+# ------------------------------------------------------------------------------------- route context
+
+
+@dataclass
+class RouteContext:
+    """Where the ego is on its route and what lies ahead (shared by prompt and labels)."""
+
+    s_ego: float  # arc length of the ego's projection on the route centerline (m)
+    lateral: float  # ego's offset from the route centerline (m, left +)
+    mission: str  # e.g. "turn left at the intersection in 24 m"
+    light: str  # none | green | yellow | red | unknown (of the next stop line on the route)
+    stop_line: float | None  # m from the rear axle along the route to that stop line
+    lane_id: int | None  # the lane the ego is in (route lane preferred)
+
+
+def route_context(scene: Scene, config: PromptConfig = PromptConfig()) -> RouteContext:
+    route, mp = scene.route, scene.map
+    pose = scene.ego_pose
+    s_ego, lateral = route.project(pose[:2])
+    containing = mp.lanes_containing(pose[:2])
+    on_route = [i for i in containing if i in route.lane_ids]
+    lane_id = on_route[0] if on_route else (mp.nearest_lane(pose) if mp.lanes else None)
+    mission = "keep lane"
+    if lane_id is not None and lane_id not in route.lane_ids:
+        lane = mp.lanes[lane_id]
+        if lane.left_neighbor in route.lane_ids:
+            mission = "change to the left lane"
+        elif lane.right_neighbor in route.lane_ids:
+            mission = "change to the right lane"
+    if mission == "keep lane" and lane_id in route.lane_ids:
+        # consecutive route lanes that are neighbours encode a lane change
+        k = route.lane_ids.index(lane_id)
+        for a, b in zip(route.lane_ids[k:], route.lane_ids[k + 1:]):
+            la = mp.lanes.get(a)
+            if la is not None and b == la.left_neighbor:
+                mission = "change to the left lane"
+                break
+            if la is not None and b == la.right_neighbor:
+                mission = "change to the right lane"
+                break
+    if mission == "keep lane":
+        for lid in route.lane_ids:
+            lane = mp.lanes.get(lid)
+            if lane is None or lane.turn not in ("left", "right", "u_turn"):
+                continue
+            s_start, _ = route.project(lane.centerline[0])
+            s_end, _ = route.project(lane.centerline[-1])
+            if s_end < s_ego:
+                continue
+            ahead = max(0.0, s_start - s_ego)
+            if ahead <= config.turn_lookahead_m:
+                turn = "make a u-turn" if lane.turn == "u_turn" else f"turn {lane.turn}"
+                mission = f"{turn} at the intersection in {int(round(ahead))} m" if ahead > 1 else f"{turn} now"
+                break
+    light, stop = "none", None
+    best = np.inf
+    for sl in mp.stop_lines:
+        lanes = [i for i in sl.lane_ids if i in route.lane_ids]
+        if not lanes:
+            continue
+        s_line, _ = route.project(sl.line.mean(axis=0))
+        ahead = s_line - s_ego
+        if -1.0 < ahead < best:
+            best = ahead
+            state = None
+            for lid in lanes:
+                state = scene.traffic_lights.state_of(lid)
+                if state is not None:
+                    break
+            light = LIGHT_WORDS[state] if state is not None else "none"
+            stop = max(0.0, ahead)
+    if light == "none":
+        # a light on the ego's route lane without a mapped stop line still counts
+        for lid in route.lane_ids:
+            state = scene.traffic_lights.state_of(lid)
+            if state is not None:
+                light = LIGHT_WORDS[state]
+                break
+    return RouteContext(s_ego, lateral, mission, light, stop if light != "none" else None, lane_id)
+
+
+def route_centerline_ego(scene: Scene, behind_m: float = 20.0, ahead_m: float = 200.0) -> np.ndarray:
+    """The route centerline `(P, 3)` in the ego frame, cropped to [-behind_m, ahead_m] around the ego."""
+    c = scene.route.centerline
+    cum = route_arclength(c)
+    s_ego, _ = scene.route.project(scene.ego_pose[:2])
+    keep = (cum >= s_ego - behind_m) & (cum <= s_ego + ahead_m)
+    idx = np.nonzero(keep)[0]
+    lo = max(0, (idx[0] if len(idx) else 0) - 1)
+    hi = min(len(c), (idx[-1] if len(idx) else len(c) - 1) + 2)
+    part = c[lo:hi] if hi - lo >= 2 else c
+    return poses_to_frame(part, scene.ego_pose)
+
+
+# ---------------------------------------------------------------------------------------- the prompt
+
+
+def build_prompt(scene: Scene, config: PromptConfig = PromptConfig(), user_instruction: str | None = None) -> Prompt:
+    """Scene -> Prompt (instruction + input), everything in the ego frame."""
+    origin = scene.ego_pose
+    ctx = route_context(scene, config)
+    lines = []
+    mission = ctx.mission
+    if scene.route.instruction and scene.route.instruction != "follow the route":
+        mission += f"; {scene.route.instruction}"
+    if user_instruction:
+        mission += f"; {user_instruction.strip()}"
+    lines.append(f"Mission: {mission}")
+    st = scene.ego.state
+    lines.append(f"Ego: speed {_i(scene.ego.speed)} accel {_i(st[EgoIndex.ACCELERATION_X])} "
+                 f"yaw_rate {_i(st[EgoIndex.ANGULAR_VELOCITY], 100)} steer {_i(st[EgoIndex.STEERING_ANGLE], 100)}")
+    # history at 0.5 s steps, oldest first, excluding now (which is the origin)
+    hist = []
+    times = scene.history_times
+    for t in np.arange(-config.history_s, 0.0, config.history_step_s):
+        j = int(np.argmin(np.abs(times - t)))
+        if abs(times[j] - t) < 0.051:
+            p = poses_to_frame(scene.ego_history[j, :3], origin)
+            hist.append(f"{_i(p[0])} {_i(p[1])} {_i(p[2], 100)}")
+    lines.append("History: " + (", ".join(hist) if hist else "none"))
+    # agents, nearest first (Scene already sorts them), within range
+    ag = scene.agents
+    ids = np.zeros(0, np.int64)
+    if len(ag):
+        d = np.linalg.norm(ag.states[:, :2] - origin[:2], axis=1)
+        order = np.argsort(d, kind="stable")
+        order = order[d[order] <= config.agent_range_m][: config.max_agents]
+        ids = ag.ids[order]
+        centres = poses_to_frame(ag.states[order, :3], origin)
+        vel = vectors_to_frame(ag.states[order, 3:5], origin)
+        speed = np.hypot(vel[:, 0], vel[:, 1])
+        pred1 = _predicted_at(ag, order, 1.0)
+        pred1 = points_to_frame(pred1, origin) if pred1 is not None else centres[:, :2] + vel
+        rows = []
+        for k, j in enumerate(order):
+            c = centres[k]
+            rows.append(f"a{k} {AGENT_WORDS[AgentType(int(ag.types[j]))]} {_i(c[0])} {_i(c[1])} {_i(c[2], 100)} "
+                        f"{_i(speed[k])} {_i(ag.sizes[j, 0])} {_i(ag.sizes[j, 1])} "
+                        f"{_i(pred1[k, 0])} {_i(pred1[k, 1])}")
+        lines.append("Agents:" + ("\n" + "\n".join(rows) if rows else " none"))
+    else:
+        lines.append("Agents: none")
+    # route centerline ahead, sparse
+    rc = route_centerline_ego(scene, behind_m=0.0, ahead_m=config.route_max_ahead_m + config.route_step_m)
+    ahead = float(np.clip(8.0 * scene.ego.speed + 20.0, config.route_min_ahead_m, config.route_max_ahead_m))
+    cum = route_arclength(rc)
+    s0 = float(project_points(np.zeros((1, 2)), rc[:, :2], cum)[0][0])
+    stations = np.arange(config.route_step_m, ahead + 1e-6, config.route_step_m) + s0
+    stations = stations[stations <= cum[-1]]
+    pts = np.column_stack([np.interp(stations, cum, rc[:, 0]), np.interp(stations, cum, rc[:, 1])])
+    lines.append("Route: " + (", ".join(f"{_i(x)} {_i(y)}" for x, y in pts) if len(pts) else "ends"))
+    lines.append("Lane: " + _lane_text(scene, ctx.lane_id))
+    if ctx.light == "none":
+        lines.append("Light: none")
+    else:
+        lines.append(f"Light: {ctx.light}" + (f" stop_line {_i(ctx.stop_line)}" if ctx.stop_line is not None else ""))
+    lines.append(f"Speed limit: {_i(scene.speed_limit)}")
+    return Prompt(instruction_text(config, scene.vehicle), "\n".join(lines), ids, route_centerline_ego(scene))
+
+
+def _predicted_at(agents, order: np.ndarray, t: float) -> np.ndarray | None:
+    if agents.predictions is None or agents.prediction_times is None or len(agents.prediction_times) == 0:
+        return None
+    j = int(np.argmin(np.abs(agents.prediction_times - t)))
+    if abs(agents.prediction_times[j] - t) > 0.051:
+        return None
+    return agents.predictions[order, j, :2]
+
+
+def _lane_text(scene: Scene, lane_id: int | None) -> str:
+    """Lateral offsets (dm) of the ego lane's left and right boundaries at the ego, their types, neighbours."""
+    if lane_id is None or lane_id not in scene.map.lanes:
+        return "unknown"
+    lane = scene.map.lanes[lane_id]
+    origin = scene.ego_pose
+
+    def offset(boundary: np.ndarray) -> int:
+        local = points_to_frame(boundary, origin)
+        j = int(np.argmin(np.abs(local[:, 0]) + 0.0 * local[:, 1]))
+        return int(round(local[j, 1] * 10))
+
+    lt, rt = lane.left_boundary_type.name.lower(), lane.right_boundary_type.name.lower()
+    nb = []
+    if lane.left_neighbor is not None:
+        nb.append("left")
+    if lane.right_neighbor is not None:
+        nb.append("right")
+    return (f"left {offset(lane.left_boundary)} {lt}, right {offset(lane.right_boundary)} {rt}; "
+            f"neighbours {' '.join(nb) if nb else 'none'}")
+
+
+def answer_pose_count() -> int:
+    return NUM_POSES
+
+
+def load_llm_config(path: str | None = None) -> dict:
+    """configs/llm/default.yaml (or `path`) as {'model', 'adapter', 'dtype', 'prompt': PromptConfig,
+    'generation': dict for model.GenerationConfig} (torch-free)."""
+    from pathlib import Path
+
+    import yaml
+
+    p = Path(path) if path else Path(__file__).resolve().parents[2] / "configs" / "llm" / "default.yaml"
+    if not p.exists():
+        raise ValueError(f"llm config: {str(p)!r} does not exist")
+    data = yaml.safe_load(p.read_text()) or {}
+    known = {"model", "adapter", "dtype", "prompt", "generation"}
+    if set(data) - known:
+        raise ValueError(f"llm config {p.name}: unknown keys {sorted(set(data) - known)}")
+    try:
+        prompt = PromptConfig(**(data.get("prompt") or {}))
+    except TypeError as exc:
+        raise ValueError(f"llm config {p.name}: prompt: {exc}") from None
+    return {"model": data.get("model", "embedded"), "adapter": data.get("adapter"), "dtype": data.get("dtype", "fp32"),
+            "prompt": prompt, "generation": dict(data.get("generation") or {})}

@@ -1,0 +1,329 @@
+"""Fine-tuning / training: loss on the answer tokens only, AdamW, linear warm-up then cosine decay to
+`min_lr`, gradient accumulation and clipping, a progress bar, resumable checkpoints (safetensors + JSON,
+no pickles) and a seed.
+
+Three kinds of model (`model:` in the YAML):
+- `embedded`: a new LLaMA from `model_config` with a tokenizer trained on the corpus (full training);
+- `tiny`: the test-sized LLaMA (same, smaller);
+- a path to any HF causal LM folder (e.g. the converted SmolLM2 or LLaMA-2-7B) — usually with `lora: true`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import random
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .data import read_dataset
+from .model import encode_pieces, resolve_dtype, tiny_llama
+
+
+@dataclass
+class TrainConfig:
+    data: str = "data.jsonl"
+    output_dir: str = "runs/llm"
+    model: str = "embedded"  # embedded | tiny | path to an HF model folder
+    model_config: dict = field(default_factory=lambda: {"hidden_size": 256, "intermediate_size": 768,
+                                                        "num_hidden_layers": 4, "num_attention_heads": 8,
+                                                        "num_key_value_heads": 4})
+    tokenizer: str | None = None  # a tokenizer folder; None = the model's own, or trained on the corpus
+    tokenizer_vocab: int = 1024
+    lora: bool = False
+    lora_rank: int = 16
+    lora_alpha: float = 16.0
+    lora_dropout: float = 0.05
+    train_norms: bool = True
+    lora_bias: str = "all"
+    add_biases: bool = False  # load a LLaMA with attention_bias/mlp_bias = True (zero-initialised)
+    max_tokens: int = 2048
+    epochs: float = 6.0
+    max_steps: int | None = None  # optimizer steps; caps epochs
+    stop_after: int | None = None  # stop (with a checkpoint) after this many steps in this invocation
+    batch_size: int = 1
+    grad_accum: int = 2
+    lr: float = 5e-5
+    min_lr: float = 5e-6
+    weight_decay: float = 0.02
+    grad_clip: float = 2.0
+    warmup_epochs: float = 1.0
+    warmup_steps: int | None = None  # overrides warmup_epochs
+    dtype: str = "fp32"
+    seed: int = 0
+    save_every: int = 200  # optimizer steps between checkpoints
+    log_every: int = 10
+    num_threads: int | None = None
+    resume: bool = True
+    progress: bool = True
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "TrainConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"train config: unknown keys {unknown}")
+        cfg = cls(**data)
+        for name in ("lr", "min_lr", "epochs"):
+            if not float(getattr(cfg, name)) > 0:
+                raise ValueError(f"train.{name}: must be > 0, got {getattr(cfg, name)!r}")
+        if cfg.batch_size < 1 or cfg.grad_accum < 1:
+            raise ValueError(f"train.batch_size / grad_accum: must be >= 1, got {cfg.batch_size}, {cfg.grad_accum}")
+        resolve_dtype(cfg.dtype)
+        return cfg
+
+    @classmethod
+    def load(cls, path: str | Path, overrides: dict | None = None) -> "TrainConfig":
+        import yaml
+
+        path = Path(path)
+        if not path.exists():
+            raise ValueError(f"train config: {str(path)!r} does not exist")
+        data = yaml.safe_load(path.read_text()) or {}
+        data.update(overrides or {})
+        return cls.from_dict(data)
+
+
+@dataclass
+class TrainResult:
+    output_dir: Path
+    steps: int
+    losses: list[float]  # mean loss per optimizer step
+    seconds: float
+    trainable_parameters: int
+    model: object = None
+    tokenizer: object = None
+
+
+def lr_at(step: int, total: int, warmup: int, lr: float, min_lr: float) -> float:
+    """Linear warm-up to `lr` over `warmup` steps, then cosine to `min_lr` at `total`."""
+    if warmup > 0 and step < warmup:
+        return lr * (step + 1) / warmup
+    span = max(1, total - warmup)
+    progress = min(1.0, (step - warmup) / span)
+    return min_lr + 0.5 * (lr - min_lr) * (1 + math.cos(math.pi * progress))
+
+
+def tokenize_records(records: list[dict], tokenizer, max_tokens: int) -> list[tuple[list[int], list[int]]]:
+    """(input_ids, labels) per record; labels are -100 on the prompt (loss only on the answer)."""
+    out = []
+    for r in records:
+        p, s, a = encode_pieces(tokenizer, r["instruction"], r["input"], r["output"])
+        ids = p + s + a
+        if len(ids) > max_tokens:
+            continue
+        out.append((ids, [-100] * (len(p) + len(s)) + a))
+    return out
+
+
+def _build_model(cfg: TrainConfig, records: list[dict]):
+    from transformers import AutoTokenizer, LlamaConfig, LlamaForCausalLM
+
+    if cfg.model in ("embedded", "tiny"):
+        if cfg.tokenizer:
+            tok = AutoTokenizer.from_pretrained(cfg.tokenizer)
+        else:
+            from .tokenizer import train_tokenizer
+            tok = train_tokenizer((r["instruction"] + "\n" + r["input"] + "\n" + r["output"] for r in records),
+                                  vocab_size=cfg.tokenizer_vocab)
+        if cfg.model == "tiny":
+            model = tiny_llama(tok, seed=cfg.seed)
+        else:
+            torch.manual_seed(cfg.seed)
+            mc = dict(cfg.model_config)
+            mc.setdefault("max_position_embeddings", 4096)
+            lcfg = LlamaConfig(vocab_size=len(tok), eos_token_id=tok.eos_token_id, pad_token_id=tok.pad_token_id,
+                               bos_token_id=None, tie_word_embeddings=True, **mc)
+            model = LlamaForCausalLM(lcfg)
+        return model.to(resolve_dtype(cfg.dtype)), tok
+    from .model import load_model
+    model, tok = load_model(cfg.model, cfg.dtype, add_biases=cfg.add_biases)
+    if cfg.tokenizer:
+        tok = AutoTokenizer.from_pretrained(cfg.tokenizer)
+    return model, tok
+
+
+def _save_optimizer(opt: torch.optim.Optimizer, path: Path) -> None:
+    from safetensors.torch import save_file
+
+    sd = opt.state_dict()
+    tensors = {}
+    for idx, st in sd["state"].items():
+        for k, v in st.items():
+            tensors[f"{idx}.{k}"] = v if torch.is_tensor(v) else torch.tensor(v)
+    save_file({k: v.contiguous() for k, v in tensors.items()}, str(path / "optimizer.safetensors"))
+    (path / "optimizer_groups.json").write_text(json.dumps(sd["param_groups"]))
+
+
+def _load_optimizer(opt: torch.optim.Optimizer, path: Path) -> None:
+    from safetensors.torch import load_file
+
+    tensors = load_file(str(path / "optimizer.safetensors"))
+    groups = json.loads((path / "optimizer_groups.json").read_text())
+    state: dict[int, dict] = {}
+    for key, v in tensors.items():
+        idx, name = key.split(".", 1)
+        state.setdefault(int(idx), {})[name] = v
+    opt.load_state_dict({"state": state, "param_groups": groups})
+
+
+def _trainable_state(model) -> dict[str, torch.Tensor]:
+    return {n: p.detach().clone().contiguous() for n, p in model.named_parameters() if p.requires_grad}
+
+
+def save_checkpoint(model, opt, step: int, losses: list[float], path: Path) -> None:
+    from safetensors.torch import save_file
+
+    path.mkdir(parents=True, exist_ok=True)
+    state = _trainable_state(model)
+    # tied embeddings share storage: safetensors refuses shared tensors, clones avoid that
+    save_file(state, str(path / "trainable.safetensors"))
+    _save_optimizer(opt, path)
+    save_file({"cpu": torch.get_rng_state()}, str(path / "rng.safetensors"))
+    (path / "state.json").write_text(json.dumps({"step": step, "losses": losses}))
+
+
+def load_checkpoint(model, opt, path: Path) -> tuple[int, list[float]]:
+    from safetensors.torch import load_file
+
+    state = load_file(str(path / "trainable.safetensors"))
+    params = dict(model.named_parameters())
+    with torch.no_grad():
+        for n, v in state.items():
+            if n not in params:
+                raise ValueError(f"checkpoint {path}: parameter {n!r} is not in the model")
+            params[n].copy_(v)
+    _load_optimizer(opt, path)
+    torch.set_rng_state(load_file(str(path / "rng.safetensors"))["cpu"])
+    meta = json.loads((path / "state.json").read_text())
+    return int(meta["step"]), list(meta["losses"])
+
+
+def _batches(examples, batch_size: int, pad_id: int):
+    for i in range(0, len(examples), batch_size):
+        chunk = examples[i: i + batch_size]
+        n = max(len(ids) for ids, _ in chunk)
+        ids = torch.full((len(chunk), n), pad_id, dtype=torch.long)
+        lab = torch.full((len(chunk), n), -100, dtype=torch.long)
+        att = torch.zeros((len(chunk), n), dtype=torch.long)
+        for j, (a, b) in enumerate(chunk):
+            ids[j, : len(a)] = torch.tensor(a)
+            lab[j, : len(b)] = torch.tensor(b)
+            att[j, : len(a)] = 1
+        yield ids, lab, att
+
+
+def train(cfg: TrainConfig, records: list[dict] | None = None) -> TrainResult:
+    """Train per `cfg`; returns the losses and where the model/adapter was saved."""
+    t0 = time.perf_counter()
+    if cfg.num_threads:
+        torch.set_num_threads(cfg.num_threads)
+    random.seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    torch.manual_seed(cfg.seed)
+    records = read_dataset(cfg.data) if records is None else records
+    if not records:
+        raise ValueError("train: no training records")
+    out = Path(cfg.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    model, tok = _build_model(cfg, records)
+    if tok.pad_token_id is None:
+        tok.pad_token = tok.eos_token
+    if cfg.lora:
+        from .lora import LoraSettings, apply_lora
+        model = apply_lora(model, LoraSettings(cfg.lora_rank, cfg.lora_alpha, cfg.lora_dropout,
+                                               train_norms=cfg.train_norms, bias=cfg.lora_bias))
+    from .lora import report_trainable
+    trainable = report_trainable(model)
+    examples = tokenize_records(records, tok, cfg.max_tokens)
+    if not examples:
+        raise ValueError(f"train: every record is longer than max_tokens = {cfg.max_tokens}")
+    micro_per_epoch = math.ceil(len(examples) / cfg.batch_size)
+    steps_per_epoch = max(1, micro_per_epoch // cfg.grad_accum)
+    total = int(math.ceil(steps_per_epoch * cfg.epochs))
+    if cfg.max_steps is not None:
+        total = min(total, cfg.max_steps)
+    warmup = cfg.warmup_steps if cfg.warmup_steps is not None else int(round(cfg.warmup_epochs * steps_per_epoch))
+    warmup = min(warmup, max(0, total - 1))
+    params = [p for p in model.parameters() if p.requires_grad]
+    decay = [p for p in params if p.ndim >= 2]
+    no_decay = [p for p in params if p.ndim < 2]
+    opt = torch.optim.AdamW([{"params": decay, "weight_decay": cfg.weight_decay},
+                             {"params": no_decay, "weight_decay": 0.0}], lr=cfg.lr)
+    ckpt = out / "checkpoint"
+    step, losses = 0, []
+    if cfg.resume and (ckpt / "state.json").exists():
+        step, losses = load_checkpoint(model, opt, ckpt)
+    (out / "train_config.json").write_text(json.dumps(asdict(cfg), indent=2))
+    model.train()
+    bar = None
+    if cfg.progress:
+        from tqdm import tqdm
+        bar = tqdm(total=total, initial=step, desc="train", unit="step")
+    epoch = step // steps_per_epoch
+    stop_at = total if cfg.stop_after is None else min(total, step + cfg.stop_after)
+    while step < stop_at:
+        order = np.random.default_rng(cfg.seed + epoch).permutation(len(examples))
+        batches = list(_batches([examples[i] for i in order], cfg.batch_size, tok.pad_token_id))
+        first = (step - epoch * steps_per_epoch) * cfg.grad_accum  # resume mid-epoch
+        micro, acc_loss = 0, 0.0
+        for b in range(first, steps_per_epoch * cfg.grad_accum):
+            ids, lab, att = batches[b % len(batches)]
+            loss = model(input_ids=ids, attention_mask=att, labels=lab).loss / cfg.grad_accum
+            loss.backward()
+            acc_loss += float(loss.detach())
+            micro += 1
+            if micro < cfg.grad_accum:
+                continue
+            for g in opt.param_groups:
+                g["lr"] = lr_at(step, total, warmup, cfg.lr, cfg.min_lr)
+            torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
+            opt.step()
+            opt.zero_grad(set_to_none=True)
+            losses.append(acc_loss)
+            micro, acc_loss = 0, 0.0
+            step += 1
+            if bar is not None:
+                bar.update(1)
+                if step % cfg.log_every == 0:
+                    bar.set_postfix(loss=f"{np.mean(losses[-cfg.log_every:]):.3f}")
+            if cfg.save_every and step % cfg.save_every == 0:
+                save_checkpoint(model, opt, step, losses, ckpt)
+            if step >= stop_at:
+                break
+        epoch += 1
+    if bar is not None:
+        bar.close()
+    model.eval()
+    save_checkpoint(model, opt, step, losses, ckpt)
+    final = out / ("adapter" if cfg.lora else "model")
+    if cfg.lora:
+        from .lora import save_adapter
+        save_adapter(model, final)
+    else:
+        model.save_pretrained(final, safe_serialization=True)
+    tok.save_pretrained(final)
+    (out / "losses.json").write_text(json.dumps(losses))
+    _plot_losses(losses, out / "loss.png")
+    return TrainResult(final, step, losses, time.perf_counter() - t0, trainable, model, tok)
+
+
+def _plot_losses(losses: list[float], path: Path) -> None:
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except Exception:  # noqa: BLE001 - the plot is a convenience
+        return
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(np.arange(1, len(losses) + 1), losses, lw=1)
+    ax.set_xlabel("optimizer step")
+    ax.set_ylabel("loss (answer tokens)")
+    ax.set_yscale("log")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,128 @@
+"""LLM stage benchmark: prompt tokens, answer tokens, ms per token, ms per plan (p50 / p95), with and without
+constrained decoding and prefix caching, for every model available, in one run; plus the token cost of the
+candidate pose formats.
+
+    .venv/bin/python benchmarks/bench_llm.py [--models tiny,embedded,smollm2] [--plans 4] [--threads 2]
+
+Models: `tiny` (random LLaMA, corpus tokenizer: the decode-loop overhead), `embedded` (runs/embedded/model or
+--embedded PATH, when trained), `smollm2` (the converted SmolLM2-135M-Instruct, when converted). The
+baseline in each model's block is plain greedy decoding (no grammar, no prefix cache).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def scenes_and_answers(n: int):
+    from align2act.llm.data import candidate_frames
+    from align2act.llm.labels import sample_from_scenario
+    from align2act.scenarios.generator import _builders, generate
+
+    out = []
+    for i, ty in enumerate(sorted(_builders())):
+        sc = generate(ty, 1000 + i)
+        f = candidate_frames(sc, 2)[0]
+        s = sample_from_scenario(sc, f)
+        if s is not None:
+            out.append((sc.scene_at(f), s))
+        if len(out) >= n:
+            break
+    return out
+
+
+def pose_format_tokens(tokenizer, samples) -> dict[str, float]:
+    """Mean tokens for the 16 poses in each candidate format."""
+    from align2act.llm.chain import render_trajectory
+
+    L = lambda s: len(tokenizer(s, add_special_tokens=False)["input_ids"])  # noqa: E731
+    res = {"json [[x.xx, y.yy, h.hh], ...]": [], "int dm/crad lines (ego)": [], "int dm lines (route)": []}
+    for _, s in samples:
+        p = s.poses
+        res["json [[x.xx, y.yy, h.hh], ...]"].append(L("[" + ", ".join(f"[{x:.2f}, {y:.2f}, {h:.2f}]" for x, y, h in p) + "]"))
+        res["int dm/crad lines (ego)"].append(L(render_trajectory(p, "ego")))
+        res["int dm lines (route)"].append(L(render_trajectory(p, "route", s.prompt.route_centerline)))
+    return {k: float(np.mean(v)) for k, v in res.items()}
+
+
+def bench_model(name, model, tok, samples, plans: int, max_new: int) -> None:
+    from align2act.llm.chain import Proposal, parse
+    from align2act.llm.model import GenerationConfig, Generator, encode_pieces
+
+    L = lambda s: len(tok(s, add_special_tokens=False)["input_ids"])  # noqa: E731
+    p0, _, _ = encode_pieces(tok, samples[0][1].prompt.instruction, "")
+    prompt_tokens = [sum(len(x) for x in encode_pieces(tok, s.prompt.instruction, s.prompt.input)[:2]) for _, s in samples]
+    answer_tokens = [L(s.output) for _, s in samples]
+    print(f"\n== {name}: {sum(p.numel() for p in model.parameters()) / 1e6:.1f} M parameters, vocab {len(tok)}")
+    print(f"prompt tokens mean {np.mean(prompt_tokens):.0f} (instruction prefix {len(p0)}), "
+          f"label answer tokens mean {np.mean(answer_tokens):.0f} max {max(answer_tokens)}")
+    print(f"pose formats (tokens for 16 poses): {pose_format_tokens(tok, samples)}")
+    print(f"{'constrained':>11} {'prefix':>6} | {'ms/plan p50':>11} {'p95':>7} | {'ms/token':>8} | {'new tok':>7} | "
+          f"{'prefill ms':>10} | parsed")
+    for constrained, cache in ((False, False), (False, True), (True, False), (True, True)):
+        cfg = GenerationConfig(max_new_tokens=max_new, constrained=constrained, prefix_cache=cache)
+        gen = Generator(model, tok, cfg)
+        gen.generate(samples[0][1].prompt.instruction, samples[0][1].prompt.input)  # warm-up (and cache fill)
+        ms, per_tok, new, prefill, ok = [], [], [], [], 0
+        for k in range(plans):
+            s = samples[k % len(samples)][1]
+            r = gen.generate(s.prompt.instruction, s.prompt.input)
+            ms.append(r.seconds * 1000)
+            per_tok.append((r.seconds - r.prefill_seconds) * 1000 / max(1, r.new_tokens))
+            new.append(r.new_tokens)
+            prefill.append(r.prefill_seconds * 1000)
+            ok += isinstance(parse(r.text), Proposal)
+        print(f"{str(constrained):>11} {str(cache):>6} | {np.percentile(ms, 50):11.0f} {np.percentile(ms, 95):7.0f} | "
+              f"{np.median(per_tok):8.2f} | {np.mean(new):7.0f} | {np.median(prefill):10.0f} | {ok}/{plans}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--models", default="tiny,embedded,smollm2")
+    ap.add_argument("--plans", type=int, default=4)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--max-new-tokens", type=int, default=400)
+    ap.add_argument("--embedded", default=str(ROOT / "runs" / "embedded" / "model"))
+    args = ap.parse_args()
+    import torch
+
+    torch.set_num_threads(args.threads)
+    samples = scenes_and_answers(max(args.plans, 4))
+    print(f"{len(samples)} scenes from the builtin generator; torch threads {args.threads}")
+    for name in args.models.split(","):
+        t0 = time.perf_counter()
+        if name == "tiny":
+            from align2act.llm.model import tiny_llama
+            from align2act.llm.tokenizer import train_tokenizer
+            tok = train_tokenizer([s.prompt.text() + s.output for _, s in samples], vocab_size=512)
+            model = tiny_llama(tok)
+        elif name == "embedded":
+            if not (Path(args.embedded) / "config.json").exists():
+                print(f"\n== embedded: not trained yet ({args.embedded}); skipped")
+                continue
+            from align2act.llm.model import load_model
+            model, tok = load_model(args.embedded)
+        elif name == "smollm2":
+            from align2act.llm.model import load_model
+            from align2act.llm.smollm2 import converted_path
+            path = converted_path()
+            if not (path / "config.json").exists():
+                print(f"\n== smollm2: not converted ({path}); run `align2act llm convert-smollm2`; skipped")
+                continue
+            model, tok = load_model(path)
+        else:
+            raise SystemExit(f"--models: unknown model {name!r}")
+        print(f"(loaded {name} in {time.perf_counter() - t0:.1f} s)")
+        bench_model(name, model, tok, samples, args.plans, args.max_new_tokens)
+
+
+if __name__ == "__main__":
+    main()

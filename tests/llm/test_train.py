@@ -1,0 +1,127 @@
+"""A short LoRA run and a short full run on the tiny model: the loss goes down, save, load, plan; resume."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import datasets
+import pytest
+
+from align2act.llm.chain import Proposal
+from align2act.llm.data import DataConfig, build_samples, read_dataset, write_dataset
+from align2act.llm.model import GenerationConfig, Generator, encode_pieces, tiny_llama
+from align2act.llm.train import TrainConfig, lr_at, tokenize_records, train
+
+
+@pytest.fixture(scope="module")
+def dataset(scenarios, tokenizer, tmp_path_factory):
+    length = lambda s: len(tokenizer(s)["input_ids"])  # noqa: E731
+    samples, card = build_samples(scenarios, 24, length, config=DataConfig(frames_per_scenario=6))
+    path = tmp_path_factory.mktemp("data") / "data.jsonl"
+    write_dataset(samples, card, path)
+    return path, card
+
+
+def test_data_build_card_and_datasets(dataset):
+    path, card = dataset
+    recs = read_dataset(path)
+    assert len(recs) == card["samples"] == 24
+    # stratified: the three synthetic types are balanced
+    assert sorted(card["per_type"].values()) == [8, 8, 8]
+    assert sum(card["token_length"]["counts"]) == 24
+    ds = datasets.load_dataset("json", data_files=str(path), split="train")
+    assert set(["instruction", "input", "output"]) <= set(ds.column_names) and len(ds) == 24
+    assert path.with_suffix(".card.md").read_text().startswith("# Dataset card")
+
+
+def test_token_length_filter(scenarios, tokenizer):
+    length = lambda s: len(tokenizer(s)["input_ids"])  # noqa: E731
+    samples, card = build_samples(scenarios, 10, length, config=DataConfig(max_tokens=10))
+    assert samples == [] and card["dropped_too_long"] > 0
+
+
+def test_loss_only_on_answer_tokens(dataset, tokenizer):
+    rec = read_dataset(dataset[0])[0]
+    ids, labels = tokenize_records([rec], tokenizer, 10_000)[0]
+    p, s, a = encode_pieces(tokenizer, rec["instruction"], rec["input"], rec["output"])
+    assert labels[: len(p) + len(s)] == [-100] * (len(p) + len(s)) and labels[len(p) + len(s):] == a
+
+
+def test_lr_schedule():
+    assert lr_at(0, 100, 10, 5e-5, 5e-6) == pytest.approx(5e-6)
+    assert lr_at(9, 100, 10, 5e-5, 5e-6) == pytest.approx(5e-5)
+    assert lr_at(100, 100, 10, 5e-5, 5e-6) == pytest.approx(5e-6)
+    assert 5e-6 < lr_at(55, 100, 10, 5e-5, 5e-6) < 5e-5
+
+
+def _cfg(dataset, tmp_path, **kw):
+    base = dict(data=str(dataset[0]), output_dir=str(tmp_path / "run"), model="tiny", epochs=2, lr=3e-3,
+                min_lr=3e-4, warmup_steps=1, grad_accum=2, progress=False, save_every=0, tokenizer_vocab=400)
+    base.update(kw)
+    return TrainConfig.from_dict(base)
+
+
+def test_lora_run_loss_down_save_load_plan(dataset, tmp_path, scenarios):
+    res = train(_cfg(dataset, tmp_path, lora=True, lr=2e-2, epochs=3))
+    first, last = sum(res.losses[:3]) / 3, sum(res.losses[-3:]) / 3
+    assert last < first - 0.3, res.losses
+    assert (res.output_dir / "adapter_model.safetensors").exists() and (tmp_path / "run" / "loss.png").exists()
+    from transformers import AutoTokenizer
+
+    from align2act.llm.lora import load_adapter
+    tok = AutoTokenizer.from_pretrained(res.output_dir)
+    model = load_adapter(tiny_llama(tok, seed=0), res.output_dir)
+    from align2act.llm.propose import LLMProposer
+    out = LLMProposer(Generator(model, tok, GenerationConfig(max_new_tokens=300))).propose(scenarios[0].scene_at(40))
+    assert isinstance(out.proposal, Proposal)
+
+
+def test_full_run_and_resume(dataset, tmp_path):
+    a = train(_cfg(dataset, tmp_path, max_steps=5, stop_after=3))  # interrupted
+    assert a.steps == 3 and len(a.losses) == 3
+    b = train(_cfg(dataset, tmp_path, max_steps=5))  # resumes from the checkpoint at step 3
+    assert b.steps == 5 and b.losses[:3] == a.losses
+    assert (b.output_dir / "model.safetensors").exists()
+    fresh = train(_cfg(dataset, tmp_path / "other", max_steps=5))
+    assert fresh.losses[:3] == pytest.approx(a.losses)  # seeded
+    assert fresh.losses[3:] == pytest.approx(b.losses[3:], rel=1e-4)  # resume == uninterrupted
+
+
+def test_train_config_validates(tmp_path):
+    with pytest.raises(ValueError, match="unknown keys"):
+        TrainConfig.from_dict({"learning_rate": 1})
+    with pytest.raises(ValueError, match="dtype"):
+        TrainConfig.from_dict({"dtype": "fp8"})
+
+
+def test_shipped_configs_load():
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[2] / "configs" / "train"
+    paper = TrainConfig.load(root / "paper_llama2_7b.yaml")
+    assert (paper.lr, paper.min_lr, paper.weight_decay, paper.grad_clip, paper.grad_accum, paper.batch_size,
+            paper.dtype, paper.epochs, paper.warmup_epochs, paper.lora, paper.lora_rank) == \
+        (5e-5, 5e-6, 0.02, 2.0, 2, 1, "bf16", 6, 1.0, True, 16)
+    TrainConfig.load(root / "embedded_cpu.yaml")
+    TrainConfig.load(root / "smollm2_lora_cpu.yaml")
+
+
+def test_import_align2act_llm_is_torch_free():
+    code = ("import sys, align2act, align2act.llm, align2act.llm.prompt, align2act.llm.chain, align2act.llm.labels, "
+            "align2act.llm.data, align2act.commands.llm; print('torch' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_cli_registers_commands():
+    import argparse
+
+    from align2act.commands import llm as cmd
+    parser = argparse.ArgumentParser()
+    cmd.register(parser.add_subparsers(dest="command"))
+    a = parser.parse_args(["data", "build", "--split", "builtin-train", "--n", "5", "--out", "x.jsonl"])
+    assert a.func is cmd._data_build and a.n == 5
+    assert parser.parse_args(["train", "--config", "c.yaml"]).func is cmd._train
+    assert parser.parse_args(["llm", "convert-smollm2"]).func is cmd._convert
+    assert parser.parse_args(["llm", "generate", "--scenario", "handbuilt/x"]).func is cmd._generate
