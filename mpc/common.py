@@ -54,20 +54,72 @@ def nominal_inputs(states: np.ndarray, cfg: MPCConfig) -> np.ndarray:
     return u
 
 
-def project_inputs(x0: np.ndarray, u: np.ndarray, cfg: MPCConfig) -> np.ndarray:
+def stoppable(v: float, a: float, dt: float, jm: float, tol: float = 1e-12) -> bool:
+    """Whether (v, a) lies in the set from which jerk held per step (|jerk| <= jm) can bring the car to rest
+    at a knot without v < 0 and without overshooting into a positive acceleration: a >= 0 and v >= 0;
+    -jm dt <= a < 0 and v + a dt / 2 >= 0 (one step of jerk -a/dt lands on v = a = 0: the QP's Bernstein
+    condition); a < -jm dt and v >= a^2 / (2 jm) + jm dt^2 / 8 (full jerk keeps v - a^2 / (2 jm) constant until
+    the previous case; the margin covers where a lands then). The set is invariant under that policy."""
+    if a >= 0.0:
+        return v >= -tol
+    if a >= -jm * dt:
+        return v + 0.5 * a * dt >= -tol
+    return v - a * a / (2.0 * jm) - jm * dt * dt / 8.0 >= -tol
+
+
+def _jerk_floor(v: float, a: float, dt: float, jm: float) -> float:
+    """Smallest jerk held over one step from (v, a) that keeps v(t) >= 0 on the whole step and lands in the
+    `stoppable` set (feasibility is monotone in jerk: more jerk means more speed and less braking). From a
+    stoppable state the result is <= jm (full jerk, or -a/dt in the last braking step), so a greedy forward
+    pass can never be cornered into a reversal or an overshoot."""
+    h = dt
+    # (1) v(t) >= 0 on the step
+    j_end = (-v - a * h) / (0.5 * h * h)  # v(h) = 0
+    if a < 0.0 and j_end > -a / h:  # v(t) would bottom out inside the step: touch zero at the vertex
+        j_b = a * a / (2.0 * v) if v > 1e-12 else -a / h
+    else:
+        j_b = j_end
+    # (2) the next state stoppable; a1 = a + j h
+    j_m1 = (-jm * h - a) / h  # below it, a1 < -jm h: hard-braking branch
+    c2 = -h * h / (2.0 * jm)
+    c1 = 0.5 * h * h - a * h / jm
+    c0 = v + a * h - a * a / (2.0 * jm) - jm * h * h / 8.0
+    disc = c1 * c1 - 4.0 * c2 * c0
+    root = (-c1 + np.sqrt(disc)) / (2.0 * c2) if disc >= 0.0 else np.inf  # smaller root (c2 < 0)
+    if root < j_m1:
+        j_s = root
+    else:  # -jm h <= a1 < 0: v1 + a1 h / 2 >= 0, else a1 >= 0 (then (1) gives v1 >= 0)
+        j_s = max(j_m1, min((-v - 1.5 * a * h) / (h * h), -a / h))
+    return max(j_b, j_s)
+
+
+def project_inputs(x0: np.ndarray, u: np.ndarray, cfg: MPCConfig, target: np.ndarray | None = None) -> np.ndarray:
     """Make the hard bounds hold exactly after an approximate (ADMM) solve: one forward pass that clips each
-    input so the next knot keeps a, delta in range and v >= 0 between knots (Bernstein condition
-    v_k + a_k dt/2 >= 0). Changes are of the order of the solver tolerance."""
+    input so the next knot keeps a, delta in range and v >= 0 on the whole step, and stays in the set from
+    which the car can still come to rest cleanly (`stoppable`, `_jerk_floor`), so a greedy clip can never be
+    cornered later. Changes are of the order of the solver tolerance (x0 is sanitised into that set). With
+    `target` ((N+1, 6): the solver's states, or the rollout of `u`), each step steers back onto the target (two-step deadbeat on speed and acceleration, one
+    step on steering) instead of replaying u, so a forced change does not leave a lasting offset (e.g. creeping
+    past a stop line); on the target this reproduces u exactly."""
     dt = cfg.dt
     jm, rm = cfg.jerk_max, cfg.delta_rate_max
     v, a, d = float(x0[3]), float(x0[4]), float(x0[5])
     out = np.empty_like(u)
+    tgt = None if target is None else np.asarray(target, float)[:, 3:6].tolist()
+    n = u.shape[0]
     for k, (j, r) in enumerate(u.tolist()):
-        j = min(max(j, -jm, (cfg.a_min - a) / dt), jm, (cfg.a_max - a) / dt)
-        # v_{k+1} >= 0 and v_{k+1} + a_{k+1} dt / 2 >= 0
-        j_lo = max((-v - a * dt) / (0.5 * dt * dt), (-2.0 * v / dt - 3.0 * a) / (2.0 * dt))
+        if tgt is not None:
+            r = (tgt[k + 1][2] - d) / dt
+            if k + 2 <= n:  # two-step deadbeat on (v, a): exactly u[k] when on the target
+                s_ = (tgt[k + 2][1] - a) / dt  # j_k + j_{k+1}
+                j = (tgt[k + 2][0] - v - 2.0 * a * dt) / (dt * dt) - 0.5 * s_
+            else:
+                j = (tgt[k + 1][1] - a) / dt
+        j_hi = min(jm, (cfg.a_max - a) / dt)
+        j = min(max(j, -jm, (cfg.a_min - a) / dt), j_hi)
+        j_lo = _jerk_floor(v, a, dt, jm)
         if j < j_lo:
-            j = min(j_lo, jm, (cfg.a_max - a) / dt)
+            j = min(j_lo, j_hi)
         r = min(max(r, -rm, (-cfg.delta_max - d) / dt), rm, (cfg.delta_max - d) / dt)
         v = v + a * dt + 0.5 * j * dt * dt
         a = a + j * dt
@@ -76,17 +128,25 @@ def project_inputs(x0: np.ndarray, u: np.ndarray, cfg: MPCConfig) -> np.ndarray:
     return out
 
 
-def finalize(x0, inputs, g: GridReference, cfg: MPCConfig, **kw) -> MPCResult:
-    """Clip inputs to their bounds, roll the exact model out from x0 and report."""
+def finalize(x0, inputs, g: GridReference, cfg: MPCConfig, states: np.ndarray | None = None,
+             target: np.ndarray | None = None, **kw) -> MPCResult:
+    """Clip inputs to their bounds, roll the exact model out from x0 and report. `states`, when given, is
+    that rollout already computed by the caller for inputs already inside their bounds. If a hard bound
+    fails, the inputs are projected (`project_inputs`) tracking `target` ((N+1, 6): the solver's own state
+    trajectory; default the rollout) — the QP's states, not the open-loop rollout of its slightly inexact
+    inputs, which drifts (e.g. creeps off again after a stop)."""
     u = np.asarray(inputs, float).copy()
-    u[:, 0] = np.clip(u[:, 0], -cfg.jerk_max, cfg.jerk_max)
-    u[:, 1] = np.clip(u[:, 1], -cfg.delta_rate_max, cfg.delta_rate_max)
-    states = chain(x0, u, cfg.dt, cfg.vehicle.wheelbase)
+    if states is None:
+        u[:, 0] = np.clip(u[:, 0], -cfg.jerk_max, cfg.jerk_max)
+        u[:, 1] = np.clip(u[:, 1], -cfg.delta_rate_max, cfg.delta_rate_max)
+        states = chain(x0, u, cfg.dt, cfg.vehicle.wheelbase)
+    else:
+        states = np.array(states, float)
     if np.all(np.isfinite(states)):
         v, a, d = states[:, 3], states[:, 4], states[:, 5]
         if (a.min() < cfg.a_min or a.max() > cfg.a_max or np.abs(d).max() > cfg.delta_max or v.min() < 0
                 or np.any(v[:-1] + 0.5 * cfg.dt * a[:-1] < 0)):
-            u = project_inputs(x0, u, cfg)
+            u = project_inputs(x0, u, cfg, target=states if target is None else target)
             states = chain(x0, u, cfg.dt, cfg.vehicle.wheelbase)
     if not np.all(np.isfinite(states)):
         return fallback(g, cfg, message="non-finite plan", **{k: v for k, v in kw.items() if k != "message"})

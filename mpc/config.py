@@ -74,6 +74,10 @@ class MPCConfig:
     eps_abs: float = 1.0e-3
     eps_rel: float = 1.0e-3
     polish: bool = False
+    osqp_rho: float = 0.1
+    osqp_rho_interval: int = 0  # 0: OSQP adapts rho when the iteration time reaches a fraction of a factorisation
+    osqp_check_every: int = 5  # termination check interval (iterations)
+    osqp_scaling: int = 5  # Ruiz passes, recomputed at every matrix update (3: faster medians, longer N = 80 tails)
     sqp_max_passes: int = 2
     sqp_gap_m: float = 0.3
     warm_start: bool = True
@@ -96,11 +100,14 @@ class MPCConfig:
             raise ValueError(f"MPCConfig needs a_min < 0 < a_max, got a_min={self.a_min}, a_max={self.a_max}")
         for name in ("jerk_max", "delta_max", "delta_rate_max", "lat_accel_max", "yaw_rate_max", "yaw_accel_max",
                      "retime_lat_accel", "retime_yaw_rate", "retime_accel", "retime_decel", "sqp_gap_m",
-                     "time_limit_s", "eps_abs", "eps_rel"):
+                     "time_limit_s", "eps_abs", "eps_rel", "osqp_rho"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"MPCConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        if self.max_iter < 1 or self.sqp_max_passes < 1 or self.nlp_max_iter < 1:
-            raise ValueError("MPCConfig.max_iter, sqp_max_passes and nlp_max_iter must be >= 1")
+        if self.max_iter < 1 or self.sqp_max_passes < 1 or self.nlp_max_iter < 1 or self.osqp_check_every < 1:
+            raise ValueError("MPCConfig.max_iter, sqp_max_passes, nlp_max_iter and osqp_check_every must be >= 1")
+        if self.osqp_rho_interval < 0 or self.osqp_scaling < 0:
+            raise ValueError(f"MPCConfig.osqp_rho_interval and osqp_scaling must be >= 0, got "
+                             f"{self.osqp_rho_interval!r}, {self.osqp_scaling!r}")
 
     @property
     def n_steps(self) -> int:

@@ -8,6 +8,7 @@ slower turn on the same path, not a cut corner. A feasible reference is left unt
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,26 +35,40 @@ class GridReference:
 
 
 def sanitize_initial(init: InitialState, cfg: MPCConfig, notes: list[str]) -> np.ndarray:
-    """(6,) initial state, finite and inside the hard bounds (so the QP is always feasible)."""
+    """(6,) initial state, finite and inside the hard bounds (so the QP is always feasible). Scalar math:
+    this runs on every call and six numbers do not need numpy."""
     try:
-        x0 = np.array([init.x, init.y, init.heading, init.speed, init.acceleration, init.steering], float)
+        x = [float(init.x), float(init.y), float(init.heading), float(init.speed), float(init.acceleration),
+             float(init.steering)]
     except (TypeError, ValueError, AttributeError):
         notes.append("initial state not numeric; zeros used")
         return np.zeros(6)
-    if not np.all(np.isfinite(x0)):
+    if not all(math.isfinite(e) for e in x):
         notes.append("non-finite initial state entries set to 0")
-        x0 = np.where(np.isfinite(x0), x0, 0.0)
-    x0[2] = float(np.arctan2(np.sin(x0[2]), np.cos(x0[2])))
-    orig = x0.copy()
-    x0[3] = max(x0[3], 0.0)
-    x0[4] = min(max(x0[4], cfg.a_min), cfg.a_max)
-    x0[5] = min(max(x0[5], -cfg.delta_max), cfg.delta_max)
-    if x0[4] < 0.0:
+        x = [e if math.isfinite(e) else 0.0 for e in x]
+    x[2] = math.atan2(math.sin(x[2]), math.cos(x[2]))
+    orig = list(x)
+    x[3] = max(x[3], 0.0)
+    x[4] = min(max(x[4], cfg.a_min), cfg.a_max)
+    x[5] = min(max(x[5], -cfg.delta_max), cfg.delta_max)
+    if x[4] < 0.0:
         # a car this slow cannot keep braking this hard without reversing: its deceleration is ending
-        x0[4] = max(x0[4], -np.sqrt(cfg.jerk_max * x0[3]), -2.0 * x0[3] / cfg.dt)
-    if np.any(np.abs(x0 - orig) > 1e-12):
+        x[4] = max(x[4], -math.sqrt(cfg.jerk_max * x[3]), -2.0 * x[3] / cfg.dt)
+    if any(abs(e - o) > 1e-12 for e, o in zip(x[3:], orig[3:])):
         notes.append("initial speed/acceleration/steering clipped into bounds")
-    return x0
+    return np.array(x)
+
+
+def _unwrap(a: np.ndarray) -> np.ndarray:
+    """np.unwrap for a 1-D angle array, with fewer passes (it runs on every call)."""
+    if a.size < 2:
+        return a.copy()
+    d = np.diff(a)
+    out = np.empty_like(a)
+    out[0] = a[0]
+    np.cumsum(d - (2.0 * np.pi) * np.round(d / (2.0 * np.pi)), out=out[1:])
+    out[1:] += a[0]
+    return out
 
 
 def _clean_rows(ref: Reference, notes: list[str]):
@@ -160,7 +175,7 @@ def prepare(ref: Reference, init: InitialState, cfg: MPCConfig) -> GridReference
     if t.size == 0:
         notes.append("no usable reference pose: planning a comfortable stop along the current heading")
         t, p, sp = _stop_reference(x0, cfg)
-    psi = np.unwrap(p[:, 2])
+    psi = _unwrap(p[:, 2])
     psi += x0[2] + np.arctan2(np.sin(psi[0] - x0[2]), np.cos(psi[0] - x0[2])) - psi[0]
     xy = p[:, :2]
     if t.size == 1:  # a single target: go there from where we are

@@ -79,7 +79,7 @@ def _data_build(args: argparse.Namespace) -> int:
 
     tok = AutoTokenizer.from_pretrained(_model_path(args.tokenizer))
     length = lambda s: len(tok(s, add_special_tokens=False)["input_ids"])  # noqa: E731
-    samples, card = build_samples(scenarios_from_split(args.split, seed=args.seed), args.n, length,
+    samples, card = build_samples(scenarios_from_split(args.split, seed=args.seed, train_size=_train_size(args)), args.n, length,
                                   PromptConfig(max_agents=args.max_agents, frame_mode=args.frame_mode,
                                                instruction_style=args.instruction_style),
                                   config=DataConfig(args.frames_per_scenario, max_tokens=args.max_tokens,
@@ -145,7 +145,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     model, tok = load_model(_model_path(args.model), adapter=args.adapter)
     length = lambda s: len(tok(s, add_special_tokens=False)["input_ids"])  # noqa: E731
-    samples, _ = build_samples(scenarios_from_split(args.split, seed=args.seed), args.n, length,
+    samples, _ = build_samples(scenarios_from_split(args.split, seed=args.seed, train_size=_train_size(args)), args.n, length,
                                PromptConfig(frame_mode=args.frame_mode), config=DataConfig(2, seed=args.seed))
     gen = Generator(model, tok, GenerationConfig(constrained=not args.no_constrained), frame_mode=args.frame_mode)
     from tqdm import tqdm
@@ -156,3 +156,10 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(0)
+
+
+def _train_size(args) -> int:
+    """Enough builtin-train scenarios for `--n` samples at `--frames-per-scenario` each, with slack for the
+    per-type stratification and the length filter."""
+    per = max(1, int(getattr(args, "frames_per_scenario", None) or 1))
+    return max(280, 2 * -(-int(args.n) // per))

@@ -149,11 +149,13 @@ def read_dataset(path: str | Path) -> list[dict]:
     return out
 
 
-def scenarios_from_split(split: str, limit: int | None = None, seed: int = 0) -> Iterable[Scenario]:
-    """Scenarios of a registry split (shuffled with `seed`), loaded lazily one by one."""
+def scenarios_from_split(split: str, limit: int | None = None, seed: int = 0,
+                         train_size: int | None = None) -> Iterable[Scenario]:
+    """Scenarios of a registry split (shuffled with `seed`), loaded lazily one by one. `train_size`:
+    how many scenarios the open-ended `builtin-train` split should hold (its default otherwise)."""
     from ..scenarios.registry import get_scenario, list_scenarios
 
-    ids = list(list_scenarios(split))
+    ids = list(list_scenarios(split, n=train_size) if split == "builtin-train" else list_scenarios(split))
     if not ids:
         raise ValueError(f"split: {split!r} has no scenarios")
     random.Random(seed).shuffle(ids)

@@ -35,6 +35,10 @@ time_limit_s: 0.05
 eps_abs: 0.001
 eps_rel: 0.001
 polish: false
+osqp_rho: 0.1
+osqp_rho_interval: 0      # 0: OSQP picks when to adapt rho
+osqp_check_every: 5       # termination check interval (iterations)
+osqp_scaling: 5           # Ruiz passes, recomputed at each matrix update
 sqp_max_passes: 2
 sqp_gap_m: 0.3
 warm_start: true

@@ -84,16 +84,47 @@ def test_bounds_on_fine_rollout_and_comfort(case, dt, osqp80, osqp16):
     assert cc["comfortable"], cc
 
 
-def test_warm_start_cuts_iterations():
-    # dt = 0.5 > call period 0.1 s: the warm start is the previous solution unshifted, so re-solving the same
-    # problem starts at its solution
-    sm = make_smoother(MPCConfig(dt=0.5))
-    cold, warm = [], []
-    for ref, init in (lane_change(10.0, 3.5), turn(8.0, 20.0), stop(10.0, 40.0)):
+def _next_call(res, ref, dt_call=0.1):
+    """The receding-horizon call 0.1 s later: state advanced along the plan, reference shifted."""
+    st = InitialState(*[float(np.interp(dt_call, res.times, res.states[:, i])) for i in range(6)])
+    t = ref.times - dt_call
+    keep = t > 1e-6
+    return Reference(t[keep], ref.poses[keep], None if ref.speeds is None else ref.speeds[keep], ref.stop_s), st
+
+
+@pytest.mark.parametrize("dt", [0.5, 0.1])
+def test_warm_start_cuts_iterations(dt):
+    # the second call of a receding sequence, warm (previous plan shifted by 0.1 s, duals too) against a
+    # fresh solver on the same problem; both must reach the same plan
+    sm = make_smoother(MPCConfig(dt=dt))
+    warm, cold = 0, 0
+    for ref, init in (lane_change(10.0, 3.5), turn(8.0, 20.0), lane_change(15.0, -3.5, width=0.8),
+                      turn(10.0, 50.0, left=False), stop(10.0, 40.0)):
         sm.reset()
-        cold.append(sm.solve(ref, init).iterations)
-        warm.append(sm.solve(ref, init).iterations)  # same problem again, warm-started
-    assert np.mean(warm) < 0.6 * np.mean(cold), (cold, warm)
+        ref2, st2 = _next_call(sm.solve(ref, init), ref)
+        w = sm.solve(ref2, st2)
+        c = make_smoother(MPCConfig(dt=dt)).solve(ref2, st2)
+        assert w.success and c.success and w.sqp_passes == 1
+        assert np.abs(w.states[:, :2] - c.states[:, :2]).max() < 0.05
+        warm += w.iterations; cold += c.iterations
+    assert warm < 0.75 * cold, (warm, cold)
+
+
+@pytest.mark.parametrize("dt", [0.5, 0.1])
+@pytest.mark.parametrize("kind", ["behind", "brake", "accel", "curvature"])
+def test_receding_sequence_keeps_hard_bounds_on_fine_rollout(kind, dt):
+    # infeasible references solved as a receding sequence: the ADMM tolerance once left v < 0 between knots
+    # here (the projection could be cornered); every plan must hold every hard bound on the 0.01 s grid
+    cfg = MPCConfig(dt=dt)
+    sm = make_smoother(cfg)
+    for v in (5.0, 12.0):
+        ref, st = aggressive(kind, v)
+        for _ in range(4):
+            r = sm.solve(ref, st)
+            assert not r.fallback, r.message
+            check_fine_bounds(r, st, cfg)
+            assert all(r.violations[k] == 0.0 for k in HARD)
+            ref, st = _next_call(r, ref)
 
 
 @pytest.mark.parametrize("backend", ["ipopt", "fatrop"])
