@@ -38,10 +38,11 @@ def register(subparsers) -> None:
     c.set_defaults(func=_convert)
     g = lsub.add_parser("generate", help="prompt a model with one scenario frame and print the parsed chain")
     g.add_argument("--scenario", required=True, help="scenario id or .a2a.npz path")
-    g.add_argument("--model", default="smollm2", help="HF model folder or 'smollm2'")
+    g.add_argument("--model", default="embedded", help="HF model folder, 'embedded' (the default) or 'smollm2'")
     g.add_argument("--adapter", default=None, help="LoRA adapter folder")
     g.add_argument("--frame", type=int, default=None, help="frame index (default: the scenario's start)")
-    g.add_argument("--frame-mode", choices=("ego", "route"), default="ego")
+    g.add_argument("--frame-mode", choices=("ego", "route"), default=None,
+                   help="trajectory frame (default: the one the model was trained with)")
     g.add_argument("--instruction", default=None, help="user instruction, e.g. 'yield to pedestrians'")
     g.add_argument("--no-constrained", action="store_true")
     g.add_argument("--temperature", type=float, default=0.0)
@@ -53,22 +54,29 @@ def register(subparsers) -> None:
                                          "parse failures on held-out scenarios")
     e.add_argument("--split", default="builtin-test14")
     e.add_argument("--n", type=int, default=100)
-    e.add_argument("--model", default="smollm2")
+    e.add_argument("--model", default="embedded")
     e.add_argument("--adapter", default=None)
-    e.add_argument("--frame-mode", choices=("ego", "route"), default="ego")
+    e.add_argument("--frame-mode", choices=("ego", "route"), default=None,
+                   help="trajectory frame (default: the one the model was trained with)")
     e.add_argument("--no-constrained", action="store_true")
     e.add_argument("--seed", type=int, default=1)
     e.set_defaults(func=_evaluate)
 
 
+def _prompt_config(args):
+    """The prompt the model was trained with (saved beside it), with --frame-mode overriding its frame."""
+    from dataclasses import replace
+
+    from ..llm.default import load_prompt_config
+
+    cfg = load_prompt_config(_model_path(args.model))
+    return cfg if args.frame_mode is None else replace(cfg, frame_mode=args.frame_mode)
+
+
 def _model_path(name: str):
-    from ..llm import smollm2
-    if name == "smollm2":
-        path = smollm2.converted_path()
-        if not (path / "config.json").exists():
-            raise ValueError(f"SmolLM2 is not converted yet ({path}); run `align2act llm convert-smollm2`")
-        return path
-    return name
+    from ..llm.default import resolve_model
+
+    return resolve_model(name)
 
 
 def _data_build(args: argparse.Namespace) -> int:
@@ -125,7 +133,7 @@ def _generate(args: argparse.Namespace) -> int:
     model, tok = load_model(_model_path(args.model), args.dtype, adapter=args.adapter)
     gcfg = GenerationConfig(max_new_tokens=args.max_new_tokens, temperature=args.temperature, top_p=args.top_p,
                             constrained=not args.no_constrained)
-    proposer = LLMProposer(Generator(model, tok, gcfg), PromptConfig(frame_mode=args.frame_mode))
+    proposer = LLMProposer(Generator(model, tok, gcfg), _prompt_config(args))
     res = proposer.propose(sc.scene_at(frame), args.instruction)
     print(res.prompt.input)
     print("---")
@@ -145,17 +153,14 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     model, tok = load_model(_model_path(args.model), adapter=args.adapter)
     length = lambda s: len(tok(s, add_special_tokens=False)["input_ids"])  # noqa: E731
+    pcfg = _prompt_config(args)
     samples, _ = build_samples(scenarios_from_split(args.split, seed=args.seed, train_size=_train_size(args)), args.n, length,
-                               PromptConfig(frame_mode=args.frame_mode), config=DataConfig(2, seed=args.seed))
-    gen = Generator(model, tok, GenerationConfig(constrained=not args.no_constrained), frame_mode=args.frame_mode)
+                               pcfg, config=DataConfig(2, seed=args.seed))
+    gen = Generator(model, tok, GenerationConfig(constrained=not args.no_constrained), frame_mode=pcfg.frame_mode)
     from tqdm import tqdm
-    rep = evaluate(gen, tqdm(samples, desc="evaluate"), args.frame_mode)
+    rep = evaluate(gen, tqdm(samples, desc="evaluate"), pcfg.frame_mode)
     print("\n".join(rep.lines()))
     return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(0)
 
 
 def _train_size(args) -> int:

@@ -1,0 +1,73 @@
+"""The embedded default model: where it lives, the prompt it was trained with, and a ready proposer.
+
+The model folder holds an HF LLaMA checkpoint (safetensors), its tokenizer, `prompt_config.json` (the
+PromptConfig of its training data — a model must be prompted the way it was trained) and `MODEL_CARD.md`.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import fields
+from pathlib import Path
+
+from .prompt import PromptConfig
+
+EMBEDDED_DIR = Path(__file__).resolve().parents[1] / "assets" / "models" / "embedded"
+PROMPT_CONFIG_FILE = "prompt_config.json"
+
+
+def embedded_model_dir() -> Path:
+    if not (EMBEDDED_DIR / "config.json").is_file():
+        raise ValueError(f"the embedded default model is missing at {EMBEDDED_DIR} (this build ships none); "
+                         "train one (see configs/train/embedded_cpu.yaml) or name a model with llm.model")
+    return EMBEDDED_DIR
+
+
+def resolve_model(name: str | Path | None) -> Path:
+    """`None` or "embedded" -> the embedded default; "smollm2" -> the converted SmolLM2; else a folder."""
+    if name is None or str(name) == "embedded":
+        return embedded_model_dir()
+    if str(name) == "smollm2":
+        from . import smollm2
+
+        path = smollm2.converted_path()
+        if not (path / "config.json").exists():
+            raise ValueError(f"SmolLM2 is not converted yet ({path}); run `align2act llm convert-smollm2`")
+        return path
+    path = Path(name)
+    if not path.is_dir():
+        raise ValueError(f"llm.model: {str(name)!r} is not a model folder")
+    return path
+
+
+def load_prompt_config(model_dir: Path) -> PromptConfig:
+    """The PromptConfig saved beside a model, or the defaults when it has none."""
+    path = Path(model_dir) / PROMPT_CONFIG_FILE
+    if not path.is_file():
+        return PromptConfig()
+    data = json.loads(path.read_text())
+    known = {f.name for f in fields(PromptConfig)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ValueError(f"{path}: unknown field {unknown[0]!r}")
+    return PromptConfig(**data)
+
+
+def save_prompt_config(model_dir: Path, config: PromptConfig) -> Path:
+    path = Path(model_dir) / PROMPT_CONFIG_FILE
+    path.write_text(json.dumps({f.name: getattr(config, f.name) for f in fields(PromptConfig)}, indent=2))
+    return path
+
+
+def load_default_proposer(model: str | Path | None = None, adapter: str | Path | None = None,
+                          temperature: float = 0.0, top_p: float = 0.75, constrained: bool = True,
+                          max_new_tokens: int = 400, dtype: str = "fp32"):
+    """An LLMProposer over the named model (the embedded default when None), prompted as it was trained."""
+    from .model import GenerationConfig, Generator, load_model
+    from .propose import LLMProposer
+
+    path = resolve_model(model)
+    net, tok = load_model(path, dtype, adapter=adapter)
+    gen = Generator(net, tok, GenerationConfig(max_new_tokens=max_new_tokens, temperature=temperature, top_p=top_p,
+                                               constrained=constrained))
+    return LLMProposer(gen, load_prompt_config(path))
