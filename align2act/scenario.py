@@ -8,8 +8,8 @@ import numpy as np
 
 from .map import MapData
 from .scene import Agents, EgoState, Predictor, Route, Scene, TrafficLights, predict
-from .types import AGENT_STATE_DIM, EGO_STATE_DIM, AgentType, LightState
-from .validation import as_array, check_increasing, check_positive, finite_mask_error
+from .types import AGENT_STATE_DIM, EGO_STATE_DIM, AgentType
+from .validation import as_array, check_increasing, check_positive, finite_mask_error, light_arrays
 from .vehicle import PACIFICA, VehicleParameters
 
 DT = 0.1
@@ -59,11 +59,7 @@ class LightTimeline:
     states: np.ndarray
 
     def __post_init__(self) -> None:
-        self.lane_ids = as_array("traffic_lights.lane_ids", self.lane_ids, (None,), dtype=np.int64)
-        self.states = as_array("traffic_lights.states", self.states, (None, len(self.lane_ids)), dtype=np.int64)
-        bad = ~np.isin(self.states, [s.value for s in LightState])
-        if np.any(bad):
-            raise ValueError(f"traffic_lights.states: unknown light state {int(self.states[bad][0])}")
+        self.lane_ids, self.states = light_arrays(self.lane_ids, self.states, per_frame=True)
 
     def at(self, frame: int) -> TrafficLights:
         return TrafficLights(self.lane_ids, self.states[frame])

@@ -14,7 +14,7 @@ import numpy as np
 from .frames import wrap_angle
 from .map import MapData, polyline_arclength, polyline_headings
 from .types import AGENT_STATE_DIM, EGO_STATE_DIM, AgentIndex, AgentType, EgoIndex, LightState
-from .validation import as_array, check_increasing, check_positive, finite_mask_error
+from .validation import as_array, check_increasing, check_positive, finite_mask_error, light_arrays
 from .vehicle import PACIFICA, VehicleParameters
 
 
@@ -167,11 +167,7 @@ class TrafficLights:
     states: np.ndarray
 
     def __post_init__(self) -> None:
-        self.lane_ids = as_array("traffic_lights.lane_ids", self.lane_ids, (None,), dtype=np.int64)
-        self.states = as_array("traffic_lights.states", self.states, (len(self.lane_ids),), dtype=np.int64)
-        bad = ~np.isin(self.states, [s.value for s in LightState])
-        if np.any(bad):
-            raise ValueError(f"traffic_lights.states: unknown light state {int(self.states[bad][0])}")
+        self.lane_ids, self.states = light_arrays(self.lane_ids, self.states, per_frame=False)
 
     def state_of(self, lane_id: int) -> LightState | None:
         hit = np.nonzero(self.lane_ids == lane_id)[0]

@@ -45,3 +45,16 @@ def finite_mask_error(name: str, arr: np.ndarray, mask: np.ndarray) -> None:
     if np.any(rows):
         bad = tuple(int(i) for i in np.argwhere(rows)[0])
         raise ValueError(f"{name}: non-finite value at valid index {bad}: {arr[bad].tolist()!r}")
+
+
+def light_arrays(lane_ids, states, per_frame: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Validated traffic-light arrays: lane_ids (L,) and states (L,), or (T, L) when `per_frame`."""
+    from .types import LightState
+
+    lane_ids = as_array("traffic_lights.lane_ids", lane_ids, (None,), dtype=np.int64)
+    shape = (None, len(lane_ids)) if per_frame else (len(lane_ids),)
+    states = as_array("traffic_lights.states", states, shape, dtype=np.int64)
+    bad = ~np.isin(states, [s.value for s in LightState])
+    if np.any(bad):
+        raise ValueError(f"traffic_lights.states: unknown light state {int(states[bad][0])}")
+    return lane_ids, states
