@@ -99,8 +99,10 @@ class Align2ActPlanner(Planner):
     def plan(self, scene: Scene) -> Plan:
         t0 = time.perf_counter()
         inputs = scene_to_shield(scene)
+        t1 = time.perf_counter()
         proposal = self._proposal(scene, inputs)
         self._last = proposal
+        t2 = time.perf_counter()
         rel_times = proposal.times - scene.time_s
         times, poses, info = rel_times, proposal.poses, {"source": proposal.source, "chain": proposal.chain_text}
         if self.shield is not None:
@@ -109,8 +111,11 @@ class Align2ActPlanner(Planner):
             times, poses = result.times, result.poses
             info.update(shield_level=result.level.name.lower(), shield_step=result.chain_step)
             self.stats["shield_interventions"] += int(result.changed)
+        t3 = time.perf_counter()
         plan_poses, speeds = self._smooth(scene, times, poses, info)
-        info["runtime_s"] = time.perf_counter() - t0
+        t4 = time.perf_counter()
+        info["stage_s"] = {"adapter": t1 - t0, "proposal": t2 - t1, "shield": t3 - t2, "mpc": t4 - t3}
+        info["runtime_s"] = t4 - t0
         return Plan(PLAN_TIMES.copy(), plan_poses, speeds, info=info)
 
     def _smooth(self, scene: Scene, times: np.ndarray, poses: np.ndarray, info: dict) -> tuple[np.ndarray, np.ndarray | None]:
