@@ -55,15 +55,19 @@ def _draw_agents(ax, ids, types, sizes, states, valid, label: bool = True) -> No
         ax.add_patch(MplPolygon(corners, closed=True, fc=colour, ec="k", lw=0.5, alpha=0.8, zorder=5))
         x, y, h = states[i, :3]
         ax.plot([x, x + 0.5 * sizes[i, 0] * np.cos(h)], [y, y + 0.5 * sizes[i, 0] * np.sin(h)], "k-", lw=0.5, zorder=6)
+        small = sizes[i, 0] < 1.5  # pedestrians, cones: a marker so they are visible, the id beside it
+        if small:
+            ax.plot([x], [y], "o", ms=3.5, color=colour, mec="k", mew=0.4, zorder=6)
         if label:
-            ax.text(x, y, str(int(ids[i])), fontsize=5, ha="center", va="center", zorder=7)
+            ax.text(x + (0.8 if small else 0.0), y + (0.8 if small else 0.0), str(int(ids[i])), fontsize=6,
+                    ha="left" if small else "center", va="bottom" if small else "center", zorder=7, clip_on=True)
 
 
 def _draw_ego(ax, scenario: Scenario, state: np.ndarray, colour: str = "#e377c2") -> None:
     v = scenario.vehicle
     centre = rear_axle_to_center(state[:3], v.rear_axle_to_center)
     ax.add_patch(MplPolygon(box_corners(centre, v.length, v.width), closed=True, fc=colour, ec="k", lw=0.8, zorder=8))
-    ax.text(centre[0], centre[1], "ego", fontsize=5, ha="center", va="center", zorder=9)
+    ax.text(centre[0], centre[1], "ego", fontsize=6, ha="center", va="center", zorder=9, clip_on=True)
 
 
 def _frame_view(ax, centre: np.ndarray, radius: float) -> None:
@@ -87,7 +91,10 @@ def render_scenario(scenario: Scenario, frame: int | None = None, path: str | Fs
     a = scenario.agents
     _draw_agents(ax, a.ids, a.types, a.sizes, a.states[frame], a.valid[frame])
     _draw_ego(ax, scenario, ego[frame])
-    _frame_view(ax, ego[frame, :2], radius)
+    # centre the view on the logged path over the window, so the whole manoeuvre is in the picture
+    logged = ego[scenario.start_index: scenario.end_index + 1, :2]
+    lo, hi = logged.min(axis=0), logged.max(axis=0)
+    _frame_view(ax, 0.5 * (lo + hi), max(radius * 0.6, 0.5 * float(np.max(hi - lo)) + 15.0))
     t = (frame - scenario.start_index) * scenario.dt
     ax.set_title(f"{scenario.token}  [{scenario.scenario_type}]  t={t:+.1f} s", fontsize=7)
     ax.legend(fontsize=6, loc="upper right")

@@ -55,21 +55,21 @@ def speed_profile(n: int, dt: float, v0: float, schedule: list[tuple[float, floa
     cur, a = float(v0), 0.0
     target = float(v0)
     j = 0
-    for k in range(n):
+    jdt = jerk * dt
+    for k in range(n):  # plain floats: this loop runs for every agent of every scenario
         t = k * dt
         while j < len(schedule) and schedule[j][0] <= t + 1e-9:
             target = float(schedule[j][1])
             j += 1
         v[k] = cur
-        err = target - cur
         # brake/accelerate towards the target with a smooth approach (p-control), bounded in a and jerk
-        want = np.clip(0.8 * err, -decel, accel)
+        want = min(max(0.8 * (target - cur), -decel), accel)
         if target <= 0.0:
             want = min(want, -0.4)  # actually come to rest instead of creeping
         if cur <= 0.0 and want < 0:
             want = 0.0
         # ease off near the target so the speed settles without overshoot
-        a += float(np.clip(want - a, -jerk * dt, jerk * dt))
+        a += min(max(want - a, -jdt), jdt)
         cur = cur + a * dt
         if cur < 0.0:
             cur, a = 0.0, 0.0

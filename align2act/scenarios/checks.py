@@ -62,26 +62,28 @@ def check_scenario(scenario: Scenario, path: Path | None = None, limits: np.ndar
         if np.any(hit):
             k, i = np.argwhere(hit)[0]
             fails.append(f"collision: expert within {collision_margin} m of agent {int(ag.ids[i])} at frame {int(k)}")
-        # constant-velocity time-to-collision over the simulated frames (nuPlan: >= 0.95 s)
+        # constant-velocity time-to-collision over the simulated frames (nuPlan: >= 0.95 s), all at once
         speed = ego[:, EgoIndex.VELOCITY_X]
-        for k in range(scenario.start_index, scenario.end_index + 1):
-            if speed[k] < 0.05:
-                continue
-            near = np.nonzero(ag.valid[k] & (np.linalg.norm(ag.states[k, :, :2] - poses[k, :2], axis=1) < 40))[0]
-            if not len(near):
-                continue
+        ks = np.arange(scenario.start_index, scenario.end_index + 1)
+        near = ag.valid[ks] & (np.linalg.norm(ag.states[ks, :, :2] - poses[ks, None, :2], axis=2) < 40)
+        near &= (speed[ks] >= 0.05)[:, None]
+        fk, fi = np.nonzero(near)
+        if len(fk):
             taus = np.arange(1, int(round(ttc_s / scenario.dt)) + 1) * scenario.dt
-            h = poses[k, 2]
-            ep = np.stack([poses[k, 0] + speed[k] * np.cos(h) * taus, poses[k, 1] + speed[k] * np.sin(h) * taus,
-                           np.full_like(taus, h)], -1)
-            st = ag.states[k, near]
-            apos = np.stack([st[None, :, 0] + st[None, :, 3] * taus[:, None], st[None, :, 1] + st[None, :, 4] * taus[:, None],
-                             np.broadcast_to(st[None, :, 2], (len(taus), len(near)))], -1)
-            hit = boxes_overlap(ego_corners(scenario, ep)[:, None], box_corners(apos, ag.sizes[near, 0], ag.sizes[near, 1]))
+            kk = ks[fk]
+            h = poses[kk, 2]
+            ep = np.stack([poses[kk, None, 0] + (speed[kk] * np.cos(h))[:, None] * taus,
+                           poses[kk, None, 1] + (speed[kk] * np.sin(h))[:, None] * taus,
+                           np.broadcast_to(h[:, None], (len(kk), len(taus)))], -1)  # (P, K, 3)
+            st = ag.states[kk, fi]  # (P, 5)
+            apos = np.stack([st[:, None, 0] + st[:, None, 3] * taus, st[:, None, 1] + st[:, None, 4] * taus,
+                             np.broadcast_to(st[:, None, 2], (len(kk), len(taus)))], -1)
+            sizes = ag.sizes[fi]
+            hit = boxes_overlap(ego_corners(scenario, ep), box_corners(apos, sizes[:, None, 0], sizes[:, None, 1]))
             if np.any(hit):
-                j, i = np.argwhere(hit)[0]
-                fails.append(f"ttc: expert would hit agent {int(ag.ids[near[i]])} within {taus[j]:.1f} s at frame {k}")
-                break
+                p_, j = np.argwhere(hit)[0]
+                fails.append(f"ttc: expert would hit agent {int(ag.ids[fi[p_]])} within {taus[j]:.1f} s at frame "
+                             f"{int(kk[p_])}")
     # drivable area: every corner inside
     corners = ego_corners(scenario, poses).reshape(-1, 2)
     inside = shapely.contains_xy(scenario.map.drivable_geometry, corners[:, 0], corners[:, 1])

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
+import shapely
 
 from ..frames import rear_axle_to_center
 from ..map import MapData
@@ -60,6 +61,12 @@ class Draft:
     yield_margin: float = 2.0  # m, front bumper to a yield zone
     yield_post_s: float = 1.0  # s the expert waits after a yielded agent has left its path
     yield_hold_s: float | None = None  # where the expert waits for yielded agents (e.g. its stop line)
+    yield_full_stop: bool = True  # the expert comes to rest for a yielded pedestrian (not just slows)
+    rest_windows: list[tuple[int, int]] = field(default_factory=list)  # frames in which the expert is at rest
+    # v(last simulated frame) <= v(first) - end_speed_drop: nuPlan's LQR tracks speed with ~0.1 s of lag and
+    # never corrects position, so log replay of a window that ends faster than it began falls behind the
+    # log (progress < 1). None: the type needs the speed-up (e.g. a start from rest).
+    end_speed_drop: float | None = 0.3
     instruction: str = "follow the route"
     metadata: dict = field(default_factory=dict)
 
@@ -119,6 +126,8 @@ def finalize(d: Draft, token: str) -> Scenario:
         stop = d.lights[lanes[0]] != int(LightState.GREEN)
         s_up[stop] = np.minimum(s_up[stop], s_line - front - driver.stop_margin)
     lead_up = np.full(n, np.inf)
+    rest = list(d.rest_windows)
+    ped_holds: list[tuple[int, int, float]] = []
     for ag in d.agents:
         if ag.role == "lead":
             s, lat = path.project(ag.states[:, :2])
@@ -139,9 +148,40 @@ def finalize(d: Draft, token: str) -> Scenario:
             bound = s_occ - front - d.yield_margin
             if d.yield_hold_s is not None:
                 bound = min(bound, d.yield_hold_s - front - driver.stop_margin)
+            if d.yield_full_stop and ag.kind == "pedestrian":
+                # stop, not creep: held before the crosswalk from when the pedestrian comes near the ego's
+                # path until it has left the crosswalk (+ the post time), at rest from when it steps into
+                # the ego's lane until it is off the crosswalk
+                near = ag.valid & (np.abs(lat).min(axis=1) < veh.width / 2 + 2.5) & (s.max(axis=1) > 0)
+                lo = max(0, int(np.nonzero(near)[0][0]) - 10)
+                if m.crosswalks:
+                    cw = shapely.union_all([shapely.Polygon(c.polygon).buffer(0.5) for c in m.crosswalks])
+                    walking = np.hypot(ag.states[:, 3], ag.states[:, 4]) > 0.1  # not once standing at the kerb
+                    on = ag.valid & walking & shapely.contains_xy(cw, ag.states[:, 0], ag.states[:, 1])
+                    on[:k_in] = False
+                    if np.any(on):
+                        k_out = max(int(k_out), int(np.nonzero(on)[0][-1]))
+                hi = min(n, k_out + 1 + int(round(d.yield_post_s / DT)))
+                ped_holds.append((int(k_in), int(k_out), bound))
             s_up[lo:hi] = np.minimum(s_up[lo:hi], bound)
+    end_speed = None
+    if d.end_speed_drop is not None and d.ego_v0 > 0.5:
+        end_speed = (N_PAST, N_PAST + N_ITER - 1, float(d.end_speed_drop))
     s, v, a = plan_speed(path, limits, n, DT, d.ego_v0, driver, s_up, lead_up, s0=d.ego_s0,
-                         v_desired=d.v_desired)
+                         v_desired=d.v_desired, end_speed=end_speed, rest=rest)
+    if ped_holds:
+        # a full stop, not a creep: from when the expert (as first planned) has come up to its hold point
+        # while the pedestrian is in its lane until the pedestrian is off the crosswalk, it is at rest
+        extra = []
+        for k_in, k_out, bound in ped_holds:
+            if s[k_out] < bound - 8.0:
+                continue  # still well back when the pedestrian is off the crosswalk: no need to stop
+            # where the first plan is slowest (it creeps up to the crosswalk, timed to the pedestrian)
+            k_slow = k_in + int(np.argmin(v[k_in:k_out + 1]))
+            extra.append((min(k_slow, k_out), k_out))
+        if extra:
+            s, v, a = plan_speed(path, limits, n, DT, d.ego_v0, driver, s_up, lead_up, s0=d.ego_s0,
+                                 v_desired=d.v_desired, end_speed=end_speed, rest=sorted(rest + extra))
     if s[-1] > path.length - 2.0:
         raise ScenarioGenerationError("expert drove off the end of its route path")
     ego = ego_states_along(path, s, v, a, DT, veh.wheelbase)

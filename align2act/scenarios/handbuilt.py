@@ -34,6 +34,7 @@ def straight_lead_car() -> Scenario:
     d.route_lanes, d.ego_s0, d.ego_v0 = [lane], 40.0, 10.0
     d.add(vehicle_on_path(d.rng, lane_path(d, lane), d.n, DT, 40.0 + 35.0, 10.0, [(4.0, 0.0)], kind="car",
                           role="lead", size=(4.7, 1.9), decel=2.0))
+    d.rest_windows.append((140, d.n - 1))  # at rest behind the stopped lead well inside the 15 s
     d.metadata["situation"] = "the lead car brakes to a stop ahead of the ego"
     return finalize(d, "handbuilt-straight_lead_car")
 
@@ -46,6 +47,7 @@ def red_light_intersection() -> Scenario:
     d.route_lanes, d.ego_s0, d.ego_v0 = route, s_line - 3.915 - 60.0, 10.0
     set_signals(d, inter, {"EW": [(-100.0, 1e3)], "NS": []})
     cross_flow(d, inter, ("E", "W"), 1e3, 10.0, 3)
+    d.rest_windows.append((140, d.n - 1))  # at rest at the line well inside the 15 s
     d.instruction = "go straight through the intersection"
     d.metadata["situation"] = "the ego's light is red; it stops at the stop line"
     return finalize(d, "handbuilt-red_light_intersection")

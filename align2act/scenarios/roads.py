@@ -18,6 +18,7 @@ from ..map import Lane, MapArea, MapData, StopLine
 from ..types import BoundaryType
 
 LANE_WIDTH = 3.6
+JUNCTION_MARGIN = 5.0  # m from the outer lane edge to the junction box edge (sets the right-turn radius)
 
 
 # ----------------------------------------------------------------------------------------------- paths
@@ -36,11 +37,16 @@ def straight_path(start: np.ndarray, length: float, ds: float = 1.0) -> np.ndarr
     return path_from_curvature(np.asarray(start, float), np.zeros(n), length / (n - 1))
 
 
-def bump_curvature(length: float, angle: float, ds: float) -> np.ndarray:
-    """Curvature `(P,)` of a smooth turn by `angle` over `length`: (angle/L)(1 - cos 2πs/L)."""
+def bump_curvature(length: float, angle: float, ds: float, ramp: float = 0.3) -> np.ndarray:
+    """Curvature `(P,)` of a smooth turn by `angle` over `length`: cosine ramps over `ramp` x length at
+    each end (zero curvature and curvature slope there) around a constant middle. A flat top keeps the
+    peak curvature near 1.4x the mean (a pure cosine bump has 2x): junction turns are wider, so a tracked
+    ego (nuPlan's LQR) neither cuts the kerb nor swings out of the lane accelerating from the turn."""
     n = max(3, int(np.ceil(length / ds)) + 1)
     s = np.linspace(0.0, length, n)
-    return angle / length * (1.0 - np.cos(2.0 * np.pi * s / length))
+    u = np.clip(np.minimum(s, length - s) / (ramp * length), 0.0, 1.0)
+    w = 0.5 * (1.0 - np.cos(np.pi * u))
+    return angle / (length * (1.0 - ramp)) * w  # the mean of w over [0, L] is 1 - ramp
 
 
 def curve_profile(lengths: list[tuple[float, float]], ds: float = 0.5, ramp: float = 30.0) -> np.ndarray:
@@ -272,7 +278,7 @@ class MapBuilder:
         the incoming lanes; crosswalks span each arm between the stop line and the junction box."""
         centre = np.asarray(centre, float)
         angles = {"E": 0.0, "N": np.pi / 2, "W": np.pi, "S": -np.pi / 2}
-        box = max(lanes_in, lanes_out) * lane_width + 5.0  # the turning box half size
+        box = max(lanes_in, lanes_out) * lane_width + JUNCTION_MARGIN  # the turning box half size
         half = box + (crosswalk_width + 1.5 if crosswalks else 1.0)  # where the arms' lanes end
         out_arms: dict[str, Arm] = {}
         for name in arms:

@@ -31,7 +31,7 @@ PLAN_TIMES = PLAN_DT * np.arange(NUM_POSES)
 
 
 class LogReplayPlanner(Planner):
-    """The expert: the current state followed by the log's next 8 s (extrapolated at constant velocity
+    """The expert: the log's current state followed by its next 8 s (extrapolated at constant velocity
     where the log ends). Needs the scenario: pass it to the constructor, or the simulator binds it."""
 
     name = "log_replay"
@@ -54,7 +54,9 @@ class LogReplayPlanner(Planner):
         if last <= frame or not np.all(sc.ego_valid[frame:last + 1]):
             raise PlanError(f"log_replay: the log has no expert ego after frame {frame}")
         poses = np.empty((NUM_POSES, 3))
-        poses[0] = scene.ego.pose
+        # As nuPlan's LogFuturePlanner: the plan starts at the expert's current state, not the simulated
+        # ego's, so the tracker corrects any drift from the log.
+        poses[0] = sc.ego_states[frame, :3]
         k = last - frame
         poses[1:k + 1] = sc.ego_states[frame + 1:last + 1, :3]
         if k < NUM_POSES - 1:  # the log ends: continue at the last logged velocity

@@ -23,11 +23,11 @@ def vehicle_kind(rng: np.random.Generator, heavy: float = 0.15) -> str:
 
 
 def make_road(d: Draft, forward: int, backward: int, limit: float, length: float, curve: list | None = None,
-              shoulder: float = 2.5, lane_width: float = LANE_WIDTH, start=(0.0, 0.0, 0.0)) -> Road:
+              shoulder: float = 2.5, lane_width: float = LANE_WIDTH, start=(0.0, 0.0, 0.0), ramp: float = 30.0) -> Road:
     """A road from `start`: straight, or following `curve` [(length, curvature), ...] sections."""
     start = np.asarray(start, float)
     if curve:
-        ref = path_from_curvature(start, curve_profile(curve, ds=0.5), 0.5)
+        ref = path_from_curvature(start, curve_profile(curve, ds=0.5, ramp=ramp), 0.5)
     else:
         ref = straight_path(start, length, 2.0)
     return d.builder.add_road(ref, forward, backward, lane_width, limit, shoulder=shoulder)

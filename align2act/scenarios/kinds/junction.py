@@ -45,28 +45,44 @@ def _oncoming_after_green(d: Draft, inter, t_green: float, limit: float, count: 
         d.add(vehicle_on_path(rng, p, d.n, DT, s_line - 3.0 - k * 8.0, 0.0, speeds=v, kind=vehicle_kind(rng, 0.1)))
 
 
+def _ego_approaching(d: Draft, route: list[int], limit: float) -> tuple[float, float]:
+    """Put the ego 20-40 m (front bumper) before its stop line, rolling at 5-8 m/s; return (line s, the
+    time it would reach the line at that speed). A rolling start (rather than from rest at the line) is
+    what lets a tracked log replay keep up with the log: the deceleration to the line gives the tracker the
+    lead it then loses speeding up (nuPlan's LQR tracks speed, never position, with ~0.1 s of lag)."""
+    rng = d.rng
+    gap = float(rng.uniform(20.0, 40.0))
+    v0 = float(min(0.6 * limit, rng.uniform(5.0, 8.0)))
+    s_line = _ego_at_line(d, route, gap, v0)
+    return s_line, gap / v0
+
+
 def starting_straight_traffic_light_intersection_traversal(d: Draft) -> None:
     rng = d.rng
     inter, lanes, limit = _junction(d)
-    t_g = float(rng.uniform(3.0, 6.0))
     route = junction_route(inter, "S", "N", int(rng.integers(lanes)))
-    _ego_at_line(d, route, float(rng.uniform(1.2, 2.5)))
+    _, t_arrive = _ego_approaching(d, route, limit)
+    # the light turns green about when the ego reaches it: it slows, often stops, then starts across
+    t_g = float(np.clip(t_arrive + rng.uniform(-1.0, 3.0), 3.0, 9.0))
     set_signals(d, inter, {"EW": [(-100.0, t_g - 5.0)], "NS": [(t_g, 1e3)]})
     cross_flow(d, inter, ("E", "W"), t_g - 5.0, float(rng.uniform(8.0, 11.0)), 2)
     for ag in d.agents:
         ag.role = "yield"
     _oncoming_after_green(d, inter, t_g, limit, int(rng.integers(1, 3)))
     d.instruction = "go straight through the intersection"
-    d.metadata.update(situation="the ego waits at a red light, then crosses the intersection on green", green_at=t_g)
+    d.metadata.update(situation="the ego stops (or slows) at a red light, then crosses the intersection on green",
+                      green_at=t_g)
 
 
 def starting_right_turn(d: Draft) -> None:
     rng = d.rng
     arms = ("S", "E", "N", "W") if rng.uniform() < 0.5 else ("S", "E", "W")
     inter, lanes, limit = _junction(d, arms=arms)
-    t_g = float(rng.uniform(3.0, 6.0))
     route = junction_route(inter, "S", "E", -1)
-    _ego_at_line(d, route, float(rng.uniform(1.2, 2.5)))
+    _, t_arrive = _ego_approaching(d, route, limit)
+    # green shortly before the ego reaches the line: it slows for the turn and turns without stopping
+    # (from a standstill at the line the tracker has no steering authority at the turn's start)
+    t_g = float(np.clip(t_arrive - rng.uniform(0.5, 2.0), 2.5, 9.0))
     set_signals(d, inter, {"EW": [(-100.0, t_g - 5.0)], "NS": [(t_g, 1e3)]})
     cross_flow(d, inter, ("E",), t_g - 5.0, float(rng.uniform(8.0, 11.0)), 2)
     for ag in d.agents:
@@ -81,16 +97,17 @@ def starting_left_turn(d: Draft) -> None:
     rng = d.rng
     inter, lanes, limit = _junction(d)
     route = junction_route(inter, "S", "W", 0)
-    s_line = _ego_at_line(d, route, float(rng.uniform(1.0, 2.5)))
+    s_line, _ = _ego_approaching(d, route, limit)
     # NS green (permissive left): the ego waits at its line for the oncoming straight traffic
     set_signals(d, inter, {"NS": [(-100.0, 1e3)], "EW": []})
     on_lanes = junction_route(inter, "N", "S", int(rng.integers(lanes)))
     p = junction_path(d, on_lanes)
     n_line = stop_line_s(d, on_lanes)
     speed = float(rng.uniform(0.7, 0.9) * limit)
-    t_cross = float(rng.uniform(2.5, 4.5))
-    for k in range(int(rng.integers(1, 4))):
-        s0 = n_line - speed * t_cross + 8.0 - k * speed * float(rng.uniform(1.8, 2.6))
+    # 1-2 oncoming vehicles that have crossed by about 7 s, so the turn is completed inside the 15 s
+    t_cross = float(rng.uniform(2.0, 3.5))
+    for k in range(int(rng.integers(1, 3))):
+        s0 = n_line - speed * t_cross + 8.0 - k * speed * float(rng.uniform(1.6, 2.2))
         d.add(vehicle_on_path(rng, p, d.n, DT, s0, speed, kind=vehicle_kind(rng, 0.15), role="yield"))
     d.yield_hold_s = s_line
     d.yield_post_s = float(rng.uniform(0.8, 1.6))
@@ -133,12 +150,14 @@ def stationary_in_traffic(d: Draft) -> None:
                 v[n0:] = speed_profile(d.n - n0, DT, 0.0, [(0.0, 0.65 * limit)], accel=1.2)
             ag = d.add(vehicle_on_path(rng, p, d.n, DT, centre, 0.0, speeds=v, kind=kind, size=size,
                                        role="lead" if lane_idx == li else "none"))
-            lead = ag if lane_idx == li else lead
+            if lane_idx == li:
+                lead, lead_start = ag, n0
             pos = centre - size[0] / 2 - float(rng.uniform(2.0, 3.5))
         if lane_idx == li:
             ego_front_gap = float(rng.uniform(3.0, 4.5))
             d.route_lanes = route
             d.ego_v0 = 0.0 if rng.uniform() < 0.6 else float(rng.uniform(2.0, 4.0))
             d.ego_s0 = pos + 3.0 - ego_front_gap - FRONT - (d.ego_v0 * 4.0)
+    d.rest_windows.append((60, min(d.n - 1, lead_start + 5)))  # at rest in the queue until it moves
     d.instruction = "wait in the queue, then go straight through the intersection"
     d.metadata.update(situation="the ego waits in a queue at a red light", green_at=t_g, queue_length=queue_n)

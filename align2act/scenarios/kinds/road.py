@@ -12,12 +12,13 @@ from ..roads import offset_path, rectangle
 from .common import T_ALL, kerb_life, lane_path, make_road, oncoming_traffic, side_lane_traffic, vehicle_kind
 
 EGO_S0 = 40.0
+RAMP = 90.0
 
 
 def _road(d: Draft, limit: float, forward: int, backward: int, ego_lane: int | None = None, curve=None,
-          extra: float = 150.0, shoulder: float = 2.5):
+          extra: float = 150.0, shoulder: float = 2.5, ramp: float = 30.0):
     length = EGO_S0 + limit * T_ALL + extra
-    road = make_road(d, forward, backward, limit, length, curve=curve, shoulder=shoulder)
+    road = make_road(d, forward, backward, limit, length, curve=curve, shoulder=shoulder, ramp=ramp)
     ego_lane = d.rng.integers(forward) if ego_lane is None else ego_lane
     lane = road.forward[int(ego_lane)]
     d.route_lanes = [lane]
@@ -47,8 +48,9 @@ def stopping_with_lead(d: Draft) -> None:
     road, lane, ei, length = _road(d, limit, int(rng.integers(1, 3)), int(rng.integers(1, 3)))
     d.ego_v0 = float(rng.uniform(0.75, 0.9) * limit)
     gap = d.ego_v0 * rng.uniform(1.8, 2.6) + 10.0
-    t_brake = float(rng.uniform(3.0, 6.5))
-    _lead(d, lane, gap, d.ego_v0, [(t_brake, 0.0)], decel=float(rng.uniform(1.5, 2.6)))
+    t_brake = float(rng.uniform(2.5, 5.0))
+    _lead(d, lane, gap, d.ego_v0, [(t_brake, 0.0)], decel=float(rng.uniform(2.0, 2.8)))
+    d.rest_windows.append((int(rng.integers(145, 160)), d.n - 1))  # at rest behind it inside the 15 s
     for other in road.forward:
         if other != lane and rng.uniform() < 0.7:
             side_lane_traffic(d, other, d.ego_v0 * rng.uniform(0.6, 0.9), [EGO_S0 + rng.uniform(-30, 60)])
@@ -135,7 +137,8 @@ def high_lateral_acceleration(d: Draft) -> None:
     arc = abs(angle) * radius
     before = EGO_S0 + float(rng.uniform(40.0, 80.0))
     curve = [(before, 0.0), (arc, np.sign(angle) / radius), (400.0, 0.0)]
-    road, lane, ei, length = _road(d, limit, 2, 1, curve=curve)
+    # long easements (as highway design does): the tracked ego's heading keeps up on entry and exit
+    road, lane, ei, length = _road(d, limit, 2, 1, curve=curve, ramp=RAMP)
     d.driver = Driver.sample(rng, lat_accel_max=alat + 0.25, yaw_rate_max=0.8, desired_factor=float(rng.uniform(0.95, 0.99)))
     d.v_desired = limit
     d.ego_v0 = float(v_curve * rng.uniform(0.9, 1.0))
@@ -211,7 +214,7 @@ def waiting_for_pedestrian_to_cross(d: Draft) -> None:
     road, lane, ei, length = _road(d, limit, fwd, bwd, ego_lane=fwd - 1)
     v0 = float(rng.uniform(0.7, 0.9) * limit)
     d.ego_v0 = v0
-    dist = float(rng.uniform(45.0, 70.0))  # from the ego's front to the crosswalk at frame 0
+    dist = float(rng.uniform(35.0, 55.0))  # from the ego's front to the crosswalk at frame 0
     s_cw = EGO_S0 + 3.9 + dist
     ref = Path(road.reference, resample=1.0)
     c = ref.poses(np.array([s_cw]))[0]
@@ -220,14 +223,14 @@ def waiting_for_pedestrian_to_cross(d: Draft) -> None:
     cw_id = d.builder.add_crosswalk(mid[:2], c[2] + np.pi / 2, width + 4.0, 4.0)
     # the pedestrian starts from the right kerb 3-4.5 s before the ego would reach the crosswalk
     t_arr = dist / v0
-    t_start = max(0.5, t_arr - float(rng.uniform(2.5, 4.0)))
+    t_start = max(0.5, t_arr - float(rng.uniform(3.0, 4.5)))
     right_kerb = offset_path(c[None], -(fwd * road.lane_width + 1.2))[0, :2]
     left_kerb = offset_path(c[None], bwd * road.lane_width + 1.2)[0, :2]
     along = np.array([np.cos(c[2]), np.sin(c[2])]) * rng.uniform(-1.0, 1.0)
-    d.add(walker(rng, right_kerb + along, left_kerb + along, d.n, DT, t_start, float(rng.uniform(1.0, 1.4)), role="yield"))
+    d.add(walker(rng, right_kerb + along, left_kerb + along, d.n, DT, t_start, float(rng.uniform(1.2, 1.6)), role="yield"))
     if rng.uniform() < 0.5:  # a second one, a little behind
         d.add(walker(rng, right_kerb - along, left_kerb - along, d.n, DT, t_start + float(rng.uniform(0.5, 1.5)),
-                     float(rng.uniform(1.0, 1.4)), role="yield"))
+                     float(rng.uniform(1.2, 1.6)), role="yield"))
     d.yield_margin = float(rng.uniform(2.5, 4.0))
     d.yield_post_s = float(rng.uniform(0.8, 1.8))
     d.yield_hold_s = s_cw - 2.0  # the front bumper waits before the crosswalk's near edge
