@@ -130,7 +130,7 @@ class CasadiSmoother:
 
     def solve(self, reference: Reference, initial_state: InitialState) -> MPCResult:
         t0 = time.perf_counter()
-        c, N = self.cfg, self.N
+        c, _N = self.cfg, self.N
         try:
             g = prepare(reference, initial_state, c)
         except Exception as exc:

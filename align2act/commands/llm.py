@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
 
 def register(subparsers) -> None:
@@ -124,7 +123,6 @@ def _convert(args: argparse.Namespace) -> int:
 
 def _generate(args: argparse.Namespace) -> int:
     from ..llm.model import GenerationConfig, Generator, load_model
-    from ..llm.prompt import PromptConfig
     from ..llm.propose import LLMProposer
     from ..scenarios.registry import get_scenario
 
@@ -149,7 +147,6 @@ def _evaluate(args: argparse.Namespace) -> int:
     from ..llm.data import DataConfig, build_samples, scenarios_from_split
     from ..llm.evaluate import evaluate
     from ..llm.model import GenerationConfig, Generator, load_model
-    from ..llm.prompt import PromptConfig
 
     model, tok = load_model(_model_path(args.model), adapter=args.adapter)
     length = lambda s: len(tok(s, add_special_tokens=False)["input_ids"])  # noqa: E731

@@ -21,7 +21,7 @@ import shapely
 from ..frames import box_corners, rear_axle_to_center
 from ..map import MapData, polyline_arclength, polyline_headings
 from ..scenario import Scenario
-from ..types import AgentIndex, AgentType, EgoIndex, LightState
+from ..types import AgentType, EgoIndex, LightState
 
 
 @dataclass(frozen=True)

@@ -171,7 +171,7 @@ def test_commonroad_ego_history_goal_and_resampling(cr_scenarios):
 def synthetic_scenarionet(dt: float = 0.1, n: int = 60, nan_agent: bool = False) -> dict:
     """A minimal ScenarioNet dict: one straight lane, the ego and two agents."""
     t = dt * np.arange(n)
-    xs = 5.0 * t
+    5.0 * t
     def track(x0, kind="VEHICLE", speed=5.0):
         pos = np.column_stack([x0 + speed * t, np.zeros(n), np.zeros(n)])
         return {"type": kind, "state": {"position": pos, "heading": np.zeros(n),

@@ -136,7 +136,7 @@ def test_backends_agree_on_feasible_references(backend, case):
     assert a.success and b.success and not b.fallback, (a.status, b.status)
     assert np.abs(a.states[:, :2] - b.states[:, :2]).max() < 0.25
     assert np.abs(a.states[:, 3] - b.states[:, 3]).max() < 0.25
-    check_fine_bounds(b, init, b_cfg := MPCConfig(dt=0.5))
+    check_fine_bounds(b, init, MPCConfig(dt=0.5))
     assert comfort_check(b.times, b.states)["comfortable"]
 
 

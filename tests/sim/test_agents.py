@@ -1,5 +1,4 @@
 import numpy as np
-import pytest
 
 from align2act.sim import simulate
 from align2act.sim.agents import IDMAgents, IDMParameters
