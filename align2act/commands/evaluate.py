@@ -1,0 +1,117 @@
+"""`align2act evaluate`: several planners over a scenario split, nuPlan-style scores, a table and a plot.
+
+A planner is given as NAME or NAME:CONFIG, e.g. `rules`, `idm`, `align2act:no_llm`, `align2act:default`
+(CONFIG is a pipeline config name under configs/pipeline/ or a YAML path).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+MODES = ("nonreactive", "reactive", "open_loop")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("evaluate", help="score planners over a scenario split (CLS-NR, CLS-R, OLS)",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--split", default="builtin-test14", help="scenario split (see `align2act scenarios list`)")
+    p.add_argument("--scenarios", nargs="*", default=None, metavar="ID", help="explicit scenario ids instead")
+    p.add_argument("--limit", type=int, default=None, help="at most this many scenarios (every k-th, all types)")
+    p.add_argument("--planners", nargs="+", default=["log_replay", "constant_velocity", "idm", "rules"])
+    p.add_argument("--modes", nargs="+", choices=MODES, default=["nonreactive"])
+    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.set_defaults(func=run)
+
+
+def _select(ids: list[str], limit: int | None) -> list[str]:
+    if limit is None or limit >= len(ids):
+        return ids
+    step = len(ids) / limit  # evenly spaced: every scenario type keeps its share
+    return [ids[int(i * step)] for i in range(limit)]
+
+
+def make_planner(spec: str, scenario):
+    from ..sim.planners import get_planner
+
+    name, _, config = spec.partition(":")
+    kwargs = {"scenario": scenario}
+    if config:
+        kwargs["config"] = config
+    return get_planner(name, **kwargs)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from ..metrics import aggregate, evaluate
+    from ..scenarios.registry import get_scenario, list_scenarios
+    from ..sim.simulator import simulate
+
+    ids = args.scenarios or _select(list_scenarios(args.split), args.limit)
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows, summary = [], {}
+    for spec in args.planners:
+        for mode in args.modes:
+            results = []
+            for sid in tqdm(ids, desc=f"{spec} [{mode}]", unit="scn"):
+                sc = get_scenario(sid)
+                history = simulate(sc, make_planner(spec, sc), mode=mode)
+                m = evaluate(history, sc)
+                results.append(m)
+                rows.append({"planner": spec, "mode": mode, "scenario": sid, "type": sc.scenario_type,
+                             "score": m.score, "failures": len(history.failures), "terms": m.terms})
+            summary[f"{spec}|{mode}"] = aggregate(results)
+    (args.out / "results.json").write_text(json.dumps(_clean({"scenarios": ids, "summary": summary, "rows": rows}),
+                                                      indent=2))
+    table = format_table(summary)
+    (args.out / "summary.md").write_text(table + "\n")
+    print(table)
+    _plot(summary, args.out / "scores.png")
+    print(f"wrote {args.out / 'results.json'}, {args.out / 'summary.md'}, {args.out / 'scores.png'}")
+    return 0
+
+
+def _clean(x):
+    """JSON-ready: numpy scalars to Python, NaN and inf to null (strict JSON has neither)."""
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if hasattr(x, "item"):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def format_table(summary: dict) -> str:
+    lines = ["| planner | mode | score | scenarios | planner failures |", "|---|---|---|---|---|"]
+    for key, agg in summary.items():
+        spec, mode = key.split("|")
+        m = agg["modes"][mode]
+        lines.append(f"| {spec} | {mode} | {m['score']:.2f} ({m['score_name']}) | {m['num_scenarios']} | "
+                     f"{m['planner_failures']} |")
+    return "\n".join(lines)
+
+
+def _plot(summary: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = list(summary)
+    scores = [summary[k]["modes"][k.split("|")[1]]["score"] for k in labels]
+    fig, ax = plt.subplots(figsize=(max(4, 1.4 * len(labels)), 3.2))
+    ax.bar(range(len(labels)), scores, color="#4c72b0")
+    ax.set_xticks(range(len(labels)), [k.replace("|", "\n") for k in labels], fontsize=8)
+    ax.set_ylim(0, 100)
+    ax.set_ylabel("score (x100)")
+    for i, s in enumerate(scores):
+        ax.text(i, s + 1, f"{s:.1f}", ha="center", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
