@@ -1,5 +1,6 @@
 """Shield check timing: median / p99 of the full rule check (32 agents; 16 and 80 poses), beside a
-vectorised-shapely reference for the collision part measured in the same run. Usage:
+vectorised-shapely reference for the collision part measured in the same run; the correction ladder; the rule
+proposals; and the `rules` planner per simulation step beside the simulator's `idm` planner. Usage:
     .venv/bin/python benchmarks/bench_shield.py [--reps 300]"""
 
 from __future__ import annotations
@@ -10,7 +11,8 @@ import time
 import numpy as np
 import shapely
 
-from shield import Agents, EgoSpec, LaneBoundary, LightState, Map, Proposal, Route, Shield, TrafficLights
+from shield import (Agents, EgoSpec, LaneBoundary, LightState, Map, Proposal, Route, Shield, TrafficLights,
+                    plan_with_rules)
 from shield.check import PreparedScene, check_trajectory
 from shield.geometry import box_corners, rear_axle_to_center
 
@@ -56,6 +58,7 @@ def timeit(fn, reps):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--reps", type=int, default=300)
+    ap.add_argument("--no-planner", action="store_true", help="skip the planner-step timing (needs align2act)")
     args = ap.parse_args()
     agents, lights, map_ = scene()
     ego = EgoSpec(np.zeros(3), 10.0, 0.0)
@@ -81,8 +84,50 @@ def main():
         print(f"  collision rule (numpy)          {m:10.3f} {q:8.3f}")
         m, q = timeit(lambda: shapely_reference(ego, agents, t, p), args.reps)
         print(f"  collision, vectorised shapely   {m:10.3f} {q:8.3f}   (reference, same run)")
+        r = sh.check_and_correct(ego, Proposal(t, p), agents, lights, map_)
         m, q = timeit(lambda: sh.check_and_correct(ego, Proposal(t, p), agents, lights, map_), max(20, args.reps // 10))
-        print(f"  check_and_correct (this scene)  {m:10.3f} {q:8.3f}")
+        print(f"  check_and_correct, full ladder  {m:10.3f} {q:8.3f}   ({len(r.interventions)} tries, "
+              f"level {r.level.name.lower()})")
+        red = TrafficLights(lights.stop_lines, np.full((1, 80), LightState.RED), lights.times, lights.on_route)
+        r = sh.check_and_correct(ego, Proposal(t, p), None, red, map_)
+        m, q = timeit(lambda: sh.check_and_correct(ego, Proposal(t, p), None, red, map_), max(20, args.reps // 10))
+        print(f"  check_and_correct, red light    {m:10.3f} {q:8.3f}   ({len(r.interventions)} tries, "
+              f"level {r.level.name.lower()})")
+    m, q = timeit(lambda: plan_with_rules(ego, map_, agents, lights, sh.cfg), max(20, args.reps // 5))
+    print(f"rules proposals (15 x 8 s), 32 ag. {m:10.3f} {q:8.3f}")
+    if not args.no_planner:
+        planner_step(args)
+
+
+def planner_step(args):
+    """The `rules` planner per simulation step on a hand-built scenario (adapter included), beside the
+    simulator's `idm` baseline planner on the same scenes, same run."""
+    try:
+        import align2act.pipeline  # noqa: F401  (registers `rules`)
+        from align2act.scenarios.registry import get_scenario
+        from align2act.sim.planners import get_planner
+    except Exception as exc:  # the scenario library is another package: skip, say why
+        print(f"(planner step skipped: {type(exc).__name__}: {exc})")
+        return
+    for sid in ("handbuilt/straight_lead_car", "handbuilt/red_light_intersection", "handbuilt/pedestrian_crossing"):
+        try:
+            sc = get_scenario(sid)
+        except Exception as exc:
+            print(f"(planner step on {sid} skipped: {type(exc).__name__}: {exc})")
+            continue
+        scenes = [sc.scene_at(sc.start_index + k) for k in range(0, sc.num_iterations - 1, 10)]
+        for name in ("rules", "idm"):
+            pl = get_planner(name)
+            ts = []
+            for sn in scenes:
+                pl.plan(sn)
+                for _ in range(max(3, args.reps // 50)):
+                    a = time.perf_counter()
+                    pl.plan(sn)
+                    ts.append(time.perf_counter() - a)
+            ts = 1e3 * np.asarray(ts)
+            print(f"planner {name:5s} step, {sid.split('/')[1]:22s} {np.median(ts):7.3f} {np.percentile(ts, 99):8.3f}"
+                  + ("   (baseline, same run)" if name == "idm" else ""))
 
 
 if __name__ == "__main__":

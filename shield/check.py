@@ -12,7 +12,8 @@ from .geometry import box_corners, polyline_arclength, polyline_headings, rear_a
 from .motion import Motion, interp_predictions
 from .rules import (collision_rule, drivable_area_rule, kinematics_rule, lane_boundary_rule, limits_at,
                     prepare_boundaries, prepare_drivable_area, speed_limit_rule, traffic_light_rule)
-from .types import (Agents, CollisionReport, EgoSpec, Level, Map, Maneuver, TrafficLights, Violation)
+from .types import (Agents, CollisionReport, EgoSpec, Level, LightState, Map, Maneuver, TrafficLights,
+                    Violation)
 
 
 class PreparedScene:
@@ -47,6 +48,9 @@ class PreparedScene:
         self.light_states = (np.asarray(lights.states).astype(int).reshape(m, -1) if m
                              else np.zeros((0, self.light_times.size), int))
         self.on_route = np.ones(m, bool) if lights.on_route is None else np.asarray(lights.on_route, bool)
+        # only lines that are red or yellow at some time can be violated
+        self.lights_matter = bool(m) and bool((self.on_route & ((self.light_states == LightState.YELLOW) |
+                                                                (self.light_states == LightState.RED)).any(axis=1)).any())
         map_ = map_ if map_ is not None else Map()
         self.route_xy = self.route_limits = self.route_headings = self.route_s = None
         if map_.route is not None and np.asarray(map_.route.centerline).shape[0] >= 2:
@@ -75,6 +79,11 @@ class PreparedScene:
         return limits_at(xy, self.route_xy, self.route_limits)
 
 
+def is_advisory(v: Violation) -> bool:
+    """Collision hazards and rear-side collision findings are reported but do not require a correction."""
+    return v.rule == "collision" and (v.level == Level.HAZARD or v.detail == "rear")
+
+
 @dataclass
 class CheckResult:
     violations: list                         # list[Violation]
@@ -84,15 +93,18 @@ class CheckResult:
 
     @property
     def blocking(self) -> list:
-        """Violations that require a correction: everything except collision hazards (advisory)."""
-        return [v for v in self.violations if not (v.rule == "collision" and v.level == Level.HAZARD)]
+        """Violations that require a correction: everything except the advisory ones — collision hazards, and
+        any collision-rule finding on the ego's rear (an agent closing in from behind: not the ego's fault in
+        nuPlan, and braking or swerving for it would only make things worse)."""
+        return [v for v in self.violations if not is_advisory(v)]
 
     @property
     def passes(self) -> bool:
         return not self.blocking
 
-    def count(self, level: Level) -> int:
-        return sum(1 for v in self.violations if v.level == level)
+    def count(self, level: Level, blocking_only: bool = False) -> int:
+        vs = self.blocking if blocking_only else self.violations
+        return sum(1 for v in vs if v.level == level)
 
     @property
     def severity_key(self) -> tuple:
@@ -101,7 +113,8 @@ class CheckResult:
         for v in self.blocking:
             if np.isfinite(v.value) and np.isfinite(v.threshold) and v.threshold >= 0 and v.rule != "lane_boundary":
                 excess += abs(v.value - v.threshold) / max(abs(v.threshold), 1.0)
-        return (self.count(Level.COLLISION), self.count(Level.CRITICAL), len(self.blocking), round(excess, 6))
+        return (self.count(Level.COLLISION, True), self.count(Level.CRITICAL, True), len(self.blocking),
+                round(excess, 6))
 
 
 def check_trajectory(prep: PreparedScene, times, poses, maneuver=Maneuver.FOLLOW_LANE,
@@ -128,7 +141,7 @@ def check_trajectory(prep: PreparedScene, times, poses, maneuver=Maneuver.FOLLOW
         report = collision_rule(times, centers, ego.length, ego.width, prep.agent_ids, prep.agent_sizes, ac, av,
                                 cfg.hazard_distance, cfg.critical_distance, ego_corners=corners)
         viol += report.violations
-    if sw.traffic_light and prep.stop_lines.shape[0]:
+    if sw.traffic_light and prep.lights_matter:
         viol += traffic_light_rule(prep.pose0, times, poses, motion.speed, prep.v0, ego.front_offset,
                                    0.5 * ego.width, prep.stop_lines, prep.light_states, prep.light_times,
                                    prep.on_route, cfg.comfort_decel, cfg.stop_line_margin)
@@ -138,7 +151,8 @@ def check_trajectory(prep: PreparedScene, times, poses, maneuver=Maneuver.FOLLOW
         else:
             lim = prep.speed_limits_at(poses[:, :2])
             viol += speed_limit_rule(times, motion.speed, motion.accel, lim, cfg.speed_tolerance,
-                                     cfg.at_limit_band, cfg.accel_at_limit_tolerance)
+                                     cfg.at_limit_band, cfg.accel_at_limit_tolerance, prep.v0,
+                                     cfg.overspeed_slowdown_decel, cfg.overspeed_slowdown_delay)
     if sw.drivable_area:
         if prep.area is None:
             skipped.append("drivable_area")

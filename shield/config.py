@@ -36,7 +36,8 @@ class CorrectionSwitches:
 class ProposalConfig:
     horizon: float = 8.0
     dt: float = 0.1
-    lateral_offsets: tuple = (-1.0, -0.5, 0.0, 0.5, 1.0)
+    rollout_dt: float = 0.2
+    lateral_offsets: tuple = (-1.0, 0.0, 1.0)
     speed_fractions: tuple = (0.2, 0.4, 0.6, 0.8, 1.0)
     default_speed_limit: float = 13.4
     idm_accel_max: float = 1.5
@@ -45,7 +46,21 @@ class ProposalConfig:
     idm_headway: float = 1.5
     idm_delta: float = 4.0
     corridor_margin: float = 0.3
-    offset_blend: float = 3.0
+    lookahead_vehicle: float = 2.0
+    lookahead_vru: float = 4.0
+    vru_caution_lateral: float = 3.0
+    vru_caution_decel: float = 1.0
+    vru_caution_speed: float = 3.0
+    idm_jerk: float = 1.5
+    idm_jerk_ramp_in: float = 1.0
+    offset_blend: float = 2.0
+    offset_blend_min: float = 8.0
+    error_blend: float = 0.2
+    error_blend_min: float = 1.0
+    center_preference: float = 0.02
+    curve_lat_accel: float = 2.5
+    curve_yaw_fraction: float = 0.8
+    curve_decel: float = 1.5
     weight_progress: float = 5.0
     weight_ttc: float = 5.0
     weight_speed_limit: float = 4.0
@@ -61,8 +76,10 @@ class ShieldConfig:
     speed_tolerance: float = 0.0
     at_limit_band: float = 0.1
     accel_at_limit_tolerance: float = 0.1
+    overspeed_slowdown_decel: float = 2.0
+    overspeed_slowdown_delay: float = 1.0
     comfort_decel: float = 3.0
-    stop_line_margin: float = 0.5
+    stop_line_margin: float = 1.0
     agent_stop_margin: float = 2.0
     accel_min: float = -4.0
     accel_max: float = 2.3
@@ -81,7 +98,7 @@ class ShieldConfig:
     hard_emergency_decel: float = 7.0
     rules: RuleSwitches = field(default_factory=RuleSwitches)
     corrections: CorrectionSwitches = field(default_factory=CorrectionSwitches)
-    retime_speed_factors: tuple = (1.0, 0.8, 0.6, 0.4, 0.2)
+    retime_speed_factors: tuple = (1.0, 0.6, 0.3)
     proposals: ProposalConfig = field(default_factory=ProposalConfig)
 
     def __post_init__(self) -> None:

@@ -10,7 +10,7 @@ import numpy as np
 from .check import PreparedScene
 from .config import ShieldConfig
 from .geometry import interpolate_polyline, project_to_polyline, wrap_angle
-from .longitudinal import rollout_along
+from .longitudinal import rollout_along, sample_rollout
 from .motion import Motion, Path, stop_profile
 
 
@@ -30,7 +30,7 @@ def retime(prep: PreparedScene, times: np.ndarray, poses: np.ndarray, motion: Mo
     v_knots = np.maximum(np.concatenate([[prep.v0], motion.speed]), 0.0)
     lim_path = prep.speed_limits_at(path.xy)
     lim_path = np.where(np.isfinite(lim_path), lim_path + cfg.speed_tolerance, np.inf)
-    dt = cfg.proposals.dt
+    dt = cfg.proposals.rollout_dt
     steps = int(np.ceil(times[-1] / dt - 1e-9))
 
     def v_target(i, s):
@@ -41,8 +41,8 @@ def retime(prep: PreparedScene, times: np.ndarray, poses: np.ndarray, motion: Mo
     end = float(motion.s[-1]) if stops else None
     s, v, a = rollout_along(prep, path, v_target, steps, dt, cfg, end_stop=end,
                             s_max=None if end is None else np.full(factors.size, end))
-    t_roll = dt * np.arange(steps + 1)
-    return [(float(f), _sample(path, t_roll, s[j], times)) for j, f in enumerate(factors)]
+    s_t, _, _ = sample_rollout(dt, s, v, times)
+    return [(float(f), path.at(s_t[j])) for j, f in enumerate(factors)]
 
 
 def pull_back(prep: PreparedScene, times: np.ndarray, motion: Optional[Motion], blend_time: float = 3.0):

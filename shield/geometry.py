@@ -71,9 +71,10 @@ def box_distance(ca: np.ndarray, la, wa, cb: np.ndarray, lb, wb, corners_a: np.n
     hlb, hwb = (0.5 * np.broadcast_to(np.asarray(v, float), (k,)) for v in (lb, wb))
     pa = box_corners(ca, 2 * hla, 2 * hwa) if corners_a is None else corners_a
     pb = box_corners(cb, 2 * hlb, 2 * hwb) if corners_b is None else corners_b
-    sep_b, d2_a_to_b = _local_extent(pa, cb, hlb, hwb)
-    sep_a, d2_b_to_a = _local_extent(pb, ca, hla, hwa)
-    return np.where(sep_a | sep_b, np.sqrt(np.minimum(d2_a_to_b, d2_b_to_a)), 0.0)
+    # both directions in one pass: A's corners in B's frame and B's corners in A's frame, stacked
+    sep, d2 = _local_extent(np.concatenate([pa, pb]), np.concatenate([cb, ca]), np.concatenate([hlb, hla]),
+                            np.concatenate([hwb, hwa]))
+    return np.where(sep[:k] | sep[k:], np.sqrt(np.minimum(d2[:k], d2[k:])), 0.0)
 
 
 # -------------------------------------------------------------------------------------- polylines
@@ -150,3 +151,40 @@ def segment_crossings(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.nda
         v = (qp[..., 0] * r[..., 1] - qp[..., 1] * r[..., 0]) / denom
     hit = (np.abs(denom) > 1e-12) & (u >= 0) & (u <= 1) & (v >= 0) & (v <= 1)
     return hit, np.where(hit, u, np.nan)
+
+
+def project_to_polyline_fast(points: np.ndarray, polyline: np.ndarray, cum_s: np.ndarray | None = None,
+                             budget: int = 4000):
+    """project_to_polyline for many points on long polylines: the nearest segment of a decimated polyline
+    first, then the exact projection onto the fine segments around it. Same outputs as project_to_polyline;
+    identical whenever the nearest fine segment lies within a coarse segment of the coarse nearest one
+    (always, for paths that do not fold back on themselves within a few metres)."""
+    q = np.asarray(points, dtype=float).reshape(-1, 2)
+    line = np.asarray(polyline, dtype=float)
+    n_seg = line.shape[0] - 1
+    if n_seg <= 24 or q.shape[0] * n_seg <= budget:
+        return project_to_polyline(q, line, cum_s)
+    cs = polyline_arclength(line) if cum_s is None else cum_s
+    m = max(2, int(np.sqrt(n_seg)))
+    knots = np.unique(np.concatenate([np.arange(0, n_seg + 1, m), [n_seg]]))
+    _, _, cseg = project_to_polyline(q, line[knots], cs[knots])                 # coarse segment index
+    lo = np.maximum(knots[np.maximum(cseg - 1, 0)], 0)                        # fine window start (K,)
+    w = 3 * m + 1
+    idx = np.minimum(lo[:, None] + np.arange(w)[None, :], n_seg - 1)          # (K, W) fine segments
+    a = line[idx]                                                             # (K, W, 2)
+    d = line[idx + 1] - a
+    dd = np.maximum(np.einsum("kwd,kwd->kw", d, d), _TINY)
+    rel = q[:, None, :] - a
+    t_raw = np.einsum("kwd,kwd->kw", rel, d) / dd
+    t = np.clip(t_raw, 0.0, 1.0)
+    diff = rel - t[..., None] * d
+    j = np.argmin(np.einsum("kwd,kwd->kw", diff, diff), axis=1)
+    k = np.arange(q.shape[0])
+    seg = idx[k, j]
+    tr = t_raw[k, j]
+    tr = np.where((seg == 0) & (tr < 0), tr, np.where((seg == n_seg - 1) & (tr > 1), tr, np.clip(tr, 0, 1)))
+    seglen = np.sqrt(dd[k, j])
+    s = cs[seg] + tr * seglen
+    r, dv = rel[k, j], d[k, j]
+    lateral = (dv[:, 0] * r[:, 1] - dv[:, 1] * r[:, 0]) / seglen
+    return s, lateral, seg

@@ -1,121 +1,276 @@
-"""Speed profiles along a fixed path: obstacles (agents in the corridor, stop lines) and the IDM rollout."""
+"""Speed profiles along a fixed path: obstacles (agents in the corridor, stop lines) and the IDM rollout.
+
+Everything that does not depend on the ego's own rollout is computed once per path, vectorised over agents and
+steps: the agents' projections onto the path (at 0.5 s samples, interpolated to the rollout steps), their
+corridor occupancy for each lateral offset of the ego, and the light state of each stop line at each step. The
+IDM loop itself then costs a few small array operations per step for all K candidates at once."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from .geometry import project_to_polyline
-from .motion import Path, idm_rollout
-from .rules.traffic_light import first_crossings, state_at
-from .types import LightState
+from .geometry import project_to_polyline_fast
+from .motion import Path
+from .rules.traffic_light import first_crossings, states_at
+from .types import AgentType, LightState
+
+_LINE_BACK_M = 1.5           # a red line up to this far behind the front bumper still holds the ego
+_PROJECT_EVERY_S = 0.5       # project agents onto the path every 0.5 s, interpolate between
+
+
+def _any_within(mask: np.ndarray, w: int) -> np.ndarray:
+    """mask (..., F) bool -> (..., F): any of mask[..., i : i + w + 1]."""
+    f = mask.shape[-1]
+    c = np.concatenate([np.zeros(mask.shape[:-1] + (1,), np.int32), np.cumsum(mask, axis=-1, dtype=np.int32)],
+                       axis=-1)
+    hi = np.minimum(np.arange(f) + w + 1, f)
+    return (c[..., hi] - c[..., :f]) > 0
 
 
 class PathObstacles:
-    """Agents and stop lines expressed along a path, at the rollout times (F,) = dt * (1..steps)."""
+    """Agents and stop lines expressed along a path at the rollout steps 0..steps (dt apart).
 
-    def __init__(self, prep, path: Path, dt: float, steps: int, cfg):
+    group_lateral: (G, S) ego lateral offset from the path at each path vertex, one row per candidate group
+    (None: one group driving on the path). Arrays built here:
+    lead_lo (G, F, N) arc length of the agent's near edge along the path where it occupies (or, within
+    CROSSING_LOOKAHEAD_S, will occupy) the group's corridor, inf otherwise; lead_c (G, F, N) its centre (-inf
+    when not an obstacle); lead_v (F, N) its speed along the path (>= 0); lines: s of the front bumper at each
+    on-route stop line (L,) and states (F, L)."""
+
+    def __init__(self, prep, path: Path, dt: float, steps: int, cfg, group_lateral: np.ndarray | None = None):
         self.cfg = cfg
         self.front = prep.ego.front_offset
-        self.end_stop = None          # rear-axle arc length where the path ends and the ego must stop
         self.half_w = 0.5 * prep.ego.width + cfg.proposals.corridor_margin
-        times = dt * np.arange(0, steps + 1)
-        self.times = times
-        ac, av = prep.agents_at(np.maximum(times, 1e-6))             # (N, F+1, 3)
-        n = ac.shape[0]
-        self.n = n
-        if n:
-            # agents far from the path's bounding box cannot be obstacles
-            lo, hi = path.xy.min(0), path.xy.max(0)
-            r = 0.5 * np.hypot(prep.agent_sizes[:, 0], prep.agent_sizes[:, 1])[:, None] + self.half_w + 2.0
-            near = av & (ac[..., 0] > lo[0] - r) & (ac[..., 0] < hi[0] + r) & \
-                (ac[..., 1] > lo[1] - r) & (ac[..., 1] < hi[1] + r)
-            keep = near.any(axis=1)
-            ac, av = ac[keep], av[keep] & near[keep]
-            sizes = prep.agent_sizes[keep]
-            self.n = ac.shape[0]
-        if self.n and path.xy.shape[0] >= 2:
-            s, lat, seg = project_to_polyline(ac[..., :2].reshape(-1, 2), path.xy, path.cum_s)
-            s, lat = s.reshape(ac.shape[:2]), lat.reshape(ac.shape[:2])
-            dh = ac[..., 2] - np.interp(s, path.cum_s, path.headings)
-            c, sn = np.abs(np.cos(dh)), np.abs(np.sin(dh))
-            hl, hw = 0.5 * sizes[:, 0, None], 0.5 * sizes[:, 1, None]
-            self.s_lo = s - (hl * c + hw * sn)
-            self.s_c = s
-            self.lat = lat
-            self.ext_lat = hl * sn + hw * c
-            v = np.gradient(s, dt, axis=1) if s.shape[1] > 1 else np.zeros_like(s)
-            self.v_along = np.maximum(v, 0.0)
-            self.valid = av & (s > -10.0) & (s < path.length + 10.0)
-        else:
-            self.n = 0
-        # stop lines on the route: arc length at which the front bumper reaches each one
-        self.lines = []
+        f = steps + 1
+        self.f = f
+        g = 1 if group_lateral is None else group_lateral.shape[0]
+        self.g = g
+        self.n = 0
+        self.lead_lo = np.full((g, f, 0), np.inf)
+        self.lead_c = np.full((g, f, 0), -np.inf)
+        self.lead_v = np.zeros((f, 0))
+        self.cap_s = None          # (S,) speed cap along the path near standing pedestrians/cyclists, or None
+        if prep.agent_boxes.shape[0] and path.xy.shape[0] >= 2:
+            self._agents(prep, path, dt, steps, group_lateral)
+        self.line_s = np.zeros(0)
+        self.line_states = np.zeros((f, 0), int)
         if prep.stop_lines.shape[0] and path.xy.shape[0] >= 2:
             idx = np.nonzero(prep.on_route)[0]
             if idx.size:
                 ps = path.at(path.cum_s)
-                tc, sc = first_crossings(ps[0], path.cum_s[1:] + 1.0, ps[1:], self.front,
-                                         0.5 * prep.ego.width, prep.stop_lines[idx])
-                for j, line in enumerate(idx):
-                    if np.isfinite(sc[j]):
-                        states = np.array([state_at(prep.light_states[line], prep.light_times, t) for t in times])
-                        self.lines.append((float(sc[j]), states))
+                # start the search behind the ego: a front bumper that crept a little over a red line (tracker
+                # overshoot) must stay stopped, not take the line as passed and drive on through the red
+                h0 = ps[0, 2]
+                back = ps[0] - np.array([_LINE_BACK_M * np.cos(h0), _LINE_BACK_M * np.sin(h0), 0.0])
+                _, sc = first_crossings(back, path.cum_s + 1.0, ps, self.front, 0.5 * prep.ego.width,
+                                        prep.stop_lines[idx])
+                sc = sc - _LINE_BACK_M
+                ok = np.isfinite(sc) & (sc > -_LINE_BACK_M + 1e-6)
+                if ok.any():
+                    self.line_s = sc[ok]
+                    st = states_at(prep.light_states[idx[ok]], prep.light_times, dt * np.arange(f))   # (L, F)
+                    self.line_states = st.T
+        if self.n:      # drop agents that never become an obstacle: the IDM loop then skips the search
+            used = np.isfinite(self.lead_lo).any(axis=(0, 1))
+            self.lead_lo, self.lead_c, self.lead_v = self.lead_lo[:, :, used], self.lead_c[:, :, used], \
+                self.lead_v[:, used]
+            self.n = int(used.sum())
+        self.any_yellow = bool((self.line_states == LightState.YELLOW).any())
+        self.red = self.line_states == LightState.RED                         # (F, L)
+        self.lines_merged = False
+        if self.line_s.size and not self.any_yellow:
+            # red lines become stopped pseudo-agents: same IDM standstill point (front bumper stop_line_margin
+            # before the line), one obstacle search per step instead of two
+            pc = cfg.proposals
+            lo = np.where(self.red, self.line_s[None] + self.front + (pc.idm_min_gap - cfg.stop_line_margin), np.inf)
+            c = np.where(self.red, self.line_s[None] + _LINE_BACK_M, -np.inf)
+            self.lead_lo = np.concatenate([self.lead_lo, np.broadcast_to(lo, (g,) + lo.shape)], axis=2)
+            self.lead_c = np.concatenate([self.lead_c, np.broadcast_to(c, (g,) + c.shape)], axis=2)
+            self.lead_v = np.concatenate([self.lead_v, np.zeros_like(lo)], axis=1)
+            self.n = self.lead_lo.shape[2]
+            self.lines_merged = True
 
-    def fn(self, lateral_of_s=None):
-        """obstacle_fn for idm_rollout; lateral_of_s(s (K,)) -> (K,) ego lateral offset from the path."""
-        cfg = self.cfg
-        committed = {}
+    def _agents(self, prep, path, dt, steps, group_lateral):
+        f = self.f
+        stride = max(1, int(round(_PROJECT_EVERY_S / dt)))
+        coarse = np.unique(np.concatenate([np.arange(0, f, stride), [f - 1]]))
+        tc = dt * coarse
+        ac, av = prep.agents_at(np.maximum(tc, 1e-6))                           # (N, C, 3)
+        # agents far from the path's bounding box cannot be obstacles
+        lo, hi = path.xy.min(0), path.xy.max(0)
+        r = (0.5 * np.hypot(prep.agent_sizes[:, 0], prep.agent_sizes[:, 1]) + self.half_w + 3.0)[:, None]
+        r = r + np.abs(group_lateral).max() if group_lateral is not None and group_lateral.size else r
+        near = av & (ac[..., 0] > lo[0] - r) & (ac[..., 0] < hi[0] + r) & \
+            (ac[..., 1] > lo[1] - r) & (ac[..., 1] < hi[1] + r)
+        keep = np.nonzero(near.any(axis=1))[0]
+        if keep.size == 0:
+            return
+        ac, av, sizes = ac[keep], av[keep], prep.agent_sizes[keep]
+        types = prep.agent_types[keep] if prep.agent_types.size == prep.agent_sizes.shape[0] else \
+            np.zeros(keep.size, int)
+        n, c = ac.shape[:2]
+        s, lat, _ = project_to_polyline_fast(ac[..., :2].reshape(-1, 2), path.xy, path.cum_s)
+        s, lat = s.reshape(n, c), lat.reshape(n, c)
+        dh = ac[..., 2] - np.interp(s, path.cum_s, path.headings)
+        cth, sth = np.abs(np.cos(dh)), np.abs(np.sin(dh))
+        hl, hw = 0.5 * sizes[:, 0, None], 0.5 * sizes[:, 1, None]
+        ext_s = hl * cth + hw * sth
+        ext_lat = hl * sth + hw * cth
+        # to the rollout steps (predictions are piecewise linear: interpolating the projection is close)
+        steps_t = np.arange(f)
+        w = np.interp(steps_t, coarse, np.arange(c))
+        i0 = np.minimum(np.floor(w).astype(int), c - 1)
+        i1 = np.minimum(i0 + 1, c - 1)
+        u = (w - i0)[None, :]
 
-        def obstacle_fn(i, s, v):
-            k = s.shape[0]
-            gaps, vos, s0s = [], [], []
-            if self.n:
-                lat_e = np.zeros(k) if lateral_of_s is None else lateral_of_s(s)
-                inside = (np.abs(self.lat[None, :, i] - lat_e[:, None]) - self.ext_lat[None, :, i]) < self.half_w
-                ahead = self.s_c[None, :, i] > s[:, None]
-                m = inside & ahead & self.valid[None, :, i]
-                g = np.where(m, self.s_lo[None, :, i] - (s[:, None] + self.front), np.inf)
-                j = np.argmin(g, axis=1)
-                gmin = g[np.arange(k), j]
-                gaps.append(np.where(np.isfinite(gmin), np.maximum(gmin, 1e-3), np.inf))
-                vos.append(self.v_along[j, i])
-                s0s.append(np.full(k, cfg.proposals.idm_min_gap))
-            for li, (s_line, states) in enumerate(self.lines):
-                g = s_line - s                      # front bumper to the line
-                st = states[min(i, states.size - 1)]
-                com = committed.setdefault(li, np.zeros(k, bool))
-                active = np.zeros(k, bool)
-                if st == LightState.RED:
-                    active = ~com
-                elif st == LightState.YELLOW:
-                    stoppable = v * v <= 2.0 * cfg.comfort_decel * np.maximum(g - cfg.stop_line_margin, 1e-6)
-                    com |= ~stoppable & (g > 0)
-                    active = ~com
-                active &= g > -0.5
-                gaps.append(np.where(active, np.maximum(g, 1e-3), np.inf))
-                vos.append(np.zeros(k))
-                s0s.append(np.full(k, cfg.stop_line_margin))
-            if self.end_stop is not None:
-                gaps.append(np.full(k, max(self.end_stop, 0.0)) - s + 0.3)
-                vos.append(np.zeros(k))
-                s0s.append(np.full(k, 0.3))
-            if not gaps:
-                z = np.zeros((k, 0))
-                return z, z, z
-            return np.stack(gaps, 1), np.stack(vos, 1), np.stack(s0s, 1)
+        def up(x):
+            return x[:, i0] + u * (x[:, i1] - x[:, i0])
 
-        return obstacle_fn
+        s_f, lat_f, exs_f, exl_f = up(s), up(lat), up(ext_s), up(ext_lat)     # (n, F)
+        valid = av[:, i0] & av[:, i1] & (s_f > -10.0) & (s_f < path.length + 10.0)
+        v = np.gradient(s, tc, axis=1) if c > 1 else np.zeros_like(s)
+        self.lead_v = np.maximum(up(v), 0.0).T                                 # (F, n)
+        pc = self.cfg.proposals
+        vru = (types == AgentType.PEDESTRIAN) | (types == AgentType.BICYCLE)
+        # a pedestrian/cyclist standing (or slow along the path) near the corridor ahead: approach at a speed
+        # from which a gentle stop is possible, so that it starting to cross is not an emergency
+        edge = np.abs(lat[:, 0]) - ext_lat[:, 0] - self.half_w
+        caution = vru & av[:, 0] & (s[:, 0] > 0) & (edge < pc.vru_caution_lateral) & (np.abs(v[:, 0]) < 1.0)
+        if caution.any():
+            room = (s[caution, 0] - ext_s[caution, 0])[None, :] - path.cum_s[:, None] - self.front - pc.idm_min_gap
+            cap = np.sqrt(pc.vru_caution_speed ** 2 + 2.0 * pc.vru_caution_decel * np.maximum(room, 0.0))
+            cap = np.where(path.cum_s[:, None] < s[caution, 0][None, :], cap, np.inf).min(axis=1)
+            self.cap_s = cap if np.isfinite(cap).any() else None
+        if group_lateral is None:
+            lat_e = np.zeros((1, n, f))
+        else:
+            lat_e = np.stack([np.interp(s_f, path.cum_s, gl) for gl in group_lateral])   # (G, n, F)
+        inside = ((np.abs(lat_f[None] - lat_e) - exl_f[None]) < self.half_w) & valid[None]
+        # an agent about to enter the corridor (a crossing pedestrian, a cut-in) is an obstacle already
+        soon = np.where(vru[None, :, None], _any_within(inside, int(round(pc.lookahead_vru / dt))),
+                        _any_within(inside, int(round(pc.lookahead_vehicle / dt)))) & valid[None]
+        s_lo = s_f - exs_f
+        self.lead_lo = np.where(soon, s_lo[None], np.inf).transpose(0, 2, 1).copy()     # (G, F, n)
+        self.lead_c = np.where(soon, s_f[None], -np.inf).transpose(0, 2, 1).copy()
+        self.n = n
 
 
-def rollout_along(prep, path: Path, v_target, steps: int, dt: float, cfg, lateral_of_s=None, s_max=None,
-                  hard: bool = False, end_stop=None):
-    """IDM rollout along `path` for K candidate target-speed functions at once (v_target(step, s (K,)) -> (K,)).
-    Returns s, v, a: (K, steps + 1)."""
+def rollout_along(prep, path: Path, v_target, steps: int, dt: float, cfg, group_lateral=None, group_of=None,
+                  s_max=None, hard: bool = False, end_stop=None, obstacles: PathObstacles | None = None):
+    """IDM rollout along `path` for K candidates at once.
+
+    v_target: (K,) constant target speeds, or callable(step, s (K,)) -> (K,); group_lateral (G, S) and
+    group_of (K,) ints: which lateral offset (see PathObstacles) each candidate drives at; s_max (K,): the ego
+    never moves beyond it; end_stop: rear-axle arc length at which the path ends and the ego must stop.
+    Comfortable decelerations are jerk-limited; when an obstacle asks for more than the comfort deceleration,
+    the jerk limit is lifted, capped at -accel_min (hard_emergency_decel when `hard`).
+    Returns s, v, a: (K, steps + 1), index 0 = now."""
     pc = cfg.proposals
-    obs = PathObstacles(prep, path, dt, steps, cfg)
-    obs.end_stop = end_stop
-    return idm_rollout(prep.v0, prep.a0, dt, steps, v_target, obs.fn(lateral_of_s),
-                       accel_max=min(pc.idm_accel_max, cfg.accel_max), decel=cfg.comfort_decel,
-                       min_gap=pc.idm_min_gap, headway=pc.idm_headway, delta=pc.idm_delta, a_min=cfg.accel_min,
-                       jerk_max=cfg.jerk_max, hard_decel=cfg.hard_emergency_decel if hard else -cfg.accel_min,
-                       s_max=s_max)
+    obs = obstacles if obstacles is not None else PathObstacles(prep, path, dt, steps, cfg, group_lateral)
+    const_target = not callable(v_target)
+    cap = obs.cap_s
+    if const_target:
+        vt_c = np.maximum(np.asarray(v_target, float).reshape(-1), 0.05)
+        k = vt_c.size
+    else:
+        k = np.asarray(v_target(0, np.zeros(1)), float).size
+    gk = np.zeros(k, int) if group_of is None else np.asarray(group_of, int)
+    accel_max = min(pc.idm_accel_max, cfg.accel_max)
+    decel = cfg.comfort_decel
+    headway, delta = pc.idm_headway, pc.idm_delta
+    hard_decel = cfg.hard_emergency_decel if hard else -cfg.accel_min
+    a_floor = max(cfg.accel_min, -hard_decel)
+    # jerk allowance per step; it grows from 0 over the first idm_jerk_ramp_in s, so that the plan first
+    # continues the current acceleration: the tracker then sees no step change in the demanded acceleration
+    ramp = np.clip(dt * np.arange(1, steps + 1) / max(pc.idm_jerk_ramp_in, 1e-6), 0.0, 1.0)
+    dj_steps = min(pc.idm_jerk, cfg.jerk_max) * dt * (ramp if pc.idm_jerk_ramp_in > 0 else np.ones(steps))
+    inv_2sab = 1.0 / (2.0 * np.sqrt(accel_max * decel))
+    front = obs.front
+    s0_agent, s0_line = pc.idm_min_gap, cfg.stop_line_margin
+    s = np.zeros((k, steps + 1))
+    v = np.zeros((k, steps + 1))
+    a = np.zeros((k, steps + 1))
+    v[:, 0] = max(prep.v0, 0.0)
+    a[:, 0] = prep.a0
+    rows = np.arange(k)
+    has_agents = obs.n > 0
+    lines = obs.line_s.size > 0 and not obs.lines_merged
+    committed = np.zeros((k, obs.line_s.size), bool)
+    smax = None if s_max is None else np.asarray(s_max, float)
+    # loop-invariant pieces, so that each step is a handful of array operations
+    c_free_hi = accel_max
+    lo_g = obs.lead_lo[gk] if has_agents else None                                 # (K, F, N)
+    c_g = obs.lead_c[gk] if has_agents else None
+    red = obs.red
+    for i in range(steps):
+        si, vi, ai = s[:, i], v[:, i], a[:, i]
+        dj = dj_steps[i]
+        vt = vt_c if const_target else np.maximum(v_target(i, si), 0.05)
+        if cap is not None:
+            vt = np.minimum(vt, np.interp(si, path.cum_s, cap))
+        r = vi / vt
+        if delta == 4.0:            # the usual exponent: two multiplications instead of a power
+            r4 = r * r
+            r4 *= r4
+        else:
+            r4 = r ** delta
+        # above the target speed, brake gently towards it (bounded by the comfort decel) instead of the
+        # plain IDM's -a_max (v/v0)^delta, which explodes when the target is far below the current speed
+        a_free = np.where(r4 <= 1.0, c_free_hi - c_free_hi * r4, decel / np.maximum(r4, 1.0) - decel)
+        inter = None
+        if has_agents:
+            g = np.where(c_g[:, i] > si[:, None], lo_g[:, i], np.inf)
+            j = np.argmin(g, axis=1)
+            gap = g[rows, j] - (si + front)
+            if np.isfinite(gap).any():
+                dv = vi - obs.lead_v[i, j]
+                star = s0_agent + np.maximum(0.0, vi * (headway + dv * inv_2sab))
+                q = star / np.maximum(gap, 1e-3)
+                inter = q * q                                 # inf gap -> 0
+        if lines:
+            gl = obs.line_s[None, :] - si[:, None]                                 # front bumper to each line
+            if obs.any_yellow:
+                yel = (obs.line_states[i] == LightState.YELLOW)[None, :]
+                stoppable = vi[:, None] ** 2 <= 2.0 * decel * np.maximum(gl - s0_line, 1e-6)
+                committed |= yel & ~stoppable & (gl > 0)
+                act = (red[i][None, :] | yel) & ~committed & (gl > -_LINE_BACK_M)
+            else:
+                act = red[i][None, :] & (gl > -_LINE_BACK_M)
+            if act.any():
+                gmin = np.where(act, gl, np.inf).min(axis=1)
+                q = (s0_line + vi * (headway + vi * inv_2sab)) / np.maximum(gmin, 1e-3)
+                inter = q * q if inter is None else np.maximum(inter, q * q)
+        if end_stop is not None:
+            ge = max(end_stop, 0.0) - si + 0.3
+            q = (0.3 + vi * (headway + vi * inv_2sab)) / np.maximum(ge, 1e-3)
+            inter = q * q if inter is None else np.maximum(inter, q * q)
+        if inter is None:
+            acc = np.minimum(a_free, accel_max)
+            low = np.maximum(ai - dj, a_floor)
+        else:
+            push = accel_max * inter
+            acc = np.minimum(a_free - push, accel_max)
+            # the jerk limit is lifted only when an obstacle demands more than the comfort deceleration
+            low = np.where(push > decel, -hard_decel, np.maximum(ai - dj, a_floor))
+        acc = np.minimum(np.maximum(acc, low), ai + dj)
+        vn = np.maximum(vi + acc * dt, 0.0)
+        ds = (vi + vn) * (0.5 * dt)
+        if smax is not None:
+            ds = np.minimum(ds, np.maximum(smax - si, 0.0))
+            vn = np.where(si + ds >= smax - 1e-9, np.minimum(vn, ds / dt), vn)
+        s[:, i + 1] = si + ds
+        v[:, i + 1] = vn
+        a[:, i + 1] = (vn - vi) / dt
+    return s, v, a
+
+
+def sample_rollout(dt: float, s: np.ndarray, v: np.ndarray, times: np.ndarray):
+    """Rollout (K, S+1) at steps dt apart -> s, v, a (K, T) at `times`, constant acceleration within a step
+    (so a 0.2 s rollout sampled at 0.1 s keeps smooth speeds)."""
+    times = np.asarray(times, float)
+    n = s.shape[1] - 1
+    j = np.clip(np.floor(times / dt + 1e-9).astype(int), 0, n - 1)
+    u = np.clip(times - dt * j, 0.0, dt)
+    acc = (v[:, j + 1] - v[:, j]) / dt
+    ss = np.clip(s[:, j] + v[:, j] * u + 0.5 * acc * u * u, s[:, j], s[:, j + 1])
+    return ss, np.maximum(v[:, j] + acc * u, 0.0), acc

@@ -62,6 +62,14 @@ def interp_predictions(boxes: np.ndarray, valid: np.ndarray, pred_times: np.ndar
         return np.zeros((n, times.size, 3)), np.zeros((n, times.size), bool)
     if h == 1:
         return np.repeat(boxes, times.size, axis=1), np.repeat(valid, times.size, axis=1)
+    step = float(pred_times[1] - pred_times[0])
+    if step > 0:
+        # fast path: query times on the (uniform) prediction grid -> plain indexing, no interpolation
+        q = (times - pred_times[0]) / step
+        qi = np.rint(q).astype(int)
+        if qi.size and qi.min() >= 0 and qi.max() < h and np.abs(q - qi).max() < 1e-6 and \
+                np.abs(pred_times[qi] - times).max() < 1e-6 * max(step, 1.0):
+            return boxes[:, qi], valid[:, qi]
     i1 = np.clip(np.searchsorted(pred_times, times, side="left"), 1, h - 1)
     i0 = i1 - 1
     span = pred_times[i1] - pred_times[i0]
@@ -175,3 +183,35 @@ def stop_profile(v0: float, a0: float, dt: float, steps: int, decel: float, jerk
         s[i + 1] = s[i] + 0.5 * (v[i] + vn) * dt
         v[i + 1], a[i + 1] = vn, (vn - v[i]) / dt
     return s, v, a
+
+
+def derive_motion_batch(pose0: np.ndarray, v0: float, a0: float, times: np.ndarray, poses: np.ndarray,
+                        min_step: float = 0.2) -> Motion:
+    """derive_motion for K trajectories at once: poses (K, T, 3) -> Motion with (K, T) arrays (same
+    definitions: signed segment speeds at mid-times interpolated to the pose times, etc.)."""
+    poses = np.asarray(poses, float)
+    k, t_n = poses.shape[:2]
+    t = np.concatenate([[0.0], times])
+    p = np.concatenate([np.broadcast_to(np.asarray(pose0, float)[:3], (k, 1, 3)), poses], axis=1)   # (K, T+1, 3)
+    dt = np.diff(t)
+    dxy = np.diff(p[..., :2], axis=1)
+    dist = np.hypot(dxy[..., 0], dxy[..., 1])
+    dpsi = wrap_angle(np.diff(p[..., 2], axis=1))
+    hmid = p[:, :-1, 2] + 0.5 * dpsi
+    sign = np.where(dxy[..., 0] * np.cos(hmid) + dxy[..., 1] * np.sin(hmid) < 0, -1.0, 1.0)
+    u = sign * dist / dt
+    mid = t[:-1] + 0.5 * dt
+    # linear interpolation from the segment mid-times (with v0 at t = 0) to the pose times, shared weights
+    xs = np.concatenate([[0.0], mid])
+    ys = np.concatenate([np.full((k, 1), float(v0)), u], axis=1)
+    j = np.clip(np.searchsorted(xs, times, side="right") - 1, 0, xs.size - 2)
+    w = np.clip((times - xs[j]) / (xs[j + 1] - xs[j]), 0.0, 1.0)
+    speed = ys[:, j] + w * (ys[:, j + 1] - ys[:, j])
+    v_all = np.concatenate([np.full((k, 1), float(v0)), speed], axis=1)
+    accel = np.diff(v_all, axis=1) / dt
+    jerk = np.diff(np.concatenate([np.full((k, 1), float(a0)), accel], axis=1), axis=1) / dt
+    jerk[:, 0] = np.nan
+    yaw_rate = dpsi / dt
+    with np.errstate(divide="ignore", invalid="ignore"):
+        curvature = np.where(dist >= min_step, dpsi / np.maximum(dist, 1e-12), np.nan)
+    return Motion(np.cumsum(dist, axis=1), speed, accel, jerk, yaw_rate, curvature)

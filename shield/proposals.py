@@ -10,15 +10,17 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
-import shapely
 
 from .check import PreparedScene
 from .config import ShieldConfig
-from .geometry import box_corners, interpolate_polyline, project_to_polyline, rear_axle_to_center, wrap_angle
-from .longitudinal import rollout_along
-from .motion import Path, derive_motion
-from .rules import bounds_violations, pair_distances, traffic_light_rule
-from .types import AgentType, EgoSpec, Level, Map, TrafficLights, Agents
+from .geometry import (box_corners, interpolate_polyline, project_to_polyline, project_to_polyline_fast,
+                       rear_axle_to_center, wrap_angle)
+from .longitudinal import rollout_along, sample_rollout
+from .motion import Path, derive_motion_batch
+from .rules import pair_distances, traffic_light_rule
+from .rules.drivable_area import outside_distances
+from .rules.traffic_light import red_crossings
+from .types import AgentType, EgoSpec, Level, LightState, Map, TrafficLights, Agents
 
 
 @dataclass
@@ -32,6 +34,8 @@ class ProposalSet:
     accels: np.ndarray
     lateral_offsets: np.ndarray
     speed_fractions: np.ndarray
+    limits: Optional[np.ndarray] = None   # (K, T) speed limit at each pose, when known
+    route_s: Optional[np.ndarray] = None  # (K, T) arc length along the route centerline from the ego's projection
 
 
 @dataclass
@@ -67,6 +71,33 @@ def _smooth(x):
     return x * x * (3 - 2 * x), 6 * x * (1 - x)
 
 
+def _lateral_profile(s: np.ndarray, s_b: np.ndarray, lat0: float, slope0: float, d: np.ndarray):
+    """Ego lateral offset from the centerline along base arc length s: a cubic Hermite from (lat0, slope0 =
+    tan of the ego's heading error) to the candidate's offset d over s_b, then d (s, s_b, d broadcast).
+    Returns (lat, dlat/ds)."""
+    u = np.clip(s / s_b, 0.0, 1.0)
+    h00 = 2 * u ** 3 - 3 * u ** 2 + 1
+    h10 = u ** 3 - 2 * u ** 2 + u
+    dh00 = (6 * u ** 2 - 6 * u) / s_b
+    dh10 = (3 * u ** 2 - 4 * u + 1) / s_b
+    lat = d + (lat0 - d) * h00 + slope0 * s_b * h10
+    dlat = (lat0 - d) * dh00 + slope0 * s_b * dh10
+    return lat, dlat
+
+
+def _blend_lengths(offs: np.ndarray, lat0: float, v0: float, pc) -> np.ndarray:
+    """(O,) distance over which each candidate offset is reached. The ego's own error from the target is taken
+    out quickly (error_blend): a plan that re-anchors at the ego's drift every step and corrects it only gently
+    lets the tracker's lag accumulate (the ego drifted out of the lane after right turns). Only a real change
+    of offset (more than 0.5 m, to a non-zero offset) is a lateral manoeuvre, blended over offset_blend s per
+    sqrt(m) of shift."""
+    s_err = max(pc.error_blend_min, v0 * pc.error_blend)
+    shift = np.abs(offs - lat0)
+    manoeuvre = (offs != 0.0) & (shift > 0.5)
+    s_man = np.maximum(pc.offset_blend_min, v0 * pc.offset_blend * np.sqrt(shift))
+    return np.where(manoeuvre, np.maximum(s_man, s_err), s_err)
+
+
 def _base_route(prep: PreparedScene, length: float, cfg: ShieldConfig):
     """Route centerline from the ego's projection forward, sampled every 1 m (straight ahead when there is
     no route). Returns s (S,), xy (S, 2), heading (S,), limit (S,), lateral offset of the ego now."""
@@ -83,59 +114,97 @@ def _base_route(prep: PreparedScene, length: float, cfg: ShieldConfig):
     return grid, xy, np.unwrap(hd), lim, float(lat0[0])
 
 
+def curve_speed_cap(s: np.ndarray, heading: np.ndarray, lat_accel: float, yaw_rate: float, decel: float,
+                    smooth_m: float = 5.0) -> np.ndarray:
+    """Speed cap (S,) along a path sampled at arc lengths s (S,) with unwrapped headings (S,): at most
+    sqrt(lat_accel / |curvature|) and yaw_rate / |curvature| in a curve, and before it no faster than what
+    slows down to that at `decel` (v(s)^2 = min over s' >= s of v_c(s')^2 + 2 decel (s' - s)). inf on straights."""
+    if s.size < 3:
+        return np.full(s.size, np.inf)
+    kappa = np.abs(np.gradient(heading, s))
+    w = max(1, int(round(smooth_m / max(float(np.median(np.diff(s))), 1e-3))))
+    if w > 1:
+        kappa = np.convolve(kappa, np.ones(w) / w, mode="same")
+    with np.errstate(divide="ignore"):
+        vc = np.minimum(np.sqrt(lat_accel / kappa), yaw_rate / kappa)
+    if not np.isfinite(vc).any():
+        return vc
+    wv = np.where(np.isfinite(vc), vc * vc + 2.0 * decel * s, np.inf)
+    env = np.minimum.accumulate(wv[::-1])[::-1] - 2.0 * decel * s
+    return np.sqrt(np.maximum(env, 0.0))
+
+
 def generate_rule_proposals(prep: PreparedScene, cfg: Optional[ShieldConfig] = None,
                             times: Optional[np.ndarray] = None) -> ProposalSet:
     """Candidates along the route centerline at lateral offsets x IDM target speeds (fractions of the limit),
-    each rolled out with the lead-agent- and red-light-aware IDM (motion at 0.1 s over the horizon), then
-    sampled at `times` (default dt * 1..horizon/dt)."""
+    each rolled out with the lead-agent- and red-light-aware IDM (motion at dt over the horizon, all
+    candidates at once), then sampled at `times` (default dt * 1..horizon/dt)."""
     cfg = cfg or ShieldConfig()
     pc = cfg.proposals
-    steps = int(round(pc.horizon / pc.dt))
+    steps = int(round(pc.horizon / pc.rollout_dt))
     offs = np.asarray(pc.lateral_offsets, float)
     fracs = np.asarray(pc.speed_fractions, float)
-    d = np.repeat(offs, fracs.size)
+    group = np.repeat(np.arange(offs.size), fracs.size)
+    d = offs[group]
     f = np.tile(fracs, offs.size)
     vmax = max(prep.v0, 1.0)
     length = vmax * pc.horizon + 0.5 * cfg.accel_max * pc.horizon ** 2 + 40.0
     length = min(length, cfg.speed_max * pc.horizon + 40.0)
     gs, gxy, gh, glim, lat0 = _base_route(prep, length, cfg)
-    s_blend = max(8.0, prep.v0 * pc.offset_blend)
-
-    def lateral(s):  # (K,) ego lateral offset from the centerline at base arc length s
-        w, _ = _smooth(s / s_blend)
-        return lat0 + (d - lat0) * w
-
+    s_blend = _blend_lengths(offs, lat0, prep.v0, pc)                    # (O,) per candidate offset
+    slope0 = float(np.clip(np.tan(wrap_angle(prep.pose0[2] - gh[0])), -0.5, 0.5))
+    group_lat, _ = _lateral_profile(gs[None, :], s_blend[:, None], lat0, slope0, offs[:, None])  # (O, S) at the grid
     base = Path(gxy, gh, gs)
-
-    def v_target(i, s):
-        return f * np.interp(s, gs, glim)
-
-    s, v, a = rollout_along(prep, base, v_target, steps, pc.dt, cfg, lateral_of_s=lateral)
-    t_roll = pc.dt * np.arange(steps + 1)
-    out_t = t_roll[1:] if times is None else np.asarray(times, float)
-    k = d.size
-    s_out = np.stack([np.interp(out_t, t_roll, s[j]) for j in range(k)])          # (K, T)
-    v_out = np.stack([np.interp(out_t, t_roll, v[j]) for j in range(k)])
-    a_out = np.stack([np.interp(out_t, t_roll, a[j]) for j in range(k)])
-    w, dw = _smooth(s_out / s_blend)
-    lat = lat0 + (d[:, None] - lat0) * w
-    dlat = (d[:, None] - lat0) * dw / s_blend
+    vcap = curve_speed_cap(gs, gh, pc.curve_lat_accel, cfg.yaw_rate_max * pc.curve_yaw_fraction,
+                           pc.curve_decel)
+    target = np.minimum(glim, vcap)
+    if np.all(glim == glim[0]) and not np.isfinite(vcap).any():
+        v_target = f * glim[0]
+    else:
+        def v_target(i, s):
+            # fractions of the legal limit, never above what the curvature ahead allows
+            return np.minimum(f * np.interp(s, gs, glim), np.interp(s, gs, target))
+    s, v, a = rollout_along(prep, base, v_target, steps, pc.rollout_dt, cfg, group_lateral=group_lat,
+                            group_of=group)
+    n_out = int(round(pc.horizon / pc.dt))
+    out_t = pc.dt * np.arange(1, n_out + 1) if times is None else np.asarray(times, float)
+    s_out, v_out, a_out = sample_rollout(pc.rollout_dt, s, v, out_t)
+    lat, dlat = _lateral_profile(s_out, s_blend[group][:, None], lat0, slope0, d[:, None])
     cx, cy = np.interp(s_out, gs, gxy[:, 0]), np.interp(s_out, gs, gxy[:, 1])
     ch = np.interp(s_out, gs, gh)
     poses = np.stack([cx - lat * np.sin(ch), cy + lat * np.cos(ch), wrap_angle(ch + np.arctan(dlat))], axis=-1)
-    return ProposalSet(out_t, poses, v_out, a_out, d, f)
+    out = ProposalSet(out_t, poses, v_out, a_out, d, f)
+    out.limits = np.interp(s_out, gs, glim)            # (K, T) the limit where each pose is
+    out.route_s = s_out                                # (K, T) progress along the route centerline
+    return out
+
+
+def _drivable_gate(prep: PreparedScene, corners: np.ndarray, tol: float) -> np.ndarray:
+    """(K,) 1 where no footprint corner (K, T, 4, 2) is more than `tol` outside the drivable area, else 0."""
+    k = corners.shape[0]
+    d = outside_distances(prep.area, corners.reshape(-1, 2), tol)
+    return np.where((d > tol).reshape(k, -1).any(axis=1), 0.0, 1.0)
 
 
 def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
-                    cfg: Optional[ShieldConfig] = None, reference_progress: Optional[float] = None) -> Scores:
-    """Score K trajectories (poses (K, T, 3) at times (T,)) with the shield's rules, nuPlan-style:
-    gates (no collision with a vehicle/VRU ahead or beside -> 0, with a static object -> 0.5; a near miss
-    below the critical distance -> 0.5; drivable area; red light) x (w_p progress + w_t TTC-like margin + w_s speed limit + w_c comfort) / sum(w).
-    progress = distance / reference_progress (default: the best gated candidate's distance)."""
+                    cfg: Optional[ShieldConfig] = None, reference_progress: Optional[float] = None,
+                    limits: Optional[np.ndarray] = None, progress: Optional[np.ndarray] = None) -> Scores:
+    """Score K trajectories (poses (K, T, 3) at times (T,)) with the shield's rules, nuPlan-style, all at once:
+    gates (an at-fault collision — the agent not behind the ego — with a vehicle/VRU -> 0, with a static object
+    -> 0.5; closer than the critical distance to an agent ahead in the ego's path, or to a pedestrian or cyclist
+    not behind -> 0.5; drivable area; red
+    light) x (w_p progress + w_t TTC + w_s speed limit + w_c comfort) / sum(w).
+    TTC: 1 unless, within the first 3 s, the gap to an agent ahead in the path over its closing rate falls below
+    ttc_threshold (nuPlan's TTC bound). progress = distance / reference_progress (default: the best gated
+    candidate's distance), where distance is the progress along the route centerline (as nuPlan measures it:
+    an offset path on the outside of a curve is longer but gains nothing), `progress` (K,) when known, else the
+    final poses projected on the route (arc length travelled without a route).
+    limits: optional (K, T) speed limit at each pose (else looked up on the route)."""
     cfg = cfg or ShieldConfig()
     pc = cfg.proposals
     ego = prep.ego
     poses = np.asarray(poses, float)
+    times = np.asarray(times, float)
     k, t = poses.shape[:2]
     centers = rear_axle_to_center(poses, ego.rear_axle_to_center)                  # (K, T, 3)
     corners = box_corners(centers, ego.length, ego.width)                          # (K, T, 4, 2)
@@ -145,48 +214,70 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
     if ac.shape[0]:
         dist = pair_distances(centers, ego.length, ego.width, ac, prep.agent_sizes, av, cfg.hazard_distance,
                               corners)                                             # (K, N, T)
-        c, s = np.cos(centers[..., 2]), np.sin(centers[..., 2])
-        lon = (ac[None, :, :, 0] - centers[:, None, :, 0]) * c[:, None] + \
-              (ac[None, :, :, 1] - centers[:, None, :, 1]) * s[:, None]
+        c, s = np.cos(centers[..., 2])[:, None], np.sin(centers[..., 2])[:, None]
+        rx = ac[None, :, :, 0] - centers[:, None, :, 0]
+        ry = ac[None, :, :, 1] - centers[:, None, :, 1]
+        lon = rx * c + ry * s
+        latd = np.abs(ry * c - rx * s)
         not_behind = lon > -0.5 * ego.length                                     # rear-end hits are not ours
+        # ahead in the ego's path: the agent's lateral half extent (for its heading relative to the ego's) overlaps
+        # the ego's half width plus a small margin; a car in the next lane (3.5 m over) is not in the path
+        dh = ac[None, :, :, 2] - centers[:, None, :, 2]
+        ext = 0.5 * (prep.agent_sizes[None, :, 0, None] * np.abs(np.sin(dh)) +
+                     prep.agent_sizes[None, :, 1, None] * np.abs(np.cos(dh)))
+        in_path = (lon > 0.5 * ego.length) & (latd < 0.5 * ego.width + ext + cfg.proposals.corridor_margin)
         hit = (dist <= 0.0) & not_behind
         static = prep.agent_types == AgentType.STATIC_OBJECT
         gate *= np.where(hit[:, ~static].any(axis=(1, 2)), 0.0, 1.0)
         gate *= np.where(hit[:, static].any(axis=(1, 2)), 0.5, 1.0)
-        # a near miss (< critical distance) anywhere ahead/beside halves the score (soft gate)
-        near_miss = (np.where(not_behind, dist, np.inf) < cfg.critical_distance).any(axis=(1, 2))
+        # closer than critical to an agent ahead in the path, or to a pedestrian/cyclist anywhere not behind
+        # (vehicles in the next lane pass 1-1.5 m away in normal driving: not a near miss)
+        vru = (prep.agent_types == AgentType.PEDESTRIAN) | (prep.agent_types == AgentType.BICYCLE)
+        close = in_path | (vru[None, :, None] & not_behind)
+        near_miss = (close & (dist < cfg.critical_distance)).any(axis=(1, 2))
         gate *= np.where(near_miss, 0.5, 1.0)
-        early = times <= 3.0
-        dm = np.where(not_behind[:, :, early], dist[:, :, early], np.inf)
-        dmin = dm.min(axis=(1, 2)) if dm.size else np.full(k, np.inf)
-        ttc = np.clip(dmin / cfg.hazard_distance, 0.0, 1.0)
+        early = np.nonzero(times <= 3.0 + 1e-9)[0]
+        if early.size >= 2:
+            de = dist[:, :, early]
+            dte = np.diff(times[early])
+            closing = -np.diff(de, axis=2) / dte
+            with np.errstate(invalid="ignore", divide="ignore"):
+                tt = np.where((closing > 1e-3) & np.isfinite(de[:, :, 1:]) & in_path[:, :, early[1:]],
+                              de[:, :, 1:] / closing, np.inf)
+            ttc = np.where((tt < pc.ttc_threshold).any(axis=(1, 2)), 0.0, 1.0)
     if prep.area is not None:
-        pts = corners.reshape(-1, 2)
-        inside = shapely.contains_xy(prep.area, pts[:, 0], pts[:, 1])
-        bad = np.zeros(pts.shape[0], bool)
-        if not inside.all():
-            o = np.nonzero(~inside)[0]
-            bad[o] = shapely.distance(prep.area, shapely.points(pts[o])) > cfg.drivable_tolerance
-        gate *= np.where(bad.reshape(k, -1).any(axis=1), 0.0, 1.0)
-    speed_score = np.ones(k)
-    comfort = np.ones(k)
-    distance = np.zeros(k)
-    dur = max(float(times[-1]), 1e-3)
+        gate *= _drivable_gate(prep, corners, cfg.drivable_tolerance)
+    m = derive_motion_batch(prep.pose0, prep.v0, prep.a0, times, poses, cfg.min_step_for_curvature)
+    if progress is not None:
+        distance = np.asarray(progress, float).reshape(k)
+    elif prep.route_xy is not None:
+        s_end, _, _ = project_to_polyline_fast(poses[:, -1, :2], prep.route_xy, prep.route_s)
+        s_now, _, _ = project_to_polyline_fast(prep.pose0[None, :2], prep.route_xy, prep.route_s)
+        distance = s_end - s_now[0]
+    else:
+        distance = m.s[:, -1].copy()
     dt = np.diff(np.concatenate([[0.0], times]))
-    lim_all = prep.speed_limits_at(poses[..., :2].reshape(-1, 2)).reshape(k, t)
-    for j in range(k):
-        m = derive_motion(prep.pose0, prep.v0, prep.a0, times, poses[j], cfg.min_step_for_curvature)
-        distance[j] = m.s[-1]
-        over = np.where(np.isfinite(lim_all[j]), np.maximum(m.speed - lim_all[j], 0.0), 0.0)
-        speed_score[j] = max(0.0, 1.0 - float((over * dt).sum()) / (2.23 * dur))
-        if any(v.detail in ("accel", "decel", "jerk", "yaw_rate") for v in bounds_violations(times, m, cfg)):
-            comfort[j] = 0.0
-        if prep.stop_lines.shape[0]:
-            tl = traffic_light_rule(prep.pose0, times, poses[j], m.speed, prep.v0, ego.front_offset,
-                                    0.5 * ego.width, prep.stop_lines, prep.light_states, prep.light_times,
-                                    prep.on_route, cfg.comfort_decel, cfg.stop_line_margin)
-            if any(v.level >= Level.CRITICAL for v in tl):
-                gate[j] = 0.0
+    dur = max(float(times[-1]), 1e-3)
+    lim = limits if limits is not None else \
+        prep.speed_limits_at(poses[..., :2].reshape(-1, 2)).reshape(k, t)
+    over = np.where(np.isfinite(lim), np.maximum(m.speed - lim, 0.0), 0.0)
+    speed_score = np.maximum(0.0, 1.0 - (over * dt).sum(axis=1) / (2.23 * dur))
+    kb = 1.0 + cfg.kinematic_bound_slack
+    with np.errstate(invalid="ignore"):
+        bad = ((m.accel > cfg.accel_max * kb) | (-m.accel > -cfg.accel_min * kb) |
+               (np.abs(m.jerk) > cfg.jerk_max * kb) | (np.abs(m.yaw_rate) > cfg.yaw_rate_max * kb)).any(axis=1)
+    comfort = np.where(bad, 0.0, 1.0)
+    if prep.stop_lines.shape[0]:
+        gate *= np.where(red_crossings(prep.pose0, times, poses, ego.front_offset, 0.5 * ego.width,
+                                       prep.stop_lines, prep.light_states, prep.light_times, prep.on_route),
+                         0.0, 1.0)
+        if (prep.light_states == LightState.YELLOW).any():      # rare: the exact rule, per candidate
+            for j in np.nonzero(gate > 0)[0]:
+                tl = traffic_light_rule(prep.pose0, times, poses[j], m.speed[j], prep.v0, ego.front_offset,
+                                        0.5 * ego.width, prep.stop_lines, prep.light_states, prep.light_times,
+                                        prep.on_route, cfg.comfort_decel, cfg.stop_line_margin)
+                if any(v.level >= Level.CRITICAL for v in tl):
+                    gate[j] = 0.0
     if reference_progress is None:
         ok = gate > 0
         reference_progress = float(distance[ok].max()) if ok.any() else float(distance.max(initial=0.0))
@@ -204,9 +295,16 @@ def plan_with_rules(ego: EgoSpec, map_: Optional[Map] = None, agents: Optional[A
     cfg = cfg or ShieldConfig()
     prep = prep or PreparedScene(ego, agents, lights, map_)
     cand = generate_rule_proposals(prep, cfg, times)
-    sc = score_proposals(prep, cand.times, cand.poses, cfg)
+    # scored at 0.2 s (every other pose at the default 0.1 s): the candidates are smooth rollouts, and the
+    # scorer's cost is proportional to the samples
+    sub = np.arange(cand.times.size - 1, -1, -2)[::-1] if cand.times.size > 40 else np.arange(cand.times.size)
+    sc = score_proposals(prep, cand.times[sub], cand.poses[:, sub], cfg,
+                         limits=None if cand.limits is None else cand.limits[:, sub],
+                         progress=None if cand.route_s is None else cand.route_s[:, -1])
     # ties (e.g. every candidate gated to 0) go to the slowest centre-lane one: the safest
-    key = sc.total - 1e-6 * np.abs(cand.lateral_offsets) - (sc.total <= 0) * cand.speed_fractions
+    # an offset from the centerline must earn its place: it wins only by more than center_preference
+    key = sc.total - cfg.proposals.center_preference * np.abs(cand.lateral_offsets) - \
+        (sc.total <= 0) * cand.speed_fractions
     b = int(np.argmax(key))
     return RulePlan(cand.times, cand.poses[b], cand.speeds[b], cand.accels[b], float(sc.total[b]),
                     float(cand.lateral_offsets[b]), float(cand.speed_fractions[b]), cand, sc)

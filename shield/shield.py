@@ -9,6 +9,7 @@ import numpy as np
 from .check import CheckResult, PreparedScene, check_trajectory
 from .config import ShieldConfig, load_config
 from .corrections import emergency_stop, pull_back, retime
+from .geometry import project_to_polyline_fast
 from .motion import derive_motion
 from .proposals import plan_with_rules, score_proposals
 from .rules.kinematics import structure_violations
@@ -99,7 +100,12 @@ class Shield:
                 if consider(InterventionLevel.RETIME, f"re-timed path (speed x{f:.2f}, stop for lines/agents)", p):
                     done = True
                     break
-        if not done and usable and sw.pull_back and prep.route_xy is not None:
+        # pulling back to the centerline helps a path that leaves it (path faults, agents beside the path, a
+        # proposal drifting off the route); for a longitudinal problem on the centerline it is the same path
+        off_route = usable and prep.route_xy is not None and (path_fault or any(
+            v.rule == "collision" and v.detail in ("left", "right") for v in before.blocking) or
+            np.abs(project_to_polyline_fast(poses_in[:, :2], prep.route_xy, prep.route_s)[1]).max() > 0.5)
+        if not done and off_route and sw.pull_back:
             p = pull_back(prep, times, before.motion)
             if consider(InterventionLevel.PULL_BACK, "pulled back to the route centerline", p):
                 done = True
@@ -119,7 +125,7 @@ class Shield:
             p = emergency_stop(prep, times, poses_in, cfg)
             done = consider(InterventionLevel.EMERGENCY, f"comfortable stop ({cfg.emergency_decel:.1f} m/s2)", p)
             if not done:
-                if tried[-1][3].count(Level.COLLISION):
+                if tried[-1][3].count(Level.COLLISION, blocking_only=True):
                     done = consider(InterventionLevel.EMERGENCY,
                              f"hard stop ({cfg.hard_emergency_decel:.1f} m/s2): collision otherwise certain",
                              emergency_stop(prep, times, poses_in, cfg, hard=True))

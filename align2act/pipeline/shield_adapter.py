@@ -11,7 +11,7 @@ import shapely
 import shield
 
 from ..map import MapData, polyline_arclength
-from ..scene import Route, Scene
+from ..scene import Route, Scene, predict
 from ..types import BoundaryType, LightState
 
 ROUTE_SPACING_M = 1.0  # the shield reads limits at the nearest centerline vertex
@@ -38,6 +38,9 @@ class _StaticMap:
     boundary_centers: np.ndarray  # (B, 2) midpoint of each boundary, for cropping
     boundary_radius: np.ndarray  # (B,)
     drivable: shapely.Geometry
+    map_data: MapData | None = None  # the objects this entry was built from: keeps their ids from being reused
+    route: Route | None = None
+    crops: dict | None = None  # kept-boundary index tuple -> the list passed to the shield (one object per crop)
 
 
 _CACHE: dict[tuple[int, int], _StaticMap] = {}
@@ -59,7 +62,7 @@ def _route_limits(map_data: MapData, route: Route, points: np.ndarray) -> np.nda
 def _static(map_data: MapData, route: Route) -> _StaticMap:
     key = (id(map_data), id(route))
     hit = _CACHE.get(key)
-    if hit is not None:
+    if hit is not None and hit.map_data is map_data and hit.route is route:
         return hit
     c = route.centerline[:, :2]
     s = polyline_arclength(c)
@@ -75,7 +78,8 @@ def _static(map_data: MapData, route: Route) -> _StaticMap:
             centers.append(mid)
             radius.append(float(np.max(np.linalg.norm(line - mid, axis=1))))
     static = _StaticMap(pts, grid, _route_limits(map_data, route, pts), bounds,
-                        np.array(centers).reshape(-1, 2), np.array(radius), map_data.drivable_geometry)
+                        np.array(centers).reshape(-1, 2), np.array(radius), map_data.drivable_geometry,
+                        map_data, route, {})
     if len(_CACHE) > 64:
         _CACHE.clear()
     _CACHE[key] = static
@@ -111,6 +115,8 @@ def scene_to_shield(scene: Scene, crop_radius_m: float = 120.0) -> ShieldInputs:
     ego = shield.EgoSpec(pose, scene.ego.speed, scene.ego.acceleration, v.length, v.width, v.wheelbase,
                          v.rear_axle_to_center)
     a = scene.agents
+    if len(a) and a.predictions is None:  # the shield needs futures: constant velocity when none were given
+        a = predict(a)
     if len(a) and a.predictions is not None:
         times = np.concatenate([[0.0], a.prediction_times])
         boxes = np.concatenate([a.states[:, None, :3], a.predictions], axis=1)
@@ -128,5 +134,10 @@ def scene_to_shield(scene: Scene, crop_radius_m: float = 120.0) -> ShieldInputs:
         keep[-2:] = True
     route = shield.Route(static.route_points[keep], static.route_limits[keep])
     near = np.linalg.norm(static.boundary_centers - pose[:2], axis=1) <= crop_radius_m + static.boundary_radius
-    boundaries = [b for b, k in zip(static.boundaries, near) if k]
+    kept = tuple(np.nonzero(near)[0].tolist())
+    boundaries = static.crops.get(kept)
+    if boundaries is None:  # the same list object while the crop is unchanged: the shield caches its segments
+        if len(static.crops) > 64:
+            static.crops.clear()
+        boundaries = static.crops[kept] = [static.boundaries[i] for i in kept]
     return ShieldInputs(ego, agents, _lights(scene, horizon), shield.Map(route, boundaries, static.drivable))

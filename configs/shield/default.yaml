@@ -5,8 +5,10 @@ drivable_tolerance: 0.3       # m, a corner farther outside the drivable area th
 speed_tolerance: 0.0          # m/s allowed above the limit
 at_limit_band: 0.1            # m/s below the limit that still counts as "at the limit"
 accel_at_limit_tolerance: 0.1 # m/s^2 of acceleration tolerated while at/above the limit
+overspeed_slowdown_decel: 2.0 # m/s^2: over the limit now, the speed must come down at least this fast...
+overspeed_slowdown_delay: 1.0 # s ...after this reaction time (a speed not yet sheddable is not flagged)
 comfort_decel: 3.0            # m/s^2, yellow light: stop if doable within this; re-timed stops use it
-stop_line_margin: 0.5         # m, front bumper stops this far before a stop line
+stop_line_margin: 1.0         # m, front bumper stops this far before a stop line (the tracker overshoots a little)
 agent_stop_margin: 2.0        # m, extra distance kept to an agent we stop for
 # kinematic bounds, matching the MPC (DESIGN §6)
 accel_min: -4.0
@@ -36,11 +38,12 @@ corrections:
   pull_back: true
   replace: true
   emergency: true
-retime_speed_factors: [1.0, 0.8, 0.6, 0.4, 0.2]
+retime_speed_factors: [1.0, 0.6, 0.3]       # x the proposal's own speed; the IDM also stops for lines/agents
 proposals:
   horizon: 8.0
-  dt: 0.1
-  lateral_offsets: [-1.0, -0.5, 0.0, 0.5, 1.0]
+  dt: 0.1                                       # s between output poses
+  rollout_dt: 0.2                               # s, IDM integration step (sampled to dt with constant accel)
+  lateral_offsets: [-1.0, 0.0, 1.0]             # m from the route centerline (PDM-Closed's set)
   speed_fractions: [0.2, 0.4, 0.6, 0.8, 1.0]   # of the route speed limit (IDM target speeds)
   default_speed_limit: 13.4                     # m/s when the route has no limit
   idm_accel_max: 1.5
@@ -49,7 +52,21 @@ proposals:
   idm_headway: 1.5
   idm_delta: 4.0
   corridor_margin: 0.3                          # m added to the ego half-width when looking for lead agents
-  offset_blend: 3.0                             # s over which a lateral offset is reached
+  lookahead_vehicle: 2.0                        # s: a vehicle entering the corridor this soon is an obstacle now
+  lookahead_vru: 4.0                            # s: the same for pedestrians and bicycles (they cross slowly)
+  vru_caution_lateral: 3.0                      # m beyond the corridor: a standing pedestrian/cyclist this close...
+  vru_caution_decel: 1.0                        # m/s2 ...caps the approach speed to what stops at this decel...
+  vru_caution_speed: 3.0                        # m/s ...but never below this (creep past if it stays put)
+  idm_jerk: 1.5                                 # m/s3, rollout jerk limit (lifted only for urgent braking)
+  idm_jerk_ramp_in: 1.0                         # s over which that limit grows from 0: plans first continue the current accel
+  offset_blend: 2.0                             # s per sqrt(m) of shift over which a new lateral offset is reached...
+  offset_blend_min: 8.0                         # ...and at least this many m
+  error_blend: 0.2                              # s over which the ego's own error from its target offset is taken out...
+  error_blend_min: 1.0                          # ...at least this many m (the tracker closes the rest; a slow blend drifts)
+  center_preference: 0.02                       # score per m of offset: an offset must win by more than this
+  curve_lat_accel: 2.5                          # m/s2: target speeds in curves keep v^2 kappa below this...
+  curve_yaw_fraction: 0.8                       # ...and the yaw rate below this fraction of yaw_rate_max...
+  curve_decel: 1.5                              # m/s2 ...slowing down for the curve ahead at most this hard
   weight_progress: 5.0
   weight_ttc: 5.0
   weight_speed_limit: 4.0

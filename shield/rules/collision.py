@@ -8,6 +8,8 @@ from ..geometry import box_corners, box_distance
 from ..types import CollisionReport, Level, Side, Violation
 
 RULE = "collision"
+_LEVELS = tuple(Level)
+_SIDES = tuple(x.name.lower() for x in Side)
 
 
 def pair_distances(ego_centers: np.ndarray, ego_length: float, ego_width: float, agent_centers: np.ndarray,
@@ -62,35 +64,41 @@ def collision_rule(times: np.ndarray, ego_centers: np.ndarray, ego_length: float
     """times: (T,); ego_centers: (T, 3) ego box centres; agent_centers: (N, T, 3) agent box centres at the
     same times (interpolate first with motion.interp_predictions); agent_valid: (N, T).
     Per agent: min footprint distance over the horizon, its time, the ego side facing the agent, the level.
-    The distance is exact when below `hazard`; otherwise it is the exact distance at the time of the closest
-    bounding circles (>= hazard, so the level is NONE either way)."""
+    The distance is exact when below `hazard`; otherwise it is an exact distance >= hazard (at the closest
+    bounding circles when those never come within `hazard`), so the level is NONE either way."""
     n, t = agent_centers.shape[0], times.shape[0]
     ids = np.asarray(agent_ids).astype(int)
     if n == 0 or t == 0:
         e = np.zeros(0)
         return CollisionReport(ids[:0], e, e.copy(), e.astype(int), e.astype(int), [])
-    ec = ego_corners[None] if ego_corners is not None else None
-    d = pair_distances(ego_centers[None], ego_length, ego_width, agent_centers, agent_sizes, agent_valid,
-                       hazard, ec)[0]                                         # (N, T)
-    k = np.argmin(d, axis=1)
+    sizes = np.abs(agent_sizes)
     rows = np.arange(n)
+    # bounding-circle lower bound (N, T); exact box distances only where it is below the hazard distance,
+    # and, for an agent never that close, at its closest-circle time (one exact pair) — a single batch
+    r_ego = 0.5 * np.hypot(ego_length, ego_width)
+    r_ag = 0.5 * np.hypot(sizes[:, 0], sizes[:, 1])
+    dx = agent_centers[:, :, 0] - ego_centers[None, :, 0]
+    dy = agent_centers[:, :, 1] - ego_centers[None, :, 1]
+    lb = np.where(agent_valid, np.sqrt(dx * dx + dy * dy) - r_ego - r_ag[:, None], np.inf)
+    need = lb < hazard
+    k_lb = np.argmin(lb, axis=1)
+    lone = ~need.any(axis=1) & np.isfinite(lb[rows, k_lb])
+    need[rows[lone], k_lb[lone]] = True
+    ni, ti = np.nonzero(need)
+    d = np.full((n, t), np.inf)
+    if ni.size:
+        ecor = ego_corners[ti] if ego_corners is not None else None
+        d[ni, ti] = box_distance(ego_centers[ti], ego_length, ego_width, agent_centers[ni, ti], sizes[ni, 0],
+                                 sizes[ni, 1], corners_a=ecor)
+    k = np.argmin(d, axis=1)
     dmin = d[rows, k]
-    # far agents: replace the circle bound by the exact distance at its argmin (one pair per agent)
-    far = np.isfinite(dmin) & (dmin >= hazard)
-    if far.any():
-        fi, fk = rows[far], k[far]
-        sz = np.abs(agent_sizes[fi])
-        ecor = ego_corners[fk] if ego_corners is not None else None
-        dmin = dmin.copy()
-        dmin[far] = box_distance(ego_centers[fk], ego_length, ego_width, agent_centers[fi, fk], sz[:, 0],
-                                 sz[:, 1], corners_a=ecor)
     tmin = np.where(np.isfinite(dmin), times[k], np.nan)
     side = side_of(ego_centers[k], ego_length, ego_width, agent_centers[rows, k, :2])
     level = classify(dmin, hazard, critical)
     viol = []
-    for i in np.nonzero(level > Level.NONE)[0]:
-        lv = Level(int(level[i]))
-        thr = 0.0 if lv == Level.COLLISION else (critical if lv == Level.CRITICAL else hazard)
-        viol.append(Violation(RULE, lv, float(tmin[i]), int(ids[i]), float(dmin[i]), float(thr),
-                              Side(int(side[i])).name.lower()))
+    thr = (0.0, hazard, critical, 0.0)
+    for i in np.nonzero(level > Level.NONE)[0].tolist():
+        lv = _LEVELS[level[i]]
+        viol.append(Violation(RULE, lv, float(tmin[i]), int(ids[i]), float(dmin[i]), float(thr[lv]),
+                              _SIDES[side[i]]))
     return CollisionReport(ids, dmin, tmin, side, level, viol)

@@ -29,27 +29,78 @@ def prepare_drivable_area(area) -> "shapely.Geometry | None":
     return geom
 
 
+_BUFFERED: dict = {}
+
+
+def _buffered(area, tolerance: float):
+    """The area grown by `tolerance` + 1 cm (prepared), cached per geometry object: points outside it are
+    certainly farther than `tolerance` outside, so the exact distance is needed only in the thin band."""
+    key = (id(area), round(float(tolerance), 6))
+    hit = _BUFFERED.get(key)
+    if hit is None or hit[0] is not area:
+        grown = shapely.buffer(area, tolerance + 0.01, quad_segs=4)
+        shapely.prepare(grown)
+        if len(_BUFFERED) > 32:
+            _BUFFERED.clear()
+        hit = (area, grown)
+        _BUFFERED[key] = hit
+    return hit[1]
+
+
+def outside_distances(area, pts: np.ndarray, tolerance: float) -> np.ndarray:
+    """(P,) distance outside `area` of points (P, 2): 0 inside; exact where it is near `tolerance`; points far
+    outside get a value > tolerance (their exact distance is not needed)."""
+    out = np.zeros(pts.shape[0])
+    inside = shapely.contains_xy(area, pts[:, 0], pts[:, 1])
+    if inside.all():
+        return out
+    o = np.nonzero(~inside)[0]
+    in_band = shapely.contains_xy(_buffered(area, tolerance), pts[o, 0], pts[o, 1])
+    out[o[~in_band]] = np.inf
+    b = o[in_band]
+    if b.size:
+        out[b] = shapely.distance(area, shapely.points(pts[b]))
+    return out
+
+
 def drivable_area_rule(times: np.ndarray, corners: np.ndarray, area, tolerance: float = 0.3) -> list:
     """times: (T,); corners: (T, 4, 2) ego footprint corners; area: prepared shapely geometry.
     A corner farther than `tolerance` outside -> CRITICAL at the worst time (value = distance outside)."""
     if area is None or times.size == 0:
         return []
     pts = corners.reshape(-1, 2)
-    inside = shapely.contains_xy(area, pts[:, 0], pts[:, 1])
-    if inside.all():
+    d = outside_distances(area, pts, tolerance)
+    if not (d > tolerance).any():
         return []
-    out_idx = np.nonzero(~inside)[0]
-    dist = shapely.distance(area, shapely.points(pts[out_idx]))
-    if not (dist > tolerance).any():
-        return []
-    w = int(np.argmax(dist))
-    i = out_idx[w] // 4
-    return [Violation(RULE, Level.CRITICAL, float(times[i]), -1, float(dist[w]), float(tolerance),
-                      f"corner_outside corner={out_idx[w] % 4}")]
+    far = np.isinf(d)
+    if far.any():                       # report the true worst distance (rare: only when violated)
+        d[far] = shapely.distance(area, shapely.points(pts[far]))
+    w = int(np.argmax(d))
+    i = w // 4
+    return [Violation(RULE, Level.CRITICAL, float(times[i]), -1, float(d[w]), float(tolerance),
+                      f"corner_outside corner={w % 4}")]
+
+
+_PREPARED_BOUNDARIES: dict = {}
 
 
 def prepare_boundaries(boundaries: Sequence) -> tuple:
-    """List of LaneBoundary -> (segments (Q, 2, 2), crossable (Q,) bool, boundary index (Q,))."""
+    """List of LaneBoundary -> (segments (Q, 2, 2), crossable (Q,) bool, boundary index (Q,)).
+    Cached per list object (the pipeline passes the same list while the ego stays in the same map crop);
+    the cache holds the list, so an id is never reused while cached. Do not mutate a list once passed."""
+    key = id(boundaries)
+    hit = _PREPARED_BOUNDARIES.get(key)
+    if hit is not None and hit[0] is boundaries and hit[1] == len(boundaries or []):
+        return hit[2]
+    out = _prepare_boundaries(boundaries)
+    if boundaries is not None and not isinstance(boundaries, tuple):
+        if len(_PREPARED_BOUNDARIES) > 16:
+            _PREPARED_BOUNDARIES.clear()
+        _PREPARED_BOUNDARIES[key] = (boundaries, len(boundaries), out)
+    return out
+
+
+def _prepare_boundaries(boundaries: Sequence) -> tuple:
     segs, flags, bid = [], [], []
     for j, b in enumerate(boundaries or []):
         p = np.asarray(b.points, float)
@@ -76,8 +127,9 @@ def lane_boundary_rule(times: np.ndarray, centers: np.ndarray, segments: np.ndar
         return []
     c = centers[:, :2]
     lo, hi = c.min(0) - 1.0, c.max(0) + 1.0
-    smin, smax = segments.min(axis=1), segments.max(axis=1)
-    keep = np.nonzero(((smax >= lo) & (smin <= hi)).all(axis=1))[0]
+    x0, y0, x1, y1 = segments[:, 0, 0], segments[:, 0, 1], segments[:, 1, 0], segments[:, 1, 1]
+    keep = np.nonzero((np.maximum(x0, x1) >= lo[0]) & (np.minimum(x0, x1) <= hi[0]) &
+                      (np.maximum(y0, y1) >= lo[1]) & (np.minimum(y0, y1) <= hi[1]))[0]
     if keep.size == 0:
         return []
     sg = segments[keep]

@@ -71,17 +71,28 @@ def _worst(times, values, bound, detail, out, absolute=True):
         out.append(Violation(RULE, Level.HAZARD, float(times[i]), -1, float(values[i]), float(bound), detail))
 
 
+_BOUNDS = ("speed", "reversing", "accel", "decel", "jerk", "curvature", "yaw_rate")
+
+
 def bounds_violations(times: np.ndarray, motion: Motion, cfg) -> list:
-    """Speed, acceleration, jerk, curvature and yaw-rate bounds (x (1 + kinematic_bound_slack)); HAZARD."""
+    """Speed, acceleration, jerk, curvature and yaw-rate bounds (x (1 + kinematic_bound_slack)); HAZARD.
+    One violation per bound, at the worst sample (all bounds tested in one array pass)."""
     k = 1.0 + cfg.kinematic_bound_slack
+    vals = np.stack([motion.speed, motion.speed, motion.accel, motion.accel, motion.jerk, motion.curvature,
+                     motion.yaw_rate])                                              # (7, T) signed values
+    sign = np.array([0.0, -1.0, 1.0, -1.0, 0.0, 0.0, 0.0])                       # 0: absolute value
+    bound = np.array([cfg.speed_max * k, cfg.max_reverse_speed, cfg.accel_max * k, -cfg.accel_min * k,
+                      cfg.jerk_max * k, cfg.max_curvature * k, cfg.yaw_rate_max * k])
+    mag = np.where(sign[:, None] == 0.0, np.abs(vals), sign[:, None] * vals)
+    mag = np.where(np.isfinite(mag), mag, -np.inf)
     out = []
-    _worst(times, motion.speed, cfg.speed_max * k, "speed", out)
-    _worst(times, -motion.speed, cfg.max_reverse_speed, "reversing", out, absolute=False)
-    _worst(times, motion.accel, cfg.accel_max * k, "accel", out, absolute=False)
-    _worst(times, -motion.accel, -cfg.accel_min * k, "decel", out, absolute=False)
-    _worst(times, motion.jerk, cfg.jerk_max * k, "jerk", out)
-    _worst(times, motion.curvature, cfg.max_curvature * k, "curvature", out)
-    _worst(times, motion.yaw_rate, cfg.yaw_rate_max * k, "yaw_rate", out)
+    if mag.shape[1] == 0:
+        return out
+    worst = mag.max(axis=1)
+    for r in np.nonzero(worst > bound)[0]:
+        i = int(np.argmax(mag[r]))
+        out.append(Violation(RULE, Level.HAZARD, float(times[i]), -1, float(vals[r, i]), float(bound[r]),
+                             _BOUNDS[r]))
     return out
 
 

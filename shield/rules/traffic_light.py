@@ -18,6 +18,18 @@ def state_at(states: np.ndarray, light_times: np.ndarray, t: float) -> int:
     return int(states[i])
 
 
+def states_at(states: np.ndarray, light_times: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Vectorised state_at: states (M, H), light_times (H,), times (F,) -> (M, F) ints."""
+    states = np.asarray(states).reshape(-1, np.asarray(light_times).size) if np.size(states) else \
+        np.zeros((np.asarray(states).shape[0] if np.ndim(states) else 0, 0), int)
+    m = states.shape[0]
+    if states.shape[1] == 0:
+        return np.full((m, np.size(times)), int(LightState.UNKNOWN))
+    i = np.clip(np.searchsorted(light_times, np.asarray(times, float) + 1e-9, side="right") - 1, 0,
+                states.shape[1] - 1)
+    return states[:, i].astype(int)
+
+
 def front_points(poses: np.ndarray, front_offset: float, half_width: float) -> np.ndarray:
     """poses (K, 3) rear axle -> (K, 3, 2) front-centre, front-left, front-right bumper points."""
     c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
@@ -94,3 +106,33 @@ def traffic_light_rule(pose0: np.ndarray, times: np.ndarray, poses: np.ndarray, 
                 out.append(Violation(RULE, Level.CRITICAL, float(tc[j]), -1, float(need), comfort_decel,
                                      f"yellow_light_stoppable line={line}"))
     return out
+
+
+def red_crossings(pose0: np.ndarray, times: np.ndarray, poses: np.ndarray, front_offset: float,
+                  half_width: float, stop_lines: np.ndarray, states: np.ndarray, light_times: np.ndarray,
+                  on_route: np.ndarray) -> np.ndarray:
+    """Vectorised red-light test for K trajectories: poses (K, T, 3) rear axle at times (T,).
+    Returns (K,) bool: the front bumper crosses an on-route stop line while its light is red."""
+    k, t_n = poses.shape[:2]
+    idx = np.nonzero(np.asarray(on_route, bool))[0]
+    if idx.size == 0 or t_n == 0:
+        return np.zeros(k, bool)
+    lines = stop_lines[idx]
+    p = np.concatenate([np.broadcast_to(np.asarray(pose0, float)[:3], (k, 1, 3)), poses], axis=1)
+    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
+    fx, fy = p[..., 0] + front_offset * c, p[..., 1] + front_offset * s
+    lx, ly = -half_width * s, half_width * c
+    fp = np.stack([np.stack([fx, fy], -1), np.stack([fx + lx, fy + ly], -1), np.stack([fx - lx, fy - ly], -1)],
+                  axis=2)                                                           # (K, T+1, 3, 2)
+    a0, a1 = fp[:, :-1], fp[:, 1:]
+    hit, u = segment_crossings(a0[None], a1[None], lines[:, None, None, None, 0, :], lines[:, None, None, None, 1, :])
+    u = np.where(hit, u, np.inf).min(axis=3)                                        # (L, K, T)
+    crossed = np.isfinite(u)
+    first = np.argmax(crossed, axis=2)                                              # (L, K)
+    any_c = crossed.any(axis=2)
+    t_all = np.concatenate([[0.0], times])
+    uf = np.take_along_axis(u, first[..., None], axis=2)[..., 0]
+    tc = t_all[first] + np.where(any_c, uf, 0.0) * (t_all[first + 1] - t_all[first])
+    st = states_at(states[idx], light_times, tc.reshape(-1))                        # (L, L*K)
+    st = st[np.arange(idx.size)[:, None], np.arange(idx.size * k).reshape(idx.size, k)]
+    return (any_c & (st == LightState.RED)).any(axis=0)

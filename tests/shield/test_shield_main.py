@@ -5,7 +5,7 @@ from hypothesis import given, settings, strategies as st
 from shield import (Agents, AgentType, EgoSpec, InterventionLevel, Level, LightState, Proposal, Shield,
                     ShieldConfig, InvalidAgentsError, InvalidProposalError, plan_with_rules, validate_agents,
                     validate_proposal)
-from shield.check import PreparedScene, check_trajectory
+from shield.check import PreparedScene, check_trajectory, is_advisory
 
 from shield_helpers import H, one_agent, red_light, road_map, straight
 
@@ -129,7 +129,10 @@ def test_correction_never_worse(agents, v, light):
     r = Shield(ShieldConfig()).check_and_correct(ego, Proposal(t, p), ag, red_light(50.0) if light else None,
                                                  road_map())
 
+    # rear-side collision findings are advisory (an agent closing in from behind is not the ego's fault in
+    # nuPlan): slowing for a light or the limit may bring a follower closer, and that is allowed
     def bad(vs):
+        vs = [x for x in vs if not is_advisory(x)]
         return (sum(x.level == Level.COLLISION for x in vs), sum(x.level >= Level.CRITICAL for x in vs))
     before, after = bad(r.violations_before), bad(r.violations_after)
     assert after[0] <= before[0] and after[1] <= before[1]

@@ -1,0 +1,143 @@
+"""The vectorised / cached fast paths agree with the plain definitions, and the behaviour changes of the
+speed-up pass (rear-end advisory, crossing agents seen early, curve speeds, red line behind the bumper)."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from shield import Agents, AgentType, EgoSpec, plan_with_rules
+from shield.check import PreparedScene, check_trajectory, is_advisory
+from shield.geometry import project_to_polyline, project_to_polyline_fast
+from shield.motion import derive_motion, derive_motion_batch, interp_predictions
+from shield.proposals import curve_speed_cap
+from shield.rules import limits_at, red_crossings, speed_limit_rule, traffic_light_rule
+from shield.rules.traffic_light import states_at
+from shield.types import LightState
+
+from shield_helpers import H, red_light, road_map, straight
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(5.0, 60.0), st.floats(0.0, 1.5), st.integers(0, 2 ** 31 - 1))
+def test_fast_projection_matches_exact(radius, sweep, seed):
+    a = np.linspace(0.0, sweep, 200)
+    line = np.stack([radius * np.sin(a), radius * (1 - np.cos(a))], axis=1)
+    q = np.random.default_rng(seed).uniform(-10, 60, (300, 2))
+    s1, l1, _ = project_to_polyline(q, line)
+    s2, l2, _ = project_to_polyline_fast(q, line, budget=0)
+    # on a path that does not fold back, the windowed search finds the same nearest point; where two
+    # segments are equally near, (s, lateral) may differ but the distance to the path may not
+    same = np.isclose(s1, s2, atol=1e-6)
+    assert same.mean() > 0.97
+    assert np.allclose(np.abs(l1[~same]), np.abs(l2[~same]), atol=1e-6)
+
+
+def test_motion_batch_matches_single():
+    rng = np.random.default_rng(1)
+    t = 0.1 * np.arange(1, 81)
+    p = np.stack([np.cumsum(rng.uniform(0.5, 1.5, (4, 80)), axis=1), rng.normal(0, 0.1, (4, 80)),
+                  rng.normal(0, 0.05, (4, 80))], axis=-1)
+    mb = derive_motion_batch(np.zeros(3), 8.0, 0.3, t, p)
+    for k in range(4):
+        m = derive_motion(np.zeros(3), 8.0, 0.3, t, p[k])
+        for name in ("s", "speed", "accel", "jerk", "yaw_rate", "curvature"):
+            np.testing.assert_allclose(getattr(mb, name)[k], getattr(m, name), equal_nan=True, atol=1e-9)
+
+
+def test_interp_fast_path_matches_interpolation():
+    boxes = np.random.default_rng(2).normal(size=(5, 81, 3))
+    pt = 0.1 * np.arange(81)
+    valid = np.ones((5, 81), bool)
+    on_grid = 0.5 * np.arange(1, 17)
+    fast, v1 = interp_predictions(boxes, valid, pt, on_grid)
+    slow, v2 = interp_predictions(boxes, valid, pt, on_grid + 1e-4)      # off the grid: interpolated
+    np.testing.assert_allclose(fast[..., :2], slow[..., :2], atol=0.02)
+    assert v1.all() and v2.all() and fast.shape == (5, 16, 3)
+
+
+def test_limits_at_cropped_matches_brute_force():
+    cl = np.stack([np.linspace(0, 300, 301), 5 * np.sin(np.linspace(0, 3, 301))], axis=1)
+    lim = np.where(cl[:, 0] < 150, 10.0, 15.0)
+    pts = np.random.default_rng(3).uniform([0, -30], [300, 30], (500, 2))
+    brute = lim[np.argmin(((pts[:, None] - cl[None]) ** 2).sum(-1), axis=1)]
+    np.testing.assert_array_equal(limits_at(pts, cl, lim), brute)
+    assert (limits_at(pts, cl, np.full(301, 9.0)) == 9.0).all()
+
+
+def test_red_crossings_matches_rule_and_states_at():
+    tl = red_light(60.0, np.where(H < 4.0, LightState.GREEN, LightState.RED))
+    st_ = states_at(tl.states, tl.times, np.array([0.0, 3.95, 4.0, 9.0]))
+    assert st_.tolist() == [[0, 0, 2, 2]]
+    poses = []
+    for v in (5.0, 10.0, 15.0):                 # reaches the line after / at / before it turns red
+        t, p = straight(v)
+        poses.append(p)
+    poses = np.stack(poses)
+    got = red_crossings(np.zeros(3), t, poses, 4.049, 1.15, tl.stop_lines, tl.states, tl.times, tl.on_route)
+    want = [bool(traffic_light_rule(np.zeros(3), t, poses[k], np.full(16, 1.0), 1.0, 4.049, 1.15, tl.stop_lines,
+                                    tl.states, tl.times, tl.on_route)) for k in range(3)]
+    assert got.tolist() == want and want == [False, True, False]
+
+
+def test_speed_limit_tolerates_what_cannot_be_shed_yet():
+    t = 0.5 * np.arange(1, 17)
+    v = np.maximum(12.0 - 1.5 * np.maximum(t - 0.5, 0), 9.0)      # slowing from 12 to the 9 m/s limit
+    lim = np.full(16, 9.0)
+    assert [x.detail for x in speed_limit_rule(t, v, np.gradient(v, t), lim)] == ["overspeed"]
+    assert speed_limit_rule(t, v, np.gradient(v, t), lim, v0=12.0) == []
+    stays = np.full(16, 12.0)                                        # not slowing down at all: flagged
+    assert [x.detail for x in speed_limit_rule(t, stays, np.zeros(16), lim, v0=12.0)] == ["overspeed"]
+
+
+def _agent_track(xy, heading, typ=AgentType.VEHICLE, size=(4.5, 2.0)):
+    boxes = np.zeros((1, H.size, 3))
+    boxes[0, :, :2] = xy
+    boxes[0, :, 2] = heading
+    return Agents(np.array([5]), np.array([typ]), np.array([size], float), boxes, H)
+
+
+def test_rear_end_collision_is_advisory(ego, cfg):
+    # a faster car from behind runs into a proposal that brakes for a red light: reported, not corrected for
+    x = -12.0 + 16.0 * H
+    ag = _agent_track(np.stack([x, 0 * H], 1), 0.0)
+    t, p = straight(10.0)
+    prep = PreparedScene(ego, ag, None, road_map())
+    slow = p.copy()
+    slow[:, 0] = np.minimum(p[:, 0], 25.0)
+    r = check_trajectory(prep, t, slow, 0, cfg)
+    rear = [v for v in r.violations if v.rule == "collision"]
+    assert rear and all(v.detail == "rear" and is_advisory(v) for v in rear)
+    assert not any(v.rule == "collision" for v in r.blocking)
+
+
+def test_crossing_pedestrian_is_seen_before_it_enters_the_lane(cfg):
+    # walking towards the lane at 1 m/s, 4 m to the right of the centre at x = 30: enters in ~2 s
+    ego = EgoSpec(np.zeros(3), 8.0)
+    ped = _agent_track(np.stack([np.full(H.size, 30.0), -4.0 + 1.0 * H], 1), np.pi / 2, AgentType.PEDESTRIAN,
+                       (0.6, 0.6))
+    plan = plan_with_rules(ego, road_map(), ped, None, cfg)
+    front = plan.poses[:, 0] + ego.front_offset
+    ped_y = -4.0 + 1.0 * plan.times
+    on_lane = np.abs(ped_y) < 1.75 + 0.3
+    assert on_lane.any() and front[on_lane].max() < 30.0 - 0.3    # never at its path while it is on the lane
+    assert plan.speeds[10] < 8.0 - 0.5                      # already braking within the first second
+
+
+def test_curve_speed_cap():
+    s = np.arange(0.0, 200.0, 1.0)
+    kappa = np.where((s > 100) & (s < 130), 0.1, 0.0)      # a 10 m radius curve from s = 100
+    heading = np.cumsum(kappa)
+    cap = curve_speed_cap(s, heading, 2.5, 0.72, 1.5)
+    assert cap[115] == pytest.approx(np.sqrt(2.5 / 0.1), rel=0.05)
+    assert cap[0] > 15.0 and np.all(np.diff(cap[:100]) <= 1e-9)      # slowing down towards it
+    assert np.isinf(curve_speed_cap(s, np.zeros_like(s), 2.5, 0.72, 1.5)).all()
+
+
+def test_red_line_just_behind_the_bumper_holds_the_ego(cfg):
+    # the tracker stopped the front bumper 0.4 m past a red stop line: the planner must not drive on
+    front = EgoSpec(np.zeros(3), 0.0).front_offset
+    ego = EgoSpec(np.zeros(3), 0.0)
+    plan = plan_with_rules(ego, road_map(), None, red_light(front - 0.4), cfg)
+    assert np.abs(plan.poses[:, 0]).max() < 0.3
+    far = plan_with_rules(ego, road_map(), None, red_light(front - 3.0), cfg)   # well inside: go on
+    assert far.poses[-1, 0] > 5.0
