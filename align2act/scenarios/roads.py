@@ -18,7 +18,7 @@ from ..map import Lane, MapArea, MapData, StopLine
 from ..types import BoundaryType
 
 LANE_WIDTH = 3.6
-JUNCTION_MARGIN = 5.0  # m from the outer lane edge to the junction box edge (sets the right-turn radius)
+JUNCTION_MARGIN = 7.5  # m from the outer lane edge to the junction box edge (sets the right-turn radius)
 
 
 # ----------------------------------------------------------------------------------------------- paths

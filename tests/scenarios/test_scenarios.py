@@ -128,7 +128,7 @@ def test_defining_situations(samples):
     s = samples["starting_left_turn"]
     assert s.map.lanes[s.route.lane_ids[1]].turn == "left"
     dh = np.angle(np.exp(1j * (s.ego_states[169, 2] - s.ego_states[20, 2])))
-    assert dh > 1.4  # the left turn (about pi/2) is completed inside the window
+    assert dh > 1.35  # the left turn (about pi/2, across the wider junction) is all but completed in the window
     s = samples["starting_right_turn"]
     assert s.map.lanes[s.route.lane_ids[1]].turn == "right"
     assert np.angle(np.exp(1j * (s.ego_states[169, 2] - s.ego_states[20, 2]))) < -1.4
@@ -155,9 +155,11 @@ def test_generation_is_deterministic_by_hash(tmp_path):
     assert _digest(c, tmp_path, "d") == _digest(generate("waiting_for_pedestrian_to_cross", 5), tmp_path, "e")
 
 
-# Types whose log replay loses a little progress on curves and turns with the simulator's current
-# log_replay planner (see the bench and the report: the tracker drifts outward and is never corrected
-# laterally because the plan starts at the ego's own pose, where nuPlan's starts at the expert's).
+# Types whose log replay still loses a little progress (< 1 %) with nuPlan's LQR tracker: it runs
+# ~0.3-0.5 m wide of the expert in every 90-degree junction turn and on the high-lateral-acceleration
+# curves, whatever the speed (measured with benchmarks/bench_scenarios.py), and the distance lost on the
+# wider arc is never made up (the tracker corrects speed, not position). No exemption from the drivable
+# area (or any multiplier) any more: the connectors leave the Pacifica's swept path clear of the kerbs.
 CURVED = {"starting_left_turn", "starting_right_turn", "high_lateral_acceleration"}
 
 
@@ -170,10 +172,25 @@ def test_log_replay_scores_100_and_constant_velocity_lower(samples):
         cv[t] = evaluate(simulate(s, get_planner("constant_velocity"), mode="nonreactive"), s).cls
     for t, m in lr.items():
         if t in CURVED:
-            assert m.cls > 0.99 or t == "starting_right_turn", (t, m.terms)
+            assert m.cls > 0.995, (t, m.terms)
+            assert all(v == 1.0 for k, v in m.terms.items() if k != "ego_progress_along_expert_route"), (t, m.terms)
+            assert m.terms["ego_progress_along_expert_route"] > 0.99, (t, m.terms)
             continue
         assert m.cls == 1.0, (t, {k: v for k, v in m.terms.items() if v < 1})
     assert np.mean(list(cv.values())) < 0.8 * np.mean([m.cls for m in lr.values()])
+
+
+@pytest.mark.parametrize("seed", [6, 8])
+def test_tracked_right_turn_stays_on_the_road(seed):
+    # these two right turns took a footprint corner > 0.3 m past the kerb with the 5 m junction margin (9 m corner radius)
+    from align2act.metrics import evaluate
+    from align2act.metrics.drivable import drivable_from_states
+    from align2act.sim import get_planner, simulate
+    s = get_scenario(f"builtin/starting_right_turn/{seed}")
+    h = simulate(s, get_planner("log_replay"), mode="nonreactive")
+    m = evaluate(h, s)
+    assert m.terms["drivable_area_compliance"] == 1.0 and m.cls > 0.995, m.terms
+    assert drivable_from_states(s.map, h.ego_states).max_outside_m < 0.25
 
 
 def test_splits_are_fixed_and_disjoint():

@@ -45,13 +45,14 @@ def _oncoming_after_green(d: Draft, inter, t_green: float, limit: float, count: 
         d.add(vehicle_on_path(rng, p, d.n, DT, s_line - 3.0 - k * 8.0, 0.0, speeds=v, kind=vehicle_kind(rng, 0.1)))
 
 
-def _ego_approaching(d: Draft, route: list[int], limit: float) -> tuple[float, float]:
-    """Put the ego 20-40 m (front bumper) before its stop line, rolling at 5-8 m/s; return (line s, the
+def _ego_approaching(d: Draft, route: list[int], limit: float, gap_range: tuple[float, float] = (20.0, 40.0)
+                     ) -> tuple[float, float]:
+    """Put the ego `gap_range` m (front bumper) before its stop line, rolling at 5-8 m/s; return (line s, the
     time it would reach the line at that speed). A rolling start (rather than from rest at the line) is
     what lets a tracked log replay keep up with the log: the deceleration to the line gives the tracker the
     lead it then loses speeding up (nuPlan's LQR tracks speed, never position, with ~0.1 s of lag)."""
     rng = d.rng
-    gap = float(rng.uniform(20.0, 40.0))
+    gap = float(rng.uniform(*gap_range))
     v0 = float(min(0.6 * limit, rng.uniform(5.0, 8.0)))
     s_line = _ego_at_line(d, route, gap, v0)
     return s_line, gap / v0
