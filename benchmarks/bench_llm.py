@@ -4,8 +4,8 @@ candidate pose formats.
 
     .venv/bin/python benchmarks/bench_llm.py [--models tiny,embedded,smollm2] [--plans 4] [--threads 2]
 
-Models: `tiny` (random LLaMA, corpus tokenizer: the decode-loop overhead), `embedded` (runs/embedded/model or
---embedded PATH, when trained), `smollm2` (the converted SmolLM2-135M-Instruct, when converted). The
+Models: `tiny` (random LLaMA, corpus tokenizer: the decode-loop overhead), `embedded` (the committed embedded
+default, or --embedded PATH), `smollm2` (the converted SmolLM2-135M-Instruct, when converted). The
 baseline in each model's block is plain greedy decoding (no grammar, no prefix cache).
 """
 
@@ -22,8 +22,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def scenes_and_answers(n: int):
+def scenes_and_answers(n: int, prompt_config=None):
+    """(scene, labelled sample) pairs, prompted with `prompt_config` (a model is prompted as it was trained)."""
     from align2act.llm.data import candidate_frames
+    from align2act.llm.prompt import PromptConfig
     from align2act.llm.labels import sample_from_scenario
     from align2act.scenarios.generator import _builders, generate
 
@@ -31,7 +33,7 @@ def scenes_and_answers(n: int):
     for i, ty in enumerate(sorted(_builders())):
         sc = generate(ty, 1000 + i)
         f = candidate_frames(sc, 2)[0]
-        s = sample_from_scenario(sc, f)
+        s = sample_from_scenario(sc, f, prompt_config or PromptConfig())
         if s is not None:
             out.append((sc.scene_at(f), s))
         if len(out) >= n:
@@ -53,7 +55,7 @@ def pose_format_tokens(tokenizer, samples) -> dict[str, float]:
     return {k: float(np.mean(v)) for k, v in res.items()}
 
 
-def bench_model(name, model, tok, samples, plans: int, max_new: int) -> None:
+def bench_model(name, model, tok, samples, plans: int, max_new: int, frame_mode: str = "ego") -> None:
     from align2act.llm.chain import Proposal, parse
     from align2act.llm.model import GenerationConfig, Generator, encode_pieces
 
@@ -69,7 +71,7 @@ def bench_model(name, model, tok, samples, plans: int, max_new: int) -> None:
           f"{'prefill ms':>10} | parsed")
     for constrained, cache in ((False, False), (False, True), (True, False), (True, True)):
         cfg = GenerationConfig(max_new_tokens=max_new, constrained=constrained, prefix_cache=cache)
-        gen = Generator(model, tok, cfg)
+        gen = Generator(model, tok, cfg, frame_mode=frame_mode)
         gen.generate(samples[0][1].prompt.instruction, samples[0][1].prompt.input)  # warm-up (and cache fill)
         ms, per_tok, new, prefill, ok = [], [], [], [], 0
         for k in range(plans):
@@ -79,7 +81,7 @@ def bench_model(name, model, tok, samples, plans: int, max_new: int) -> None:
             per_tok.append((r.seconds - r.prefill_seconds) * 1000 / max(1, r.new_tokens))
             new.append(r.new_tokens)
             prefill.append(r.prefill_seconds * 1000)
-            ok += isinstance(parse(r.text), Proposal)
+            ok += isinstance(parse(r.text, frame_mode, s.prompt.route_centerline), Proposal)
         print(f"{str(constrained):>11} {str(cache):>6} | {np.percentile(ms, 50):11.0f} {np.percentile(ms, 95):7.0f} | "
               f"{np.median(per_tok):8.2f} | {np.mean(new):7.0f} | {np.median(prefill):10.0f} | {ok}/{plans}")
 
@@ -90,7 +92,7 @@ def main() -> None:
     ap.add_argument("--plans", type=int, default=4)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--max-new-tokens", type=int, default=400)
-    ap.add_argument("--embedded", default=str(ROOT / "runs" / "embedded" / "model"))
+    ap.add_argument("--embedded", default=None, help="model folder (default: the embedded default)")
     args = ap.parse_args()
     import torch
 
@@ -105,11 +107,14 @@ def main() -> None:
             tok = train_tokenizer([s.prompt.text() + s.output for _, s in samples], vocab_size=512)
             model = tiny_llama(tok)
         elif name == "embedded":
-            if not (Path(args.embedded) / "config.json").exists():
-                print(f"\n== embedded: not trained yet ({args.embedded}); skipped")
+            from align2act.llm.default import EMBEDDED_DIR, load_prompt_config
+            path = Path(args.embedded) if args.embedded else EMBEDDED_DIR
+            if not (path / "config.json").exists():
+                print(f"\n== embedded: no model at {path}; skipped")
                 continue
             from align2act.llm.model import load_model
-            model, tok = load_model(args.embedded)
+            model, tok = load_model(path)
+            model_samples = scenes_and_answers(max(args.plans, 4), load_prompt_config(path))
         elif name == "smollm2":
             from align2act.llm.model import load_model
             from align2act.llm.smollm2 import converted_path
@@ -121,7 +126,11 @@ def main() -> None:
         else:
             raise SystemExit(f"--models: unknown model {name!r}")
         print(f"(loaded {name} in {time.perf_counter() - t0:.1f} s)")
-        bench_model(name, model, tok, samples, args.plans, args.max_new_tokens)
+        if name == "embedded":
+            bench_model(name, model, tok, model_samples, args.plans, args.max_new_tokens,
+                        load_prompt_config(path).frame_mode)
+        else:
+            bench_model(name, model, tok, samples, args.plans, args.max_new_tokens)
 
 
 if __name__ == "__main__":

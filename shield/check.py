@@ -10,7 +10,7 @@ import numpy as np
 from .config import ShieldConfig
 from .geometry import box_corners, polyline_arclength, polyline_headings, rear_axle_to_center
 from .motion import Motion, interp_predictions
-from .rules import (collision_rule, drivable_area_rule, kinematics_rule, lane_boundary_rule, limits_at,
+from .rules import (ParallelTraffic, collision_rule, drivable_area_rule, kinematics_rule, lane_boundary_rule, limits_at,
                     prepare_boundaries, prepare_drivable_area, speed_limit_rule, traffic_light_rule)
 from .types import (Agents, CollisionReport, EgoSpec, Level, LightState, Map, Maneuver, TrafficLights,
                     Violation)
@@ -80,8 +80,9 @@ class PreparedScene:
 
 
 def is_advisory(v: Violation) -> bool:
-    """Collision hazards and rear-side collision findings are reported but do not require a correction."""
-    return v.rule == "collision" and (v.level == Level.HAZARD or v.detail == "rear")
+    """Reported but not requiring a correction: collision hazards, rear-side collision findings, and findings a
+    rule marked advisory (critical side-by-side parallel traffic, see rules.collision.parallel_traffic)."""
+    return v.advisory or (v.rule == "collision" and (v.level == Level.HAZARD or v.detail == "rear"))
 
 
 @dataclass
@@ -93,9 +94,10 @@ class CheckResult:
 
     @property
     def blocking(self) -> list:
-        """Violations that require a correction: everything except the advisory ones — collision hazards, and
-        any collision-rule finding on the ego's rear (an agent closing in from behind: not the ego's fault in
-        nuPlan, and braking or swerving for it would only make things worse)."""
+        """Violations that require a correction: everything except the advisory ones — collision hazards, any
+        collision-rule finding on the ego's rear (an agent closing in from behind: not the ego's fault in
+        nuPlan, and braking or swerving for it would only make things worse), and a car driving parallel in
+        the next lane closer than the critical distance with a lateral gap that does not close."""
         return [v for v in self.violations if not is_advisory(v)]
 
     @property
@@ -138,8 +140,11 @@ def check_trajectory(prep: PreparedScene, times, poses, maneuver=Maneuver.FOLLOW
     report = None
     if sw.collision:
         ac, av = prep.agents_at(times)
+        par = (ParallelTraffic(cfg.parallel_heading_tolerance, cfg.parallel_min_lateral_gap, cfg.parallel_min_speed)
+               if cfg.parallel_advisory else None)
         report = collision_rule(times, centers, ego.length, ego.width, prep.agent_ids, prep.agent_sizes, ac, av,
-                                cfg.hazard_distance, cfg.critical_distance, ego_corners=corners)
+                                cfg.hazard_distance, cfg.critical_distance, ego_corners=corners,
+                                agent_types=prep.agent_types, parallel=par, ego_speed=motion.speed)
         viol += report.violations
     if sw.traffic_light and prep.lights_matter:
         viol += traffic_light_rule(prep.pose0, times, poses, motion.speed, prep.v0, ego.front_offset,

@@ -81,6 +81,10 @@ class ShieldConfig:
     comfort_decel: float = 3.0
     stop_line_margin: float = 1.0
     agent_stop_margin: float = 2.0
+    parallel_advisory: bool = True            # side-by-side parallel traffic closer than critical: advisory
+    parallel_heading_tolerance: float = 0.2   # rad
+    parallel_min_lateral_gap: float = 0.5     # m
+    parallel_min_speed: float = 0.5           # m/s
     accel_min: float = -4.0
     accel_max: float = 2.3
     jerk_max: float = 4.0
@@ -107,6 +111,12 @@ class ShieldConfig:
                               f"{self.critical_distance} and {self.hazard_distance}")
         if not self.accel_min < 0 < self.accel_max:
             raise ConfigError(f"need accel_min < 0 < accel_max, got {self.accel_min}, {self.accel_max}")
+        if not 0 <= self.parallel_heading_tolerance < 3.15:
+            raise ConfigError(f"parallel_heading_tolerance must be in [0, pi] rad, got "
+                              f"{self.parallel_heading_tolerance!r}")
+        if not self.parallel_min_lateral_gap >= 0 or not self.parallel_min_speed >= 0:
+            raise ConfigError(f"parallel_min_lateral_gap and parallel_min_speed must be >= 0, got "
+                              f"{self.parallel_min_lateral_gap!r}, {self.parallel_min_speed!r}")
         for name in ("comfort_decel", "emergency_decel", "hard_emergency_decel", "jerk_max", "yaw_rate_max",
                      "max_curvature", "speed_max"):
             if not getattr(self, name) > 0:

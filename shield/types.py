@@ -194,7 +194,9 @@ class Map:
 @dataclass(frozen=True)
 class Violation:
     """One broken rule. time: s after now (nan when not tied to a time); agent_id: -1 when not an agent;
-    value/threshold: the measured quantity and the bound it broke (units in `detail`)."""
+    value/threshold: the measured quantity and the bound it broke (units in `detail`);
+    advisory: reported but not requiring a correction (set by the rule, e.g. parallel traffic beside the ego;
+    `shield.check.is_advisory` adds the advisory kinds that follow from rule/level/detail alone)."""
 
     rule: str
     level: Level
@@ -203,11 +205,13 @@ class Violation:
     value: float
     threshold: float
     detail: str = ""
+    advisory: bool = False
 
     def __str__(self) -> str:  # compact, for logs and the chain line
         who = f" agent {self.agent_id}" if self.agent_id >= 0 else ""
         return (f"{self.rule}:{self.level.name.lower()}{who} t={self.time:.1f}s "
-                f"{self.detail} {self.value:.2f} vs {self.threshold:.2f}").strip()
+                f"{self.detail} {self.value:.2f} vs {self.threshold:.2f}"
+                + (" advisory" if self.advisory else "")).strip()
 
 
 @dataclass

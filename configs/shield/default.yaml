@@ -10,6 +10,14 @@ overspeed_slowdown_delay: 1.0 # s ...after this reaction time (a speed not yet s
 comfort_decel: 3.0            # m/s^2, yellow light: stop if doable within this; re-timed stops use it
 stop_line_margin: 1.0         # m, front bumper stops this far before a stop line (the tracker overshoots a little)
 agent_stop_margin: 2.0        # m, extra distance kept to an agent we stop for
+# side-by-side parallel traffic: a critical (< critical_distance, no overlap) finding on the ego's left/right
+# with a moving vehicle whose heading stays within the tolerance and whose lateral gap never falls below the
+# floor (while within hazard_distance) is reported but advisory (no correction). Pedestrians, cyclists,
+# static objects, front/rear findings and closing gaps stay blocking.
+parallel_advisory: true
+parallel_heading_tolerance: 0.2   # rad, |agent heading - ego heading|
+parallel_min_lateral_gap: 0.5     # m, lateral gap floor in the ego's frame
+parallel_min_speed: 0.5           # m/s, a slower (parked) vehicle stays blocking unless the ego stands too
 # kinematic bounds, matching the MPC (DESIGN §6)
 accel_min: -4.0
 accel_max: 2.3

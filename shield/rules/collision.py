@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from ..geometry import box_corners, box_distance
-from ..types import CollisionReport, Level, Side, Violation
+from ..geometry import box_corners, box_distance, wrap_angle
+from ..types import AgentType, CollisionReport, Level, Side, Violation
 
 RULE = "collision"
 _LEVELS = tuple(Level)
 _SIDES = tuple(x.name.lower() for x in Side)
+_VEHICLE, _CRITICAL, _LEFT, _RIGHT = int(AgentType.VEHICLE), int(Level.CRITICAL), int(Side.LEFT), int(Side.RIGHT)
 
 
 def pair_distances(ego_centers: np.ndarray, ego_length: float, ego_width: float, agent_centers: np.ndarray,
@@ -57,15 +60,71 @@ def classify(distance: np.ndarray, hazard: float, critical: float) -> np.ndarray
                     ).astype(int)
 
 
+@dataclass(frozen=True)
+class ParallelTraffic:
+    """When a critical (close, no overlap) finding is side-by-side parallel traffic, hence advisory.
+    heading_tolerance: rad, largest |agent heading - ego heading|; min_lateral_gap: m, the lateral gap (in the
+    ego's frame) may never fall below this; min_speed: m/s, the agent must move at least this fast (a parked
+    car beside the path stays blocking) unless the ego itself stands."""
+
+    heading_tolerance: float = 0.2
+    min_lateral_gap: float = 0.5
+    min_speed: float = 0.5
+
+
+def parallel_traffic(times: np.ndarray, ego_centers: np.ndarray, ego_width: float, ego_speed: np.ndarray,
+                     agent_types: np.ndarray, agent_sizes: np.ndarray, agent_centers: np.ndarray,
+                     window: np.ndarray, spec: ParallelTraffic) -> np.ndarray:
+    """Which agents are vehicles driving beside the ego, roughly parallel, with a lateral gap that does not
+    close. times: (T,); ego_centers: (T, 3) box centres; ego_speed: (T,) m/s or None (taken from the centres);
+    agent_types: (N,); agent_sizes: (N, 2); agent_centers: (N, T, 3); window: (N, T) bool, the times that
+    matter (valid and within the hazard distance). Heading, gap and side must hold at every window time; the
+    agent's mean speed over its window must reach min_speed unless the ego stands there. Returns (N,) bool."""
+    n, t = agent_centers.shape[:2]
+    ai, ti = np.nonzero(window)
+    if ai.size == 0:
+        return np.zeros(n, bool)
+    e, a = ego_centers[ti], agent_centers[ai, ti]
+    c, s = np.cos(e[:, 2]), np.sin(e[:, 2])
+    lat = c * (a[:, 1] - e[:, 1]) - s * (a[:, 0] - e[:, 0])                           # + left, ego frame
+    dh = wrap_angle(a[:, 2] - e[:, 2])
+    half = 0.5 * (np.abs(agent_sizes[ai, 0] * np.sin(dh)) + np.abs(agent_sizes[ai, 1] * np.cos(dh)))
+    gap = np.abs(lat) - 0.5 * ego_width - half                                         # lateral gap, m
+    bad = (np.abs(dh) > spec.heading_tolerance) | (gap < spec.min_lateral_gap)
+    # one side only (it cannot switch sides without the gap closing, but be explicit)
+    cnt = np.bincount(ai, minlength=n)
+    left = np.bincount(ai, weights=lat > 0, minlength=n)
+    ok = (np.bincount(ai, weights=bad, minlength=n) == 0) & ((left == 0) | (left == cnt)) & (cnt > 0)
+    ok &= np.asarray(agent_types).astype(int) == _VEHICLE
+    # mean speeds over each agent's window (speed of the step arriving at each time; the first copies the next)
+    if t >= 2:
+        dt = np.maximum(np.diff(times), 1e-9)
+        dv = np.diff(agent_centers[:, :, :2], axis=1)
+        va = np.hypot(dv[..., 0], dv[..., 1]) / dt
+        va = np.concatenate([va[:, :1], va], axis=1)
+        if ego_speed is None:
+            de = np.diff(ego_centers[:, :2], axis=0)
+            ego_speed = np.concatenate([[0.0], np.hypot(de[:, 0], de[:, 1]) / dt])
+    else:
+        va, ego_speed = np.zeros((n, t)), np.zeros(t)
+    agent_moving = np.where(window, va, 0.0).sum(axis=1) >= spec.min_speed * np.maximum(cnt, 1)
+    ego_standing = np.where(window, np.abs(np.asarray(ego_speed, float))[None], 0.0).max(axis=1) < spec.min_speed
+    return ok & (agent_moving | ego_standing)
+
+
 def collision_rule(times: np.ndarray, ego_centers: np.ndarray, ego_length: float, ego_width: float,
                    agent_ids: np.ndarray, agent_sizes: np.ndarray, agent_centers: np.ndarray,
                    agent_valid: np.ndarray, hazard: float = 3.0, critical: float = 1.5,
-                   ego_corners: np.ndarray | None = None) -> CollisionReport:
+                   ego_corners: np.ndarray | None = None, agent_types: np.ndarray | None = None,
+                   parallel: ParallelTraffic | None = None, ego_speed: np.ndarray | None = None
+                   ) -> CollisionReport:
     """times: (T,); ego_centers: (T, 3) ego box centres; agent_centers: (N, T, 3) agent box centres at the
     same times (interpolate first with motion.interp_predictions); agent_valid: (N, T).
     Per agent: min footprint distance over the horizon, its time, the ego side facing the agent, the level.
     The distance is exact when below `hazard`; otherwise it is an exact distance >= hazard (at the closest
-    bounding circles when those never come within `hazard`), so the level is NONE either way."""
+    bounding circles when those never come within `hazard`), so the level is NONE either way.
+    With `parallel` and `agent_types` (N,) given, a CRITICAL finding on the ego's left/right side that is
+    parallel traffic (see parallel_traffic; ego_speed: (T,) m/s, optional) is marked advisory."""
     n, t = agent_centers.shape[0], times.shape[0]
     ids = np.asarray(agent_ids).astype(int)
     if n == 0 or t == 0:
@@ -95,10 +154,19 @@ def collision_rule(times: np.ndarray, ego_centers: np.ndarray, ego_length: float
     tmin = np.where(np.isfinite(dmin), times[k], np.nan)
     side = side_of(ego_centers[k], ego_length, ego_width, agent_centers[rows, k, :2])
     level = classify(dmin, hazard, critical)
+    advisory = np.zeros(n, bool)
+    if parallel is not None and agent_types is not None:
+        cand = (level == _CRITICAL) & ((side == _LEFT) | (side == _RIGHT))
+        if cand.any():
+            ci = np.nonzero(cand)[0]
+            window = np.isfinite(d[ci]) & (d[ci] < hazard)
+            types = np.asarray(agent_types).astype(int).reshape(-1)
+            advisory[ci] = parallel_traffic(times, ego_centers, ego_width, ego_speed, types[ci], sizes[ci],
+                                            agent_centers[ci], window, parallel)
     viol = []
     thr = (0.0, hazard, critical, 0.0)
     for i in np.nonzero(level > Level.NONE)[0].tolist():
         lv = _LEVELS[level[i]]
         viol.append(Violation(RULE, lv, float(tmin[i]), int(ids[i]), float(dmin[i]), float(thr[lv]),
-                              _SIDES[side[i]]))
+                              _SIDES[side[i]], bool(advisory[i])))
     return CollisionReport(ids, dmin, tmin, side, level, viol)
