@@ -18,10 +18,10 @@ $(PY):
 venv: $(PY)
 
 install: venv
-	$(PIP) install -q -e .
-
-install-dev: venv
 	$(PY) -c "import torch" 2>/dev/null || $(PIP) install -q "$(TORCH_SPEC)"
+	$(PIP) install -q -e ".[llm]"
+
+install-dev: install
 	$(PIP) install -q -e ".[llm,real,test]"
 
 demo: install

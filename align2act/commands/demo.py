@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 DEFAULT_SCENARIO = "handbuilt/straight_lead_car"
-DEFAULT_PLANNER = "rules"
+DEFAULT_PLANNER = "align2act"  # the full pipeline: embedded LLM -> shield -> MPC
 
 
 def register(subparsers) -> None:
@@ -15,6 +15,7 @@ def register(subparsers) -> None:
                               formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--scenario", default=DEFAULT_SCENARIO, help="scenario id or .a2a.npz path")
     p.add_argument("--planner", default=DEFAULT_PLANNER, help="planner name (see `align2act simulate --help`)")
+    p.add_argument("--config", default="default", help="pipeline config (configs/pipeline/NAME.yaml) for align2act")
     p.add_argument("--mode", default="nonreactive", choices=["nonreactive", "reactive", "open_loop"])
     p.add_argument("--out", type=Path, default=Path("out/demo"))
     p.set_defaults(func=run)
@@ -28,7 +29,7 @@ def run(args: argparse.Namespace) -> int:
     from ..sim.simulator import simulate
 
     scenario = get_scenario(args.scenario)
-    planner = get_planner(args.planner, scenario=scenario)
+    planner = get_planner(args.planner, scenario=scenario, config=args.config)
     history = simulate(scenario, planner, mode=args.mode, progress=True)
     metrics = evaluate(history, scenario)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -36,6 +37,14 @@ def run(args: argparse.Namespace) -> int:
               "planner_failures": [vars(f) for f in history.failures], **metrics.to_dict()}
     (args.out / "metrics.json").write_text(json.dumps(result, indent=2))
     png = render_simulation(scenario, history, args.out / "simulation.png")
+    chains = [f"step {i}: source {p.info.get('source', '?')}\n{p.info.get('chain', '')}\n{p.info.get('shield_step', '')}"
+              for i, p in enumerate(history.plans) if p is not None and p.info.get("chain")]
+    if chains:  # what the LLM said, and what the shield made of it, at each replanning step
+        (args.out / "chains.txt").write_text("\n\n".join(chains) + "\n")
+        print(chains[0])
+    if hasattr(planner, "stats"):
+        result["pipeline_stats"] = planner.stats
+        (args.out / "metrics.json").write_text(json.dumps(result, indent=2))
     score = result.get("cls", result.get("ols"))
     print(f"{args.scenario} with {args.planner} ({args.mode}): score {score} -> {args.out / 'metrics.json'}, {png}")
     return 0

@@ -17,7 +17,7 @@ def register(subparsers) -> None:
     b.add_argument("--max-tokens", type=int, default=2048)
     b.add_argument("--tokenizer", default="smollm2",
                    help="tokenizer folder for the length filter, or 'smollm2' (the converted SmolLM2)")
-    b.add_argument("--frame-mode", choices=("ego", "route"), default="ego")
+    b.add_argument("--frame-mode", choices=("ego", "route", "route_delta"), default="ego")
     b.add_argument("--max-agents", type=int, default=32)
     b.add_argument("--instruction-style", choices=("full", "short"), default="full",
                    help="short: ~60-token instruction for models trained from scratch")
@@ -40,7 +40,7 @@ def register(subparsers) -> None:
     g.add_argument("--model", default="embedded", help="HF model folder, 'embedded' (the default) or 'smollm2'")
     g.add_argument("--adapter", default=None, help="LoRA adapter folder")
     g.add_argument("--frame", type=int, default=None, help="frame index (default: the scenario's start)")
-    g.add_argument("--frame-mode", choices=("ego", "route"), default=None,
+    g.add_argument("--frame-mode", choices=("ego", "route", "route_delta"), default=None,
                    help="trajectory frame (default: the one the model was trained with)")
     g.add_argument("--instruction", default=None, help="user instruction, e.g. 'yield to pedestrians'")
     g.add_argument("--no-constrained", action="store_true")
@@ -55,7 +55,7 @@ def register(subparsers) -> None:
     e.add_argument("--n", type=int, default=100)
     e.add_argument("--model", default="embedded")
     e.add_argument("--adapter", default=None)
-    e.add_argument("--frame-mode", choices=("ego", "route"), default=None,
+    e.add_argument("--frame-mode", choices=("ego", "route", "route_delta"), default=None,
                    help="trajectory frame (default: the one the model was trained with)")
     e.add_argument("--no-constrained", action="store_true")
     e.add_argument("--seed", type=int, default=1)

@@ -6,15 +6,18 @@ The answer the model writes (every number an integer; units stated in the instru
     Hazards: a3 front 24 15 hazard; a7 left 12 30 critical      (or `Hazards: none`; at most 4, nearest first)
     Traffic: light red 234; speed below; lane keep              (`light none` when no light; stop line in dm)
     Action: stop_at_line
-    Trajectory ego:                                             (or `Trajectory route:`)
+    Trajectory ego:                                             (or `Trajectory route:`, `Trajectory route_delta:`)
     85 0 0                                                      16 lines, t = 0.5 ... 8.0 s
     ...
 
 Hazard fields: prompt index of the agent (`a3` = the 4th agent listed in the prompt), side of the ego it is
 on, footprint-to-footprint distance (dm) and time (0.1 s) of closest approach, level. Trajectory lines:
 `ego` mode `x y heading` (dm, dm, 0.01 rad) in the ego frame; `route` mode `progress lateral` (dm, dm) along
-the route centerline from the ego's projection on it, lateral positive to the left; the parser converts
-route poses to ego-frame poses given the route centerline in the ego frame.
+the route centerline from the ego's projection on it, lateral positive to the left; `route_delta` mode
+`step lateral` (dm, dm): the progress made along the centerline during that 0.5 s step (the first from the
+ego's projection; >= 0 unless reversing) and the lateral offset as in route mode, so constant speed is one
+number repeated. The parser sums the steps into progress and converts route poses to ego-frame poses given
+the route centerline in the ego frame.
 
 `parse` is total: it never raises; it returns a `Proposal` or a `ParseFailure(reason)`.
 """
@@ -42,13 +45,14 @@ SPEED_STATES = ("below", "at", "above")
 LANE_STATES = ("keep", "cross_left", "cross_right")
 ACTIONS = ("proceed", "follow", "yield", "slow_down", "stop", "stop_at_line", "start",
            "change_lane_left", "change_lane_right", "turn_left", "turn_right")
-FRAME_MODES = ("ego", "route")
-FrameMode = Literal["ego", "route"]
+FRAME_MODES = ("ego", "route", "route_delta")
+FrameMode = Literal["ego", "route", "route_delta"]
 
 # Bounds on the integers of a pose line (beyond them the line is rejected as implausible).
 MAX_XY_DM = 9999  # 1 km
 MAX_HEADING_CRAD = 315  # pi = 314.16 crad
 MAX_LATERAL_DM = 999
+MAX_STEP_DM = 999  # route_delta: |progress per 0.5 s| <= 99.9 m (200 m/s)
 
 
 @dataclass(frozen=True)
@@ -86,7 +90,8 @@ class Chain:
 @dataclass
 class Proposal:
     """A parsed answer: the chain and `poses (16, 3)` [x, y, heading] in the ego frame (rear axle at t = 0),
-    at `times (16,)` = 0.5 ... 8.0 s. `route_poses (16, 2)` [progress, lateral] when written in route mode."""
+    at `times (16,)` = 0.5 ... 8.0 s. `route_poses (16, 2)` [progress, lateral] (m, cumulative progress) when
+    written in route or route_delta mode."""
 
     chain: Chain
     poses: np.ndarray
@@ -138,13 +143,17 @@ ACTION_RE = rf"Action: {_alt(ACTIONS)}"
 HEADER_RE = rf"Trajectory {_alt(FRAME_MODES)}:"
 EGO_POSE_RE = rf"({_INT}) ({_INT}) ({_HEAD})"
 ROUTE_POSE_RE = rf"({_INT}) ({_LAT})"
+ROUTE_DELTA_POSE_RE = rf"({_LAT}) ({_LAT})"  # |step| <= MAX_STEP_DM = 999, |lateral| <= 999
+POSE_RES = {"ego": EGO_POSE_RE, "route": ROUTE_POSE_RE, "route_delta": ROUTE_DELTA_POSE_RE}
 
 _SECTIONS = ("Plan", "Hazards", "Traffic", "Action", "Trajectory")
 
 
 def grammar_regex(frame_mode: str = "ego", num_poses: int = NUM_POSES) -> str:
     """The whole answer as one regular expression (used by constrained decoding)."""
-    pose = EGO_POSE_RE if frame_mode == "ego" else ROUTE_POSE_RE
+    if frame_mode not in POSE_RES:
+        raise ValueError(f"frame_mode: {frame_mode!r} is not one of {FRAME_MODES}")
+    pose = POSE_RES[frame_mode]
     # strip capture groups: the decoder only needs acceptance
     plain = lambda r: r.replace("(?:", "\x00").replace("(", "(?:").replace("\x00", "(?:")  # noqa: E731
     lines = [PLAN_RE, HAZARDS_RE, TRAFFIC_RE, ACTION_RE, f"Trajectory {frame_mode}:"]
@@ -260,6 +269,15 @@ def render_trajectory(poses: np.ndarray, frame_mode: str = "ego", route_centerli
             raise ValueError("route_centerline: needed to render a trajectory in route mode")
         rp = ego_to_route(poses, route_centerline)
         rows = [(_clip(_dm(s), MAX_XY_DM), _clip(_dm(lat), MAX_LATERAL_DM)) for s, lat in rp]
+    elif frame_mode == "route_delta":
+        if route_centerline is None:
+            raise ValueError("route_centerline: needed to render a trajectory in route_delta mode")
+        rp = ego_to_route(poses, route_centerline)
+        # steps of the rounded cumulative progress, so the parser's sum reproduces route mode's numbers
+        # exactly (no rounding error accumulates over the 16 steps)
+        cum = np.array([_dm(s) for s in rp[:, 0]], dtype=np.int64)
+        steps = np.diff(np.concatenate([[0], cum])).tolist()
+        rows = [(_clip(d, MAX_STEP_DM), _clip(_dm(lat), MAX_LATERAL_DM)) for d, lat in zip(steps, rp[:, 1])]
     else:
         raise ValueError(f"frame_mode: {frame_mode!r} is not one of {FRAME_MODES}")
     return f"Trajectory {frame_mode}:\n" + "\n".join(" ".join(str(v) for v in r) for r in rows)
@@ -336,7 +354,7 @@ def _parse(text, frame_mode, route_centerline, num_poses) -> Proposal | ParseFai
     pose_lines = lines[5:]
     if len(pose_lines) != num_poses:
         return ParseFailure(f"expected {num_poses} poses, got {len(pose_lines)}")
-    pose_re = EGO_POSE_RE if mode == "ego" else ROUTE_POSE_RE
+    pose_re = POSE_RES[mode]
     values = []
     for i, ln in enumerate(pose_lines):
         pm = re.fullmatch(pose_re, ln)
@@ -352,9 +370,13 @@ def _parse(text, frame_mode, route_centerline, num_poses) -> Proposal | ParseFai
         poses = np.column_stack([arr[:, :2] / 10.0, arr[:, 2] / 100.0])
         return Proposal(chain, poses, "ego")
     if route_centerline is None:
-        return ParseFailure("route mode needs the route centerline")
+        return ParseFailure(f"{mode} mode needs the route centerline")
     if np.any(np.abs(arr[:, 1]) > MAX_LATERAL_DM):
         return ParseFailure("lateral offset beyond 100 m")
+    if mode == "route_delta":
+        if np.any(np.abs(arr[:, 0]) > MAX_STEP_DM):
+            return ParseFailure("progress step beyond 99.9 m per 0.5 s")
+        arr = np.column_stack([np.cumsum(arr[:, 0]), arr[:, 1]])  # steps -> progress from the ego
     rp = arr / 10.0
     try:
         poses = route_to_ego(rp, route_centerline)
@@ -362,4 +384,4 @@ def _parse(text, frame_mode, route_centerline, num_poses) -> Proposal | ParseFai
         return ParseFailure(f"route centerline unusable: {exc}")
     if not np.all(np.isfinite(poses)):
         return ParseFailure("non-finite pose after route conversion")
-    return Proposal(chain, poses, "route", route_poses=rp)
+    return Proposal(chain, poses, mode, route_poses=rp)

@@ -41,7 +41,10 @@ def token_strings(tokenizer) -> list[str]:
 
 class GrammarLogitsProcessor(LogitsProcessor):
     """Masks logits to the chain grammar. Usable with `model.generate(logits_processor=[...])` (pass
-    `prompt_length`) or step by step through `mask(new_ids, logits)`."""
+    `prompt_length`) or step by step through `mask(new_ids, logits)`.
+
+    frame_mode: one of `chain.FRAME_MODES` ("ego", "route", "route_delta"), the trajectory frame the
+    grammar allows (ValueError otherwise); ignored when an explicit `pattern` is given."""
 
     def __init__(self, tokenizer, frame_mode: str = "ego", pattern: str | None = None, prompt_length: int = 0):
         self.pattern = regex.compile(pattern or grammar_regex(frame_mode))

@@ -124,15 +124,18 @@ class Generator:
         self._prefix_key: tuple[int, ...] | None = None
         self._prefix_cache = None
         self._processor = None
+        self._processor_mode: str | None = None
 
     @property
     def device(self) -> torch.device:
         return next(self.model.parameters()).device
 
     def _grammar(self):
-        if self._processor is None:
+        # Rebuilt when the frame mode changes (LLMProposer sets it after construction).
+        if self._processor is None or self._processor_mode != self.frame_mode:
             from .constrained import GrammarLogitsProcessor
             self._processor = GrammarLogitsProcessor(self.tokenizer, frame_mode=self.frame_mode)
+            self._processor_mode = self.frame_mode
         return self._processor
 
     def _cache_kw(self) -> str:

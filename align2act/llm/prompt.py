@@ -18,7 +18,7 @@ from ..frames import points_to_frame, poses_to_frame, vectors_to_frame
 from ..scene import Scene
 from ..types import AgentType, EgoIndex, LightState
 from ..vehicle import PACIFICA, VehicleParameters
-from .chain import ACTIONS, MANEUVERS, NUM_POSES, project_points, route_arclength
+from .chain import ACTIONS, FRAME_MODES, MANEUVERS, NUM_POSES, project_points, route_arclength
 
 AGENT_WORDS = {AgentType.VEHICLE: "vehicle", AgentType.PEDESTRIAN: "pedestrian", AgentType.BICYCLE: "bicycle",
                AgentType.STATIC_OBJECT: "object"}
@@ -42,8 +42,8 @@ class PromptConfig:
     def __post_init__(self) -> None:
         if not 0 <= self.max_agents <= 32:
             raise ValueError(f"prompt.max_agents: must be 0..32, got {self.max_agents!r}")
-        if self.frame_mode not in ("ego", "route"):
-            raise ValueError(f"prompt.frame_mode: 'ego' or 'route', got {self.frame_mode!r}")
+        if self.frame_mode not in FRAME_MODES:  # ("ego", "route", "route_delta")
+            raise ValueError(f"prompt.frame_mode: one of {FRAME_MODES}, got {self.frame_mode!r}")
         if self.instruction_style not in ("full", "short"):
             raise ValueError(f"prompt.instruction_style: 'full' or 'short', got {self.instruction_style!r}")
         if not self.route_step_m > 0:
@@ -86,15 +86,22 @@ def instruction_text(config: PromptConfig = PromptConfig(), vehicle: VehiclePara
     if config.instruction_style == "short":
         # the same facts, terse: a model trained from scratch gains nothing from prose, and every prefix
         # token costs training time (the prefix is cached at inference)
-        mode = "x y heading" if config.frame_mode == "ego" else "progress lateral"
+        mode = {"ego": "x y heading", "route": "progress lateral",
+                "route_delta": ("step lateral; step = dm progressed along the route in each 0.5 s, "
+                                "lateral = dm from the route, left +")}[config.frame_mode]
         return (f"Ego frame: origin rear axle, x forward, y left, heading counter-clockwise. Integers: dm, "
                 f"centirad, 0.1 m/s. Footprint: {quad}. Agents: aN type x y heading speed length width x1 y1. "
                 f"Answer: Plan, Hazards, Traffic, Action, Trajectory {config.frame_mode} ({mode}, t = 0.5..8 s).")
     if config.frame_mode == "ego":
         traj = "'Trajectory ego:' then 16 lines 'x y heading' (dm, dm, centirad) in the ego frame"
-    else:
+    elif config.frame_mode == "route":
         traj = ("'Trajectory route:' then 16 lines 'progress lateral' (dm) along the route centerline from "
                 "the ego's projection on it, lateral positive to the left")
+    else:
+        traj = ("'Trajectory route_delta:' then 16 lines 'step lateral' (dm): step = the distance travelled "
+                "along the route centerline during that 0.5 s step (the first from the ego's projection on it; "
+                "0 or more, negative only when reversing; the same number repeated at constant speed), lateral = "
+                "the offset from the centerline at the end of the step, positive to the left")
     return (
         "You are the motion planner of an autonomous car. Frame: origin at the ego rear axle, x forward, "
         "y left, heading counter-clockwise from x, in (-pi, pi]. Units: metres, seconds, radians; every number "

@@ -13,7 +13,7 @@ prompt:
   history_s: 2.0
   turn_lookahead_m: 300.0
   instruction_style: full   # short for models trained from scratch here (~60 tokens)
-  frame_mode: ego        # ego | route (route: progress + lateral; ~100 vs ~138 SmolLM2 tokens for 16 poses)
+  frame_mode: ego        # ego | route | route_delta (route: progress + lateral; ~100 vs ~138 SmolLM2 tokens for 16 poses)
 generation:
   max_new_tokens: 400
   temperature: 0.0       # the paper: greedy

@@ -25,7 +25,7 @@ def _all_samples(scenarios, mode):
     return out
 
 
-@pytest.mark.parametrize("mode", ["ego", "route"])
+@pytest.mark.parametrize("mode", ["ego", "route", "route_delta"])
 def test_round_trip_on_every_sample(scenarios, mode):
     samples = _all_samples(scenarios, mode)
     assert len(samples) >= 30
@@ -39,13 +39,51 @@ def test_round_trip_on_every_sample(scenarios, mode):
             assert abs(a.distance - b.distance) <= 0.05 + 1e-9 and abs(a.time - b.time) < 1e-9
         assert p.poses.shape == (NUM_POSES, 3)
         tol_xy = 0.051 if mode == "ego" else 0.12
+        assert p.frame_mode == mode and (p.route_poses is None) == (mode == "ego")
         assert np.abs(p.poses[:, :2] - s.poses[:, :2]).max() <= tol_xy
         if mode == "ego":
             assert np.abs(p.poses[:, 2] - s.poses[:, 2]).max() <= 0.0051
         # re-rendering the parsed proposal gives the same text (a fixed point)
-        assert render(p.chain, p.poses, mode, s.prompt.route_centerline) == s.output or mode == "route"
+        assert render(p.chain, p.poses, mode, s.prompt.route_centerline) == s.output or mode != "ego"
         # the rendered answer is in the constrained-decoding grammar
         assert regex.fullmatch(grammar_regex(mode), s.output)
+
+
+def test_route_delta_sums_to_route_progress_exactly(scenarios):
+    # the steps are differences of the rounded cumulative progress: no rounding error accumulates
+    route, delta = _all_samples(scenarios[:3], "route"), _all_samples(scenarios[:3], "route_delta")
+    for a, b in zip(route, delta):
+        pa = parse(a.output, "route", a.prompt.route_centerline)
+        pb = parse(b.output, "route_delta", b.prompt.route_centerline)
+        assert np.array_equal(pa.route_poses, pb.route_poses)
+        assert np.allclose(pa.poses, pb.poses)
+        assert b.output.splitlines()[4] == "Trajectory route_delta:"
+
+
+def test_route_delta_constant_speed_repeats_one_number():
+    line = np.column_stack([np.linspace(-20, 200, 100), np.full(100, -0.3)])  # ego 0.3 m left of the centerline
+    poses = np.column_stack([5.5 * np.arange(1, 17), np.zeros(16), np.zeros(16)])  # 11 m/s
+    text = render(Chain(), poses, "route_delta", line)
+    assert text.splitlines()[5:] == ["55 3"] * 16
+    r = parse(text, "route_delta", line)
+    assert isinstance(r, Proposal) and np.allclose(r.route_poses[:, 0], 5.5 * np.arange(1, 17))
+    assert np.allclose(r.poses[:, :2], poses[:, :2]) and np.allclose(r.poses[:, 2], 0.0)
+    # a small negative step (creeping back) is allowed; beyond 999 dm per step is not
+    lines = text.splitlines()
+    back = parse("\n".join(lines[:6] + ["-3 3"] + lines[7:]), "route_delta", line)
+    assert isinstance(back, Proposal) and back.route_poses[1, 0] == pytest.approx(5.2)
+    bad = "\n".join(lines[:6] + ["1000 3"] + lines[7:])
+    assert not regex.fullmatch(grammar_regex("route_delta"), bad)
+    assert isinstance(parse(bad, "route_delta", line), ParseFailure)
+    assert "centerline" in parse(text, "route_delta").reason
+    assert isinstance(parse(text, "route", line), ParseFailure)  # mode mismatch
+    assert isinstance(parse(text.replace("route_delta:", "route:"), "route_delta", line), ParseFailure)
+    assert regex.fullmatch(grammar_regex("route_delta"), text)
+    assert not regex.fullmatch(grammar_regex("route"), text)
+    with pytest.raises(ValueError, match="route_centerline"):
+        render(Chain(), poses, "route_delta")
+    with pytest.raises(ValueError, match="frame_mode"):
+        grammar_regex("delta")
 
 
 def test_route_conversion_straight_and_curved():
@@ -91,9 +129,12 @@ def test_specific_failures():
     assert isinstance(parse(None), ParseFailure) and isinstance(parse(b"bytes"), ParseFailure)
 
 
-_VALID = render(Chain("turn_left", "decelerate", (Hazard(3, "front", 2.4, 1.5, "hazard"),), "red", 23.4,
-                      "below", "keep", "stop_at_line"),
-                np.column_stack([np.arange(1, 17) * 3.0, np.arange(16) * 0.1, np.arange(16) * 0.02]))
+_CHAIN = Chain("turn_left", "decelerate", (Hazard(3, "front", 2.4, 1.5, "hazard"),), "red", 23.4, "below", "keep",
+               "stop_at_line")
+_POSES = np.column_stack([np.arange(1, 17) * 3.0, np.arange(16) * 0.1, np.arange(16) * 0.02])
+_LINE = np.column_stack([np.linspace(-10, 120, 40), 0.002 * np.linspace(-10, 120, 40) ** 2])
+_VALID = render(_CHAIN, _POSES)
+_VALID_DELTA = render(_CHAIN, _POSES, "route_delta", _LINE)
 
 
 def _mutate(data, base: str) -> str:
@@ -120,7 +161,8 @@ def _mutate(data, base: str) -> str:
     if op == 5:
         return data.draw(st.text(max_size=60))
     if op == 6:
-        return "\n".join(data.draw(st.lists(st.sampled_from(lines + ["Plan:", "Trajectory ego:", "1 2", "x"]), max_size=25)))
+        extra = ["Plan:", "Trajectory ego:", "Trajectory route_delta:", "1 2", "-999 999", "x"]
+        return "\n".join(data.draw(st.lists(st.sampled_from(lines + extra), max_size=25)))
     if op == 7:
         pos = data.draw(st.integers(0, len(base) - 1))
         return base[:pos] + data.draw(st.sampled_from("0123456789 -\n:;a")) + base[pos + 1:]
@@ -133,8 +175,9 @@ def _mutate(data, base: str) -> str:
 def test_parse_is_total_fuzz(data):
     # 200 strings per example x the fast profile's 60 examples = 12 000 strings
     for _ in range(200):
-        text = _mutate(data, _VALID)
-        r = parse(text)
+        base = data.draw(st.sampled_from([_VALID, _VALID_DELTA]))
+        text = _mutate(data, base)
+        r = parse(text, None, data.draw(st.sampled_from([None, _LINE])))
         assert isinstance(r, (Proposal, ParseFailure))
         if isinstance(r, Proposal):
             assert r.poses.shape == (NUM_POSES, 3) and np.all(np.isfinite(r.poses))

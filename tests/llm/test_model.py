@@ -74,6 +74,19 @@ def test_route_mode_proposer(model, tokenizer):
     assert res.ok and res.proposal.frame_mode == "route" and res.proposal.poses.shape == (16, 3)
 
 
+def test_route_delta_constrained_decoding_parses(model, tokenizer):
+    sc = make_scenario("cruise")
+    gen = Generator(model, tokenizer, GenerationConfig(max_new_tokens=300), frame_mode="route_delta")
+    res = LLMProposer(gen, PromptConfig(frame_mode="route_delta")).propose(sc.scene_at(30))
+    assert res.ok, (res.proposal, res.generation.text[-200:])
+    assert res.generation.text.splitlines()[4] == "Trajectory route_delta:"
+    p = res.proposal
+    assert p.frame_mode == "route_delta" and p.poses.shape == (16, 3) and np.all(np.isfinite(p.poses))
+    # the parser summed the written steps into progress
+    steps = [int(ln.split()[0]) for ln in res.generation.text.splitlines()[5:21]]
+    assert np.allclose(p.route_poses[:, 0], np.cumsum(steps) / 10.0)
+
+
 def test_lora_count_formula_matches_peft(tokenizer):
     base = tiny_llama(tokenizer, attention_bias=True, mlp_bias=True)
     zero_new_biases(base)
@@ -142,3 +155,15 @@ def test_grammar_processor_allows_only_grammar_continuations(tokenizer):
     assert tokenizer.eos_token_id not in allowed
     ids = tokenizer("Plan: stop stop", add_special_tokens=False)["input_ids"]
     assert not proc.is_complete(ids) and proc.can_continue(ids)
+
+
+def test_generator_grammar_follows_a_frame_mode_change():
+    from align2act.llm.model import GenerationConfig, Generator, tiny_llama
+    from align2act.llm.tokenizer import train_tokenizer
+
+    tok = train_tokenizer(["Trajectory ego: 1 2 3\nTrajectory route_delta: 4 5\n"] * 4, vocab_size=300)
+    gen = Generator(tiny_llama(tok), tok, GenerationConfig(max_new_tokens=4), frame_mode="ego")
+    first = gen._grammar()
+    gen.frame_mode = "route_delta"
+    second = gen._grammar()
+    assert second is not first and gen._processor_mode == "route_delta"

@@ -118,3 +118,16 @@ def test_short_instruction_keeps_the_frame_facts():
         assert phrase in short
     with pytest.raises(ValueError, match="instruction_style"):
         PromptConfig(instruction_style="long")
+
+
+def test_route_delta_instruction_states_the_frame():
+    full = instruction_text(PromptConfig(frame_mode="route_delta"))
+    for phrase in ("'Trajectory route_delta:'", "'step lateral' (dm)", "during that 0.5 s step", "positive to the left",
+                   "route centerline"):
+        assert phrase in full
+    short = instruction_text(PromptConfig(frame_mode="route_delta", instruction_style="short"))
+    for phrase in ("Trajectory route_delta", "step lateral", "0.5 s", "dm", "left +"):
+        assert phrase in short
+    assert instruction_text(PromptConfig(frame_mode="route")) != full
+    with pytest.raises(ValueError, match="frame_mode"):
+        PromptConfig(frame_mode="delta")
