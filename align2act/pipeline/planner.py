@@ -36,6 +36,19 @@ class _Anchored:
     source: str  # llm | rules
 
 
+def route_maneuver(scene: Scene) -> str:
+    """The maneuver the route itself asks for (what a rule proposal along it announces): a lane change
+    where the route moves to a neighbouring lane, a turn where it takes a turning connector ahead."""
+    from ..llm.prompt import route_context  # torch-free: the prompt's own reading of the route
+
+    mission = route_context(scene).mission
+    for words, maneuver in (("change to the left", "change_lane_left"), ("change to the right", "change_lane_right"),
+                            ("turn left", "turn_left"), ("turn right", "turn_right")):
+        if mission.startswith(words):
+            return maneuver
+    return "follow_lane"
+
+
 class Align2ActPlanner(Planner):
     name = "align2act"
 
@@ -65,7 +78,7 @@ class Align2ActPlanner(Planner):
 
     def _rules_proposal(self, scene: Scene, inputs) -> _Anchored:
         best = shield.plan_with_rules(inputs.ego, inputs.map, inputs.agents, inputs.lights, self.rules_config)
-        return _Anchored(scene.time_s + best.times, best.poses, "follow_lane", "", "rules")
+        return _Anchored(scene.time_s + best.times, best.poses, route_maneuver(scene), "", "rules")
 
     def _llm_proposal(self, scene: Scene) -> _Anchored | None:
         result = self._get_proposer().propose(scene)
