@@ -80,9 +80,12 @@ class PreparedScene:
 
 
 def is_advisory(v: Violation) -> bool:
-    """Reported but not requiring a correction: collision hazards, rear-side collision findings, and findings a
+    """Reported but not requiring a correction: collision hazards, rear-side collision findings, jerk, and findings a
     rule marked advisory (critical side-by-side parallel traffic, see rules.collision.parallel_traffic)."""
-    return v.advisory or (v.rule == "collision" and (v.level == Level.HAZARD or v.detail == "rear"))
+    return (v.advisory or (v.rule == "collision" and (v.level == Level.HAZARD or v.detail == "rear"))
+            # Jerk is a comfort bound, not a safety one (DESIGN §5 lists none): the MPC enforces it exactly,
+            # and re-timing a proposal for it only costs progress.
+            or (v.rule == "kinematics" and v.detail == "jerk"))
 
 
 @dataclass

@@ -63,7 +63,8 @@ def classify(distance: np.ndarray, hazard: float, critical: float) -> np.ndarray
 @dataclass(frozen=True)
 class ParallelTraffic:
     """When a critical (close, no overlap) finding is side-by-side parallel traffic, hence advisory.
-    heading_tolerance: rad, largest |agent heading - ego heading|; min_lateral_gap: m, the lateral gap (in the
+    heading_tolerance: rad, largest angle between the agent's and the ego's heading lines (same or opposite
+    direction: oncoming traffic in its own lane counts too); min_lateral_gap: m, the lateral gap (in the
     ego's frame) may never fall below this; min_speed: m/s, the agent must move at least this fast (a parked
     car beside the path stays blocking) unless the ego itself stands."""
 
@@ -90,7 +91,9 @@ def parallel_traffic(times: np.ndarray, ego_centers: np.ndarray, ego_width: floa
     dh = wrap_angle(a[:, 2] - e[:, 2])
     half = 0.5 * (np.abs(agent_sizes[ai, 0] * np.sin(dh)) + np.abs(agent_sizes[ai, 1] * np.cos(dh)))
     gap = np.abs(lat) - 0.5 * ego_width - half                                         # lateral gap, m
-    bad = (np.abs(dh) > spec.heading_tolerance) | (gap < spec.min_lateral_gap)
+    # parallel or anti-parallel: oncoming traffic keeping its own lane passes this close on every two-lane road
+    dh_lane = np.minimum(np.abs(dh), np.pi - np.abs(dh))
+    bad = (dh_lane > spec.heading_tolerance) | (gap < spec.min_lateral_gap)
     # one side only (it cannot switch sides without the gap closing, but be explicit)
     cnt = np.bincount(ai, minlength=n)
     left = np.bincount(ai, weights=lat > 0, minlength=n)

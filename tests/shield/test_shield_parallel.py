@@ -73,7 +73,6 @@ def test_gap_closing_below_floor_without_overlap_stays_blocking(ego, cfg):
     pytest.param({"typ": AgentType.BICYCLE, "size": (1.8, 0.7), "vx": 10.0}, id="cyclist alongside"),
     pytest.param({"typ": AgentType.STATIC_OBJECT, "size": (1.0, 1.0), "vx": 0.0}, id="static object"),
     pytest.param({"vx": 0.0}, id="parked car"),
-    pytest.param({"heading": np.pi, "vx": -10.0}, id="oncoming car"),
     pytest.param({"heading": 0.35}, id="car angled in"),
 ])
 def test_non_parallel_traffic_beside_the_path_stays_blocking(ego, cfg, agent):
@@ -139,3 +138,18 @@ def test_correction_never_adds_blocking_criticals_with_side_traffic(agents, v):
     assert after[0] <= before[0] and after[1] <= before[1]
     if r.reason == "passes":                                  # returned unchanged only with nothing blocking
         assert before == (0, 0) and np.array_equal(r.poses, p)
+
+
+
+def test_oncoming_car_keeping_its_lane_is_advisory_but_drifting_in_is_not(ego, cfg):
+    t, p = straight(10.0)
+    ag = _beside(1.4, heading=np.pi, vx=-10.0)
+    ag.boxes[0, :, 0] = C + 40.0 - 10.0 * H            # passes the ego at t = 2 s, 1.4 m to its left
+    r = check_trajectory(PreparedScene(ego, ag, None, road_map()), t, p, 0, cfg)
+    crit = [v for v in _collision(r) if v.level == Level.CRITICAL]
+    assert crit and all(is_advisory(v) for v in crit) and r.passes
+    drift = _beside(1.4, heading=np.pi, vx=-10.0)
+    drift.boxes[0, :, 0] = C + 40.0 - 10.0 * H
+    drift.boxes[0, :, 1] -= np.clip(H - 1.0, 0.0, None) * 1.2   # drifts in: gap 0.2 m when it passes
+    r = check_trajectory(PreparedScene(ego, drift, None, road_map()), t, p, 0, cfg)
+    assert not r.passes
