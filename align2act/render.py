@@ -97,6 +97,10 @@ def render_scenario(scenario: Scenario, frame: int | None = None, path: str | Fs
     _frame_view(ax, 0.5 * (lo + hi), max(radius * 0.6, 0.5 * float(np.max(hi - lo)) + 15.0))
     t = (frame - scenario.start_index) * scenario.dt
     ax.set_title(f"{scenario.token}  [{scenario.scenario_type}]  t={t:+.1f} s", fontsize=7)
+    return _save(fig, ax, path, dpi)
+
+
+def _save(fig, ax, path: str | FsPath, dpi: int) -> FsPath:
     ax.legend(fontsize=6, loc="upper right")
     out = FsPath(path)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -126,12 +130,7 @@ def render_simulation(scenario: Scenario, history, path: str | FsPath, steps: li
     _draw_ego(ax, scenario, history.ego_states[last])
     _frame_view(ax, history.ego_states[last, :2], radius)
     ax.set_title(f"{scenario.token}  {history.planner_name} ({history.mode})", fontsize=7)
-    ax.legend(fontsize=6, loc="upper right")
-    out = FsPath(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=dpi, bbox_inches="tight")
-    plt.close(fig)
-    return out
+    return _save(fig, ax, path, dpi)
 
 
 def render_gif(scenario: Scenario, path: str | FsPath, every: int = 5, radius: float = 50.0, dpi: int = 80) -> FsPath:
