@@ -54,8 +54,8 @@ class Align2ActPlanner(Planner):
 
     def __init__(self, config: str | Path | dict | PipelineConfig | None = None, proposer=None):
         self.config = load_pipeline_config(config)
-        self.shield = shield.Shield(shield.load_config(self.config.shield_config)) if self.config.shield else None
         self.rules_config = shield.load_config(self.config.shield_config)
+        self.shield = shield.Shield(self.rules_config) if self.config.shield else None
         mpc_cfg = mpc.MPCConfig.from_yaml(self.config.mpc_config) if self.config.mpc_config else mpc.MPCConfig()
         self.smoother = mpc.make_smoother(mpc_cfg) if self.config.mpc else None
         self._proposer = proposer
@@ -92,14 +92,15 @@ class Align2ActPlanner(Planner):
 
     def _proposal(self, scene: Scene, inputs) -> _Anchored:
         c = self.config.llm
-        due = (self._last is None or self._last.source != "llm" or self._last_llm_iteration is None
-               or scene.iteration - self._last_llm_iteration >= c.replan_every)
+        # A failed answer is not retried at every step (that would make a bad model the most expensive
+        # one): the rule proposal covers the steps until the next LLM call is due.
+        due = self._last_llm_iteration is None or scene.iteration - self._last_llm_iteration >= c.replan_every
         if c.enabled and due:
             proposal = self._llm_proposal(scene)
             self._last_llm_iteration = scene.iteration
             if proposal is not None:
                 return proposal
-        if c.enabled and not due and self._last is not None:
+        if c.enabled and not due and self._last is not None and self._last.source == "llm":
             ahead = self._last.times > scene.time_s + 1e-6
             if ahead.sum() >= 2:  # re-anchor the last LLM proposal: drop what is past
                 return _Anchored(self._last.times[ahead], self._last.poses[ahead], self._last.maneuver,

@@ -87,3 +87,21 @@ def test_rule_fallback_pipeline_scores_on_the_handbuilt_scenarios():
         m = evaluate(simulate(sc, Align2ActPlanner("no_llm"), mode="nonreactive"), sc)
         assert m.terms["no_ego_at_fault_collisions"] == 1.0 and m.terms["drivable_area_compliance"] == 1.0
         assert m.cls >= 0.75, (sid, m.terms)
+
+
+def test_unparsable_answers_fall_back_without_calling_the_model_every_step():
+    sc = get_scenario("handbuilt/straight_lead_car")
+
+    class Broken:
+        calls = 0
+
+        def propose(self, scene):
+            Broken.calls += 1
+            text = "Plan: follow_lane keep\nTrajectory ego:\n1 2"  # truncated: 1 pose of 16
+            return SimpleNamespace(proposal=parse(text, "ego"), ok=False, generation=SimpleNamespace(text=text))
+
+    planner = Align2ActPlanner({"llm": {"replan_every": 10}}, proposer=Broken())
+    history = simulate(sc, planner, mode="nonreactive")
+    assert Broken.calls == 15  # iterations 0, 10, ..., 140: not once per step
+    assert planner.stats["parse_failures"] == 15 and planner.stats["rule_fallbacks"] == 149
+    assert not history.failures and all(p.info["source"] == "rules" for p in history.plans)
