@@ -7,6 +7,7 @@ Everything here is in the **global (map) frame**; `align2act.frames` converts to
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Protocol
 
 import numpy as np
@@ -199,8 +200,9 @@ class Route:
         if self.goal is not None:
             self.goal = as_array("route.goal", self.goal, (3,))
 
-    @property
+    @cached_property
     def arclength(self) -> np.ndarray:
+        """(P,) cumulative arc length; computed once (project() runs at every planner step)."""
         return polyline_arclength(self.centerline[:, :2])
 
     def project(self, point: np.ndarray) -> tuple[float, float]:
