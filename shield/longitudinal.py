@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from .geometry import project_to_polyline_fast
-from .motion import Path
+from .motion import Path, advance_step
 from .rules.traffic_light import first_crossings, states_at
 from .types import AgentType, LightState
 
@@ -253,14 +253,7 @@ def rollout_along(prep, path: Path, v_target, steps: int, dt: float, cfg, group_
             # the jerk limit is lifted only when an obstacle demands more than the comfort deceleration
             low = np.where(push > decel, -hard_decel, np.maximum(ai - dj, a_floor))
         acc = np.minimum(np.maximum(acc, low), ai + dj)
-        vn = np.maximum(vi + acc * dt, 0.0)
-        ds = (vi + vn) * (0.5 * dt)
-        if smax is not None:
-            ds = np.minimum(ds, np.maximum(smax - si, 0.0))
-            vn = np.where(si + ds >= smax - 1e-9, np.minimum(vn, ds / dt), vn)
-        s[:, i + 1] = si + ds
-        v[:, i + 1] = vn
-        a[:, i + 1] = (vn - vi) / dt
+        advance_step(s, v, a, i, acc, dt, smax)
     return s, v, a
 
 
