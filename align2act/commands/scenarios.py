@@ -37,12 +37,19 @@ def register(subparsers) -> None:
     im.set_defaults(func=_import)
 
 
-def _list(args) -> int:
+def _split_ids(args) -> list[str] | None:
+    """The scenario ids of `args.split` (`args.n` of them for builtin-train); None after reporting an error."""
     from ..scenarios.registry import list_scenarios
     try:
-        ids = list_scenarios(args.split, n=args.n) if args.split == "builtin-train" else list_scenarios(args.split)
+        return list_scenarios(args.split, n=args.n) if args.split == "builtin-train" else list_scenarios(args.split)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return None
+
+
+def _list(args) -> int:
+    ids = _split_ids(args)
+    if ids is None:
         return 2
     print(json.dumps(ids) if args.json else "\n".join(ids))
     return 0
@@ -63,11 +70,9 @@ def _render(args) -> int:
 
 def _export(args) -> int:
     from ..scenario_io import save_scenario
-    from ..scenarios.registry import get_scenario, list_scenarios
-    try:
-        ids = list_scenarios(args.split, n=args.n) if args.split == "builtin-train" else list_scenarios(args.split)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    from ..scenarios.registry import get_scenario
+    ids = _split_ids(args)
+    if ids is None:
         return 2
     out = Path(args.out)
     for sid in ids:

@@ -253,6 +253,16 @@ class IDMAgents:
                                      ) if m else np.zeros((0, 1))
         self.speed_limits = np.where(np.isfinite(self.speed_limits), self.speed_limits, p.target_velocity)
         self._build_stops(scenario)
+        # Vehicles valid at the start that could not be put on a lane: they replay.
+        is_vehicle = tracks.types == AgentType.VEHICLE
+        self._replay_veh = is_vehicle & valid0 & ~self.idm_mask
+        # Tracks that replay the log each step (nuPlan keeps only initial vehicles: late ones never appear).
+        self._log_mask = ~self.idm_mask & ~(is_vehicle & ~self.idm_mask & ~self._replay_veh)
+        # Obstacle sizes (ego first, then every track) and their bounding radii: fixed for the run.
+        self._obs_size = np.empty((1 + n, 2))
+        self._obs_size[0] = veh.length, veh.width
+        self._obs_size[1:] = tracks.sizes
+        self._obs_radii = 0.5 * np.hypot(self._obs_size[:, 0], self._obs_size[:, 1])
         self._search_spacing = max(p.path_spacing, 1.0)
         self._k = int(np.ceil(p.lookahead / self._search_spacing)) + 1
 
@@ -397,9 +407,7 @@ class IDMAgents:
         veh = sc.vehicle
         # Everything that is not IDM replays the log.
         out_states[:] = tracks.states[frame + 1]
-        out_valid[:] = tracks.valid[frame + 1] & ~self.idm_mask
-        # nuPlan keeps only initial vehicles in reactive mode: late vehicles never appear.
-        out_valid &= ~((tracks.types == AgentType.VEHICLE) & ~self.idm_mask & ~self._replay_vehicle_mask())
+        out_valid[:] = tracks.valid[frame + 1] & self._log_mask
         m = len(self.idm_index)
         if m == 0:
             return
@@ -411,11 +419,9 @@ class IDMAgents:
         # Obstacles: ego, then every track (its state at `frame`): (1 + N, 9, 2) boundary points + centre.
         n = len(tracks.ids)
         obs_pose = np.empty((1 + n, 3))
-        obs_size = np.empty((1 + n, 2))
+        obs_size = self._obs_size
         obs_pose[0] = ego_center
-        obs_size[0] = veh.length, veh.width
         obs_pose[1:] = np.where(now_valid[:, None], now_states[:, :3], 0.0)  # log gaps may hold NaN
-        obs_size[1:] = tracks.sizes
         corners = box_corners(obs_pose, obs_size[:, 0], obs_size[:, 1])  # (K, 4, 2)
         mids = 0.5 * (corners + np.roll(corners, -1, axis=1))
         pts = np.concatenate([obs_pose[:, None, :2], corners, mids], axis=1)
@@ -432,8 +438,7 @@ class IDMAgents:
         idm_h = cur[:, 2]
         speed[:, 1 + self.idm_index] = self.speed[None, :] * np.cos(idm_h[None, :] - idm_h[:, None])
 
-        radii = 0.5 * np.hypot(obs_size[:, 0], obs_size[:, 1])
-        gap, lead_v, lead_lr = self._lead(pts, radii, speed, valid, frame)
+        gap, lead_v, lead_lr = self._lead(pts, self._obs_radii, speed, valid, frame)
 
         # IDM (nuPlan's forward Euler, velocity clipped to >= 0).
         seg = np.minimum((self.progress / (20 * p.path_spacing)).astype(np.int64), self.speed_limits.shape[1] - 1)
@@ -450,20 +455,12 @@ class IDMAgents:
         out_states[self.idm_index] = new
         out_valid[self.idm_index] = self.active
 
-    def _replay_vehicle_mask(self) -> np.ndarray:
-        """Vehicles valid at the start that could not be put on a lane: they replay."""
-        if not hasattr(self, "_replay_veh"):
-            k0 = self.scenario.start_index
-            t = self.scenario.agents
-            self._replay_veh = (t.types == AgentType.VEHICLE) & t.valid[k0] & ~self.idm_mask
-        return self._replay_veh
-
     def initial(self, out_states: np.ndarray, out_valid: np.ndarray) -> None:
         """Write the agents at the first simulated frame (IDM ones snapped to their lanes)."""
         k0 = self.scenario.start_index
         t = self.scenario.agents
         out_states[:] = t.states[k0]
-        out_valid[:] = t.valid[k0] & ((t.types != AgentType.VEHICLE) | self.idm_mask | self._replay_vehicle_mask())
+        out_valid[:] = t.valid[k0] & ((t.types != AgentType.VEHICLE) | self.idm_mask | self._replay_veh)
         if len(self.idm_index):
             out_states[self.idm_index] = self.current_states()
 

@@ -89,7 +89,6 @@ def simulate(scenario: Scenario, planner: Planner, mode: str = "nonreactive",
         ctrl = make_controller(controller, scenario.vehicle)
 
     agents = make_agents(scenario, mode, idm)
-    len(scenario.agents.ids)
     # The scene builder reads agents' history from the scenario: in reactive mode give it a shallow copy
     # whose track arrays are overwritten with the simulated frames as they happen.
     view = scenario
