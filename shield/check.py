@@ -16,6 +16,10 @@ from .types import (Agents, CollisionReport, EgoSpec, Level, LightState, Map, Ma
                     Violation)
 
 
+_DEFAULT_TIMES = 0.1 * np.arange(1, 81)
+_EMPTY_MAP = Map()
+
+
 class PreparedScene:
     """The scene in array form, with per-call caches (interpolated predictions, prepared geometry).
     Build one per planning step; it is cheap to build and reused by every rule and correction."""
@@ -26,42 +30,78 @@ class PreparedScene:
         self.pose0 = np.asarray(ego.pose, float).reshape(3)
         self.v0 = float(ego.speed)
         self.a0 = float(ego.acceleration)
-        agents = agents if agents is not None else Agents.empty()
-        self.agent_ids = np.asarray(agents.ids).astype(int).reshape(-1)
-        self.agent_types = np.asarray(agents.types).astype(int).reshape(-1)
-        self.agent_sizes = np.abs(np.asarray(agents.sizes, float).reshape(-1, 2))
-        self.agent_boxes = np.asarray(agents.boxes, float)
-        self.agent_times = np.asarray(agents.times, float).reshape(-1)
-        n, h = self.agent_boxes.shape[:2] if self.agent_boxes.ndim == 3 else (0, self.agent_times.size)
-        if self.agent_boxes.ndim != 3:
+        if agents is None or len(agents) == 0:
+            h = 80 if agents is None else np.asarray(agents.times).reshape(-1).size
+            self.agent_ids = self.agent_types = np.zeros(0, int)
+            self.agent_sizes = np.zeros((0, 2))
             self.agent_boxes = np.zeros((0, h, 3))
-        valid = np.ones((n, h), bool) if agents.valid is None else np.asarray(agents.valid, bool)
-        # non-finite predictions are treated as missing samples
-        self.agent_valid = valid & np.isfinite(self.agent_boxes).all(axis=2) & \
-            np.isfinite(self.agent_sizes).all(axis=1)[:, None]
-        self.agent_boxes = np.where(np.isfinite(self.agent_boxes), self.agent_boxes, 0.0)
-        self.agent_sizes = np.where(np.isfinite(self.agent_sizes), self.agent_sizes, 0.0)
-        lights = lights if lights is not None else TrafficLights.empty()
-        self.stop_lines = np.asarray(lights.stop_lines, float).reshape(-1, 2, 2)
-        self.light_times = np.asarray(lights.times, float).reshape(-1)
-        m = self.stop_lines.shape[0]
-        self.light_states = (np.asarray(lights.states).astype(int).reshape(m, -1) if m
-                             else np.zeros((0, self.light_times.size), int))
-        self.on_route = np.ones(m, bool) if lights.on_route is None else np.asarray(lights.on_route, bool)
-        # only lines that are red or yellow at some time can be violated
-        self.lights_matter = bool(m) and bool((self.on_route & ((self.light_states == LightState.YELLOW) |
-                                                                (self.light_states == LightState.RED)).any(axis=1)).any())
-        map_ = map_ if map_ is not None else Map()
-        self.route_xy = self.route_limits = self.route_headings = self.route_s = None
+            self.agent_times = _DEFAULT_TIMES if agents is None else np.asarray(agents.times, float).reshape(-1)
+            self.agent_valid = np.zeros((0, h), bool)
+        else:
+            self.agent_ids = np.asarray(agents.ids).astype(int).reshape(-1)
+            self.agent_types = np.asarray(agents.types).astype(int).reshape(-1)
+            sizes = np.abs(np.asarray(agents.sizes, float).reshape(-1, 2))
+            boxes = np.asarray(agents.boxes, float)
+            self.agent_times = np.asarray(agents.times, float).reshape(-1)
+            n = self.agent_ids.size
+            h = self.agent_times.size
+            valid = np.ones((n, h), bool) if agents.valid is None else np.asarray(agents.valid, bool)
+            # inconsistent shapes are a caller's bug: say which field, never guess (the shield's main call
+            # turns this into its fallback level)
+            for name, arr, shape in (("boxes", boxes, (n, h, 3)), ("types", self.agent_types, (n,)),
+                                     ("sizes", sizes, (n, 2)), ("valid", valid, (n, h))):
+                if arr.shape != shape:
+                    raise ValueError(f"Agents.{name}: shape {arr.shape}, expected {shape} "
+                                     f"({n} agents, {h} prediction times)")
+            # non-finite predictions are treated as missing samples (one pass when everything is finite)
+            fin_b, fin_s = np.isfinite(boxes), np.isfinite(sizes)
+            if fin_b.all() and fin_s.all():
+                self.agent_valid = valid
+            else:
+                self.agent_valid = valid & fin_b.all(axis=2) & fin_s.all(axis=1)[:, None]
+                boxes = np.where(fin_b, boxes, 0.0)
+                sizes = np.where(fin_s, sizes, 0.0)
+            self.agent_boxes, self.agent_sizes = boxes, sizes
+        if lights is None or len(lights) == 0:
+            self.stop_lines = np.zeros((0, 2, 2))
+            self.light_times = _DEFAULT_TIMES if lights is None else np.asarray(lights.times, float).reshape(-1)
+            self.light_states = np.zeros((0, self.light_times.size), int)
+            self.on_route = np.zeros(0, bool)
+            self.lights_matter = False
+        else:
+            self.stop_lines = np.asarray(lights.stop_lines, float).reshape(-1, 2, 2)
+            self.light_times = np.asarray(lights.times, float).reshape(-1)
+            m = self.stop_lines.shape[0]
+            self.light_states = np.asarray(lights.states).astype(int).reshape(m, -1)
+            self.on_route = np.ones(m, bool) if lights.on_route is None else np.asarray(lights.on_route, bool)
+            # only lines that are red or yellow at some time can be violated
+            st = self.light_states[self.on_route]
+            self.lights_matter = bool(((st == LightState.YELLOW) | (st == LightState.RED)).any())
+        map_ = map_ if map_ is not None else _EMPTY_MAP
+        self.route_xy = self.route_limits = None
+        self._route_headings = self._route_s = None
         if map_.route is not None and np.asarray(map_.route.centerline).shape[0] >= 2:
             self.route_xy = np.asarray(map_.route.centerline, float)
             self.route_limits = np.asarray(map_.route.speed_limits, float).reshape(-1)
-            self.route_headings = (polyline_headings(self.route_xy) if map_.route.headings is None
-                                   else np.asarray(map_.route.headings, float))
-            self.route_s = polyline_arclength(self.route_xy)
+            if map_.route.headings is not None:
+                self._route_headings = np.asarray(map_.route.headings, float)
         self.area = prepare_drivable_area(map_.drivable_area)
         self.segments, self.crossable, self.boundary_index = prepare_boundaries(map_.boundaries)
         self._agents_cache: dict = {}
+
+    @property
+    def route_headings(self) -> np.ndarray | None:
+        """Route centreline headings (P,), computed on first use (only the corrections need them)."""
+        if self._route_headings is None and self.route_xy is not None:
+            self._route_headings = polyline_headings(self.route_xy)
+        return self._route_headings
+
+    @property
+    def route_s(self) -> np.ndarray | None:
+        """Route centreline arc length (P,), computed on first use."""
+        if self._route_s is None and self.route_xy is not None:
+            self._route_s = polyline_arclength(self.route_xy)
+        return self._route_s
 
     def agents_at(self, times: np.ndarray):
         """Agent box centres (N, T, 3) and validity (N, T) at the given times (cached per times array)."""

@@ -10,7 +10,10 @@ _TINY = 1e-300
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Wrap radians to (-pi, pi]."""
     w = np.remainder(np.asarray(a, dtype=float) + np.pi, 2.0 * np.pi) - np.pi
-    return np.where(w == -np.pi, np.pi, w)
+    edge = w == -np.pi
+    if edge.any():
+        return np.where(edge, np.pi, w)
+    return w
 
 
 def box_corners(centers: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:
@@ -50,10 +53,19 @@ def _local_extent(points: np.ndarray, center: np.ndarray, half_l: np.ndarray, ha
     x = c * rx + s * ry
     y = c * ry - s * rx
     hl, hw = half_l[:, None], half_w[:, None]
-    sep = (x.min(1) > half_l) | (x.max(1) < -half_l) | (y.min(1) > half_w) | (y.max(1) < -half_w)
-    ex = np.maximum(np.abs(x) - hl, 0.0)
-    ey = np.maximum(np.abs(y) - hw, 0.0)
+    ax, ay = np.abs(x), np.abs(y)
+    # the box's own axes separate the points iff all of them lie beyond one of its four sides
+    sep = ((x > hl).all(1) | (x < -hl).all(1) | (y > hw).all(1) | (y < -hw).all(1))
+    ex = np.maximum(ax - hl, 0.0)
+    ey = np.maximum(ay - hw, 0.0)
     return sep, (ex * ex + ey * ey).min(1)
+
+
+def _half(v, k: int) -> np.ndarray:
+    """Half of a length given as a scalar or (K,) array, as a (K,) array."""
+    if isinstance(v, (int, float)):
+        return np.full(k, 0.5 * v)
+    return np.broadcast_to(0.5 * np.asarray(v, float), (k,))
 
 
 def box_distance(ca: np.ndarray, la, wa, cb: np.ndarray, lb, wb, corners_a: np.ndarray | None = None,
@@ -66,9 +78,11 @@ def box_distance(ca: np.ndarray, la, wa, cb: np.ndarray, lb, wb, corners_a: np.n
     ca = np.asarray(ca, dtype=float).reshape(-1, 3)
     cb = np.asarray(cb, dtype=float).reshape(-1, 3)
     k = max(ca.shape[0], cb.shape[0])
-    ca, cb = np.broadcast_to(ca, (k, 3)), np.broadcast_to(cb, (k, 3))
-    hla, hwa = (0.5 * np.broadcast_to(np.asarray(v, float), (k,)) for v in (la, wa))
-    hlb, hwb = (0.5 * np.broadcast_to(np.asarray(v, float), (k,)) for v in (lb, wb))
+    if ca.shape[0] != k:
+        ca = np.broadcast_to(ca, (k, 3))
+    if cb.shape[0] != k:
+        cb = np.broadcast_to(cb, (k, 3))
+    hla, hwa, hlb, hwb = _half(la, k), _half(wa, k), _half(lb, k), _half(wb, k)
     pa = box_corners(ca, 2 * hla, 2 * hwa) if corners_a is None else corners_a
     pb = box_corners(cb, 2 * hlb, 2 * hwb) if corners_b is None else corners_b
     # both directions in one pass: A's corners in B's frame and B's corners in A's frame, stacked

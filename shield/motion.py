@@ -27,25 +27,33 @@ def derive_motion(pose0: np.ndarray, v0: float, a0: float, times: np.ndarray, po
                   min_step: float = 0.2) -> Motion:
     """pose0: (3,) now; times: (T,); poses: (T, 3). Speeds from segment displacement over time (at segment
     mid-times, then interpolated to the pose times), accelerations and jerks by differences of those."""
-    t = np.concatenate([[0.0], times])
-    p = np.concatenate([np.asarray(pose0, float)[None, :3], poses], axis=0)
-    dt = np.diff(t)
-    dxy = np.diff(p[:, :2], axis=0)
+    times = np.asarray(times, float)
+    n = times.size
+    t = np.empty(n + 1)
+    t[0], t[1:] = 0.0, times
+    p = np.empty((n + 1, 3))
+    p[0], p[1:] = np.asarray(pose0, float)[:3], poses
+    dt = t[1:] - t[:-1]
+    dxy = p[1:, :2] - p[:-1, :2]
     dist = np.hypot(dxy[:, 0], dxy[:, 1])
+    dpsi = wrap_angle(p[1:, 2] - p[:-1, 2])
     # sign: backward if the displacement points against the mean heading of the step
-    hmid = p[:-1, 2] + 0.5 * wrap_angle(p[1:, 2] - p[:-1, 2])
-    sign = np.where(dxy[:, 0] * np.cos(hmid) + dxy[:, 1] * np.sin(hmid) < 0, -1.0, 1.0)
-    ds = sign * dist
+    hmid = p[:-1, 2] + 0.5 * dpsi
+    ds = np.where(dxy[:, 0] * np.cos(hmid) + dxy[:, 1] * np.sin(hmid) < 0, -dist, dist)
     u = ds / dt
-    mid = t[:-1] + 0.5 * dt
-    speed = np.interp(times, np.concatenate([[0.0], mid]), np.concatenate([[v0], u]))
-    v_all = np.concatenate([[v0], speed])
-    accel = np.diff(v_all) / dt
+    knots_t = np.empty(n + 1)
+    knots_t[0], knots_t[1:] = 0.0, t[:-1] + 0.5 * dt     # segment mid-times
+    knots_v = np.empty(n + 1)
+    knots_v[0], knots_v[1:] = v0, u
+    v_all = np.empty(n + 1)
+    v_all[0], v_all[1:] = v0, np.interp(times, knots_t, knots_v)
+    speed = v_all[1:]
+    accel = (v_all[1:] - v_all[:-1]) / dt
     # the first jerk would mix the measured a0 with a finite-difference estimate (off by ~25 % on a 0.1 s
     # grid): leave it out; continuity with the current state is the reach check's job
-    jerk = np.diff(np.concatenate([[a0], accel])) / dt
-    jerk[0] = np.nan
-    dpsi = wrap_angle(np.diff(p[:, 2]))
+    jerk = np.empty(n)
+    jerk[1:] = (accel[1:] - accel[:-1]) / dt[1:]
+    jerk[:1] = np.nan
     yaw_rate = dpsi / dt
     with np.errstate(divide="ignore", invalid="ignore"):
         curvature = np.where(dist >= min_step, dpsi / np.maximum(dist, 1e-12), np.nan)

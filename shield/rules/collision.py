@@ -6,13 +6,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import box_corners, box_distance, wrap_angle
+from ..geometry import box_corners, box_distance
 from ..types import AgentType, CollisionReport, Level, Side, Violation
 
 RULE = "collision"
 _LEVELS = tuple(Level)
 _SIDES = tuple(x.name.lower() for x in Side)
-_VEHICLE, _CRITICAL, _LEFT, _RIGHT = int(AgentType.VEHICLE), int(Level.CRITICAL), int(Side.LEFT), int(Side.RIGHT)
+_VEHICLE = int(AgentType.VEHICLE)
+_NONE, _HAZARD, _CRITICAL, _COLLISION = (int(x) for x in (Level.NONE, Level.HAZARD, Level.CRITICAL, Level.COLLISION))
+_FRONT, _REAR, _LEFT, _RIGHT = (int(x) for x in (Side.FRONT, Side.REAR, Side.LEFT, Side.RIGHT))
 
 
 def pair_distances(ego_centers: np.ndarray, ego_length: float, ego_width: float, agent_centers: np.ndarray,
@@ -23,7 +25,6 @@ def pair_distances(ego_centers: np.ndarray, ego_length: float, ego_width: float,
     Returns (B, N, T): exact box distance where the bounding-circle lower bound is < cutoff, otherwise that
     lower bound (>= cutoff); inf where the prediction is invalid."""
     b, t = ego_centers.shape[:2]
-    n = agent_centers.shape[0]
     sizes = np.abs(agent_sizes)
     r_ego = 0.5 * np.hypot(ego_length, ego_width)
     r_ag = 0.5 * np.hypot(sizes[:, 0], sizes[:, 1])                          # (N,)
@@ -48,16 +49,14 @@ def side_of(ego_center: np.ndarray, ego_length: float, ego_width: float, point: 
     lon, lat = c * rx + s * ry, -s * rx + c * ry
     # compare offsets relative to the ego's half extents, so deep overlaps still classify sensibly
     longitudinal = np.abs(lon) / ego_length >= np.abs(lat) / ego_width
-    return np.where(longitudinal, np.where(lon >= 0, Side.FRONT, Side.REAR),
-                    np.where(lat >= 0, Side.LEFT, Side.RIGHT)).astype(int)
+    # plain ints in np.where: IntEnum members cost a slow object conversion each call
+    return np.where(longitudinal, np.where(lon >= 0, _FRONT, _REAR), np.where(lat >= 0, _LEFT, _RIGHT))
 
 
 def classify(distance: np.ndarray, hazard: float, critical: float) -> np.ndarray:
     """Level per distance: 0 -> COLLISION, < critical -> CRITICAL, < hazard -> HAZARD, else NONE."""
     d = np.asarray(distance, float)
-    return np.where(d <= 0.0, Level.COLLISION,
-                    np.where(d < critical, Level.CRITICAL, np.where(d < hazard, Level.HAZARD, Level.NONE))
-                    ).astype(int)
+    return np.where(d <= 0.0, _COLLISION, np.where(d < critical, _CRITICAL, np.where(d < hazard, _HAZARD, _NONE)))
 
 
 @dataclass(frozen=True)
@@ -88,30 +87,35 @@ def parallel_traffic(times: np.ndarray, ego_centers: np.ndarray, ego_width: floa
     e, a = ego_centers[ti], agent_centers[ai, ti]
     c, s = np.cos(e[:, 2]), np.sin(e[:, 2])
     lat = c * (a[:, 1] - e[:, 1]) - s * (a[:, 0] - e[:, 0])                           # + left, ego frame
-    dh = wrap_angle(a[:, 2] - e[:, 2])
-    half = 0.5 * (np.abs(agent_sizes[ai, 0] * np.sin(dh)) + np.abs(agent_sizes[ai, 1] * np.cos(dh)))
+    dh = a[:, 2] - e[:, 2]
+    sd, cd = np.abs(np.sin(dh)), np.abs(np.cos(dh))
+    half = 0.5 * (agent_sizes[ai, 0] * sd + agent_sizes[ai, 1] * cd)                 # agent's lateral half extent
     gap = np.abs(lat) - 0.5 * ego_width - half                                         # lateral gap, m
-    # parallel or anti-parallel: oncoming traffic keeping its own lane passes this close on every two-lane road
-    dh_lane = np.minimum(np.abs(dh), np.pi - np.abs(dh))
-    bad = (dh_lane > spec.heading_tolerance) | (gap < spec.min_lateral_gap)
+    # parallel or anti-parallel (oncoming traffic keeping its own lane passes this close on every two-lane
+    # road): the angle between the heading lines is <= tolerance iff |sin| <= sin(tolerance) (tolerance < pi/2)
+    bad = (sd > np.sin(min(spec.heading_tolerance, 0.5 * np.pi))) | (gap < spec.min_lateral_gap)
     # one side only (it cannot switch sides without the gap closing, but be explicit)
     cnt = np.bincount(ai, minlength=n)
     left = np.bincount(ai, weights=lat > 0, minlength=n)
     ok = (np.bincount(ai, weights=bad, minlength=n) == 0) & ((left == 0) | (left == cnt)) & (cnt > 0)
     ok &= np.asarray(agent_types).astype(int) == _VEHICLE
-    # mean speeds over each agent's window (speed of the step arriving at each time; the first copies the next)
+    # mean agent speed over its window (speed of the step arriving at each time; the first copies the next),
+    # evaluated at the window's (agent, time) pairs only
     if t >= 2:
         dt = np.maximum(np.diff(times), 1e-9)
-        dv = np.diff(agent_centers[:, :, :2], axis=1)
-        va = np.hypot(dv[..., 0], dv[..., 1]) / dt
-        va = np.concatenate([va[:, :1], va], axis=1)
+        tj = np.maximum(ti, 1)
+        dv = agent_centers[ai, tj, :2] - agent_centers[ai, tj - 1, :2]
+        va = np.hypot(dv[:, 0], dv[:, 1]) / dt[tj - 1]
         if ego_speed is None:
             de = np.diff(ego_centers[:, :2], axis=0)
             ego_speed = np.concatenate([[0.0], np.hypot(de[:, 0], de[:, 1]) / dt])
+        ve = np.abs(np.asarray(ego_speed, float))[ti]
     else:
-        va, ego_speed = np.zeros((n, t)), np.zeros(t)
-    agent_moving = np.where(window, va, 0.0).sum(axis=1) >= spec.min_speed * np.maximum(cnt, 1)
-    ego_standing = np.where(window, np.abs(np.asarray(ego_speed, float))[None], 0.0).max(axis=1) < spec.min_speed
+        va = ve = np.zeros(ai.size)
+    agent_moving = np.bincount(ai, weights=va, minlength=n) >= spec.min_speed * np.maximum(cnt, 1)
+    ego_max = np.zeros(n)
+    np.maximum.at(ego_max, ai, ve)
+    ego_standing = ego_max < spec.min_speed
     return ok & (agent_moving | ego_standing)
 
 
@@ -168,7 +172,7 @@ def collision_rule(times: np.ndarray, ego_centers: np.ndarray, ego_length: float
                                             agent_centers[ci], window, parallel)
     viol = []
     thr = (0.0, hazard, critical, 0.0)
-    for i in np.nonzero(level > Level.NONE)[0].tolist():
+    for i in np.nonzero(level > _NONE)[0].tolist():
         lv = _LEVELS[level[i]]
         viol.append(Violation(RULE, lv, float(tmin[i]), int(ids[i]), float(dmin[i]), float(thr[lv]),
                               _SIDES[side[i]], bool(advisory[i])))
