@@ -152,3 +152,13 @@ def test_passing_proposal_is_unchanged(v, y0, yaw):
         assert r.level == InterventionLevel.NONE and np.array_equal(r.poses, p)
     else:
         assert r.level != InterventionLevel.NONE
+
+
+def test_inconsistent_agent_shapes_name_the_field():
+    ego = EgoSpec(np.zeros(3), 10.0)
+    bad = Agents(np.arange(2), np.zeros(2), np.ones((2, 2)), np.zeros((2, 5, 3)), H)   # 5 boxes vs 80 times
+    with pytest.raises(ValueError, match=r"Agents.boxes: shape \(2, 5, 3\), expected \(2, 80, 3\)"):
+        PreparedScene(ego, bad, None, None)
+    bad = Agents(np.arange(2), np.zeros(3), np.ones((2, 2)), np.zeros((2, 80, 3)), H)
+    with pytest.raises(ValueError, match="Agents.types"):
+        PreparedScene(ego, bad, None, None)
