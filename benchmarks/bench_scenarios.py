@@ -3,9 +3,11 @@
 Prints
 - generation speed: scenarios/s per type (median over seeds, fresh generation, no cache) and the median
   over the 14 types (target >= 20/s); baseline in the same run: building one scenario's map alone;
-- CLS-NR (non-reactive, two-stage controller) over `builtin-test14` (140) and the hand-built ones for the
-  log-replay planner (target 100) and the constant-velocity planner (must be clearly lower), with the
-  scenarios under 100 and the metric terms that cost them.
+- CLS-NR (non-reactive) over `builtin-test14` (140) and the hand-built ones for the log-replay planner
+  (target 100) and the constant-velocity planner (must be clearly lower), with the scenarios under 100 and
+  the metric terms that cost them. Log replay runs twice: with perfect tracking (the ego is the logged
+  expert: this scores the scenario itself, so every metric term must be 1) and through nuPlan's two-stage
+  controller (LQR + kinematic bicycle), where the tracker's own lag costs a little progress on turns.
 
     .venv/bin/python benchmarks/bench_scenarios.py [--seeds 3] [--split builtin-test14] [--workers 2] [--no-cls]
 """
@@ -23,7 +25,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from align2act.scenarios.generator import SCENARIO_TYPES, generate  # noqa: E402
 
-PLANNERS = ("log_replay", "constant_velocity")
+# (label, planner, controller)
+PLANNERS = (("log_replay (perfect tracking)", "log_replay", "perfect"), ("log_replay", "log_replay", "two_stage"),
+            ("constant_velocity", "constant_velocity", "two_stage"))
 
 
 def generation_speed(seeds: int) -> dict[str, float]:
@@ -53,9 +57,9 @@ def score(sid: str) -> tuple[str, dict]:
     from align2act.sim import get_planner, simulate
     s = get_scenario(sid)
     res = {}
-    for name in PLANNERS:
-        m = evaluate(simulate(s, get_planner(name), mode="nonreactive"), s)
-        res[name] = (100.0 * m.cls, {k: round(float(v), 4) for k, v in m.terms.items() if v < 1.0})
+    for label, name, controller in PLANNERS:
+        m = evaluate(simulate(s, get_planner(name), mode="nonreactive", controller=controller), s)
+        res[label] = (100.0 * m.cls, {k: round(float(v), 4) for k, v in m.terms.items() if v < 1.0})
     return sid, res
 
 
@@ -83,17 +87,18 @@ def main() -> int:
     with ProcessPoolExecutor(args.workers) as ex:
         results = dict(ex.map(score, ids))
     print(f"\nCLS-NR over {args.split} ({len(ids) - 3}) + handbuilt (3), {time.perf_counter() - t0:.0f} s:")
-    for name in PLANNERS:
+    for name, _, _ in PLANNERS:
         split = [results[i][name][0] for i in ids if not i.startswith("handbuilt/")]
         hand = [results[i][name][0] for i in ids if i.startswith("handbuilt/")]
         below = sum(v < 100.0 - 1e-9 for v in split)
-        print(f"  {name:18s} {args.split}: {statistics.fmean(split):7.3f}  (min {min(split):6.2f}, "
+        print(f"  {name:30s} {args.split}: {statistics.fmean(split):7.3f}  (min {min(split):6.2f}, "
               f"{below} under 100)   handbuilt: {statistics.fmean(hand):7.3f}")
-    print("\nlog_replay under 100:")
-    for sid in ids:
-        cls, bad = results[sid]["log_replay"]
-        if cls < 100.0 - 1e-9:
-            print(f"  {sid:70s} {cls:7.3f}  {bad}")
+    for label in ("log_replay (perfect tracking)", "log_replay"):
+        print(f"\n{label} under 100:")
+        for sid in ids:
+            cls, bad = results[sid][label]
+            if cls < 100.0 - 1e-9:
+                print(f"  {sid:70s} {cls:7.3f}  {bad}")
     return 0
 
 

@@ -163,6 +163,16 @@ def test_generation_is_deterministic_by_hash(tmp_path):
 CURVED = {"starting_left_turn", "starting_right_turn", "high_lateral_acceleration"}
 
 
+def test_log_replay_with_perfect_tracking_scores_exactly_100(samples):
+    # the ego is the logged expert: every metric term scores the scenario itself (collisions, TTC, drivable
+    # area, direction, progress, speed limit, comfort) and each must be 1 on every type
+    from align2act.metrics import evaluate
+    from align2act.sim import get_planner, simulate
+    for t, s in samples.items():
+        m = evaluate(simulate(s, get_planner("log_replay"), mode="nonreactive", controller="perfect"), s)
+        assert m.cls == 1.0, (t, {k: v for k, v in m.terms.items() if v < 1})
+
+
 def test_log_replay_scores_100_and_constant_velocity_lower(samples):
     from align2act.metrics import evaluate
     from align2act.sim import get_planner, simulate
