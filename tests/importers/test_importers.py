@@ -280,14 +280,14 @@ def test_unknown_format_and_bad_files(tmp_path):
 
 @needs_data
 def test_imported_scenes_simulate(sn_scenarios, cr_scenarios):
-    """Log replay scores CLS-NR >= 0.9 on the ScenarioNet scenes; IDM runs on the CommonRoad ones."""
+    """Log replay scores CLS-NR >= 0.9 on the ScenarioNet scenes; IDM runs on all of them, CommonRoad too."""
     sim = pytest.importorskip("align2act.sim.simulator")
     planners = pytest.importorskip("align2act.sim.planners")
     metrics = pytest.importorskip("align2act.metrics")
     for name, sc in sn_scenarios.items():
         history = sim.simulate(sc, planners.get_planner("log_replay"), mode="nonreactive")
         assert metrics.evaluate(history, sc).cls >= 0.9, name
-    for name, sc in cr_scenarios.items():
+    for name, sc in {**sn_scenarios, **cr_scenarios}.items():
         history = sim.simulate(sc, planners.get_planner("idm"), mode="nonreactive")
         assert len(history.failures) == 0, name
         assert np.all(np.isfinite(history.ego_states)), name
