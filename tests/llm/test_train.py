@@ -124,3 +124,25 @@ def test_cli_registers_commands():
     assert parser.parse_args(["train", "--config", "c.yaml"]).func is cmd._train
     assert parser.parse_args(["llm", "convert-smollm2"]).func is cmd._convert
     assert parser.parse_args(["llm", "generate", "--scenario", "handbuilt/x"]).func is cmd._generate
+
+
+@pytest.mark.skipif(
+    not __import__("os").environ.get("ALIGN2ACT_SMOLLM2_TEST"),
+    reason="opt-in (ALIGN2ACT_SMOLLM2_TEST=1, ~2 min): needs `align2act llm convert-smollm2` run once")
+def test_smollm2_lora_route_end_to_end(dataset, tmp_path, scenarios):
+    """The pretrained-base route: SmolLM2-135M-Instruct + LoRA, a short run, save, load, plan."""
+    from align2act.llm.smollm2 import converted_path
+    base = converted_path()
+    if base is None or not (base / "config.json").exists():
+        pytest.skip("SmolLM2 not converted (align2act llm convert-smollm2)")
+    res = train(_cfg(dataset, tmp_path, model=str(base), lora=True, lr=2e-4, max_steps=2, grad_accum=1,
+                     max_tokens=4096))
+    assert res.steps == 2 and all(x == x for x in res.losses)   # finite losses
+    assert (res.output_dir / "adapter_model.safetensors").exists()
+    from align2act.llm.lora import load_adapter
+    from align2act.llm.model import load_model
+    from align2act.llm.propose import LLMProposer
+    model, tok = load_model(base)
+    model = load_adapter(model, res.output_dir)
+    out = LLMProposer(Generator(model, tok, GenerationConfig(max_new_tokens=400))).propose(scenarios[0].scene_at(40))
+    assert isinstance(out.proposal, Proposal)   # constrained decoding: parses even after two steps
