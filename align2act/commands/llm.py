@@ -11,6 +11,9 @@ def register(subparsers) -> None:
     dsub = data.add_subparsers(dest="data_command", required=True)
     b = dsub.add_parser("build", help="prompt/answer pairs (Alpaca JSONL) from a scenario split")
     b.add_argument("--split", default="builtin-train")
+    b.add_argument("--include", nargs="+", default=[], metavar="PATH",
+                   help="real logs read before the split: ScenarioNet .pkl files, .a2a.npz files (e.g. from "
+                        "`align2act scenarios import`) or folders of them")
     b.add_argument("--n", type=int, default=1000, help="number of samples")
     b.add_argument("--out", required=True, help="output .jsonl (a .card.md/.card.json is written beside it)")
     b.add_argument("--frames-per-scenario", type=int, default=4)
@@ -81,12 +84,17 @@ def _model_path(name: str):
 def _data_build(args: argparse.Namespace) -> int:
     from transformers import AutoTokenizer
 
-    from ..llm.data import DataConfig, build_samples, scenarios_from_split, write_dataset
+    import itertools
+
+    from ..llm.data import DataConfig, build_samples, scenarios_from_paths, scenarios_from_split, write_dataset
     from ..llm.prompt import PromptConfig
 
     tok = AutoTokenizer.from_pretrained(_model_path(args.tokenizer))
     length = lambda s: len(tok(s, add_special_tokens=False)["input_ids"])  # noqa: E731
-    samples, card = build_samples(scenarios_from_split(args.split, seed=args.seed, train_size=_train_size(args)), args.n, length,
+    # included real logs first: the reader stops once it has enough candidates per type
+    source = itertools.chain(scenarios_from_paths(args.include),
+                             scenarios_from_split(args.split, seed=args.seed, train_size=_train_size(args)))
+    samples, card = build_samples(source, args.n, length,
                                   PromptConfig(max_agents=args.max_agents, frame_mode=args.frame_mode,
                                                instruction_style=args.instruction_style),
                                   config=DataConfig(args.frames_per_scenario, max_tokens=args.max_tokens,

@@ -149,6 +149,30 @@ def read_dataset(path: str | Path) -> list[dict]:
     return out
 
 
+def scenarios_from_paths(paths: Iterable[str | Path]) -> Iterable[Scenario]:
+    """Scenarios from files, loaded lazily: `.a2a.npz` (ours), ScenarioNet `.pkl` (imported on the fly, the
+    logged ego as the expert), or folders holding either (searched recursively, sorted). Anything else is an
+    error naming the path."""
+    from ..importers import load_scenarionet
+    from ..scenario_io import load_scenario
+
+    for raw in paths:
+        path = Path(raw)
+        if path.is_dir():
+            files = sorted(p for p in path.rglob("*") if p.name.endswith((".a2a.npz", ".pkl")))
+            if not files:
+                raise ValueError(f"include: {path} holds no .a2a.npz or .pkl files")
+            yield from scenarios_from_paths(files)
+        elif not path.exists():
+            raise FileNotFoundError(f"include: {path} does not exist")
+        elif path.name.endswith(".npz"):
+            yield load_scenario(path)
+        elif path.suffix == ".pkl":
+            yield load_scenarionet(path)
+        else:
+            raise ValueError(f"include: {path}: expected a .a2a.npz, a ScenarioNet .pkl or a folder of them")
+
+
 def scenarios_from_split(split: str, limit: int | None = None, seed: int = 0,
                          train_size: int | None = None) -> Iterable[Scenario]:
     """Scenarios of a registry split (shuffled with `seed`), loaded lazily one by one. `train_size`:

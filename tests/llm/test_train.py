@@ -146,3 +146,22 @@ def test_smollm2_lora_route_end_to_end(dataset, tmp_path, scenarios):
     model = load_adapter(model, res.output_dir)
     out = LLMProposer(Generator(model, tok, GenerationConfig(max_new_tokens=400))).propose(scenarios[0].scene_at(40))
     assert isinstance(out.proposal, Proposal)   # constrained decoding: parses even after two steps
+
+
+SHARED_SN = __import__("pathlib").Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "scenarionet"
+
+
+@pytest.mark.skipif(not SHARED_SN.is_dir(), reason="../shared ScenarioNet files not present")
+def test_data_build_includes_scenarionet_logs(tokenizer, tmp_path):
+    from align2act.llm.data import scenarios_from_paths
+    from align2act.scenario_io import save_scenario
+    pkls = sorted(SHARED_SN.glob("*/*.pkl"))
+    scs = list(scenarios_from_paths(pkls))
+    assert len(scs) == len(pkls) and all(len(s.timestamps) > 20 for s in scs)
+    save_scenario(scs[0], tmp_path / "one.a2a.npz")          # our format and folders work too
+    assert [s.token for s in scenarios_from_paths([tmp_path])] == [scs[0].token]
+    length = lambda s: len(tokenizer(s)["input_ids"])  # noqa: E731
+    samples, card = build_samples(scs, 6, length, config=DataConfig(frames_per_scenario=2, max_tokens=100_000))
+    assert samples and {s.scenario_token for s in samples} <= {s.token for s in scs}
+    with pytest.raises(ValueError, match="expected a .a2a.npz"):
+        list(scenarios_from_paths([tmp_path / "x.txt"] if (tmp_path / "x.txt").write_text("x") else []))
