@@ -84,7 +84,7 @@ class ShieldConfig:
     parallel_advisory: bool = True            # side-by-side parallel traffic closer than critical: advisory
     parallel_heading_tolerance: float = 0.2   # rad
     parallel_min_lateral_gap: float = 0.5     # m
-    parallel_min_speed: float = 0.5           # m/s
+    parallel_min_speed: float = 0.0           # m/s (0: parked cars beside the path count too)
     accel_min: float = -4.0
     accel_max: float = 2.3
     jerk_max: float = 4.0

@@ -122,7 +122,13 @@ class Shield:
                     f"{plan.speed_fraction:.0%} of limit, score {plan.score:.2f})")
             if consider(InterventionLevel.REPLACE, desc, plan.poses):
                 done = True
-        if not done and sw.emergency:
+        # (d) stopping is for safety: only when every option so far (the input too) keeps a critical or
+        # collision finding. For soft findings alone (a speed-limit or kinematic-bound hazard) a stop fixes
+        # nothing the MPC does not, and costs all progress: the least severe option is kept instead.
+        least = min([r for *_, r in tried] + ([before] if usable else []), key=lambda r: r.severity_key,
+                    default=None)
+        unsafe = least is None or least.count(Level.COLLISION, True) + least.count(Level.CRITICAL, True) > 0
+        if not done and sw.emergency and unsafe:
             p = emergency_stop(prep, times, poses_in, cfg)
             done = consider(InterventionLevel.EMERGENCY, f"comfortable stop ({cfg.emergency_decel:.1f} m/s2)", p)
             if not done:
@@ -130,7 +136,7 @@ class Shield:
                     done = consider(InterventionLevel.EMERGENCY,
                              f"hard stop ({cfg.hard_emergency_decel:.1f} m/s2): collision otherwise certain",
                              emergency_stop(prep, times, poses_in, cfg, hard=True))
-        if not tried:
+        if not tried and not (usable and (sw.retime or sw.pull_back or sw.replace or sw.emergency)):
             return self._last_resort(ego, proposal, "every correction is switched off", prep=prep)
         if done:
             level, desc, poses, after = tried[-1]

@@ -11,13 +11,15 @@ comfort_decel: 3.0            # m/s^2, yellow light: stop if doable within this;
 stop_line_margin: 1.0         # m, front bumper stops this far before a stop line (the tracker overshoots a little)
 agent_stop_margin: 2.0        # m, extra distance kept to an agent we stop for
 # side-by-side parallel traffic: a critical (< critical_distance, no overlap) finding on the ego's left/right
-# with a moving vehicle whose heading stays within the tolerance and whose lateral gap never falls below the
-# floor (while within hazard_distance) is reported but advisory (no correction). Pedestrians, cyclists,
-# static objects, front/rear findings and closing gaps stay blocking.
+# with a vehicle (driving, or parked: see parallel_min_speed) whose heading stays within the tolerance and whose
+# lateral gap never falls below the floor (while within hazard_distance) is reported but advisory (no
+# correction). Pedestrians, cyclists, static objects, front/rear findings and closing gaps stay blocking.
 parallel_advisory: true
 parallel_heading_tolerance: 0.2   # rad, |agent heading - ego heading|
 parallel_min_lateral_gap: 0.5     # m, lateral gap floor in the ego's frame
-parallel_min_speed: 0.5           # m/s, a slower (parked) vehicle stays blocking unless the ego stands too
+parallel_min_speed: 0.0           # m/s, a slower vehicle stays blocking unless the ego stands too. 0: a parked car
+                                  # beside the path with a stable gap >= the floor is advisory too (0.5 stopped the
+                                  # ego for good beside a car parked in a pickup bay, 1.2 m off its path)
 # kinematic bounds, matching the MPC (DESIGN §6)
 accel_min: -4.0
 accel_max: 2.3

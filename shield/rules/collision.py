@@ -64,12 +64,13 @@ class ParallelTraffic:
     """When a critical (close, no overlap) finding is side-by-side parallel traffic, hence advisory.
     heading_tolerance: rad, largest angle between the agent's and the ego's heading lines (same or opposite
     direction: oncoming traffic in its own lane counts too); min_lateral_gap: m, the lateral gap (in the
-    ego's frame) may never fall below this; min_speed: m/s, the agent must move at least this fast (a parked
-    car beside the path stays blocking) unless the ego itself stands."""
+    ego's frame) may never fall below this; min_speed: m/s, the agent must move at least this fast unless the
+    ego itself stands (0, the default: a car parked beside the path with a stable gap is passed, as people
+    pass the cars in a pickup bay; > 0 keeps slower vehicles blocking)."""
 
     heading_tolerance: float = 0.2
     min_lateral_gap: float = 0.5
-    min_speed: float = 0.5
+    min_speed: float = 0.0
 
 
 def parallel_traffic(times: np.ndarray, ego_centers: np.ndarray, ego_width: float, ego_speed: np.ndarray,

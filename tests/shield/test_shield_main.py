@@ -162,3 +162,18 @@ def test_inconsistent_agent_shapes_name_the_field():
     bad = Agents(np.arange(2), np.zeros(3), np.ones((2, 2)), np.zeros((2, 80, 3)), H)
     with pytest.raises(ValueError, match="Agents.types"):
         PreparedScene(ego, bad, None, None)
+
+
+def test_emergency_stop_only_for_safety_findings(ego):
+    # with only the stop left on the ladder: a soft finding (over the limit) keeps the least severe option,
+    # a critical one (a red light ahead) stops
+    from shield.config import CorrectionSwitches, ShieldConfig
+    only_stop = ShieldConfig(corrections=CorrectionSwitches(retime=False, pull_back=False, replace=False))
+    t, p = straight(15.0)                                  # 15 m/s on a 13 m/s road, no agents
+    r = Shield(only_stop).check_and_correct(EgoSpec(np.zeros(3), 15.0), Proposal(t, p), None, None, road_map())
+    assert any(v.rule == "speed_limit" for v in r.violations_before)
+    assert r.level == InterventionLevel.NONE and np.array_equal(r.poses, p) and "least severe" in r.reason
+    t, p = straight(10.0)
+    r = Shield(only_stop).check_and_correct(ego, Proposal(t, p), None, red_light(60.0), road_map())
+    assert any(v.rule == "traffic_light" and v.level == Level.CRITICAL for v in r.violations_before)
+    assert r.level == InterventionLevel.EMERGENCY

@@ -1,5 +1,5 @@
-"""Side-by-side parallel traffic: a close car in the next lane is advisory; cut-ins, VRUs, static objects,
-parked cars and front/rear findings stay blocking."""
+"""Side-by-side parallel traffic: a close car in the next lane (or parked beside the path) is advisory; cut-ins,
+VRUs, static objects and front/rear findings stay blocking (parked cars too with parallel_min_speed > 0)."""
 
 import numpy as np
 import pytest
@@ -72,7 +72,6 @@ def test_gap_closing_below_floor_without_overlap_stays_blocking(ego, cfg):
     pytest.param({"typ": AgentType.PEDESTRIAN, "size": (0.6, 0.6), "vx": 1.4}, id="walking pedestrian"),
     pytest.param({"typ": AgentType.BICYCLE, "size": (1.8, 0.7), "vx": 10.0}, id="cyclist alongside"),
     pytest.param({"typ": AgentType.STATIC_OBJECT, "size": (1.0, 1.0), "vx": 0.0}, id="static object"),
-    pytest.param({"vx": 0.0}, id="parked car"),
     pytest.param({"heading": 0.35}, id="car angled in"),
 ])
 def test_non_parallel_traffic_beside_the_path_stays_blocking(ego, cfg, agent):
@@ -86,6 +85,21 @@ def test_non_parallel_traffic_beside_the_path_stays_blocking(ego, cfg, agent):
     assert crit and not any(is_advisory(v) for v in crit) and not r.passes
     res = Shield(cfg).check_and_correct(ego, Proposal(t, p), ag, None, road_map())
     assert res.interventions and res.reason != "passes"       # the correction ladder ran
+
+
+def test_parked_car_beside_the_path_is_passed_unless_min_speed_is_set(ego, cfg):
+    # a car in a pickup bay 1.4 m off the ego's footprint: passing it is what drivers do (a stop would be for good)
+    t, p = straight(10.0)
+    ag = _beside(1.4, dx=20.0, vx=0.0)
+    r = Shield(cfg).check_and_correct(ego, Proposal(t, p), ag, None, road_map())
+    (v,) = [x for x in r.violations_before if x.rule == "collision"]
+    assert v.level == Level.CRITICAL and v.advisory and r.level == InterventionLevel.NONE
+    strict = ShieldConfig(parallel_min_speed=0.5)
+    r = check_trajectory(PreparedScene(ego, ag, None, road_map()), t, p, 0, strict)
+    assert [x.advisory for x in _collision(r)] == [False] and not r.passes
+    ag = _beside(0.3, dx=20.0, vx=0.0)                     # below the gap floor: blocking whatever its speed
+    r = check_trajectory(PreparedScene(ego, ag, None, road_map()), t, p, 0, cfg)
+    assert not any(x.advisory for x in _collision(r)) and not r.passes
 
 
 def test_front_critical_in_the_same_lane_stays_blocking(ego, cfg):
