@@ -57,6 +57,7 @@ class ProposalConfig:
     offset_blend_min: float = 8.0
     error_blend: float = 0.2
     error_blend_min: float = 1.0
+    error_blend_curvature: float = 0.0
     center_preference: float = 0.02
     curve_lat_accel: float = 2.5
     curve_yaw_fraction: float = 0.8

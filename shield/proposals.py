@@ -85,14 +85,19 @@ def _lateral_profile(s: np.ndarray, s_b: np.ndarray, lat0: float, slope0: float,
     return lat, dlat
 
 
-def _blend_lengths(offs: np.ndarray, lat0: float, v0: float, pc) -> np.ndarray:
+def _blend_lengths(offs: np.ndarray, lat0: float, v0: float, pc, slope0: float = 0.0) -> np.ndarray:
     """(O,) distance over which each candidate offset is reached. The ego's own error from the target is taken
     out quickly (error_blend): a plan that re-anchors at the ego's drift every step and corrects it only gently
     lets the tracker's lag accumulate (the ego drifted out of the lane after right turns). Only a real change
     of offset (more than 0.5 m, to a non-zero offset) is a lateral manoeuvre, blended over offset_blend s per
     sqrt(m) of shift."""
-    s_err = max(pc.error_blend_min, v0 * pc.error_blend)
     shift = np.abs(offs - lat0)
+    # the Hermite blend's curvature at its start is ~ |6 shift / s^2 + 4 slope0 / s|: long enough that it stays
+    # under error_blend_curvature (the smallest s solving k s^2 - 4|slope0| s - 6 shift = 0)
+    k = pc.error_blend_curvature
+    b = 4.0 * abs(slope0)
+    s_feasible = (b + np.sqrt(b * b + 24.0 * k * shift)) / (2.0 * k) if k > 0 else 0.0
+    s_err = np.maximum(max(pc.error_blend_min, v0 * pc.error_blend), s_feasible)
     manoeuvre = (offs != 0.0) & (shift > 0.5)
     s_man = np.maximum(pc.offset_blend_min, v0 * pc.offset_blend * np.sqrt(shift))
     return np.where(manoeuvre, np.maximum(s_man, s_err), s_err)
@@ -151,8 +156,8 @@ def generate_rule_proposals(prep: PreparedScene, cfg: Optional[ShieldConfig] = N
     length = vmax * pc.horizon + 0.5 * cfg.accel_max * pc.horizon ** 2 + 40.0
     length = min(length, cfg.speed_max * pc.horizon + 40.0)
     gs, gxy, gh, glim, lat0 = _base_route(prep, length, cfg)
-    s_blend = _blend_lengths(offs, lat0, prep.v0, pc)                    # (O,) per candidate offset
     slope0 = float(np.clip(np.tan(wrap_angle(prep.pose0[2] - gh[0])), -0.5, 0.5))
+    s_blend = _blend_lengths(offs, lat0, prep.v0, pc, slope0)            # (O,) per candidate offset
     group_lat, _ = _lateral_profile(gs[None, :], s_blend[:, None], lat0, slope0, offs[:, None])  # (O, S) at the grid
     base = Path(gxy, gh, gs)
     vcap = curve_speed_cap(gs, gh, pc.curve_lat_accel, cfg.yaw_rate_max * pc.curve_yaw_fraction,

@@ -25,7 +25,7 @@ def _summary(violations: list, limit: int = 2) -> str:
     for v in order[:limit]:
         who = f" agent {v.agent_id}" if v.agent_id >= 0 else ""
         when = f" at {v.time:.1f}s" if np.isfinite(v.time) else ""
-        tag = ", parallel traffic, advisory" if v.advisory else ""
+        tag = ((", parallel traffic" if v.rule == "collision" else "") + ", advisory") if v.advisory else ""
         parts.append(f"{v.rule} {v.level.name.lower()}{who} ({v.detail.split(' ')[0]}{tag}){when}")
     more = f" +{len(order) - limit} more" if len(order) > limit else ""
     return "; ".join(parts) + more

@@ -73,6 +73,10 @@ proposals:
   offset_blend_min: 8.0                         # ...and at least this many m
   error_blend: 0.2                              # s over which the ego's own error from its target offset is taken out...
   error_blend_min: 1.0                          # ...at least this many m (the tracker closes the rest; a slow blend drifts)
+  error_blend_curvature: 0.0                    # 1/m, > 0: ...and long enough that the blend curves less than this.
+                                                # Off for the rules planner (it feeds nuPlan's lagging LQR; measured,
+                                                # it left the road in a right turn with 0.1-0.22); the pipeline sets
+                                                # 0.1 when its MPC is on (an MPC brakes to follow a fast blend)
   center_preference: 0.02                       # score per m of offset: an offset must win by more than this
   curve_lat_accel: 2.5                          # m/s2: target speeds in curves keep v^2 kappa below this...
   curve_yaw_fraction: 0.8                       # ...and the yaw rate below this fraction of yaw_rate_max...

@@ -141,3 +141,30 @@ def test_red_line_just_behind_the_bumper_holds_the_ego(cfg):
     assert np.abs(plan.poses[:, 0]).max() < 0.3
     far = plan_with_rules(ego, road_map(), None, red_light(front - 3.0), cfg)   # well inside: go on
     assert far.poses[-1, 0] > 5.0
+
+
+def test_error_blend_curvature_bounds_the_correction_path():
+    # 0.3 m right of a straight centreline at 2 m/s: by default the error is taken out within ~1 m (a sharp
+    # hook the rules planner's LQR needs); with error_blend_curvature the blend's curvature stays under it
+    import dataclasses
+
+    from shield import ShieldConfig
+    from shield.check import PreparedScene
+    from shield.proposals import generate_rule_proposals
+    ego = EgoSpec(np.array([0.0, -0.3, 0.0]), 2.0, 0.0)
+
+    def max_curvature(cfg):
+        cand = generate_rule_proposals(PreparedScene(ego, None, None, road_map()), cfg)
+        k = int(np.argmin(np.abs(cand.lateral_offsets)))               # the centreline candidate
+        p = np.concatenate([ego.pose[None], cand.poses[k]])
+        ds = np.hypot(*np.diff(p[:, :2], axis=0).T)
+        dh = np.diff(np.unwrap(p[:, 2]))
+        ok = ds > 0.05
+        return float(np.max(np.abs(dh[ok] / ds[ok]))), cand.poses[k, -1, 1]
+
+    base = ShieldConfig()
+    fast, end_fast = max_curvature(base)
+    slow, end_slow = max_curvature(dataclasses.replace(
+        base, proposals=dataclasses.replace(base.proposals, error_blend_curvature=0.1)))
+    assert fast > 0.3 and slow < 0.1 * 1.15          # 15 %: finite differences of the sampled poses
+    assert abs(end_fast) < 0.01 and abs(end_slow) < 0.01   # both reach the centreline
