@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 
 
 def register(subparsers) -> None:
@@ -14,6 +15,10 @@ def register(subparsers) -> None:
     b.add_argument("--include", nargs="+", default=[], metavar="PATH",
                    help="real logs read before the split: ScenarioNet .pkl files, .a2a.npz files (e.g. from "
                         "`align2act scenarios import`) or folders of them")
+    b.add_argument("--nuplan", nargs="+", default=[], metavar="PATH",
+                   help="nuPlan logs read first (needs nuplan-devkit): a data folder or .db files")
+    b.add_argument("--nuplan-map-root", default=os.environ.get("NUPLAN_MAPS_ROOT"),
+                   help="the nuPlan maps folder (default $NUPLAN_MAPS_ROOT)")
     b.add_argument("--n", type=int, default=1000, help="number of samples")
     b.add_argument("--out", required=True, help="output .jsonl (a .card.md/.card.json is written beside it)")
     b.add_argument("--frames-per-scenario", type=int, default=4)
@@ -92,7 +97,11 @@ def _data_build(args: argparse.Namespace) -> int:
     tok = AutoTokenizer.from_pretrained(_model_path(args.tokenizer))
     length = lambda s: len(tok(s, add_special_tokens=False)["input_ids"])  # noqa: E731
     # included real logs first: the reader stops once it has enough candidates per type
-    source = itertools.chain(scenarios_from_paths(args.include),
+    nuplan = []
+    if args.nuplan:
+        from ..importers import nuplan_from_paths
+        nuplan = nuplan_from_paths(args.nuplan, args.nuplan_map_root)
+    source = itertools.chain(nuplan, scenarios_from_paths(args.include),
                              scenarios_from_split(args.split, seed=args.seed, train_size=_train_size(args)))
     samples, card = build_samples(source, args.n, length,
                                   PromptConfig(max_agents=args.max_agents, frame_mode=args.frame_mode,

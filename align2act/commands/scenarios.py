@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -30,10 +31,15 @@ def register(subparsers) -> None:
     ex.add_argument("--out", required=True)
     ex.set_defaults(func=_export)
 
-    im = sub.add_parser("import", help="convert real logs (ScenarioNet pickles, CommonRoad XML) to .a2a.npz")
-    im.add_argument("--source", required=True, choices=["scenarionet", "commonroad"])
-    im.add_argument("paths", nargs="+")
+    im = sub.add_parser("import", help="convert real logs (ScenarioNet pickles, CommonRoad XML, nuPlan log "
+                                       "databases) to .a2a.npz")
+    im.add_argument("--source", required=True, choices=["scenarionet", "commonroad", "nuplan"])
+    im.add_argument("paths", nargs="+", help="files; for nuplan: a data folder or .db files")
     im.add_argument("--out", required=True)
+    im.add_argument("--nuplan-map-root", default=os.environ.get("NUPLAN_MAPS_ROOT"),
+                    help="nuplan: the maps folder (default $NUPLAN_MAPS_ROOT)")
+    im.add_argument("--scenario-types", nargs="+", default=None, help="nuplan: only these scenario types")
+    im.add_argument("--limit", type=int, default=None, help="nuplan: at most this many scenarios")
     im.set_defaults(func=_import)
 
 
@@ -88,7 +94,13 @@ def _import(args) -> int:
         print(f"error: the importers are not available ({exc})", file=sys.stderr)
         return 2
     try:
-        written = import_files(args.source, [Path(p) for p in args.paths], Path(args.out))
+        if args.source == "nuplan":
+            from ..importers import _safe_name, nuplan_from_paths
+            from ..scenario_io import save_scenario
+            written = [save_scenario(sc, Path(args.out) / _safe_name(sc.token)) for sc in
+                       nuplan_from_paths(args.paths, args.nuplan_map_root, args.scenario_types, args.limit)]
+        else:
+            written = import_files(args.source, [Path(p) for p in args.paths], Path(args.out))
     except (ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

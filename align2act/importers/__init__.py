@@ -1,7 +1,8 @@
-"""Real-log importers: ScenarioNet pickles (Waymo, nuScenes, ...) and CommonRoad XML -> Scenario.
+"""Real-log importers: ScenarioNet pickles (Waymo, nuScenes, ...), CommonRoad XML and nuPlan log databases
+(with nuplan-devkit installed) -> Scenario.
 
 `import_files(source, paths, out_dir)` converts files to `.a2a.npz` (scenario_io); `load_scenarionet`
-and `load_commonroad` return Scenario objects. Bad input raises ScenarioImportError (a ValueError)
+and `load_commonroad` return Scenario objects, `nuplan_from_paths` yields nuPlan scenarios lazily. Bad input raises ScenarioImportError (a ValueError)
 naming the file and the field; one bad track in a good file is dropped with a warning.
 """
 
@@ -18,7 +19,7 @@ from .safe_pickle import UnsafePickleError
 SOURCES = ("scenarionet", "commonroad")
 
 __all__ = ["SOURCES", "ScenarioImportError", "UnsafePickleError", "import_files", "load_commonroad",
-           "load_scenarionet", "load_source"]
+           "load_scenarionet", "load_source", "nuplan_from_paths"]
 
 
 def load_scenarionet(path: str | Path) -> Scenario:
@@ -31,6 +32,30 @@ def load_commonroad(path: str | Path) -> list[Scenario]:
     """One CommonRoad XML file -> one Scenario per planning problem."""
     from .commonroad import load_commonroad as _load
     return _load(path)
+
+
+def nuplan_from_paths(paths: list[str | Path], map_root: str | Path | None, scenario_types: list[str] | None = None,
+                      limit: int | None = None, map_version: str = "nuplan-maps-v1.0"):
+    """nuPlan scenarios (lazily) from log databases: `paths` is one data folder (every `.db` in it) or
+    `.db` files; `map_root` the nuPlan maps folder. Needs nuplan-devkit (a clear error otherwise)."""
+    from .nuplan import nuplan_scenarios
+
+    if not map_root:
+        raise ScenarioImportError("nuplan: the maps folder is required (--nuplan-map-root, or $NUPLAN_MAPS_ROOT)")
+    paths = [Path(p) for p in paths]
+    if not paths:
+        raise ScenarioImportError("nuplan: give a data folder or .db files")
+    missing = [str(p) for p in paths if not p.exists()]
+    if missing:
+        raise ScenarioImportError(f"nuplan: not found: {', '.join(missing)}")
+    if len(paths) == 1 and paths[0].is_dir():
+        data_root, db_files = paths[0], None
+    elif all(p.suffix == ".db" and p.is_file() for p in paths):
+        data_root, db_files = paths[0].parent, [str(p) for p in paths]
+    else:
+        raise ScenarioImportError(f"nuplan: expected one data folder or .db files, got {[str(p) for p in paths]}")
+    return nuplan_scenarios(str(data_root), str(map_root), db_files, map_version=map_version,
+                            scenario_types=scenario_types, limit=limit)
 
 
 def load_source(source: str, path: str | Path) -> list[Scenario]:

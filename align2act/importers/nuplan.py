@@ -94,7 +94,8 @@ from .common import (
     resample,
 )
 
-INSTALL_HINT = "pip install nuplan-devkit (the optional extra `align2act[nuplan]`)"
+INSTALL_HINT = ("nuplan-devkit is not on PyPI: install it from https://github.com/motional/nuplan-devkit, "
+                "then `pip install -e .[nuplan]`")
 CONNECTOR_PREFIX = "c:"  # keys a lane connector whose fid collides with a lane's
 FUTURE_S = 8.0  # s of log after the last iteration (the open-loop metrics' longest horizon)
 AGENT_TYPES = {"VEHICLE": AgentType.VEHICLE, "PEDESTRIAN": AgentType.PEDESTRIAN, "BICYCLE": AgentType.BICYCLE,

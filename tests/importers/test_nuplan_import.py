@@ -146,7 +146,7 @@ def test_module_imports_without_nuplan_or_torch():
 
 @pytest.mark.skipif(HAS_NUPLAN, reason="nuplan-devkit is installed")
 def test_nuplan_scenarios_without_devkit_says_how_to_install(tmp_path):
-    with pytest.raises(ScenarioImportError, match=r"pip install nuplan-devkit"):
+    with pytest.raises(ScenarioImportError, match=r"not on PyPI: install it from .*nuplan-devkit"):
         nuplan_scenarios(tmp_path, tmp_path)
 
 
@@ -705,3 +705,21 @@ def test_devkit_nuplan_scenarios_builder(tmp_path):
     with pytest.raises(ScenarioImportError, match=r"unknown ScenarioFilter field\(s\) \['bogus'\]"):
         nuplan_scenarios(tmp_path, tmp_path, bogus=1)
     assert list(nuplan_scenarios(tmp_path, tmp_path / "maps")) == []  # a folder without logs: nothing
+
+
+def test_nuplan_from_paths_and_cli_name_what_is_wrong(tmp_path, capsys):
+    from align2act.cli import main
+    from align2act.importers import ScenarioImportError, nuplan_from_paths
+    with pytest.raises(ScenarioImportError, match="maps folder is required"):
+        nuplan_from_paths([tmp_path], None)
+    with pytest.raises(ScenarioImportError, match="not found: .*nope"):
+        nuplan_from_paths([tmp_path / "nope"], tmp_path)
+    (tmp_path / "a.txt").write_text("x")
+    with pytest.raises(ScenarioImportError, match="one data folder or .db files"):
+        nuplan_from_paths([tmp_path / "a.txt"], tmp_path)
+    rc = main(["scenarios", "import", "--source", "nuplan", str(tmp_path / "nope"), "--nuplan-map-root",
+               str(tmp_path), "--out", str(tmp_path / "out")])
+    assert rc == 2 and "not found" in capsys.readouterr().err
+    if importlib.util.find_spec("nuplan") is None:
+        with pytest.raises(ScenarioImportError, match="not on PyPI"):
+            nuplan_from_paths([tmp_path], tmp_path)
