@@ -87,11 +87,17 @@ def _model_path(name: str):
 
 
 def _data_build(args: argparse.Namespace) -> int:
-    from transformers import AutoTokenizer
-
     import itertools
 
-    from ..llm.data import DataConfig, build_samples, scenarios_from_paths, scenarios_from_split, write_dataset
+    from transformers import AutoTokenizer
+
+    from ..llm.data import (
+        DataConfig,
+        build_samples,
+        scenarios_from_paths,
+        scenarios_from_split,
+        write_dataset,
+    )
     from ..llm.prompt import PromptConfig
 
     tok = AutoTokenizer.from_pretrained(_model_path(args.tokenizer))
