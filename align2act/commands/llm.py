@@ -25,7 +25,8 @@ def register(subparsers) -> None:
     b.add_argument("--max-tokens", type=int, default=2048)
     b.add_argument("--tokenizer", default="smollm2",
                    help="tokenizer folder for the length filter, or 'smollm2' (the converted SmolLM2)")
-    b.add_argument("--frame-mode", choices=("ego", "route", "route_delta"), default="ego")
+    b.add_argument("--frame-mode", choices=("ego", "route", "route_delta"), default="route_delta",
+                   help="trajectory frame (default: route_delta, which planned best in closed loop; ego: the paper's)")
     b.add_argument("--max-agents", type=int, default=32)
     b.add_argument("--instruction-style", choices=("full", "short"), default="full",
                    help="short: ~60-token instruction for models trained from scratch")

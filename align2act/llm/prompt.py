@@ -36,7 +36,8 @@ class PromptConfig:
     history_step_s: float = 0.5
     history_s: float = 2.0
     turn_lookahead_m: float = 300.0
-    frame_mode: str = "ego"  # trajectory frame the answer uses (stated in the instruction)
+    frame_mode: str = "route_delta"  # trajectory frame of the answer (stated in the instruction): the default
+    # is the one that planned best in closed loop (embedded MODEL_CARD.md, "Frame choice"); "ego" is the paper's
     instruction_style: str = "full"  # full (pretrained instruct models) | short (~60 tokens, models trained here)
 
     def __post_init__(self) -> None:

@@ -1,5 +1,5 @@
-# The LLM stage of the planner. `model: embedded` = the project's own trained model (runs/embedded/model
-# until it is committed); `smollm2` = the converted SmolLM2-135M-Instruct; or any HF folder.
+# The LLM stage of the planner. `model: embedded` = the project's own trained model (committed under
+# align2act/assets/models/embedded, with its own prompt_config.json); `smollm2` = the converted SmolLM2-135M-Instruct; or any HF folder.
 model: embedded
 adapter: null            # a peft LoRA folder (safetensors) on top of `model`
 dtype: fp32              # bf16 measured 8x slower on this CPU
@@ -13,7 +13,8 @@ prompt:
   history_s: 2.0
   turn_lookahead_m: 300.0
   instruction_style: full   # short for models trained from scratch here (~60 tokens)
-  frame_mode: ego        # ego | route | route_delta (route: progress + lateral; ~100 vs ~138 SmolLM2 tokens for 16 poses)
+  frame_mode: route_delta  # ego (the paper's) | route | route_delta: route_delta planned best in closed loop
+                           # (embedded MODEL_CARD.md); route frames cost ~100 vs ~138 SmolLM2 tokens for 16 poses
 generation:
   max_new_tokens: 400
   temperature: 0.0       # the paper: greedy
