@@ -145,6 +145,13 @@ class Shield:
             # nothing fully clean: the least severe option (the input too, if usable), least intervention on ties
             options = list(tried)
             if usable:
+                # never trade up: an option may not have more collision findings, nor more critical-or-worse
+                # ones, than the proposal itself (which always qualifies)
+                def grave(r):
+                    return (r.count(Level.COLLISION, True),
+                            r.count(Level.COLLISION, True) + r.count(Level.CRITICAL, True))
+                g_in = grave(before)
+                options = [o for o in options if all(a <= b for a, b in zip(grave(o[3]), g_in))]
                 options.append((InterventionLevel.NONE, "kept the proposal", poses_in, before))
             level, desc, poses, after = min(options, key=lambda o: (o[3].severity_key, int(o[0])))
             reason = "no correction removed every violation; kept the least severe"

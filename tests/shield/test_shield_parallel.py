@@ -3,7 +3,7 @@ VRUs, static objects and front/rear findings stay blocking (parked cars too with
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from shield_helpers import H, one_agent, road_map, straight
 
@@ -129,6 +129,10 @@ def test_rule_level_heading_tolerance_and_gap_floor():
 
 
 @settings(max_examples=25, deadline=None)
+# found by hypothesis: two cars drifting in from the right, a parked one beside; the rule proposal traded the
+# input's one collision for two criticals (more critical-or-worse findings than the input)
+@example([(0.0, -3.55, 0.0, 0.0, AgentType.VEHICLE), (0.0, -3.55, 6.0, 1.0, AgentType.VEHICLE),
+          (-4.0, -3.55, 6.0, 0.75, AgentType.VEHICLE)], 8.0)
 @given(st.lists(st.tuples(st.floats(-10, 60), st.sampled_from([-3.55, -3.0, 0.0, 3.0, 3.55]),
                           st.floats(0, 14), st.floats(-1.5, 1.5), st.sampled_from(list(AgentType))),
                 min_size=1, max_size=4), st.floats(3.0, 14.0))
