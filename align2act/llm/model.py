@@ -79,7 +79,7 @@ def load_model(path: str | Path, dtype: str = "fp32", adapter: str | Path | None
     `adapter` is a peft LoRA folder (safetensors)."""
     from transformers import AutoConfig, AutoModelForCausalLM, AutoTokenizer
 
-    path = Path(path)
+    path = Path(path).expanduser()   # configs may say ~/.cache/...
     if not path.exists():
         raise ValueError(f"model path: {str(path)!r} does not exist")
     tokenizer = AutoTokenizer.from_pretrained(path)

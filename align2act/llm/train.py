@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import random
 import time
 from dataclasses import asdict, dataclass, field, fields
@@ -68,6 +69,10 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"train config: unknown keys {unknown}")
         cfg = cls(**data)
+        for name in ("data", "output_dir", "model"):     # paths may start with ~ (e.g. ~/.cache/align2act/...)
+            value = getattr(cfg, name)
+            if isinstance(value, str) and value.startswith("~"):
+                setattr(cfg, name, os.path.expanduser(value))
         for name in ("lr", "min_lr", "epochs"):
             if not float(getattr(cfg, name)) > 0:
                 raise ValueError(f"train.{name}: must be > 0, got {getattr(cfg, name)!r}")

@@ -95,6 +95,14 @@ def test_train_config_validates(tmp_path):
         TrainConfig.from_dict({"dtype": "fp8"})
 
 
+def test_config_paths_expand_the_home_folder(tmp_path):
+    import os
+    cfg = TrainConfig.from_dict({"data": "~/d.jsonl", "output_dir": "~/runs/x", "model": "~/.cache/m"})
+    home = os.path.expanduser("~")
+    assert (cfg.data, cfg.output_dir, cfg.model) == (f"{home}/d.jsonl", f"{home}/runs/x", f"{home}/.cache/m")
+    assert TrainConfig.from_dict({"model": "embedded"}).model == "embedded"
+
+
 def test_shipped_configs_load():
     from pathlib import Path
     root = Path(__file__).resolve().parents[2] / "configs" / "train"
