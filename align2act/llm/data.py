@@ -90,12 +90,16 @@ def build_samples(scenarios: Iterable[Scenario], n: int, token_length: Callable[
         i += 1
     samples = [s for s, _ in chosen]
     lengths = np.array([length for _, length in chosen], dtype=np.int64)
-    card = dataset_card(samples, lengths, prompt_config, config, dropped_long, dropped_future, seen)
+    answers = np.array([token_length(s.output) for s in samples], dtype=np.int64)
+    card = dataset_card(samples, lengths, prompt_config, config, dropped_long, dropped_future, seen, answers)
     return samples, card
 
 
 def dataset_card(samples: list[Sample], lengths: np.ndarray, prompt_config: PromptConfig, config: DataConfig,
-                 dropped_long: int, dropped_future: int, scenarios_read: int) -> dict:
+                 dropped_long: int, dropped_future: int, scenarios_read: int,
+                 answer_lengths: np.ndarray | None = None) -> dict:
+    """Counts per type, the token-length histogram (prompt + answer) and, given `answer_lengths` (tokens of each
+    answer alone), the prompt and answer token statistics."""
     counts: dict[str, int] = defaultdict(int)
     for s in samples:
         counts[s.scenario_type] += 1
@@ -106,6 +110,9 @@ def dataset_card(samples: list[Sample], lengths: np.ndarray, prompt_config: Prom
         "token_length": {"edges": edges, "counts": hist,
                          "mean": float(lengths.mean()) if len(lengths) else 0.0,
                          "max": int(lengths.max()) if len(lengths) else 0},
+        **({} if answer_lengths is None or not len(lengths) else {
+            "prompt_tokens": {"mean": float((lengths - answer_lengths).mean()), "max": int((lengths - answer_lengths).max())},
+            "answer_tokens": {"mean": float(answer_lengths.mean()), "max": int(answer_lengths.max())}}),
         "dropped_too_long": dropped_long, "dropped_no_future": dropped_future,
         "prompt_config": asdict(prompt_config), "data_config": asdict(config),
     }
@@ -125,7 +132,12 @@ def write_dataset(samples: list[Sample], card: dict, out: str | Path) -> tuple[P
              "", "| scenario type | samples |", "|---|---|"]
     lines += [f"| {t} | {c} |" for t, c in card["per_type"].items()]
     tl = card["token_length"]
-    lines += ["", f"Token length (prompt + answer): mean {tl['mean']:.0f}, max {tl['max']}.", "",
+    lines += ["", f"Token length (prompt + answer): mean {tl['mean']:.0f}, max {tl['max']}."]
+    if "answer_tokens" in card:
+        pt, at = card["prompt_tokens"], card["answer_tokens"]
+        lines += [f"Prompt (template + instruction + input): mean {pt['mean']:.0f}, max {pt['max']}; "
+                  f"answer (chain + trajectory): mean {at['mean']:.0f}, max {at['max']} tokens."]
+    lines += ["",
               "| tokens | samples |", "|---|---|"]
     lines += [f"| {a}-{b} | {c} |" for a, b, c in zip(tl["edges"][:-1], tl["edges"][1:], tl["counts"]) if c]
     card_md = out.with_suffix(".card.md")

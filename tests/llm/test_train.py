@@ -30,6 +30,9 @@ def test_data_build_card_and_datasets(dataset):
     # stratified: the three synthetic types are balanced
     assert sorted(card["per_type"].values()) == [8, 8, 8]
     assert sum(card["token_length"]["counts"]) == 24
+    pt, at = card["prompt_tokens"], card["answer_tokens"]
+    assert 0 < at["mean"] < pt["mean"] and abs(pt["mean"] + at["mean"] - card["token_length"]["mean"]) < 1e-6
+    assert "answer (chain + trajectory): mean" in path.with_suffix(".card.md").read_text()
     ds = datasets.load_dataset("json", data_files=str(path), split="train")
     assert set(["instruction", "input", "output"]) <= set(ds.column_names) and len(ds) == 24
     assert path.with_suffix(".card.md").read_text().startswith("# Dataset card")
