@@ -100,6 +100,8 @@ def parallel_traffic(times: np.ndarray, ego_centers: np.ndarray, ego_width: floa
     left = np.bincount(ai, weights=lat > 0, minlength=n)
     ok = (np.bincount(ai, weights=bad, minlength=n) == 0) & ((left == 0) | (left == cnt)) & (cnt > 0)
     ok &= np.asarray(agent_types).astype(int) == _VEHICLE
+    if spec.min_speed <= 0.0:          # the default: any speed counts, no speeds needed
+        return ok
     # mean agent speed over its window (speed of the step arriving at each time; the first copies the next),
     # evaluated at the window's (agent, time) pairs only
     if t >= 2:
