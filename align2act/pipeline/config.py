@@ -29,6 +29,9 @@ class PipelineConfig:
     shield_config: str | None = None  # path to a configs/shield/*.yaml (None = defaults)
     mpc: bool = True
     mpc_config: str | None = None  # path to a configs/mpc/*.yaml (None = defaults)
+    # With the MPC on, the rule proposals take the ego's lateral error out within this curvature (1/m), unless
+    # the shield config sets its own `proposals.error_blend_curvature` (> 0). 0: as the shield config says.
+    mpc_error_blend_curvature: float = 0.1
 
     @classmethod
     def from_dict(cls, data: dict, where: str = "pipeline config") -> "PipelineConfig":

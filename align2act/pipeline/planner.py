@@ -56,14 +56,14 @@ class Align2ActPlanner(Planner):
     def __init__(self, config: str | Path | dict | PipelineConfig | None = None, proposer=None):
         self.config = load_pipeline_config(config)
         self.rules_config = shield.load_config(self.config.shield_config)
-        if self.config.mpc and self.rules_config.proposals.error_blend_curvature <= 0:
+        k = self.config.mpc_error_blend_curvature
+        if self.config.mpc and k > 0 and self.rules_config.proposals.error_blend_curvature <= 0:
             # The rule proposals take the ego's lateral error out fast, for nuPlan's lagging LQR tracker (the
             # `rules` planner). An MPC tracks such a path faithfully and brakes to do so within its
-            # lateral-acceleration bound: here the blend is kept within 0.1 1/m of curvature instead
-            # (measured on one scenario per type: CLS-NR 97.6 -> 98.8).
+            # lateral-acceleration bound: behind the MPC the blend is kept within k of curvature instead
+            # (measured on one scenario per type, k = 0.1: CLS-NR 97.6 -> 98.8).
             self.rules_config = dataclasses.replace(
-                self.rules_config,
-                proposals=dataclasses.replace(self.rules_config.proposals, error_blend_curvature=0.1))
+                self.rules_config, proposals=dataclasses.replace(self.rules_config.proposals, error_blend_curvature=k))
         self.shield = shield.Shield(self.rules_config) if self.config.shield else None
         mpc_cfg = mpc.MPCConfig.from_yaml(self.config.mpc_config) if self.config.mpc_config else mpc.MPCConfig()
         self.smoother = mpc.make_smoother(mpc_cfg) if self.config.mpc else None

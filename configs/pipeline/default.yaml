@@ -12,3 +12,5 @@ shield: true
 shield_config: null    # configs/shield/default.yaml defaults
 mpc: true
 mpc_config: null       # configs/mpc/default.yaml defaults (OSQP)
+mpc_error_blend_curvature: 0.1   # 1/m: with the MPC on, rule proposals blend the ego's lateral error out this
+                                 # gently (the MPC braked to follow the rules planner's fast blend); 0: off

@@ -45,6 +45,15 @@ def test_config_rejects_unknown_fields_and_loads_named_ablations():
     assert load_pipeline_config("llm_only").shield is False
 
 
+def test_error_blend_behind_the_mpc_comes_from_the_pipeline_config():
+    assert Align2ActPlanner("no_llm").rules_config.proposals.error_blend_curvature == 0.1
+    assert Align2ActPlanner("no_mpc").rules_config.proposals.error_blend_curvature == 0.0   # shield's default
+    off = {"llm": {"enabled": False}, "mpc_error_blend_curvature": 0.0}
+    assert Align2ActPlanner(off).rules_config.proposals.error_blend_curvature == 0.0
+    gentle = {"llm": {"enabled": False}, "mpc_error_blend_curvature": 0.05}
+    assert Align2ActPlanner(gentle).rules_config.proposals.error_blend_curvature == 0.05
+
+
 def test_registered_in_the_simulator():
     assert isinstance(get_planner("align2act", config="no_llm"), Align2ActPlanner)
 
