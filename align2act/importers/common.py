@@ -100,6 +100,16 @@ def ego_states_from_rear_axle(poses: np.ndarray, dt: float = DT, wheelbase: floa
     return out
 
 
+def turn_of(centerline: np.ndarray, u_turn: bool = True) -> str:
+    """A lane's turn from its heading change end to end: straight / left / right (> 0.5 rad), u_turn
+    (> 2.6 rad; with u_turn=False those count as left / right)."""
+    h = np.unwrap(polyline_headings(centerline))
+    d = h[-1] - h[0]
+    if u_turn and abs(d) > 2.6:
+        return "u_turn"
+    return "left" if d > 0.5 else "right" if d < -0.5 else "straight"
+
+
 def offset_polyline(points: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     """Points `(P, 2)` moved left (positive) by `offsets (P,)` along the polyline's normal."""
     h = polyline_headings(points)

@@ -68,7 +68,6 @@ from ..map import (
     MapData,
     StopLine,
     polyline_arclength,
-    polyline_headings,
 )
 from ..scenario import DT, HISTORY_S, AgentTracks, LightTimeline, Scenario
 from ..types import (
@@ -92,6 +91,7 @@ from .common import (
     propagate_speed_limits,
     ray_half_widths,
     resample,
+    turn_of,
 )
 
 INSTALL_HINT = ("nuplan-devkit is not on PyPI: install it from https://github.com/motional/nuplan-devkit, "
@@ -258,12 +258,6 @@ def source_to_grid(ts: np.ndarray, where: str) -> tuple[np.ndarray, bool, np.nda
 def grid_index(ts: np.ndarray, i: int, interpolated: bool) -> int:
     """The grid frame of source frame `i` (the last grid frame not after it when interpolated)."""
     return int(np.floor((ts[i] - ts[0]) / DT + 1e-6)) if interpolated else int(i)
-
-
-def turn_of(centerline: np.ndarray) -> str:
-    h = np.unwrap(polyline_headings(centerline))
-    d = h[-1] - h[0]
-    return "u_turn" if abs(d) > 2.6 else "left" if d > 0.5 else "right" if d < -0.5 else "straight"
 
 
 def stop_line_segment(polygon: shapely.Geometry) -> np.ndarray | None:

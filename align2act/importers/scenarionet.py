@@ -48,7 +48,8 @@ from ..types import AGENT_STATE_DIM, AgentType, BoundaryType, LightState
 from ..vehicle import PACIFICA
 from .common import (DEFAULT_LANE_HALF_WIDTH, MAX_HALF_WIDTH, MIN_HALF_WIDTH, ScenarioImportError, build_route,
                      dedupe_polyline, ego_states_from_rear_axle, fill_half_widths, hole_free_parts, nominal_grid,
-                     offset_polyline, propagate_speed_limits, ray_half_widths, remove_position_jumps, resample)
+                     offset_polyline, propagate_speed_limits, ray_half_widths, remove_position_jumps, resample,
+                     turn_of)
 from .safe_pickle import UnsafePickleError, safe_load
 
 MAX_ITERATIONS = 150  # 15 s, nuPlan's scenario length
@@ -217,12 +218,6 @@ def _lane_side(lane_pts: np.ndarray, refs, features: dict, side: float, where: s
     return w, kind
 
 
-def _turn(centerline: np.ndarray) -> str:
-    h = np.unwrap(polyline_headings(centerline))
-    d = h[-1] - h[0]
-    return "left" if d > 0.5 else "right" if d < -0.5 else "straight"
-
-
 def _infer_graph(raw: dict[int, np.ndarray], tol: float = 1.0, max_turn: float = 0.8) -> dict[int, tuple[list, list]]:
     """Successors/predecessors from end-to-start contact (nuScenes has no lane graph in the file)."""
     ids = list(raw)
@@ -312,7 +307,7 @@ def _build_map(data: dict, path: Path, dataset: str) -> tuple[MapData, dict[str,
             left_neighbor=neighbours[0], right_neighbor=neighbours[1],
             left_boundary_type=tl if tl is not None else (BoundaryType.VIRTUAL if no_marks and has_graph else BoundaryType.DASHED),
             right_boundary_type=tr if tr is not None else (BoundaryType.VIRTUAL if no_marks and has_graph else BoundaryType.DASHED),
-            is_intersection=bool(has_graph and no_marks and preds and succs), turn=_turn(pts))
+            is_intersection=bool(has_graph and no_marks and preds and succs), turn=turn_of(pts, u_turn=False))
     if not lanes:
         raise ScenarioImportError(f"{path}: field 'map_features' holds no lanes")
     propagate_speed_limits(lanes)
