@@ -95,10 +95,8 @@ def _import(args) -> int:
         return 2
     try:
         if args.source == "nuplan":
-            from ..importers import _safe_name, nuplan_from_paths
-            from ..scenario_io import save_scenario
-            written = [save_scenario(sc, Path(args.out) / _safe_name(sc.token)) for sc in
-                       nuplan_from_paths(args.paths, args.nuplan_map_root, args.scenario_types, args.limit)]
+            from ..importers import import_nuplan
+            written = import_nuplan(args.paths, args.nuplan_map_root, Path(args.out), args.scenario_types, args.limit)
         else:
             written = import_files(args.source, [Path(p) for p in args.paths], Path(args.out))
     except (ValueError, OSError) as exc:

@@ -19,7 +19,7 @@ from .safe_pickle import UnsafePickleError
 SOURCES = ("scenarionet", "commonroad")
 
 __all__ = ["SOURCES", "ScenarioImportError", "UnsafePickleError", "import_files", "load_commonroad",
-           "load_scenarionet", "load_source", "nuplan_from_paths"]
+           "load_scenarionet", "load_source", "import_nuplan", "nuplan_from_paths"]
 
 
 def load_scenarionet(path: str | Path) -> Scenario:
@@ -81,3 +81,11 @@ def import_files(source: str, paths: list[Path], out_dir: Path) -> list[Path]:
         for scenario in load_source(source, Path(path)):
             written.append(save_scenario(scenario, out_dir / _safe_name(scenario.token)))
     return written
+
+
+def import_nuplan(paths: list[str | Path], map_root: str | Path | None, out_dir: Path,
+                  scenario_types: list[str] | None = None, limit: int | None = None) -> list[Path]:
+    """nuPlan scenarios (see nuplan_from_paths) to `<out_dir>/<token>.a2a.npz`; returns the written paths."""
+    out_dir = Path(out_dir)
+    return [save_scenario(sc, out_dir / _safe_name(sc.token))
+            for sc in nuplan_from_paths(paths, map_root, scenario_types, limit)]
