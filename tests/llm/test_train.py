@@ -174,5 +174,6 @@ def test_data_build_includes_scenarionet_logs(tokenizer, tmp_path):
     length = lambda s: len(tokenizer(s)["input_ids"])  # noqa: E731
     samples, card = build_samples(scs, 6, length, config=DataConfig(frames_per_scenario=2, max_tokens=100_000))
     assert samples and {s.scenario_token for s in samples} <= {s.token for s in scs}
+    (tmp_path / "x.txt").write_text("x")
     with pytest.raises(ValueError, match="expected a .a2a.npz"):
-        list(scenarios_from_paths([tmp_path / "x.txt"] if (tmp_path / "x.txt").write_text("x") else []))
+        list(scenarios_from_paths([tmp_path / "x.txt"]))
