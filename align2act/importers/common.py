@@ -16,7 +16,6 @@ from ..vehicle import PACIFICA
 
 DEFAULT_LANE_HALF_WIDTH = 1.75  # m: a 3.5 m lane where the source gives no width or boundary alongside
 MIN_HALF_WIDTH, MAX_HALF_WIDTH = 0.8, 3.0  # m: plausible half widths; outside = not "alongside"
-DEFAULT_SPEED_LIMIT = 13.41  # m/s (30 mph): MapData's default, where no lane in the chain has a limit
 SMOOTH_WINDOW_S = 1.1  # s: Savitzky-Golay window for the expert's derivatives (real logs jitter)
 
 

@@ -18,7 +18,7 @@ from ..frames import points_to_frame, poses_to_frame, vectors_to_frame
 from ..scene import Scene
 from ..types import AgentType, EgoIndex, LightState
 from ..vehicle import PACIFICA, VehicleParameters
-from .chain import ACTIONS, FRAME_MODES, MANEUVERS, NUM_POSES, project_points, route_arclength
+from .chain import ACTIONS, FRAME_MODES, MANEUVERS, project_points, route_arclength
 
 AGENT_WORDS = {AgentType.VEHICLE: "vehicle", AgentType.PEDESTRIAN: "pedestrian", AgentType.BICYCLE: "bicycle",
                AgentType.STATIC_OBJECT: "object"}
@@ -306,10 +306,6 @@ def _lane_text(scene: Scene, lane_id: int | None) -> str:
         nb.append("right")
     return (f"left {offset(lane.left_boundary)} {lt}, right {offset(lane.right_boundary)} {rt}; "
             f"neighbours {' '.join(nb) if nb else 'none'}")
-
-
-def answer_pose_count() -> int:
-    return NUM_POSES
 
 
 def load_llm_config(path: str | None = None) -> dict:

@@ -98,7 +98,7 @@ def vehicle_on_path(rng: np.random.Generator, path: Path, n: int, dt: float, s0:
 
 
 def walker(rng: np.random.Generator, start: np.ndarray, end: np.ndarray, n: int, dt: float, t_start: float,
-           speed: float, kind: str = "pedestrian", role: str = "none", wait_before: bool = True) -> AgentLog:
+           speed: float, kind: str = "pedestrian", role: str = "none") -> AgentLog:
     """A pedestrian (or cyclist) standing at `start` until `t_start`, then walking straight to `end` and
     standing there. Heading along the walking direction."""
     start, end = np.asarray(start, float), np.asarray(end, float)

@@ -15,7 +15,6 @@ from typing import Callable
 import numpy as np
 import shapely
 
-from ..frames import rear_axle_to_center
 from ..map import MapData
 from ..scenario import AgentTracks, LightTimeline, Scenario
 from ..scene import Route
@@ -254,8 +253,3 @@ def generate(scenario_type: str, seed: int) -> Scenario:
             errors.append(str(exc))
     raise ScenarioGenerationError(f"builtin/{scenario_type}/{seed}: no clean scenario in {MAX_ATTEMPTS} attempts; "
                                   f"last: {errors[-1]}")
-
-
-def ego_front_s(scenario: Scenario, path: Path) -> np.ndarray:
-    """Arc length of the expert's front bumper along `path` per frame `(T,)` (for tests)."""
-    return path.project(rear_axle_to_center(scenario.ego_states[:, :3], scenario.vehicle.front_length)[:, :2])[0]

@@ -6,7 +6,7 @@ import numpy as np
 
 from ..agents import speed_profile, vehicle_on_path
 from ..generator import DT, Draft
-from .common import T_ALL, cross_flow, junction_path, junction_route, set_signals, stop_line_s, vehicle_kind
+from .common import cross_flow, junction_path, junction_route, set_signals, stop_line_s, vehicle_kind
 
 ARM = 250.0
 FRONT = 3.915  # Pacifica rear axle to front bumper
@@ -133,7 +133,6 @@ def stationary_in_traffic(d: Draft) -> None:
     for ag in d.agents:
         ag.role = "yield"
     queue_n = int(rng.integers(2, 5))
-    lead = None
     for lane_idx in range(lanes):
         q_route = junction_route(inter, "S", "N", lane_idx)
         p = junction_path(d, q_route)
@@ -152,7 +151,7 @@ def stationary_in_traffic(d: Draft) -> None:
             ag = d.add(vehicle_on_path(rng, p, d.n, DT, centre, 0.0, speeds=v, kind=kind, size=size,
                                        role="lead" if lane_idx == li else "none"))
             if lane_idx == li:
-                lead, lead_start = ag, n0
+                lead_start = n0
             pos = centre - size[0] / 2 - float(rng.uniform(2.0, 3.5))
         if lane_idx == li:
             ego_front_gap = float(rng.uniform(3.0, 4.5))
