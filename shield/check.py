@@ -8,7 +8,7 @@ from typing import Optional
 import numpy as np
 
 from .config import ShieldConfig
-from .geometry import box_corners, polyline_arclength, polyline_headings, rear_axle_to_center
+from .geometry import box_corners, polyline_arclength, rear_axle_to_center
 from .motion import Motion, interp_predictions
 from .rules import (ParallelTraffic, collision_rule, drivable_area_rule, kinematics_rule, lane_boundary_rule, limits_at,
                     prepare_boundaries, prepare_drivable_area, speed_limit_rule, traffic_light_rule)
@@ -79,22 +79,13 @@ class PreparedScene:
             self.lights_matter = bool(((st == LightState.YELLOW) | (st == LightState.RED)).any())
         map_ = map_ if map_ is not None else _EMPTY_MAP
         self.route_xy = self.route_limits = None
-        self._route_headings = self._route_s = None
+        self._route_s = None
         if map_.route is not None and np.asarray(map_.route.centerline).shape[0] >= 2:
             self.route_xy = np.asarray(map_.route.centerline, float)
             self.route_limits = np.asarray(map_.route.speed_limits, float).reshape(-1)
-            if map_.route.headings is not None:
-                self._route_headings = np.asarray(map_.route.headings, float)
         self.area = prepare_drivable_area(map_.drivable_area)
         self.segments, self.crossable, self.boundary_index = prepare_boundaries(map_.boundaries)
         self._agents_cache: dict = {}
-
-    @property
-    def route_headings(self) -> np.ndarray | None:
-        """Route centreline headings (P,), computed on first use (only the corrections need them)."""
-        if self._route_headings is None and self.route_xy is not None:
-            self._route_headings = polyline_headings(self.route_xy)
-        return self._route_headings
 
     @property
     def route_s(self) -> np.ndarray | None:

@@ -41,7 +41,6 @@ class ProposalConfig:
     speed_fractions: tuple = (0.2, 0.4, 0.6, 0.8, 1.0)
     default_speed_limit: float = 13.4
     idm_accel_max: float = 1.5
-    idm_decel: float = 3.0
     idm_min_gap: float = 2.0
     idm_headway: float = 1.5
     idm_delta: float = 4.0
@@ -81,7 +80,6 @@ class ShieldConfig:
     overspeed_slowdown_delay: float = 1.0
     comfort_decel: float = 3.0
     stop_line_margin: float = 1.0
-    agent_stop_margin: float = 2.0
     parallel_advisory: bool = True            # side-by-side parallel traffic closer than critical: advisory
     parallel_heading_tolerance: float = 0.2   # rad
     parallel_min_lateral_gap: float = 0.5     # m

@@ -130,47 +130,6 @@ class Path:
         return np.stack([x, y, wrap_angle(h)], axis=1)
 
 
-def idm_rollout(v0: float, a0: float, dt: float, steps: int, v_target, obstacle_fn, *,
-                accel_max: float, decel: float, min_gap: float, headway: float, delta: float,
-                a_min: float, jerk_max: float, hard_decel: float, s_max=None):
-    """Longitudinal IDM rollout for K candidates at once.
-    v_target(step, s (K,)) -> (K,) desired speed; obstacle_fn(step, s (K,), v (K,)) -> (gap (K, J), v_obs (K, J), s0 (K, J))
-    with gap measured from the ego's front bumper to the obstacle (inf for none).
-    Comfortable decelerations are jerk-limited; when the IDM asks for more than `decel`, the jerk limit is
-    lifted (emergency), still capped at `hard_decel`. Returns s, v, a: (K, steps+1), index 0 = now.
-    s_max (K,) optional: the ego never moves beyond it (end of a path that stops)."""
-    vt0 = np.asarray(v_target(0, np.zeros(1)), float)
-    k = vt0.size
-    s = np.zeros((k, steps + 1))
-    v = np.zeros((k, steps + 1))
-    a = np.zeros((k, steps + 1))
-    v[:, 0] = max(v0, 0.0)
-    a[:, 0] = a0
-    sqrt_ab = np.sqrt(accel_max * decel)
-    for i in range(steps):
-        si, vi = s[:, i], v[:, i]
-        vt = np.maximum(v_target(i, si), 0.05)
-        # above the target speed, brake gently towards it (bounded by the comfort decel) instead of the
-        # plain IDM's -a_max (v/v0)^delta, which explodes when the target is far below the current speed
-        a_free = np.where(vi <= vt, accel_max * (1.0 - (vi / vt) ** delta),
-                          -decel * (1.0 - (vt / np.maximum(vi, 1e-6)) ** delta))
-        gap, vo, s0 = obstacle_fn(i, si, vi)          # each (K, J): J obstacles per candidate
-        vv = vi[:, None]
-        star = s0 + np.maximum(0.0, vv * headway + vv * (vv - vo) / (2 * sqrt_ab))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inter = np.where(np.isfinite(gap), (star / np.maximum(gap, 1e-3)) ** 2, 0.0)
-        inter = inter.max(axis=1) if inter.shape[1] else np.zeros(k)
-        acc = np.clip(a_free - accel_max * inter, -hard_decel, accel_max)
-        dj = jerk_max * dt
-        # the jerk limit is lifted only when an obstacle demands more than the comfort deceleration
-        urgent = accel_max * inter > decel
-        lo = np.where(urgent, -hard_decel, np.maximum(a[:, i] - dj, -hard_decel))
-        acc = np.clip(acc, lo, a[:, i] + dj)
-        acc = np.maximum(acc, np.where(urgent, -hard_decel, a_min))
-        advance_step(s, v, a, i, acc, dt, s_max)
-    return s, v, a
-
-
 def advance_step(s: np.ndarray, v: np.ndarray, a: np.ndarray, i: int, acc: np.ndarray, dt: float, s_max=None):
     """Integrate step i -> i+1 of (K, steps+1) rollout arrays in place with acceleration acc (K,):
     speed floored at 0, trapezoidal distance, never beyond s_max (K,) when given."""

@@ -229,16 +229,6 @@ class CollisionReport:
 
 
 @dataclass
-class Trajectory:
-    """times: (T,) s; poses: (T, 3) rear axle; speeds: (T,) m/s; accelerations: (T,) m/s^2."""
-
-    times: np.ndarray
-    poses: np.ndarray
-    speeds: np.ndarray
-    accelerations: np.ndarray
-
-
-@dataclass
 class ShieldResult:
     times: np.ndarray              # (T,) s
     poses: np.ndarray              # (T, 3) rear axle [x, y, heading]

@@ -346,16 +346,3 @@ def rectangle(centre: np.ndarray, heading: float, length: float, width: float) -
     hl, hw = length / 2, width / 2
     local = np.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]])
     return np.asarray(centre, float)[:2] + local @ np.array([[c, s], [-s, c]])
-
-
-def route_path(builder_or_map, lane_ids: list[int]) -> np.ndarray:
-    """The concatenated centerline path `(P, 3)` through consecutive lanes."""
-    if isinstance(builder_or_map, MapBuilder):
-        paths = [builder_or_map.lane_path(i) for i in lane_ids]
-    else:
-        from ..map import polyline_headings
-        paths = []
-        for i in lane_ids:
-            c = builder_or_map.lanes[i].centerline
-            paths.append(np.column_stack([c, polyline_headings(c)]))
-    return join_paths(paths)

@@ -143,7 +143,6 @@ class IDMPlanner(Planner):
             d = np.min(np.linalg.norm(self._path[:, None, :2] - cl[None], axis=-1), axis=1)
             better = d < best - 1e-6
             lane_at[better], best[better] = lid, d[better]
-        self._lane_at = lane_at
         limits = {lid: map_.lanes[lid].speed_limit for lid in route.lane_ids}
         self._limit_at = np.array([limits.get(int(l), np.nan) for l in lane_at])
         # Stops: per route lane, its stop line projected on the route (else the lane's entry).

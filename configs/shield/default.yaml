@@ -9,7 +9,6 @@ overspeed_slowdown_decel: 2.0 # m/s^2: over the limit now, the speed must come d
 overspeed_slowdown_delay: 1.0 # s ...after this reaction time (a speed not yet sheddable is not flagged)
 comfort_decel: 3.0            # m/s^2, yellow light: stop if doable within this; re-timed stops use it
 stop_line_margin: 1.0         # m, front bumper stops this far before a stop line (the tracker overshoots a little)
-agent_stop_margin: 2.0        # m, extra distance kept to an agent we stop for
 # side-by-side parallel traffic: a critical (< critical_distance, no overlap) finding on the ego's left/right
 # with a vehicle (driving, or parked: see parallel_min_speed) whose heading stays within the tolerance and whose
 # lateral gap never falls below the floor (while within hazard_distance) is reported but advisory (no
@@ -57,8 +56,8 @@ proposals:
   speed_fractions: [0.2, 0.4, 0.6, 0.8, 1.0]   # of the route speed limit (IDM target speeds)
   default_speed_limit: 13.4                     # m/s when the route has no limit
   idm_accel_max: 1.5
-  idm_decel: 3.0
-  idm_min_gap: 2.0
+  idm_min_gap: 2.0                              # m, standstill gap kept to an agent stopped for (IDM s0),
+                                                # in the rule proposals and in re-timed corrections alike
   idm_headway: 1.5
   idm_delta: 4.0
   corridor_margin: 0.3                          # m added to the ego half-width when looking for lead agents

@@ -63,14 +63,6 @@ def reach_violation(pose0, v0, a0, t1, pose1, accel_min, accel_max, max_curvatur
     return out
 
 
-def _worst(times, values, bound, detail, out, absolute=True):
-    v = np.abs(values) if absolute else values
-    v = np.where(np.isfinite(v), v, -np.inf)
-    if v.size and v.max() > bound:
-        i = int(np.argmax(v))
-        out.append(Violation(RULE, Level.HAZARD, float(times[i]), -1, float(values[i]), float(bound), detail))
-
-
 _BOUNDS = ("speed", "reversing", "accel", "decel", "jerk", "curvature", "yaw_rate")
 
 
