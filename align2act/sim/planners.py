@@ -5,13 +5,15 @@
 - `idm`: IDM along the route centreline, stopping for red lights at their stop line and for the agent
   leading in its path; target speed = the lane's limit.
 
-`get_planner(name, **kwargs)` builds one by name; `register_planner(name, factory)` adds more (the shield's
-`rules` planner and the LLM pipeline register theirs). Keyword arguments a factory does not accept are
-dropped, so the CLI may pass `scenario=` to every factory.
+`get_planner(name, **kwargs)` builds one by name from the registry at the end of this module, which also
+names the pipeline's `rules` and `align2act` planners by import path; `register_planner(name, factory)` adds
+more. Keyword arguments a factory does not accept are dropped, so the CLI may pass `scenario=` to every
+factory.
 """
 
 from __future__ import annotations
 
+import importlib
 import inspect
 import math
 from dataclasses import dataclass
@@ -308,49 +310,48 @@ class IDMPlanner(Planner):
 # --------------------------------------------------------------------------------------------------
 
 PlannerFactory = Callable[..., Planner]
-_REGISTRY: dict[str, PlannerFactory] = {}
+# name -> factory, or "package.module:attribute" of one, imported when the planner is first built (the
+# pipeline's planners import the shield and the MPC, which the baselines do not need).
+_REGISTRY: dict[str, PlannerFactory | str] = {}
 
 
-def register_planner(name: str, factory: PlannerFactory, overwrite: bool = False) -> None:
-    """Make `get_planner(name, ...)` build a planner with `factory(**kwargs)`."""
+def register_planner(name: str, factory: PlannerFactory | str, overwrite: bool = False) -> None:
+    """Make `get_planner(name, ...)` build a planner with `factory(**kwargs)`; `factory` may be a dotted path
+    "package.module:attribute", imported on first use (an import error there propagates unchanged)."""
     if not isinstance(name, str) or not name:
         raise ValueError(f"planner name: must be a non-empty string, got {name!r}")
-    if name in _REGISTRY and not overwrite and _REGISTRY[name] is not factory:
+    if isinstance(factory, str):
+        if factory.count(":") != 1 or not all(factory.split(":")):
+            raise ValueError(f"planner {name!r}: factory path must be 'package.module:attribute', got {factory!r}")
+    elif not callable(factory):
+        raise ValueError(f"planner {name!r}: factory must be callable or a 'module:attribute' path, got {factory!r}")
+    if name in _REGISTRY and not overwrite and _REGISTRY[name] != factory:
         raise ValueError(f"planner name: {name!r} is already registered")
     _REGISTRY[name] = factory
 
 
 def planner_names() -> list[str]:
-    _load_plugins()
     return sorted(_REGISTRY)
 
 
-# Modules of other packages that register planners when imported (skipped when absent or broken).
-PLUGIN_MODULES = ("shield.planner", "align2act.pipeline")
-_plugins_loaded = False
-
-
-def _load_plugins() -> None:
-    global _plugins_loaded
-    if _plugins_loaded:
-        return
-    _plugins_loaded = True
-    import importlib
-
-    for mod in PLUGIN_MODULES:
+def _resolve(name: str) -> PlannerFactory:
+    factory = _REGISTRY[name]
+    if isinstance(factory, str):
+        module_name, attribute = factory.split(":")
+        module = importlib.import_module(module_name)  # errors propagate: a broken planner must show as broken
         try:
-            importlib.import_module(mod)
-        except Exception:  # noqa: BLE001 - a missing or broken plugin must not break the baselines
-            pass
+            factory = getattr(module, attribute)
+        except AttributeError:
+            raise ImportError(f"planner {name!r}: module {module_name!r} has no attribute {attribute!r}") from None
+        _REGISTRY[name] = factory
+    return factory
 
 
 def get_planner(name: str, **kwargs) -> Planner:
     """Build the planner registered as `name`; keyword arguments it does not accept are dropped."""
     if name not in _REGISTRY:
-        _load_plugins()
-    if name not in _REGISTRY:
         raise ValueError(f"planner: unknown planner {name!r} (known: {', '.join(sorted(_REGISTRY))})")
-    factory = _REGISTRY[name]
+    factory = _resolve(name)
     try:
         sig = inspect.signature(factory)
         if not any(prm.kind is inspect.Parameter.VAR_KEYWORD for prm in sig.parameters.values()):
@@ -363,3 +364,5 @@ def get_planner(name: str, **kwargs) -> Planner:
 register_planner("log_replay", LogReplayPlanner)
 register_planner("constant_velocity", ConstantVelocityPlanner)
 register_planner("idm", IDMPlanner)
+register_planner("rules", "align2act.pipeline.rules_planner:RulesPlanner")
+register_planner("align2act", "align2act.pipeline.planner:Align2ActPlanner")
