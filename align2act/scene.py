@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -17,6 +17,9 @@ from .map import MapData, polyline_arclength, polyline_headings
 from .types import AGENT_STATE_DIM, EGO_STATE_DIM, AgentIndex, AgentType, EgoIndex, LightState
 from .validation import as_array, check_increasing, check_positive, finite_mask_error, light_arrays
 from .vehicle import PACIFICA, VehicleParameters
+
+if TYPE_CHECKING:
+    from .route_maneuver import RouteManeuver
 
 
 @dataclass
@@ -247,6 +250,13 @@ class Scene:
     @property
     def ego_pose(self) -> np.ndarray:
         return self.ego.pose
+
+    @cached_property
+    def route_maneuver(self) -> RouteManeuver:
+        """What the route asks of the ego here (lane change, turn, or follow lane), computed once."""
+        from .route_maneuver import route_maneuver  # imported here: it needs the shield's Maneuver enum
+
+        return route_maneuver(self.route, self.map, self.ego_pose)
 
 
 def ego_state_array_from_poses(poses: np.ndarray, dt: float) -> np.ndarray:

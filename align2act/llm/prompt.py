@@ -14,7 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shield.types import Maneuver
+
 from ..frames import points_to_frame, poses_to_frame, vectors_to_frame
+from ..route_maneuver import RouteManeuver, ego_lane
 from ..scene import Scene
 from ..types import AgentType, EgoIndex, LightState
 from ..vehicle import PACIFICA, VehicleParameters
@@ -132,45 +135,28 @@ class RouteContext:
     lane_id: int | None  # the lane the ego is in (route lane preferred)
 
 
+_LANE_CHANGE_WORDS = {Maneuver.CHANGE_LANE_LEFT: "change to the left lane",
+                      Maneuver.CHANGE_LANE_RIGHT: "change to the right lane"}
+
+
+def mission_text(maneuver: RouteManeuver, turn_lookahead_m: float) -> str:
+    """The route's maneuver in the prompt's words; a turn is named once it lies within the lookahead."""
+    if maneuver.is_lane_change:
+        return _LANE_CHANGE_WORDS[maneuver.maneuver]
+    turn = maneuver.next_turn
+    if turn is None or turn.distance_m > turn_lookahead_m:
+        return "keep lane"
+    words = "make a u-turn" if turn.u_turn else ("turn left" if turn.maneuver is Maneuver.TURN_LEFT else "turn right")
+    ahead = int(round(turn.distance_m))
+    return f"{words} at the intersection in {ahead} m" if turn.distance_m > 1 else f"{words} now"
+
+
 def route_context(scene: Scene, config: PromptConfig = PromptConfig()) -> RouteContext:
     route, mp = scene.route, scene.map
     pose = scene.ego_pose
     s_ego, lateral = route.project(pose[:2])
-    containing = mp.lanes_containing(pose[:2])
-    on_route = [i for i in containing if i in route.lane_ids]
-    lane_id = on_route[0] if on_route else (mp.nearest_lane(pose) if mp.lanes else None)
-    mission = "keep lane"
-    if lane_id is not None and lane_id not in route.lane_ids:
-        lane = mp.lanes[lane_id]
-        if lane.left_neighbor in route.lane_ids:
-            mission = "change to the left lane"
-        elif lane.right_neighbor in route.lane_ids:
-            mission = "change to the right lane"
-    if mission == "keep lane" and lane_id in route.lane_ids:
-        # consecutive route lanes that are neighbours encode a lane change
-        k = route.lane_ids.index(lane_id)
-        for a, b in zip(route.lane_ids[k:], route.lane_ids[k + 1:]):
-            la = mp.lanes.get(a)
-            if la is not None and b == la.left_neighbor:
-                mission = "change to the left lane"
-                break
-            if la is not None and b == la.right_neighbor:
-                mission = "change to the right lane"
-                break
-    if mission == "keep lane":
-        for lid in route.lane_ids:
-            lane = mp.lanes.get(lid)
-            if lane is None or lane.turn not in ("left", "right", "u_turn"):
-                continue
-            s_start, _ = route.project(lane.centerline[0])
-            s_end, _ = route.project(lane.centerline[-1])
-            if s_end < s_ego:
-                continue
-            ahead = max(0.0, s_start - s_ego)
-            if ahead <= config.turn_lookahead_m:
-                turn = "make a u-turn" if lane.turn == "u_turn" else f"turn {lane.turn}"
-                mission = f"{turn} at the intersection in {int(round(ahead))} m" if ahead > 1 else f"{turn} now"
-                break
+    lane_id = ego_lane(route, mp, pose)
+    mission = mission_text(scene.route_maneuver, config.turn_lookahead_m)
     light, stop = "none", None
     best = np.inf
     for sl in mp.stop_lines:

@@ -32,22 +32,9 @@ class _Anchored:
 
     times: np.ndarray
     poses: np.ndarray
-    maneuver: str
+    maneuver: shield.Maneuver
     chain_text: str
     source: str  # llm | rules
-
-
-def route_maneuver(scene: Scene) -> str:
-    """The maneuver the route itself asks for (what a rule proposal along it announces): a lane change
-    where the route moves to a neighbouring lane, a turn where it takes a turning connector ahead."""
-    from ..llm.prompt import route_context  # torch-free: the prompt's own reading of the route
-
-    mission = route_context(scene).mission
-    for words, maneuver in (("change to the left", "change_lane_left"), ("change to the right", "change_lane_right"),
-                            ("turn left", "turn_left"), ("turn right", "turn_right")):
-        if mission.startswith(words):
-            return maneuver
-    return "follow_lane"
 
 
 class Align2ActPlanner(Planner):
@@ -87,7 +74,7 @@ class Align2ActPlanner(Planner):
 
     def _rules_proposal(self, scene: Scene, inputs) -> _Anchored:
         best = shield.plan_with_rules(inputs.ego, inputs.map, inputs.agents, inputs.lights, self.rules_config)
-        return _Anchored(scene.time_s + best.times, best.poses, route_maneuver(scene), "", "rules")
+        return _Anchored(scene.time_s + best.times, best.poses, scene.route_maneuver.maneuver, "", "rules")
 
     def _llm_proposal(self, scene: Scene) -> _Anchored | None:
         result = self._get_proposer().propose(scene)
@@ -97,7 +84,9 @@ class Align2ActPlanner(Planner):
             return None
         p = result.proposal
         poses = poses_from_frame(p.poses, scene.ego.pose)
-        return _Anchored(scene.time_s + np.asarray(p.times), poses, p.maneuver, result.generation.text, "llm")
+        # the model's maneuver is a token of the chain's closed vocabulary (chain.MANEUVERS), checked by its parser
+        return _Anchored(scene.time_s + np.asarray(p.times), poses, shield.Maneuver.parse(p.maneuver),
+                         result.generation.text, "llm")
 
     def _proposal(self, scene: Scene, inputs) -> _Anchored:
         c = self.config.llm

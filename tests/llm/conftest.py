@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import pytest
 
-from llm_fixtures import make_scenario
+from tests.builders import synthetic_scenario
 
 
 @pytest.fixture(scope="session")
 def scenarios():
-    return [make_scenario(k, seed=s) for k in ("stop_red", "cruise", "lane_change") for s in (0, 1)]
+    return [synthetic_scenario(k, seed=s) for k in ("stop_red", "cruise", "lane_change") for s in (0, 1)]
 
 
 @pytest.fixture(scope="session")

@@ -14,7 +14,7 @@ from align2act.llm.model import GenerationConfig, Generator, encode_pieces, tiny
 from align2act.llm.propose import LLMProposer
 from align2act.llm.prompt import PromptConfig
 
-from llm_fixtures import make_scenario
+from tests.builders import synthetic_scenario
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +67,7 @@ def test_logits_processor_works_with_hf_generate(model, tokenizer, samples):
 
 
 def test_route_mode_proposer(model, tokenizer):
-    sc = make_scenario("lane_change")
+    sc = synthetic_scenario("lane_change")
     proposer = LLMProposer(Generator(model, tokenizer, GenerationConfig(max_new_tokens=300)),
                            PromptConfig(frame_mode="route"))
     res = proposer.propose(sc.scene_at(40))
@@ -75,7 +75,7 @@ def test_route_mode_proposer(model, tokenizer):
 
 
 def test_route_delta_constrained_decoding_parses(model, tokenizer):
-    sc = make_scenario("cruise")
+    sc = synthetic_scenario("cruise")
     gen = Generator(model, tokenizer, GenerationConfig(max_new_tokens=300), frame_mode="route_delta")
     res = LLMProposer(gen, PromptConfig(frame_mode="route_delta")).propose(sc.scene_at(30))
     assert res.ok, (res.proposal, res.generation.text[-200:])

@@ -11,7 +11,7 @@ from align2act.llm.labels import expert_future, footprint_distances, sample_from
 from align2act.llm.prompt import PromptConfig, build_prompt, instruction_text, route_context
 from align2act.vehicle import PACIFICA
 
-from llm_fixtures import make_scenario
+from tests.builders import synthetic_scenario
 
 
 def test_instruction_states_the_frame_and_is_fixed(scenarios):
@@ -26,7 +26,7 @@ def test_instruction_states_the_frame_and_is_fixed(scenarios):
 
 
 def test_prompt_is_in_the_ego_frame():
-    sc = make_scenario("stop_red")
+    sc = synthetic_scenario("stop_red")
     scene = sc.scene_at(60)
     p = build_prompt(scene)
     lines = p.input.splitlines()
@@ -44,7 +44,7 @@ def test_prompt_is_in_the_ego_frame():
 
 
 def test_k_nearest_agents_and_user_instruction():
-    sc = make_scenario("cruise")
+    sc = synthetic_scenario("cruise")
     scene = sc.scene_at(40)
     p = build_prompt(scene, PromptConfig(max_agents=1), user_instruction="yield to pedestrians")
     assert len(p.agent_ids) == 1 and "a1 " not in p.input
@@ -54,7 +54,7 @@ def test_k_nearest_agents_and_user_instruction():
 
 
 def test_mission_for_lane_change_and_turn():
-    sc = make_scenario("lane_change")
+    sc = synthetic_scenario("lane_change")
     assert route_context(sc.scene_at(20)).mission == "change to the left lane"
 
 
@@ -74,20 +74,20 @@ def test_footprint_distance_matches_shapely():
 
 
 def test_labels_stop_at_red_light_and_lane_change():
-    sc = make_scenario("stop_red")
+    sc = synthetic_scenario("stop_red")
     late = sample_from_scenario(sc, 100)
     assert late.chain.maneuver == "stop" and late.chain.action == "stop_at_line" and late.chain.light == "red"
     early = sample_from_scenario(sc, 55)
     assert early.chain.speed_intent == "decelerate"
-    lc = sample_from_scenario(make_scenario("lane_change"), 20)
+    lc = sample_from_scenario(synthetic_scenario("lane_change"), 20)
     assert lc.chain.maneuver == "change_lane_left" and lc.chain.lane == "cross_left"
-    cruise = sample_from_scenario(make_scenario("cruise"), 100)
+    cruise = sample_from_scenario(synthetic_scenario("cruise"), 100)
     assert cruise.chain.maneuver == "follow_lane" and cruise.chain.action == "proceed"
     assert cruise.chain.speed_state == "below"
 
 
 def test_hazards_follow_the_geometry():
-    sc = make_scenario("cruise")
+    sc = synthetic_scenario("cruise")
     s = sample_from_scenario(sc, 60)
     scene = sc.scene_at(60)
     # the car in the left lane runs 1.4 m from the ego's side: critical; the parked object ~2.35 m: hazard

@@ -18,7 +18,7 @@ from align2act.metrics.ttc import time_to_collision_within_bound
 from align2act.types import AgentType
 from align2act.vehicle import PACIFICA
 
-from metric_builders import DT, history, poses_along_x, scenario, single_agent, straight_map
+from tests.builders import DT, history, poses_along_x, scenario, single_agent, straight_map
 
 S = 51  # 5 s of simulation
 FRONT = PACIFICA.front_length  # rear axle to front bumper

@@ -18,7 +18,7 @@ from align2act.metrics.lanes import ego_lane_context
 from align2act.types import AgentType
 from align2act.vehicle import PACIFICA
 
-from metric_builders import DT, history, poses_along_x, scenario, straight_map
+from tests.builders import DT, history, poses_along_x, scenario, straight_map
 
 S = 51
 SPEED = 5.0

@@ -18,7 +18,7 @@ from align2act.metrics.collisions import find_collisions
 from align2act.metrics.comfort import COMFORT_BOUNDS, comfort_from_states, comfort_signals, ego_mean_speed, signal_statistics
 from align2act.metrics.ttc import time_to_collision
 
-from nuplan_fixture import FIXTURES, load
+from tests.metrics.nuplan_fixture import FIXTURES, load
 
 pytestmark = pytest.mark.skipif(not FIXTURES.is_dir(), reason=f"nuPlan fixtures not found at {FIXTURES}")
 ATOL = 1e-2

@@ -13,7 +13,7 @@ from align2act.planning import Plan
 from align2act.scenario import AgentTracks
 from align2act.sim.history import PlannerFailure
 
-from metric_builders import DT, expert_plans, history, poses_along_x, scenario, straight_map
+from tests.builders import DT, expert_plans, history, poses_along_x, scenario, straight_map
 
 S = 101  # 10 s
 FUTURE = 100  # 10 s of log after the simulated frames

@@ -1,14 +1,6 @@
-import sys
-from pathlib import Path
+import pytest
 
-# make the repository root importable when pytest is run without an installed package
-_ROOT = str(Path(__file__).resolve().parents[2])
-if _ROOT not in sys.path:
-    sys.path.insert(0, _ROOT)
-
-import pytest  # noqa: E402
-
-from mpc import MPCConfig, make_smoother  # noqa: E402
+from mpc import MPCConfig, make_smoother
 
 
 @pytest.fixture(scope="module")

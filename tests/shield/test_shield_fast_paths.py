@@ -14,7 +14,7 @@ from shield.rules import limits_at, red_crossings, speed_limit_rule, traffic_lig
 from shield.rules.traffic_light import states_at
 from shield.types import LightState
 
-from shield_helpers import H, red_light, road_map, straight
+from tests.builders import H, red_light, road_map, straight
 
 
 @settings(max_examples=40, deadline=None)

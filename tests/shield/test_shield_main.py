@@ -7,7 +7,7 @@ from shield import (Agents, AgentType, EgoSpec, InterventionLevel, Level, LightS
                     validate_proposal)
 from shield.check import PreparedScene, check_trajectory, is_advisory
 
-from shield_helpers import H, one_agent, red_light, road_map, straight
+from tests.builders import H, one_agent, red_light, road_map, straight
 
 
 def _front_x(res, ego):

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
-from shield_helpers import H, one_agent, road_map, straight
+from tests.builders import H, one_agent, road_map, straight
 
 from shield import (Agents, AgentType, EgoSpec, InterventionLevel, Level, Proposal, Shield,
                     ShieldConfig)

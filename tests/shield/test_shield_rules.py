@@ -10,7 +10,7 @@ from shield.rules import (collision_rule, drivable_area_rule, kinematics_rule, l
                           prepare_boundaries, speed_limit_rule, traffic_light_rule)
 from shield.types import EgoSpec, LaneBoundary
 
-from shield_helpers import H, red_light, road_map, straight
+from tests.builders import H, red_light, road_map, straight
 
 box = st.tuples(st.floats(-20, 20), st.floats(-20, 20), st.floats(-np.pi, np.pi), st.floats(0.1, 8),
                 st.floats(0.1, 4))

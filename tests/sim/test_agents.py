@@ -5,7 +5,7 @@ from align2act.sim.agents import IDMAgents, IDMParameters
 from align2act.sim.planners import ConstantVelocityPlanner
 from align2act.types import AgentType, LightState
 
-from .builders import (START, constant_track, ego_log_from_speeds, make_scenario, red_light_scenario,
+from tests.builders import (START, constant_track, ego_log_from_speeds, make_scenario, red_light_scenario,
                        straight_lane)
 
 FRONT = 5.176 - 1.127

@@ -6,7 +6,7 @@ import pytest
 from align2act.commands import simulate as cmd
 from align2act.scenario_io import save_scenario
 
-from .builders import straight_lead_scenario
+from tests.builders import straight_lead_scenario
 
 
 def _parser():

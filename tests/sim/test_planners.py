@@ -7,7 +7,7 @@ from align2act.sim import get_planner, planner_names, register_planner, simulate
 from align2act.sim.planners import ConstantVelocityPlanner, IDMPlanner
 from align2act.types import EgoIndex
 
-from .builders import red_light_scenario, straight_lead_scenario
+from tests.builders import red_light_scenario, straight_lead_scenario
 
 FRONT = 5.176 - 1.127  # rear axle to front bumper
 
@@ -80,7 +80,7 @@ def test_registry():
 def test_idm_yields_to_a_crossing_pedestrian():
     from align2act.types import AgentType
 
-    from .builders import START, constant_track, ego_log_from_speeds, make_scenario, straight_lane
+    from tests.builders import START, constant_track, ego_log_from_speeds, make_scenario, straight_lane
     t = START + 100 + 90
     ego = ego_log_from_speeds(-8.0 * START * 0.1, np.full(t, 8.0))
     # Enters the lane (|y| < 1.75) at about t = 3 s, where the ego would be without braking.

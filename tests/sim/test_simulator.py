@@ -6,7 +6,7 @@ from align2act.sim import LogReplayPlanner, get_planner, simulate
 from align2act.sim.planners import ConstantVelocityPlanner
 from align2act.types import EgoIndex
 
-from .builders import straight_lead_scenario
+from tests.builders import straight_lead_scenario
 
 
 class CountingPlanner(ConstantVelocityPlanner):
