@@ -15,12 +15,14 @@ import shapely
 from align2act.map import Lane, MapData, StopLine
 from align2act.planning import Plan
 from align2act.scenario import AgentTracks, LightTimeline, Scenario
-from align2act.scene import Route, ego_state_array_from_poses
+from align2act.scene import Agents, EgoState, Route, Scene, TrafficLights, ego_state_array_from_poses
 from align2act.sim.history import SimulationHistory
 from align2act.types import AgentType, BoundaryType, LightState
-from shield import Agents, LaneBoundary, Map, TrafficLights
+from shield import Agents as ShieldAgents
+from shield import LaneBoundary, Map
 from shield import LightState as ShieldLightState
 from shield import Route as ShieldRoute
+from shield import TrafficLights as ShieldTrafficLights
 
 DT = 0.1  # s, the scenarios' frame step
 
@@ -119,6 +121,29 @@ def red_light_scenario(ego_speed: float = 10.0, stop_x: float = 40.0, num_iterat
     return make_scenario(lanes, ego, (1, 2, 3), stop_lines=[sl], lights=lights, num_iterations=num_iterations,
                          token="red_light")
 
+
+def turn_lane(lane_id: int, start: tuple[float, float], radius: float, angle: float, turn: str = "left",
+              speed_limit: float = 10.0) -> Lane:
+    """A circular connector from `start` heading +x, turning by `angle` rad to the left (`turn` "left" or
+    "u_turn") or to the right ("right")."""
+    sign = -1.0 if turn == "right" else 1.0
+    a = np.linspace(0.0, angle, 40)
+    c = np.column_stack([start[0] + radius * np.sin(a), start[1] + sign * radius * (1 - np.cos(a))])
+    n = np.column_stack([-sign * np.sin(a), np.cos(a)])  # left of the travel direction
+    return Lane(lane_id, c, c + HALF_W * n, c - HALF_W * n, speed_limit=speed_limit, turn=turn)
+
+
+def route_scene(lanes: list[Lane], route_ids: tuple[int, ...], x: float = 0.0, y: float = 0.0,
+                speed: float = 8.0) -> Scene:
+    """A planner Scene: the ego at (x, y) heading +x at `speed`, standing history, no agents or lights;
+    the route centerline runs through `route_ids` in order."""
+    map_ = MapData({lane.id: lane for lane in lanes})
+    centre = np.concatenate([map_.lanes[i].centerline if k == 0 else map_.lanes[i].centerline[1:]
+                             for k, i in enumerate(route_ids)])
+    ego = EgoState.from_values(x, y, 0.0, speed=speed)
+    hist = np.repeat(ego.state[None], 21, axis=0)
+    return Scene(ego, hist, -DT * np.arange(20, -1, -1), Agents.empty(), map_, TrafficLights.empty(),
+                 Route(route_ids, centre), speed_limit=10.0)
 
 # ------------------------------------------------------------------------- metric maps and histories
 
@@ -273,7 +298,7 @@ def one_agent(x, y=0.0, vx=0.0, size=(4.5, 2.0), typ=0, heading=0.0):
     boxes[0, :, 0] = x + vx * H
     boxes[0, :, 1] = y
     boxes[0, :, 2] = heading
-    return Agents(np.array([7]), np.array([typ]), np.array([size], float), boxes, H)
+    return ShieldAgents(np.array([7]), np.array([typ]), np.array([size], float), boxes, H)
 
 
 def road_map(limit=13.0):
@@ -285,4 +310,4 @@ def road_map(limit=13.0):
 
 def red_light(x=60.0, states=None):
     st = np.full((1, H.size), ShieldLightState.RED) if states is None else np.asarray(states)[None]
-    return TrafficLights(np.array([[[x, -1.75], [x, 1.75]]]), st, H, np.array([True]))
+    return ShieldTrafficLights(np.array([[[x, -1.75], [x, 1.75]]]), st, H, np.array([True]))
