@@ -10,4 +10,11 @@ from .validate import (InvalidAgentsError, InvalidEgoError, InvalidLightsError, 
                        ShieldInputError, validate_agents, validate_ego, validate_inputs, validate_lights,
                        validate_proposal)
 
-__all__ = [n for n in dir() if not n.startswith("_")]
+__all__ = [
+    "AgentType", "Agents", "CheckResult", "CollisionReport", "ConfigError", "EgoSpec", "InterventionLevel",
+    "InvalidAgentsError", "InvalidEgoError", "InvalidLightsError", "InvalidProposalError", "LaneBoundary", "Level",
+    "LightState", "Maneuver", "Map", "PreparedScene", "Proposal", "ProposalSet", "Route", "RulePlan", "Scores",
+    "Shield", "ShieldConfig", "ShieldInputError", "ShieldResult", "Side", "TrafficLights", "Violation",
+    "check_trajectory", "config_from_dict", "generate_rule_proposals", "load_config", "plan_with_rules",
+    "score_proposals", "validate_agents", "validate_ego", "validate_inputs", "validate_lights", "validate_proposal",
+]

@@ -277,7 +277,7 @@ def extend_chain(map_data: MapData, chain: list[int], extra_m: float = 60.0) -> 
             break
         end_h = polyline_headings(lane.centerline)[-1]
 
-        def misalign(s):
+        def misalign(s, end_h=end_h):
             h = polyline_headings(map_data.lanes[s].centerline)[0]
             return abs(wrap_angle(h - end_h))
         nxt = min(succ, key=misalign)

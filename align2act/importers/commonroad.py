@@ -145,7 +145,7 @@ def _build_map(network, path: Path) -> MapData:
         left = np.asarray(ll.left_vertices, dtype=np.float64)
         right = np.asarray(ll.right_vertices, dtype=np.float64)
         if len(left) < 2 or len(right) < 2:
-            warnings.warn(f"{path}: lanelet {ll.lanelet_id} has fewer than 2 vertices; dropped")
+            warnings.warn(f"{path}: lanelet {ll.lanelet_id} has fewer than 2 vertices; dropped", stacklevel=2)
             continue
         if len(left) != len(right):  # resample the shorter bound by arc length so the mean is defined
             n = max(len(left), len(right))
@@ -253,7 +253,7 @@ def _scenarios(cr_scenario, problems, path: Path) -> list[Scenario]:
         try:
             s, v = _obstacle_rows(ob, num_steps, where)
         except ScenarioImportError as exc:
-            warnings.warn(f"dropped track: {exc}")
+            warnings.warn(f"dropped track: {exc}", stacklevel=2)
             continue
         if ob in cr_scenario.static_obstacles:
             v[:] = v.any()

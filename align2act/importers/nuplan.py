@@ -209,7 +209,7 @@ def agent_tracks(frames: list[list[Any]], where: str) -> tuple[list[str], list[A
             sizes[token].append(size)
     dropped = [t for t in order if t in bad]
     for t in dropped:
-        warnings.warn(f"dropped track: {where}: track {t}: {bad[t]}")
+        warnings.warn(f"dropped track: {where}: track {t}: {bad[t]}", stacklevel=2)
     keep = [t for t in order if t not in bad]
     n_src = len(frames)
     states = np.zeros((n_src, len(keep), AGENT_STATE_DIM))
@@ -402,7 +402,7 @@ def _build_lanes(objs: dict[str, tuple[Any, bool]], intersections: list[shapely.
     for key, (obj, _) in objs.items():
         line = _try(lambda o=obj: _coords(o.baseline_path.linestring))
         if line is None or len(line) < 2 or not np.all(np.isfinite(line)):
-            warnings.warn(f"{where}: lane {key} has no usable 'baseline_path'; dropped")
+            warnings.warn(f"{where}: lane {key} has no usable 'baseline_path'; dropped", stacklevel=2)
             continue
         line = dedupe_polyline(line, 0.01)
         if len(line) >= 2:
@@ -723,5 +723,5 @@ def nuplan_scenarios(data_root: str, map_root: str, db_files: str | list[str] | 
             except ScenarioImportError as exc:
                 if not skip_invalid:
                     raise
-                warnings.warn(f"skipped: {exc}")
+                warnings.warn(f"skipped: {exc}", stacklevel=2)
     return convert()

@@ -244,11 +244,11 @@ def _build_map(data: dict, path: Path, dataset: str) -> tuple[MapData, dict[str,
     for k in lane_keys:
         poly = features[k].get("polyline")
         if poly is None:
-            warnings.warn(f"{path}: lane {k} has no 'polyline'; dropped")
+            warnings.warn(f"{path}: lane {k} has no 'polyline'; dropped", stacklevel=2)
             continue
         pts = np.asarray(poly, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] < 2 or not np.all(np.isfinite(pts[:, :2])):
-            warnings.warn(f"{path}: lane {k} field 'polyline' is not a finite (P, 2|3) array; dropped")
+            warnings.warn(f"{path}: lane {k} field 'polyline' is not a finite (P, 2|3) array; dropped", stacklevel=2)
             continue
         pts = dedupe_polyline(pts[:, :2], 0.01)
         if len(pts) >= 2:
@@ -316,7 +316,7 @@ def _build_map(data: dict, path: Path, dataset: str) -> tuple[MapData, dict[str,
     area_kinds = {"CROSSWALK": "crosswalk", "SPEED_BUMP": "speed_bump", "DRIVEWAY": "driveway",
                   "BOUNDARY_SIDEWALK": "walkway"}
     next_id = max(lanes) + 1
-    for k, v in features.items():
+    for _k, v in features.items():
         kind = area_kinds.get(str(v.get("type", "")).upper())
         if kind is None or "polygon" not in v:
             continue
@@ -403,7 +403,7 @@ def load_scenarionet(path: str | Path) -> Scenario:
         try:
             rows = _track_arrays(tid, tr, n_src, f"{path}: track {tid}")
         except ScenarioImportError as exc:
-            warnings.warn(f"dropped track: {exc}")
+            warnings.warn(f"dropped track: {exc}", stacklevel=2)
             dropped.append(tid)
             continue
         if rows[1].any():

@@ -48,7 +48,7 @@ class Align2ActPlanner(Planner):
             # The rule proposals take the ego's lateral error out fast, for nuPlan's lagging LQR tracker (the
             # `rules` planner). An MPC tracks such a path faithfully and brakes to do so within its
             # lateral-acceleration bound: behind the MPC the blend is kept within k of curvature instead
-            # (measured on one scenario per type, k = 0.1: CLS-NR 97.6 -> 98.8).
+            # (the measurement that chose k: docs/measurements.md).
             self.rules_config = dataclasses.replace(
                 self.rules_config, proposals=dataclasses.replace(self.rules_config.proposals, error_blend_curvature=k))
         self.shield = shield.Shield(self.rules_config) if self.config.shield else None

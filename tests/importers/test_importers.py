@@ -142,7 +142,7 @@ def test_import_files_writes_npz(tmp_path):
 
 @needs_data
 def test_commonroad_ego_history_goal_and_resampling(cr_scenarios):
-    for name, sc in cr_scenarios.items():
+    for sc in cr_scenarios.values():
         assert sc.metadata["expert"] is False
         assert not sc.ego_valid[sc.start_index + 1:].any() and sc.ego_valid[: sc.start_index + 1].sum() >= 21
         hist = sc.ego_states[sc.start_index - 20: sc.start_index + 1]

@@ -111,7 +111,7 @@ def test_adapter_round_trip_keeps_norms(tokenizer, tmp_path, samples):
     base = tiny_llama(tokenizer, seed=5)
     pm = apply_lora(base, LoraSettings())
     with torch.no_grad():
-        for n, p in pm.named_parameters():
+        for p in pm.parameters():
             if p.requires_grad:
                 p.add_(torch.randn_like(p) * 0.05)
     x = torch.tensor([encode_pieces(tokenizer, "a", samples[0].prompt.input)[1][:50]])

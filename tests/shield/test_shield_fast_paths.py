@@ -1,5 +1,5 @@
-"""The vectorised / cached fast paths agree with the plain definitions, and the behaviour changes of the
-speed-up pass (rear-end advisory, crossing agents seen early, curve speeds, red line behind the bumper)."""
+"""The vectorised / cached fast paths agree with the plain definitions; the rear-end advisory, crossing
+agents seen early, curve speeds and the red line behind the bumper."""
 
 import numpy as np
 import pytest
