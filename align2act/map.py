@@ -127,7 +127,8 @@ class MapData:
             for ref in sl.lane_ids:
                 if ref not in lane_ids:
                     raise ValueError(f"stop_line {sl.id}.lane_ids: unknown lane id {ref}")
-        self.drivable_area = [as_array(f"map.drivable_area[{i}]", p, (None, 2)) for i, p in enumerate(self.drivable_area)]
+        self.drivable_area = [as_array(f"map.drivable_area[{i}]", p, (None, 2))
+                              for i, p in enumerate(self.drivable_area)]
         check_positive("map.default_speed_limit", np.array([self.default_speed_limit]))
 
     def speed_limit(self, lane_id: int) -> float:

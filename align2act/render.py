@@ -35,8 +35,10 @@ def _draw_map(ax, scenario: Scenario, frame: int) -> None:
         ls = ":" if lane.is_intersection else "--"
         ax.plot(*lane.centerline.T, ls, color="#aaaaaa", lw=0.5, zorder=2)
         if not lane.is_intersection:
-            for bound, btype in ((lane.left_boundary, lane.left_boundary_type), (lane.right_boundary, lane.right_boundary_type)):
-                ax.plot(*bound.T, "-", color="#444444" if int(btype) >= 2 else "#bbbbbb", lw=0.8 if int(btype) >= 2 else 0.5, zorder=2)
+            for bound, btype in ((lane.left_boundary, lane.left_boundary_type),
+                                 (lane.right_boundary, lane.right_boundary_type)):
+                marked = int(btype) >= 2
+                ax.plot(*bound.T, "-", color="#444444" if marked else "#bbbbbb", lw=0.8 if marked else 0.5, zorder=2)
     lights = scenario.traffic_lights.at(frame) if scenario.traffic_lights.lane_ids.size else None
     for sl in m.stop_lines:
         colour = "#444444"
@@ -119,7 +121,8 @@ def render_simulation(scenario: Scenario, history, path: str | FsPath, steps: li
     _draw_map(ax, scenario, min(frame, scenario.num_frames - 1))
     exp = scenario.expert_states()
     ax.plot(exp[:, 0], exp[:, 1], "--", color="#888888", lw=1.0, zorder=4, label="logged ego")
-    ax.plot(history.ego_states[:, 0], history.ego_states[:, 1], "-", color="#e377c2", lw=1.4, zorder=4, label="driven ego")
+    ax.plot(history.ego_states[:, 0], history.ego_states[:, 1], "-", color="#e377c2", lw=1.4, zorder=4,
+            label="driven ego")
     steps = list(range(0, last, 30)) if steps is None else steps
     for k in steps:
         if 0 <= k < len(history.plans) and history.plans[k] is not None:

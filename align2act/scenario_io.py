@@ -83,8 +83,10 @@ def save_scenario(scenario: Scenario, path: str | Path) -> Path:
     }
     if scenario.route.goal is not None:
         arrays["route_goal"] = scenario.route.goal
-    for name, polys in (("lane_center", [ln.centerline for ln in lanes]), ("lane_left", [ln.left_boundary for ln in lanes]),
-                        ("lane_right", [ln.right_boundary for ln in lanes]), ("stop_line", [s.line for s in m.stop_lines]),
+    for name, polys in (("lane_center", [ln.centerline for ln in lanes]),
+                        ("lane_left", [ln.left_boundary for ln in lanes]),
+                        ("lane_right", [ln.right_boundary for ln in lanes]),
+                        ("stop_line", [s.line for s in m.stop_lines]),
                         ("area", [a.polygon for a in m.areas]), ("drivable", m.drivable_area)):
         arrays[f"{name}_points"], arrays[f"{name}_offsets"] = _pack(polys)
     _write_npz(path, arrays)
@@ -124,7 +126,8 @@ def load_scenario(path: str | Path) -> Scenario:
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ScenarioFormatError(f"{path}: field 'header' is not JSON ({exc})") from None
     if header.get("format") != FORMAT_NAME:
-        raise ScenarioFormatError(f"{path}: field 'header.format' is {header.get('format')!r}, expected {FORMAT_NAME!r}")
+        raise ScenarioFormatError(
+            f"{path}: field 'header.format' is {header.get('format')!r}, expected {FORMAT_NAME!r}")
     if header.get("version") != FORMAT_VERSION:
         raise ScenarioFormatError(f"{path}: field 'header.version' is {header.get('version')!r}; "
                                   f"this code reads version {FORMAT_VERSION}")
@@ -149,10 +152,12 @@ def _build(header: dict, data: dict) -> Scenario:
                           speed_limit=float("nan") if limit is None else limit,
                           predecessors=tuple(meta["predecessors"]), successors=tuple(meta["successors"]),
                           left_neighbor=meta["left_neighbor"], right_neighbor=meta["right_neighbor"],
-                          left_boundary_type=meta["left_boundary_type"], right_boundary_type=meta["right_boundary_type"],
+                          left_boundary_type=meta["left_boundary_type"],
+                          right_boundary_type=meta["right_boundary_type"],
                           is_intersection=meta["is_intersection"], turn=meta["turn"]))
     stop_polys = _unpack(data["stop_line_points"], data["stop_line_offsets"])
-    stop_lines = [StopLine(id=m["id"], line=p, lane_ids=tuple(m["lane_ids"])) for m, p in zip(header["stop_lines"], stop_polys)]
+    stop_lines = [StopLine(id=m["id"], line=p, lane_ids=tuple(m["lane_ids"]))
+                  for m, p in zip(header["stop_lines"], stop_polys)]
     area_polys = _unpack(data["area_points"], data["area_offsets"])
     areas = [MapArea(id=m["id"], kind=m["kind"], polygon=p) for m, p in zip(header["areas"], area_polys)]
     drivable = _unpack(data["drivable_points"], data["drivable_offsets"])
@@ -160,7 +165,8 @@ def _build(header: dict, data: dict) -> Scenario:
                        default_speed_limit=header["map"]["default_speed_limit"])
     route = Route(lane_ids=tuple(header["route"]["lane_ids"]), centerline=data["route_centerline"],
                   instruction=header["route"]["instruction"], goal=data.get("route_goal"))
-    agents = AgentTracks(data["agent_ids"], data["agent_types"], data["agent_sizes"], data["agent_states"], data["agent_valid"])
+    agents = AgentTracks(data["agent_ids"], data["agent_types"], data["agent_sizes"], data["agent_states"],
+                         data["agent_valid"])
     lights = LightTimeline(data["light_lane_ids"], data["light_states"])
     return Scenario(token=header["token"], scenario_type=header["scenario_type"], map=map_data,
                     timestamps=data["timestamps"], ego_states=data["ego_states"], agents=agents, traffic_lights=lights,

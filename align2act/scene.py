@@ -104,8 +104,9 @@ class Agents:
             check_increasing("agents.prediction_times", self.prediction_times)
             p = len(self.prediction_times)
             self.predictions = as_array("agents.predictions", self.predictions, (n, p, 3), finite=False)
-            self.prediction_valid = (np.ones((n, p), bool) if self.prediction_valid is None
-                                     else as_array("agents.prediction_valid", self.prediction_valid, (n, p), dtype=bool))
+            self.prediction_valid = (
+                np.ones((n, p), bool) if self.prediction_valid is None
+                else as_array("agents.prediction_valid", self.prediction_valid, (n, p), dtype=bool))
             finite_mask_error("agents.predictions", self.predictions, self.prediction_valid)
 
     def __len__(self) -> int:

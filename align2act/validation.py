@@ -36,7 +36,8 @@ def check_increasing(name: str, arr: np.ndarray) -> None:
     """Strictly increasing along the first axis (time stamps in order)."""
     if arr.size > 1 and not np.all(np.diff(arr) > 0):
         i = int(np.argmax(~(np.diff(arr) > 0)))
-        raise ValueError(f"{name}: must be strictly increasing, but [{i}]={arr[i].item()!r} then [{i + 1}]={arr[i + 1].item()!r}")
+        raise ValueError(f"{name}: must be strictly increasing, but [{i}]={arr[i].item()!r} "
+                         f"then [{i + 1}]={arr[i + 1].item()!r}")
 
 
 def finite_mask_error(name: str, arr: np.ndarray, mask: np.ndarray) -> None:

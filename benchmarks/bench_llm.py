@@ -49,7 +49,8 @@ def pose_format_tokens(tokenizer, samples) -> dict[str, float]:
     res = {"json [[x.xx, y.yy, h.hh], ...]": [], "int dm/crad lines (ego)": [], "int dm lines (route)": []}
     for _, s in samples:
         p = s.poses
-        res["json [[x.xx, y.yy, h.hh], ...]"].append(L("[" + ", ".join(f"[{x:.2f}, {y:.2f}, {h:.2f}]" for x, y, h in p) + "]"))
+        as_json = "[" + ", ".join(f"[{x:.2f}, {y:.2f}, {h:.2f}]" for x, y, h in p) + "]"
+        res["json [[x.xx, y.yy, h.hh], ...]"].append(L(as_json))
         res["int dm/crad lines (ego)"].append(L(render_trajectory(p, "ego")))
         res["int dm lines (route)"].append(L(render_trajectory(p, "route", s.prompt.route_centerline)))
     return {k: float(np.mean(v)) for k, v in res.items()}
@@ -61,7 +62,8 @@ def bench_model(name, model, tok, samples, plans: int, max_new: int, frame_mode:
 
     L = lambda s: len(tok(s, add_special_tokens=False)["input_ids"])  # noqa: E731
     p0, _, _ = encode_pieces(tok, samples[0][1].prompt.instruction, "")
-    prompt_tokens = [sum(len(x) for x in encode_pieces(tok, s.prompt.instruction, s.prompt.input)[:2]) for _, s in samples]
+    prompt_tokens = [sum(len(x) for x in encode_pieces(tok, s.prompt.instruction, s.prompt.input)[:2])
+                     for _, s in samples]
     answer_tokens = [L(s.output) for _, s in samples]
     print(f"\n== {name}: {sum(p.numel() for p in model.parameters()) / 1e6:.1f} M parameters, vocab {len(tok)}")
     print(f"prompt tokens mean {np.mean(prompt_tokens):.0f} (instruction prefix {len(p0)}), "

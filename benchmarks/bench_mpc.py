@@ -135,7 +135,8 @@ def run(backend: str, n: int, cases, steps: int, call_dt: float = 0.1, pkg=mpc, 
             "cpu_warm_med": q(warm_c, 50), "cpu_warm_p99": q(warm_c, 99),
             "it_cold": float(np.median(cold_it)), "it_warm": float(np.median(warm_it)) if warm_it else float("nan"),
             "rmse_feas": float(np.nanmedian(err_feas)), "rmse_all_p90": float(np.nanpercentile(err, 90)),
-            "hard_viol": hard, "fine_viol": fine, "fine_viol_n": fine_n, "soft_plans": soft_n, "fallbacks": fb, "uncomfortable": uncomfortable,
+            "hard_viol": hard, "fine_viol": fine, "fine_viol_n": fine_n, "soft_plans": soft_n, "fallbacks": fb,
+            "uncomfortable": uncomfortable,
             "sqp2": sqp2, "solves": len(cold_t) + len(warm_t)}
 
 
@@ -177,11 +178,13 @@ def main(argv=None) -> None:
               f"baseline: reference preparation alone {baseline(n, cases):.3f} ms median")
         print(f"{'metric':>16} " + " ".join(f"{b:>12}" for b in cols))
         for r in rows + ["wall_s"]:
-            print(f"{r:>16} " + " ".join(f"{cols[b][r]:>12.3f}" if isinstance(cols[b][r], float) else f"{cols[b][r]:>12}" for b in cols))
+            print(f"{r:>16} " + " ".join(f"{cols[b][r]:>12.3f}" if isinstance(cols[b][r], float)
+                                         else f"{cols[b][r]:>12}" for b in cols))
     print("\ntimes in ms (wall unless cpu_*: thread CPU time); rmse in m (plan vs reference poses at the reference "
           "times); hard_viol = max over all solves of any hard-bound excess at the knots (exact between knots for "
           "v); fine_viol = the same on the 0.01 s rollout of the returned inputs of every non-fallback plan "
-          "(fine_viol_n: solves with an excess > 1e-6); soft_plans = solves with a soft excess > 0.05; targets (OSQP): <= 1.5 ms median / "
+          "(fine_viol_n: solves with an excess > 1e-6); soft_plans = solves with a soft excess > 0.05; "
+          "targets (OSQP): <= 1.5 ms median / "
           "<= 5 ms p99 at N = 16, <= 4 ms median at N = 80 (warm).")
 
 

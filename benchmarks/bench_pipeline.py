@@ -47,7 +47,8 @@ def main() -> None:
         print(f"{k:<10} {np.median(a):>10.2f} {np.percentile(a, 90):>8.2f} {np.percentile(a, 99):>8.2f}")
     a = np.array(idm_ms)
     print(f"{'idm (ref)':<10} {np.median(a):>10.2f} {np.percentile(a, 90):>8.2f} {np.percentile(a, 99):>8.2f}")
-    print(f"pipeline / IDM median ratio: {np.median(stages['total']) / np.median(a):.1f}x (target: total well under 10 ms)")
+    print(f"pipeline / IDM median ratio: {np.median(stages['total']) / np.median(a):.1f}x "
+          "(target: total well under 10 ms)")
 
 
 if __name__ == "__main__":

@@ -57,7 +57,8 @@ class CasadiSmoother:
         def add(expr, lo, hi):
             n = expr.shape[0]
             g.append(expr); lbg.extend([lo] * n if np.isscalar(lo) else list(lo))
-            ubg.extend([hi] * n if np.isscalar(hi) else list(hi)); eq.extend([lo == hi] * n if np.isscalar(lo) else [a == b for a, b in zip(lo, hi)])
+            ubg.extend([hi] * n if np.isscalar(hi) else list(hi))
+            eq.extend([lo == hi] * n if np.isscalar(lo) else [a == b for a, b in zip(lo, hi)])
 
         for k in range(N):
             xk, uk = X[k], U[k]
@@ -72,7 +73,8 @@ class CasadiSmoother:
             lat = f[3] ** 2 * tn / L
             yr = f[3] * tn / L
             ya = (xk[4] * ca.tan(xk[5]) + xk[3] * uk[1] / ca.cos(xk[5]) ** 2) / L
-            for expr, s, b in ((lat, uk[2], c.lat_accel_max), (yr, uk[3], c.yaw_rate_max), (ya, uk[4], c.yaw_accel_max)):
+            for expr, s, b in ((lat, uk[2], c.lat_accel_max), (yr, uk[3], c.yaw_rate_max),
+                               (ya, uk[4], c.yaw_accel_max)):
                 add(expr - s, -ca.inf, b)
                 add(expr + s, -b, ca.inf)
             add(p_n[0] * f[0] + p_n[1] * f[1] - uk[5] - p_b[k], -ca.inf, 0.0)
@@ -97,7 +99,8 @@ class CasadiSmoother:
             if k == 0:
                 lx += [-BIG] * 6; ux += [BIG] * 6
             else:
-                lx += [-BIG, -BIG, -BIG, c.v_min, c.a_min, -c.delta_max]; ux += [BIG, BIG, BIG, BIG, c.a_max, c.delta_max]
+                lx += [-BIG, -BIG, -BIG, c.v_min, c.a_min, -c.delta_max]
+                ux += [BIG, BIG, BIG, BIG, c.a_max, c.delta_max]
             lx += [-c.jerk_max, -c.delta_rate_max, 0, 0, 0, 0]; ux += [c.jerk_max, c.delta_rate_max, BIG, BIG, BIG, BIG]
         lx += [-BIG, -BIG, -BIG, c.v_min, c.a_min, -c.delta_max]; ux += [BIG, BIG, BIG, BIG, c.a_max, c.delta_max]
         self.lbx, self.ubx = np.array(lx), np.array(ux)

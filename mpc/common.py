@@ -98,9 +98,10 @@ def project_inputs(x0: np.ndarray, u: np.ndarray, cfg: MPCConfig, target: np.nda
     input so the next knot keeps a, delta in range and v >= 0 on the whole step, and stays in the set from
     which the car can still come to rest cleanly (`stoppable`, `_jerk_floor`), so a greedy clip can never be
     cornered later. Changes are of the order of the solver tolerance (x0 is sanitised into that set). With
-    `target` ((N+1, 6): the solver's states, or the rollout of `u`), each step steers back onto the target (two-step deadbeat on speed and acceleration, one
-    step on steering) instead of replaying u, so a forced change does not leave a lasting offset (e.g. creeping
-    past a stop line); on the target this reproduces u exactly."""
+    `target` ((N+1, 6): the solver's states, or the rollout of `u`), each step steers back onto the target
+    (two-step deadbeat on speed and acceleration, one step on steering) instead of replaying u, so a forced
+    change does not leave a lasting offset (e.g. creeping past a stop line); on the target this reproduces u
+    exactly."""
     dt = cfg.dt
     jm, rm = cfg.jerk_max, cfg.delta_rate_max
     v, a, d = float(x0[3]), float(x0[4]), float(x0[5])

@@ -92,7 +92,8 @@ class MPCConfig:
         if self.backend not in BACKENDS:
             raise ValueError(f"MPCConfig.backend must be one of {BACKENDS}, got {self.backend!r}")
         if not (self.dt > 0 and self.horizon_s > 0):
-            raise ValueError(f"MPCConfig.dt and horizon_s must be > 0, got dt={self.dt!r}, horizon_s={self.horizon_s!r}")
+            raise ValueError(
+                f"MPCConfig.dt and horizon_s must be > 0, got dt={self.dt!r}, horizon_s={self.horizon_s!r}")
         n = self.horizon_s / self.dt
         if abs(n - round(n)) > 1e-6 or round(n) < 2:
             raise ValueError(f"MPCConfig.horizon_s / dt must be an integer >= 2, got {self.horizon_s}/{self.dt}")

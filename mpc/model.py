@@ -4,7 +4,8 @@ With inputs held constant over a step, v, a and delta are exact polynomials in t
 quadrature. One step uses Simpson's rule on the yaw rate and on v*cos(psi), v*sin(psi), with psi at the
 midpoint from the cubic Hermite interpolant: local error O(h^5), so one step per 0.5 s interval is already
 accurate to micrometres at urban speeds. The same formula, written once over an `ops` namespace, serves
-numpy (vectorised, with analytic Jacobians checked against complex steps) and CasADi (the NLP's multiple-shooting constraint).
+numpy (vectorised, with analytic Jacobians checked against complex steps) and CasADi (the NLP's
+multiple-shooting constraint).
 """
 from __future__ import annotations
 

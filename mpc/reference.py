@@ -274,7 +274,8 @@ def prepare(ref: Reference, init: InitialState, cfg: MPCConfig) -> GridReference
             uniq = np.concatenate([[True], np.diff(sf_inc) > 1e-9])
             ts = float(np.interp(max(s_eff, 0.0), sf_inc[uniq], tf[uniq]))
             ps, vs_, psis = at(np.array([ts]))
-            tang = vs_[0] / np.hypot(*vs_[0]) if np.hypot(*vs_[0]) > 1e-3 else np.array([np.cos(psis[0]), np.sin(psis[0])])
+            tang = (vs_[0] / np.hypot(*vs_[0]) if np.hypot(*vs_[0]) > 1e-3
+                    else np.array([np.cos(psis[0]), np.sin(psis[0])]))
             g.stop_normal = tang
             g.stop_point = ps[0] if s_eff > 0 else x0[:2] + tang * s_eff
             # a single half-plane is the arc-length limit only where the path has turned < ~70 deg since

@@ -37,7 +37,8 @@ def run(args: argparse.Namespace) -> int:
               "planner_failures": [vars(f) for f in history.failures], **metrics.to_dict()}
     (args.out / "metrics.json").write_text(json.dumps(result, indent=2))
     png = render_simulation(scenario, history, args.out / "simulation.png")
-    chains = [f"step {i}: source {p.info.get('source', '?')}\n{p.info.get('chain', '')}\n{p.info.get('shield_step', '')}"
+    chains = [f"step {i}: source {p.info.get('source', '?')}\n{p.info.get('chain', '')}\n"
+              f"{p.info.get('shield_step', '')}"
               for i, p in enumerate(history.plans) if p is not None and p.info.get("chain")]
     if chains:  # what the LLM said, and what the shield made of it, at each replanning step
         (args.out / "chains.txt").write_text("\n\n".join(chains) + "\n")

@@ -175,8 +175,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     model, tok = load_model(_model_path(args.model), adapter=args.adapter)
     length = lambda s: len(tok(s, add_special_tokens=False)["input_ids"])  # noqa: E731
     pcfg = _prompt_config(args)
-    samples, _ = build_samples(scenarios_from_split(args.split, seed=args.seed, train_size=_train_size(args)), args.n, length,
-                               pcfg, config=DataConfig(2, seed=args.seed))
+    scenarios = scenarios_from_split(args.split, seed=args.seed, train_size=_train_size(args))
+    samples, _ = build_samples(scenarios, args.n, length, pcfg, config=DataConfig(2, seed=args.seed))
     gen = Generator(model, tok, GenerationConfig(constrained=not args.no_constrained), frame_mode=pcfg.frame_mode)
     from tqdm import tqdm
     rep = evaluate(gen, tqdm(samples, desc="evaluate"), pcfg.frame_mode)

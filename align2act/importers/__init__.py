@@ -2,8 +2,9 @@
 (with nuplan-devkit installed) -> Scenario.
 
 `import_files(source, paths, out_dir)` converts files to `.a2a.npz` (scenario_io); `load_scenarionet`
-and `load_commonroad` return Scenario objects, `nuplan_from_paths` yields nuPlan scenarios lazily. Bad input raises ScenarioImportError (a ValueError)
-naming the file and the field; one bad track in a good file is dropped with a warning.
+and `load_commonroad` return Scenario objects, `nuplan_from_paths` yields nuPlan scenarios lazily. Bad input
+raises ScenarioImportError (a ValueError) naming the file and the field; one bad track in a good file is
+dropped with a warning.
 """
 
 from __future__ import annotations

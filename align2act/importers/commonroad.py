@@ -150,8 +150,10 @@ def _build_map(network, path: Path) -> MapData:
         if len(left) != len(right):  # resample the shorter bound by arc length so the mean is defined
             n = max(len(left), len(right))
             left, right = (_resample_line(left, n), _resample_line(right, n))
-        left_n = ll.adj_left if ll.adj_left is not None and ll.adj_left_same_direction and ll.adj_left in known else None
-        right_n = ll.adj_right if ll.adj_right is not None and ll.adj_right_same_direction and ll.adj_right in known else None
+        left_n = (ll.adj_left if ll.adj_left is not None and ll.adj_left_same_direction and ll.adj_left in known
+                  else None)
+        right_n = (ll.adj_right if ll.adj_right is not None and ll.adj_right_same_direction and ll.adj_right in known
+                   else None)
         lanes[ll.lanelet_id] = Lane(
             id=ll.lanelet_id, centerline=(left + right) / 2.0, left_boundary=left, right_boundary=right,
             speed_limit=limits.get(ll.lanelet_id, float("nan")),
@@ -309,7 +311,8 @@ def _scenarios(cr_scenario, problems, path: Path) -> list[Scenario]:
         if goal_geom is not None:
             c = np.array([goal_geom.centroid.x, goal_geom.centroid.y])
             j = int(np.argmin(np.linalg.norm(route.centerline[:, :2] - c, axis=1)))
-            route = Route(route.lane_ids, route.centerline, "reach the goal region", np.array([*c, route.centerline[j, 2]]))
+            route = Route(route.lane_ids, route.centerline, "reach the goal region",
+                          np.array([*c, route.centerline[j, 2]]))
         s0, _ = route.project(rear[:2])
         room = route.arclength[-1] - s0 - PACIFICA.front_length
         frames_on_map = int(room / max(speed, 1.0) / DT)
@@ -321,7 +324,8 @@ def _scenarios(cr_scenario, problems, path: Path) -> list[Scenario]:
             "planning_problem_id": int(pid), "source_dt": dt_src, "resampled": abs(dt_src - DT) > 1e-9,
             "expert": False, "ego_history": "extrapolated backwards at constant speed" if pad else "none logged",
             "history_padded_frames": pad, "ego_reference": "initial state as box centre, shifted back 1.461 m",
-            "goal": goal_info, "tags": sorted(str(getattr(t, "value", t)) for t in (getattr(cr_scenario, "tags", None) or [])),
+            "goal": goal_info,
+            "tags": sorted(str(getattr(t, "value", t)) for t in (getattr(cr_scenario, "tags", None) or [])),
             "agent_source_ids": [int(ob.obstacle_id) for ob in kept],
             "num_iterations_limited_by": ("map" if num_iterations == frames_on_map else
                                           "recording" if num_iterations == t_total - start else "max_iterations"),

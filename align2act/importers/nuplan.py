@@ -221,7 +221,8 @@ def agent_tracks(frames: list[list[Any]], where: str) -> tuple[list[str], list[A
     return keep, [kinds[t] for t in keep], size_arr, states, valid, dropped
 
 
-def light_matrix(frames: list[list[Any] | None], lane_of: Callable[[str], int | None]) -> tuple[np.ndarray, np.ndarray, int]:
+def light_matrix(frames: list[list[Any] | None],
+                 lane_of: Callable[[str], int | None]) -> tuple[np.ndarray, np.ndarray, int]:
     """Light statuses per source frame -> (lane ids (L,), states (S, L) LightState, statuses skipped).
     `lane_of(lane_connector_id)` maps a connector id to our lane id (None: not in the map). A connector
     without a status in a frame is UNKNOWN there."""
@@ -423,7 +424,8 @@ def _build_lanes(objs: dict[str, tuple[Any, bool]], intersections: list[shapely.
             keys = [_edge_key(str(e.id), not conn, raw) for e in edges]  # lanes link to connectors and back
             return tuple(ids[k] for k in keys if k in raw and k != key)
 
-        adjacent = (None, None) if is_connector else (_try(lambda o=obj: tuple(o.adjacent_edges), (None, None)) or (None, None))
+        adjacent = ((None, None) if is_connector
+                    else (_try(lambda o=obj: tuple(o.adjacent_edges), (None, None)) or (None, None)))
         neighbours = [ids[str(a.id)] if a is not None and str(a.id) in raw and str(a.id) != key else None
                       for a in adjacent]
         limit = _try(lambda o=obj: o.speed_limit_mps)
@@ -491,7 +493,8 @@ def _query_map(reader: _Reader, map_api: Any, xy: np.ndarray, radius: float) -> 
     found: dict[str, dict[str, Any]] = {name: {} for name in MAP_LAYERS}
     for p in query_points(xy, 0.5 * radius):
         res = reader.call("map_api.get_proximal_map_objects",
-                          lambda p=p: map_api.get_proximal_map_objects(point2d(float(p[0]), float(p[1])), radius, layers))
+                          lambda p=p: map_api.get_proximal_map_objects(point2d(float(p[0]), float(p[1])), radius,
+                                                                       layers))
         for layer, objs in (res or {}).items():
             name = _name(layer)
             if name in found:
@@ -527,7 +530,8 @@ def _build_map(reader: _Reader, scenario: Any, xy: np.ndarray, radius: float):
                 for p in _polygons(_try(lambda o=o: o.polygon))]
     surfaces += polys["CARPARK_AREA"] + [ln.polygon for ln in lanes.values()]
     drivable = hole_free_parts(shapely.union_all(surfaces).buffer(0))
-    info = {"map_name": str(_try(lambda: map_api.map_name, "unknown")), "num_lanes": sum(not c for _, c in objs.values()),
+    info = {"map_name": str(_try(lambda: map_api.map_name, "unknown")),
+            "num_lanes": sum(not c for _, c in objs.values()),
             "num_lane_connectors": sum(c for _, c in objs.values()), "num_roadblocks": len(found["ROADBLOCK"]),
             "num_roadblock_connectors": len(found["ROADBLOCK_CONNECTOR"]), "lane_ids_remapped": remapped}
     if remapped:
@@ -572,13 +576,17 @@ def scenario_from_nuplan(scenario: Any, *, map_radius: float = 120.0, past_s: fl
     if not np.isfinite(interval) or interval <= 0:
         raise ScenarioImportError(f"{reader.where('database_interval')}: {interval!r} is not a positive time step")
 
-    past_ego = reader.sampled("get_ego_past_trajectory", "get_ego_past_trajectory", 0, past_s, interval) if past_s > 0 else []
-    past_obj = reader.sampled("get_past_tracked_objects", "get_past_tracked_objects", 0, past_s, interval) if past_ego else []
+    past_ego = reader.sampled("get_ego_past_trajectory", "get_ego_past_trajectory", 0, past_s,
+                              interval) if past_s > 0 else []
+    past_obj = reader.sampled("get_past_tracked_objects", "get_past_tracked_objects", 0, past_s,
+                              interval) if past_ego else []
     past_tl = reader.sampled("get_past_traffic_light_status_history", "get_past_traffic_light_status_history", 0,
                              past_s, interval) if past_ego else []
     last = n_iter - 1
-    fut_ego = reader.sampled("get_ego_future_trajectory", "get_ego_future_trajectory", last, future_s, interval) if future_s > 0 else []
-    fut_obj = reader.sampled("get_future_tracked_objects", "get_future_tracked_objects", last, future_s, interval) if fut_ego else []
+    fut_ego = reader.sampled("get_ego_future_trajectory", "get_ego_future_trajectory", last, future_s,
+                             interval) if future_s > 0 else []
+    fut_obj = reader.sampled("get_future_tracked_objects", "get_future_tracked_objects", last, future_s,
+                             interval) if fut_ego else []
     fut_tl = reader.sampled("get_future_traffic_light_status_history", "get_future_traffic_light_status_history",
                             last, future_s, interval) if fut_ego else []
 
@@ -631,7 +639,8 @@ def scenario_from_nuplan(scenario: Any, *, map_radius: float = 120.0, past_s: fl
                                   f"{(g_last - g0) * DT:.1f} s of scenario leave fewer than 2 frames to simulate "
                                   f"after {HISTORY_S:g} s of history")
 
-    map_data, objs, id_of, roadblock_of, has_lights, found, map_info = _build_map(reader, scenario, expert[:, :2], map_radius)
+    map_data, objs, id_of, roadblock_of, has_lights, found, map_info = _build_map(reader, scenario, expert[:, :2],
+                                                                                  map_radius)
     lane_ids, light_src, lights_skipped = light_matrix(lights, lambda k: id_of.get(_edge_key(k, True, id_of)))
     controlled = {int(i) for i in lane_ids} | {i for i in has_lights}
     stop_lines, used_stop_ids = _stop_lines(map_data.lanes, objs, id_of, controlled)

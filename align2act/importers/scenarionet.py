@@ -105,7 +105,8 @@ def _read(path: Path) -> dict:
     except UnsafePickleError:
         raise
     except (EOFError, pickle.UnpicklingError, ValueError, TypeError, AttributeError, IndexError, MemoryError) as exc:
-        raise ScenarioImportError(f"{path}: truncated or not a ScenarioNet pickle ({type(exc).__name__}: {exc})") from None
+        raise ScenarioImportError(
+            f"{path}: truncated or not a ScenarioNet pickle ({type(exc).__name__}: {exc})") from None
     if not isinstance(data, dict):
         raise ScenarioImportError(f"{path}: top level is {type(data).__name__}, expected a ScenarioNet dict")
     for key in ("tracks", "map_features", "metadata"):
@@ -213,7 +214,8 @@ def _lane_side(lane_pts: np.ndarray, refs, features: dict, side: float, where: s
         hit = ray_half_widths(lane_pts[i0:i1 + 1], shapely.LineString(poly), side)
         w[i0:i1 + 1] = np.fmin(w[i0:i1 + 1], hit)  # fmin ignores nan: the nearest referenced line wins
         btype = str(ref.get("boundary_type", "UNKNOWN"))
-        types.append((i1 - i0 + 1, _boundary_type(btype if "UNKNOWN" not in btype.upper() else str(feat.get("type", "")))))
+        named = btype if "UNKNOWN" not in btype.upper() else str(feat.get("type", ""))
+        types.append((i1 - i0 + 1, _boundary_type(named)))
     kind = max(types, key=lambda t: t[0])[1] if types else None
     return w, kind
 
@@ -275,7 +277,8 @@ def _build_map(data: dict, path: Path, dataset: str) -> tuple[MapData, dict[str,
         if width is not None and np.asarray(width).ndim == 2 and np.asarray(width).shape[1] == 2 \
                 and len(width) == len(features[key_of[lid]]["polyline"]):
             wcol = np.asarray(width, dtype=np.float64)
-            keep = np.concatenate([[True], np.linalg.norm(np.diff(np.asarray(f["polyline"])[:, :2], axis=0), axis=1) > 0.01])
+            steps = np.linalg.norm(np.diff(np.asarray(f["polyline"])[:, :2], axis=0), axis=1)
+            keep = np.concatenate([[True], steps > 0.01])
             wcol = wcol[keep][: len(pts)]
             ok = (wcol >= MIN_HALF_WIDTH) & (wcol <= MAX_HALF_WIDTH)
             fallback_l = np.where(ok[:, 0], wcol[:, 0], DEFAULT_LANE_HALF_WIDTH)
@@ -305,8 +308,10 @@ def _build_map(data: dict, path: Path, dataset: str) -> tuple[MapData, dict[str,
             id=lid, centerline=pts, left_boundary=offset_polyline(pts, wl), right_boundary=offset_polyline(pts, -wr),
             speed_limit=limit if limit > 0 else float("nan"), predecessors=tuple(preds), successors=tuple(succs),
             left_neighbor=neighbours[0], right_neighbor=neighbours[1],
-            left_boundary_type=tl if tl is not None else (BoundaryType.VIRTUAL if no_marks and has_graph else BoundaryType.DASHED),
-            right_boundary_type=tr if tr is not None else (BoundaryType.VIRTUAL if no_marks and has_graph else BoundaryType.DASHED),
+            left_boundary_type=tl if tl is not None else (BoundaryType.VIRTUAL if no_marks and has_graph
+                                                          else BoundaryType.DASHED),
+            right_boundary_type=tr if tr is not None else (BoundaryType.VIRTUAL if no_marks and has_graph
+                                                           else BoundaryType.DASHED),
             is_intersection=bool(has_graph and no_marks and preds and succs), turn=turn_of(pts, u_turn=False))
     if not lanes:
         raise ScenarioImportError(f"{path}: field 'map_features' holds no lanes")
@@ -370,7 +375,8 @@ def _lights(data: dict, path: Path, map_data: MapData, lane_ids: dict[str, int],
         normal = np.array([-np.sin(h), np.cos(h)])
         half_l = float(np.linalg.norm(ln.left_boundary[j] - ln.centerline[j]))
         half_r = float(np.linalg.norm(ln.right_boundary[j] - ln.centerline[j]))
-        stop_lines.append(StopLine(id=lane, line=np.array([sp + half_l * normal, sp - half_r * normal]), lane_ids=(lane,)))
+        stop_lines.append(StopLine(id=lane, line=np.array([sp + half_l * normal, sp - half_r * normal]),
+                                   lane_ids=(lane,)))
     ids = np.array(sorted(states_by_lane), dtype=np.int64)
     states = (np.stack([states_by_lane[i] for i in ids], axis=1) if len(ids)
               else np.zeros((len(src_index), 0), np.int64))

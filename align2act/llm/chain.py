@@ -246,7 +246,8 @@ def render_chain(chain: Chain) -> str:
                        for h in chain.hazards[:MAX_HAZARDS])
     else:
         hz = "none"
-    stop = "" if chain.stop_line is None or chain.light == "none" else f" {min(MAX_XY_DM, max(0, _dm(chain.stop_line)))}"
+    stop = ("" if chain.stop_line is None or chain.light == "none"
+            else f" {min(MAX_XY_DM, max(0, _dm(chain.stop_line)))}")
     return "\n".join([
         f"Plan: {chain.maneuver} {chain.speed_intent}",
         f"Hazards: {hz}",

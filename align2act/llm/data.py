@@ -111,7 +111,8 @@ def dataset_card(samples: list[Sample], lengths: np.ndarray, prompt_config: Prom
                          "mean": float(lengths.mean()) if len(lengths) else 0.0,
                          "max": int(lengths.max()) if len(lengths) else 0},
         **({} if answer_lengths is None or not len(lengths) else {
-            "prompt_tokens": {"mean": float((lengths - answer_lengths).mean()), "max": int((lengths - answer_lengths).max())},
+            "prompt_tokens": {"mean": float((lengths - answer_lengths).mean()),
+                              "max": int((lengths - answer_lengths).max())},
             "answer_tokens": {"mean": float(answer_lengths.mean()), "max": int(answer_lengths.max())}}),
         "dropped_too_long": dropped_long, "dropped_no_future": dropped_future,
         "prompt_config": asdict(prompt_config), "data_config": asdict(config),

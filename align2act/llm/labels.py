@@ -99,7 +99,8 @@ def chain_labels(scene: Scene, prompt: Prompt, future_poses: np.ndarray, future_
 
     if v0 < config.moving_mps and moved > config.start_moved_m:
         maneuver = "start"
-    elif (v0 >= config.moving_mps and v_end < config.stopped_mps) or (v0 < config.moving_mps and moved <= config.start_moved_m):
+    elif ((v0 >= config.moving_mps and v_end < config.stopped_mps)
+          or (v0 < config.moving_mps and moved <= config.start_moved_m)):
         maneuver = "stop"
     elif abs(dlat) > config.lane_change_m and abs(dheading) < config.turn_rad:
         maneuver = "change_lane_left" if dlat > 0 else "change_lane_right"

@@ -105,7 +105,8 @@ def zero_new_biases(model) -> None:
                 mod.bias.zero_()
 
 
-def encode_pieces(tokenizer, instruction: str, inp: str, output: str | None = None) -> tuple[list[int], list[int], list[int]]:
+def encode_pieces(tokenizer, instruction: str, inp: str,
+                  output: str | None = None) -> tuple[list[int], list[int], list[int]]:
     """Token ids of (prefix, suffix, answer + eos), each tokenized on its own."""
     enc = lambda s: tokenizer(s, add_special_tokens=False)["input_ids"]  # noqa: E731
     bos = [tokenizer.bos_token_id] if getattr(tokenizer, "bos_token_id", None) is not None else []

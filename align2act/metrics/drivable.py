@@ -27,7 +27,8 @@ class DrivableResult:
     outside: np.ndarray = field(repr=False)
 
 
-def corner_outside_distances(map_data: MapData, corners: np.ndarray, driven_lane: np.ndarray | None = None) -> np.ndarray:
+def corner_outside_distances(map_data: MapData, corners: np.ndarray,
+                             driven_lane: np.ndarray | None = None) -> np.ndarray:
     """Distance `(S, 4)` of each corner `(S, 4, 2)` outside the drivable surface (0 inside), counting the
     lane of the ego centre `driven_lane (S,)` as drivable (nuPlan's check against the centre's lane)."""
     s = corners.shape[0]
@@ -48,7 +49,8 @@ def corner_outside_distances(map_data: MapData, corners: np.ndarray, driven_lane
 
 
 def drivable_from_states(map_data: MapData, ego_states: np.ndarray, vehicle: VehicleParameters = PACIFICA,
-                         driven_lane: np.ndarray | None = None, max_violation: float = MAX_VIOLATION_M) -> DrivableResult:
+                         driven_lane: np.ndarray | None = None,
+                         max_violation: float = MAX_VIOLATION_M) -> DrivableResult:
     """drivable_area_compliance of ego states `(S, 11)`."""
     d = corner_outside_distances(map_data, ego_corners(ego_states, vehicle), driven_lane)
     far = np.any(d >= max_violation, axis=1)

@@ -82,11 +82,13 @@ def relative_angle(ref_poses: np.ndarray, points: np.ndarray) -> np.ndarray:
     (nuPlan's get_agent_relative_angle)."""
     d = points[..., :2] - ref_poses[..., :2]
     norm = np.linalg.norm(d, axis=-1)
-    cos = (np.cos(ref_poses[..., 2]) * d[..., 0] + np.sin(ref_poses[..., 2]) * d[..., 1]) / np.where(norm > 0, norm, 1.0)
+    along = np.cos(ref_poses[..., 2]) * d[..., 0] + np.sin(ref_poses[..., 2]) * d[..., 1]
+    cos = along / np.where(norm > 0, norm, 1.0)
     return np.arccos(np.clip(np.where(norm > 0, cos, 1.0), -1.0, 1.0))
 
 
-def project_onto_polyline(points: np.ndarray, polyline: np.ndarray, extrapolate: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def project_onto_polyline(points: np.ndarray, polyline: np.ndarray,
+                          extrapolate: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Arc length `(P,)` of the closest point on `polyline (Q, 2)` to each of `points (P, 2)`, and the distance `(P,)`.
 
     With `extrapolate`, the first and last segments are extended beyond the ends (negative / > length)."""

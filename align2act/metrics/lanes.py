@@ -82,7 +82,8 @@ def _best_aligned(map_data: MapData, candidates: list[int], pose: np.ndarray) ->
     for lane_id in candidates:
         line = map_data.lanes[lane_id].centerline
         j = int(np.argmin(np.linalg.norm(line - pose[:2], axis=1)))
-        diff = abs(np.arctan2(np.sin(pose[2] - polyline_headings(line)[j]), np.cos(pose[2] - polyline_headings(line)[j])))
+        dh = pose[2] - polyline_headings(line)[j]
+        diff = abs(np.arctan2(np.sin(dh), np.cos(dh)))
         if diff < best_cost:
             best, best_cost = lane_id, diff
     return best

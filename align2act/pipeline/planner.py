@@ -130,7 +130,8 @@ class Align2ActPlanner(Planner):
         info["runtime_s"] = t4 - t0
         return Plan(PLAN_TIMES.copy(), plan_poses, speeds, info=info)
 
-    def _smooth(self, scene: Scene, times: np.ndarray, poses: np.ndarray, info: dict) -> tuple[np.ndarray, np.ndarray | None]:
+    def _smooth(self, scene: Scene, times: np.ndarray, poses: np.ndarray,
+                info: dict) -> tuple[np.ndarray, np.ndarray | None]:
         """MPC in the ego frame (small, well-scaled numbers); resampling when the MPC is off or fails."""
         ego = scene.ego
         local = poses_to_frame(poses, ego.pose)

@@ -70,7 +70,8 @@ def _static(map_data: MapData, route: Route) -> _StaticMap:
     pts = np.column_stack([np.interp(grid, s, c[:, 0]), np.interp(grid, s, c[:, 1])])
     bounds, centers, radius = [], [], []
     for lane in map_data.lanes.values():
-        for line, kind in ((lane.left_boundary, lane.left_boundary_type), (lane.right_boundary, lane.right_boundary_type)):
+        for line, kind in ((lane.left_boundary, lane.left_boundary_type),
+                           (lane.right_boundary, lane.right_boundary_type)):
             if len(line) < 2 or kind == BoundaryType.VIRTUAL:
                 continue
             bounds.append(shield.LaneBoundary(line, crossable=kind != BoundaryType.ROAD_EDGE))

@@ -186,13 +186,15 @@ def finalize(d: Draft, token: str) -> Scenario:
     ego = ego_states_along(path, s, v, a, DT, veh.wheelbase)
     lane_ids = sorted(d.lights)
     lights = LightTimeline(np.array(lane_ids, np.int64),
-                           np.stack([d.lights[i] for i in lane_ids], axis=1) if lane_ids else np.zeros((n, 0), np.int64))
+                           np.stack([d.lights[i] for i in lane_ids], axis=1) if lane_ids
+                           else np.zeros((n, 0), np.int64))
     agents = _tracks(d.agents, n)
     # route centerline from the current ego position on (a little behind), about 1 m apart
     grid = np.arange(max(0.0, d.ego_s0 - 10.0), path.length, 1.0)
     route = Route(tuple(d.route_lanes), path.poses(grid), d.instruction)
     meta = dict(d.metadata)
-    meta.update(generator="align2act.scenarios.generator", driver={k: round(float(v_), 4) for k, v_ in driver.__dict__.items()})
+    meta.update(generator="align2act.scenarios.generator",
+                driver={k: round(float(v_), 4) for k, v_ in driver.__dict__.items()})
     scenario = Scenario(token=token, scenario_type=d.scenario_type, map=m, timestamps=_round(np.arange(n) * DT),
                         ego_states=_round(ego), agents=agents, traffic_lights=lights, route=route, start_index=N_PAST,
                         num_iterations=N_ITER, dt=DT, metadata=meta)
@@ -231,7 +233,8 @@ def type_index(scenario_type: str) -> int:
     try:
         return SCENARIO_TYPES.index(scenario_type)
     except ValueError:
-        raise ValueError(f"scenario_type: unknown type {scenario_type!r} (known: {', '.join(SCENARIO_TYPES)})") from None
+        raise ValueError(
+            f"scenario_type: unknown type {scenario_type!r} (known: {', '.join(SCENARIO_TYPES)})") from None
 
 
 def generate(scenario_type: str, seed: int) -> Scenario:

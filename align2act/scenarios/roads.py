@@ -129,7 +129,8 @@ def turn_path(p0: np.ndarray, p1: np.ndarray, ds: float = 0.5) -> tuple[np.ndarr
     if a > 1e-6:
         parts.append(straight_path(pose, a, ds))
         pose = parts[-1][-1]
-    parts.append(path_from_curvature(pose, bump_curvature(length, angle, ds), length / (len(bump_curvature(length, angle, ds)) - 1)))
+    bump = bump_curvature(length, angle, ds)
+    parts.append(path_from_curvature(pose, bump, length / (len(bump) - 1)))
     pose = parts[-1][-1]
     if b > 1e-6:
         parts.append(straight_path(pose, b, ds))
@@ -221,7 +222,8 @@ class MapBuilder:
         for i in range(forward):
             left = centre_type if i == 0 else BoundaryType.DASHED
             right = BoundaryType.ROAD_EDGE if i == forward - 1 else BoundaryType.DASHED
-            fwd.append(self.add_lane(offset_path(reference, -(i + 0.5) * lane_width), lane_width, speed_limit, left, right))
+            fwd.append(self.add_lane(offset_path(reference, -(i + 0.5) * lane_width), lane_width, speed_limit, left,
+                                     right))
         rev = reverse_path(reference)
         for j in range(backward):
             left = BoundaryType.SOLID if j == 0 else BoundaryType.DASHED

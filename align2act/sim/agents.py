@@ -201,7 +201,8 @@ class IDMAgents:
         self.idm_mask = np.zeros(n, bool)  # agents driven by IDM
         valid0 = tracks.valid[k0]
         open_loop = valid0 & (tracks.types != AgentType.VEHICLE)
-        occupied = [ego_box] + [box_corners(tracks.states[k0, j, :3], *tracks.sizes[j]) for j in np.nonzero(open_loop)[0]]
+        occupied = [ego_box] + [box_corners(tracks.states[k0, j, :3], *tracks.sizes[j])
+                                for j in np.nonzero(open_loop)[0]]
         horizon = (scenario.num_frames - k0) * scenario.dt
         paths, path_lanes, starts = {}, {}, {}
         lanes_geo = _LaneSegments(map_)
@@ -249,8 +250,8 @@ class IDMAgents:
         self.active = np.ones(m, bool)
         self.lengths = tracks.sizes[self.idm_index, 0]
         self.widths = tracks.sizes[self.idm_index, 1]
-        self.speed_limits = np.array([[map_.lanes[int(lid)].speed_limit for lid in row] for row in self.path_lane[:, ::20]]
-                                     ) if m else np.zeros((0, 1))
+        self.speed_limits = np.array([[map_.lanes[int(lid)].speed_limit for lid in row]
+                                      for row in self.path_lane[:, ::20]]) if m else np.zeros((0, 1))
         self.speed_limits = np.where(np.isfinite(self.speed_limits), self.speed_limits, p.target_velocity)
         self._build_stops(scenario)
         # Vehicles valid at the start that could not be put on a lane: they replay.
@@ -444,7 +445,8 @@ class IDMAgents:
         seg = np.minimum((self.progress / (20 * p.path_spacing)).astype(np.int64), self.speed_limits.shape[1] - 1)
         v0 = self.speed_limits[np.arange(m), seg]
         v = self.speed
-        s_star = p.min_gap_to_lead_agent + v * p.headway_time + v * (v - lead_v) / (2.0 * np.sqrt(p.accel_max * p.decel_max))
+        s_star = (p.min_gap_to_lead_agent + v * p.headway_time
+                  + v * (v - lead_v) / (2.0 * np.sqrt(p.accel_max * p.decel_max)))
         s_alpha = np.maximum(gap - lead_lr, p.min_gap_to_lead_agent)
         accel = p.accel_max * (1.0 - (v / v0) ** 4 - (s_star / s_alpha) ** 2)
         accel = np.clip(accel, -p.decel_max, p.accel_max)

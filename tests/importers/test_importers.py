@@ -37,7 +37,8 @@ def cr_scenarios() -> dict[str, Scenario]:
 def expert_inside_fraction(sc: Scenario, tolerance: float = 0.3) -> float:
     """Fraction of valid expert frames whose footprint lies within the drivable area (+ tolerance)."""
     poses = sc.ego_states[sc.ego_valid, :3]
-    corners = box_corners(rear_axle_to_center(poses, sc.vehicle.rear_axle_to_center), sc.vehicle.length, sc.vehicle.width)
+    corners = box_corners(rear_axle_to_center(poses, sc.vehicle.rear_axle_to_center), sc.vehicle.length,
+                          sc.vehicle.width)
     area = sc.map.drivable_geometry.buffer(tolerance)
     return float(np.mean([area.contains(shapely.Polygon(c)) for c in corners]))
 
@@ -278,6 +279,7 @@ def test_unknown_format_and_bad_files(tmp_path):
         load_scenarionet(text)
 
 
+@pytest.mark.slow
 @needs_data
 def test_imported_scenes_simulate(sn_scenarios, cr_scenarios):
     """Log replay scores CLS-NR >= 0.9 on the ScenarioNet scenes; IDM runs on all of them, CommonRoad too."""

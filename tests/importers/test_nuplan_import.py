@@ -273,7 +273,8 @@ def build_world(classes=None) -> WorldMap:
         "ROADBLOCK": [block_cls(100, box(-150, -1.75, 0, 5.25)), block_cls(300, box(20, -1.75, 200, 5.25)),
                       block_cls(400, box(20, -5.25, 200, -1.75))],
         "ROADBLOCK_CONNECTOR": [block_cls(200, box(0, -1.75, 20, 5.25))],
-        "CROSSWALK": [poly_cls(700, box(22, -5.25, 26, 5.25))], "INTERSECTION": [poly_cls(800, box(0, -5.25, 20, 5.25))],
+        "CROSSWALK": [poly_cls(700, box(22, -5.25, 26, 5.25))],
+        "INTERSECTION": [poly_cls(800, box(0, -5.25, 20, 5.25))],
         "STOP_LINE": [stop, stop_cls(901, box(150, 5, 150.5, 8), "STOP_SIGN")],
         "WALKWAYS": [], "CARPARK_AREA": [poly_cls(600, box(-40, 6, -20, 20))],
     })
@@ -328,7 +329,8 @@ class DuckScenario:
     def _indices(self, iteration, horizon, num_samples, future):
         step = max(1, int(round(horizon / num_samples / self.dt)))
         k0 = self.n_past + iteration
-        ks = [k0 + j * step for j in range(1, num_samples + 1)] if future else [k0 - j * step for j in range(num_samples, 0, -1)]
+        ks = ([k0 + j * step for j in range(1, num_samples + 1)] if future
+              else [k0 - j * step for j in range(num_samples, 0, -1)])
         return [k for k in ks if 0 <= k < self.total]
 
     def get_ego_state_at_iteration(self, i):
@@ -474,7 +476,8 @@ def test_connector_fid_colliding_with_a_lane_fid(fake_nuplan_types):
 
     class Colliding(DuckScenario):
         def lights(self, k):
-            return [NS(status=s, lane_connector_id=2 if i == 11 else i, timestamp=0) for s, i in world_lights(k * self.dt)]
+            return [NS(status=s, lane_connector_id=2 if i == 11 else i, timestamp=0)
+                    for s, i in world_lights(k * self.dt)]
 
     with pytest.warns(UserWarning, match="dropped track"):
         sc = scenario_from_nuplan(Colliding(map_api=world))
@@ -507,7 +510,8 @@ def test_bad_input_names_token_and_field(fake_nuplan_types):
                 e.dynamic_car_state.rear_axle_velocity_2d.x = float("nan")
             return e
 
-    with pytest.raises(ScenarioImportError, match=r"duck01: field 'ego state at source frame 30': non-finite velocity_x"):
+    with pytest.raises(ScenarioImportError,
+                       match=r"duck01: field 'ego state at source frame 30': non-finite velocity_x"):
         scenario_from_nuplan(NanEgo())
     with pytest.raises(ScenarioImportError, match=r"duck01: field 'map_api': no lanes"):
         scenario_from_nuplan(DuckScenario(map_api=WorldMap({})))
@@ -583,7 +587,8 @@ def devkit_world():
     class DevMap(WorldMap, MockAbstractMap):
         pass
 
-    world = build_world({"lane": DevLane, "connector": DevConnector, "poly": DevPoly, "stop": DevStop, "block": DevPoly})
+    world = build_world({"lane": DevLane, "connector": DevConnector, "poly": DevPoly, "stop": DevStop,
+                         "block": DevPoly})
     return DevMap(world.objects)
 
 
@@ -670,7 +675,8 @@ def test_devkit_mock_scenario_converts():
     assert sc.num_frames == 250 and sc.num_iterations == 150
     ego0 = scenario.get_ego_state_at_iteration(0)
     row = sc.ego_states[sc.start_index]
-    assert row[EgoIndex.X] == pytest.approx(ego0.rear_axle.x) and row[EgoIndex.HEADING] == pytest.approx(ego0.rear_axle.heading)
+    assert row[EgoIndex.X] == pytest.approx(ego0.rear_axle.x)
+    assert row[EgoIndex.HEADING] == pytest.approx(ego0.rear_axle.heading)
     assert row[EgoIndex.VELOCITY_X] == pytest.approx(ego0.dynamic_car_state.rear_axle_velocity_2d.x)
     check_world_scenario(sc, scenario, ego0.rear_axle.x, 0.1)
 

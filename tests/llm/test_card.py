@@ -10,7 +10,8 @@ def test_model_card_with_loss_curve(tmp_path):
     # attention 2*64*64 + 2*64*32, MLP 3*64*128, 2 norms per layer; tied embeddings; final norm
     assert _count_params(cfg) == 2 * (8192 + 4096 + 24576 + 128) + 6400 + 64
     path = write_model_card(tmp_path, {"batch_size": 8, "lr": 1e-3}, [5.0 / (1 + i) for i in range(50)],
-                            {"samples": 10, "per_type": {"changing_lane": 10}, "prompt_config": {"frame_mode": "route"}},
+                            {"samples": 10, "per_type": {"changing_lane": 10},
+                             "prompt_config": {"frame_mode": "route"}},
                             {"samples": 4, "ade": 1.5, "fde": 3.0, "cv_ade": 2.0, "cv_fde": 5.0, "parse_failures": 0})
     text = path.read_text()
     assert "| this model | 1.50 | 3.00 |" in text and "| constant velocity | 2.00 | 5.00 |" in text

@@ -171,6 +171,7 @@ def _mutate(data, base: str) -> str:
     return "Sure! Here is the plan:\n" + base
 
 
+@pytest.mark.slow
 @given(st.data())
 def test_parse_is_total_fuzz(data):
     # 200 strings per example x the fast profile's 60 examples = 12 000 strings
@@ -186,6 +187,7 @@ def test_parse_is_total_fuzz(data):
             assert r.reason and "internal" not in r.reason, r.reason
 
 
+@pytest.mark.slow
 @given(st.data())
 def test_random_chains_round_trip(data):
     hz = tuple(Hazard(data.draw(st.integers(0, 31)), data.draw(st.sampled_from(SIDES)),

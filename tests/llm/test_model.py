@@ -8,12 +8,18 @@ import torch
 
 from align2act.llm.chain import ParseFailure, Proposal, parse
 from align2act.llm.constrained import GrammarLogitsProcessor
-from align2act.llm.lora import (LoraSettings, apply_lora, count_parameters, llama2_7b_config, load_adapter,
-                                lora_parameter_count, save_adapter)
+from align2act.llm.lora import (
+    LoraSettings,
+    apply_lora,
+    count_parameters,
+    llama2_7b_config,
+    load_adapter,
+    lora_parameter_count,
+    save_adapter,
+)
 from align2act.llm.model import GenerationConfig, Generator, encode_pieces, tiny_llama, zero_new_biases
-from align2act.llm.propose import LLMProposer
 from align2act.llm.prompt import PromptConfig
-
+from align2act.llm.propose import LLMProposer
 from tests.builders import synthetic_scenario
 
 
@@ -22,6 +28,7 @@ def model(tokenizer):
     return tiny_llama(tokenizer)
 
 
+@pytest.mark.slow
 def test_constrained_greedy_always_parses(model, tokenizer, samples):
     gen = Generator(model, tokenizer, GenerationConfig(max_new_tokens=400))
     for s in samples[:3]:
@@ -36,6 +43,7 @@ def test_unconstrained_random_model_fails_to_parse(model, tokenizer, samples):
     assert isinstance(parse(r.text), ParseFailure)
 
 
+@pytest.mark.slow
 def test_prefix_cache_gives_the_same_answer(model, tokenizer, samples):
     cached = Generator(model, tokenizer, GenerationConfig(max_new_tokens=60, constrained=False, prefix_cache=True))
     plain = Generator(model, tokenizer, GenerationConfig(max_new_tokens=60, constrained=False, prefix_cache=False))
@@ -47,6 +55,7 @@ def test_prefix_cache_gives_the_same_answer(model, tokenizer, samples):
     assert cached._prefix_cache.get_seq_length() == len(encode_pieces(tokenizer, s.prompt.instruction, "")[0])
 
 
+@pytest.mark.slow
 def test_sampling_is_seeded_and_constrained(model, tokenizer, samples):
     cfg = GenerationConfig(temperature=1.0, top_p=0.75, seed=3, max_new_tokens=400)
     gen = Generator(model, tokenizer, cfg)
@@ -66,6 +75,7 @@ def test_logits_processor_works_with_hf_generate(model, tokenizer, samples):
     assert text.startswith("Plan: ") or "Plan: ".startswith(text)
 
 
+@pytest.mark.slow
 def test_route_mode_proposer(model, tokenizer):
     sc = synthetic_scenario("lane_change")
     proposer = LLMProposer(Generator(model, tokenizer, GenerationConfig(max_new_tokens=300)),
@@ -74,6 +84,7 @@ def test_route_mode_proposer(model, tokenizer):
     assert res.ok and res.proposal.frame_mode == "route" and res.proposal.poses.shape == (16, 3)
 
 
+@pytest.mark.slow
 def test_route_delta_constrained_decoding_parses(model, tokenizer):
     sc = synthetic_scenario("cruise")
     gen = Generator(model, tokenizer, GenerationConfig(max_new_tokens=300), frame_mode="route_delta")
@@ -133,6 +144,7 @@ def test_generation_config_validates():
         GenerationConfig(temperature=-1)
 
 
+@pytest.mark.slow
 def test_evaluate_reports_cv_baseline_and_parse_rate(model, tokenizer, samples):
     from align2act.llm.evaluate import constant_velocity_poses, displacement_errors, evaluate
 

@@ -10,13 +10,13 @@ from align2act.frames import box_corners, rear_axle_to_center
 from align2act.llm.labels import expert_future, footprint_distances, sample_from_scenario
 from align2act.llm.prompt import PromptConfig, build_prompt, instruction_text, route_context
 from align2act.vehicle import PACIFICA
-
 from tests.builders import synthetic_scenario
 
 
 def test_instruction_states_the_frame_and_is_fixed(scenarios):
     text = instruction_text()
-    for phrase in ("origin at the ego rear axle", "x forward", "y left", "counter-clockwise", "metres, seconds, radians"):
+    for phrase in ("origin at the ego rear axle", "x forward", "y left", "counter-clockwise",
+                   "metres, seconds, radians"):
         assert phrase in text
     # the footprint quadrilateral: front bumper 4.049 m ahead, rear bumper 1.127 m behind, half width 1.15 m
     assert "40 11, -11 11, -11 -11, 40 -11" in text

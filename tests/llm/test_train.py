@@ -65,6 +65,7 @@ def _cfg(dataset, tmp_path, **kw):
     return TrainConfig.from_dict(base)
 
 
+@pytest.mark.slow
 def test_lora_run_loss_down_save_load_plan(dataset, tmp_path, scenarios):
     res = train(_cfg(dataset, tmp_path, lora=True, lr=2e-2, epochs=3))
     first, last = sum(res.losses[:3]) / 3, sum(res.losses[-3:]) / 3
@@ -80,6 +81,7 @@ def test_lora_run_loss_down_save_load_plan(dataset, tmp_path, scenarios):
     assert isinstance(out.proposal, Proposal)
 
 
+@pytest.mark.slow
 def test_full_run_and_resume(dataset, tmp_path):
     a = train(_cfg(dataset, tmp_path, max_steps=5, stop_after=3))  # interrupted
     assert a.steps == 3 and len(a.losses) == 3
@@ -162,6 +164,7 @@ def test_smollm2_lora_route_end_to_end(dataset, tmp_path, scenarios):
 SHARED_SN = __import__("pathlib").Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "scenarionet"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not SHARED_SN.is_dir(), reason="../shared ScenarioNet files not present")
 def test_data_build_includes_scenarionet_logs(tokenizer, tmp_path):
     from align2act.llm.data import scenarios_from_paths

@@ -17,7 +17,6 @@ from align2act.metrics.speed_limit import speed_limit_compliance, speed_limit_sc
 from align2act.metrics.ttc import time_to_collision_within_bound
 from align2act.types import AgentType
 from align2act.vehicle import PACIFICA
-
 from tests.builders import DT, history, poses_along_x, scenario, single_agent, straight_map
 
 S = 51  # 5 s of simulation
@@ -38,7 +37,8 @@ def test_sat_overlap_matches_simple_cases():
     assert not convex_overlap(sq, sq + [2.01, 0])
     rot = np.array([[0, 1.42], [-1.42, 0], [0, -1.42], [1.42, 0]])  # diamond, corner 1.42 from centre
     assert not convex_overlap(sq, rot + [2.43, 0]) and convex_overlap(sq, rot + [2.41, 0])
-    assert convex_overlap(np.array([[0.0, -3], [0.0, 3]]), sq) and not convex_overlap(np.array([[1.5, -3], [1.5, 3]]), sq)
+    assert convex_overlap(np.array([[0.0, -3], [0.0, 3]]), sq)
+    assert not convex_overlap(np.array([[1.5, -3], [1.5, 3]]), sq)
 
 
 # --- collisions -------------------------------------------------------------------------------------------
@@ -120,7 +120,8 @@ def test_ttc_closing_on_a_stopped_car():
     r = time_to_collision_within_bound(h, scn)
     np.testing.assert_allclose(r.ttc[:6], [1.5, 1.4, 1.3, 1.2, 1.1, 1.0], atol=1e-9)
     assert r.score == 0.0 and np.isclose(r.min_ttc, 0.8)  # 0.9 and 0.8 are not above 0.95
-    r = time_to_collision_within_bound(history(scn, ego[:5], agents=single_agent(np.tile([car_x, 0, 0, 0, 0], (5, 1)))), scn)
+    parked = single_agent(np.tile([car_x, 0, 0, 0, 0], (5, 1)))
+    r = time_to_collision_within_bound(history(scn, ego[:5], agents=parked), scn)
     assert r.score == 1.0 and np.isclose(r.min_ttc, 1.1)
 
 

@@ -17,7 +17,6 @@ from align2act.metrics.engine import evaluate
 from align2act.metrics.lanes import ego_lane_context
 from align2act.types import AgentType
 from align2act.vehicle import PACIFICA
-
 from tests.builders import DT, history, poses_along_x, scenario, straight_map
 
 S = 51
@@ -142,6 +141,7 @@ def test_synthetic_verdicts_ignore_mode_plans_and_other_tracks():
         assert all(_verdict(evaluate(v, scn)) == expected for v in _variants(h))
 
 
+@pytest.mark.slow
 def test_pedestrian_crossing_constant_speed_same_verdict_in_both_modes():
     """The simulator author's report: identical ego and pedestrian paths in handbuilt/pedestrian_crossing
     must get one verdict. Driving straight through at the initial speed hits the pedestrian with the

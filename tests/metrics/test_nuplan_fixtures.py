@@ -15,9 +15,14 @@ import numpy as np
 import pytest
 
 from align2act.metrics.collisions import find_collisions
-from align2act.metrics.comfort import COMFORT_BOUNDS, comfort_from_states, comfort_signals, ego_mean_speed, signal_statistics
+from align2act.metrics.comfort import (
+    COMFORT_BOUNDS,
+    comfort_from_states,
+    comfort_signals,
+    ego_mean_speed,
+    signal_statistics,
+)
 from align2act.metrics.ttc import time_to_collision
-
 from tests.metrics.nuplan_fixture import FIXTURES, load
 
 pytestmark = pytest.mark.skipif(not FIXTURES.is_dir(), reason=f"nuPlan fixtures not found at {FIXTURES}")
@@ -58,7 +63,8 @@ def test_ego_is_comfortable_fixture_documented_difference():
     result = comfort_from_states(scene.ego_states, scene.times)
     assert result.score == 1.0 and set(result.within) == set(COMFORT_BOUNDS) and all(result.within.values())
     # Independent evidence that every bound holds: the largest |value| of each signal is far inside.
-    assert max(abs(result.statistics["lon_acceleration"]["max"]), abs(result.statistics["lon_acceleration"]["min"])) < 1.0
+    lon = result.statistics["lon_acceleration"]
+    assert max(abs(lon["max"]), abs(lon["min"])) < 1.0
     assert abs(result.statistics["jerk"]["max"]) < 1.0 and abs(result.statistics["yaw_rate"]["max"]) < 1e-6
 
 

@@ -12,7 +12,6 @@ from align2act.metrics.open_loop import open_loop_metrics
 from align2act.planning import Plan
 from align2act.scenario import AgentTracks
 from align2act.sim.history import PlannerFailure
-
 from tests.builders import DT, expert_plans, history, poses_along_x, scenario, straight_map
 
 S = 101  # 10 s
@@ -172,8 +171,8 @@ def test_evaluate_rejects_bad_histories():
 def test_progress_without_expert_uses_the_goal():
     import numpy as np
 
-    from align2act.metrics.progress import progress_from_states
     from align2act.map import Lane, MapData
+    from align2act.metrics.progress import progress_from_states
     from align2act.scene import Route
 
     line = np.column_stack([np.linspace(0, 100, 11), np.zeros(11)])

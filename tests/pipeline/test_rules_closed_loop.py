@@ -41,6 +41,7 @@ def min_distance_to(sc, h, agent_index):
     return np.where(h.agent_valid[:, agent_index], d, np.inf)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["straight_lead_car", "red_light_intersection", "pedestrian_crossing"])
 def test_no_failures_no_at_fault_collision_high_score(name):
     sc, h, m = run(name)
@@ -50,6 +51,7 @@ def test_no_failures_no_at_fault_collision_high_score(name):
     assert m.cls >= 0.8, m.terms
 
 
+@pytest.mark.slow
 def test_stops_behind_the_braking_lead_car():
     sc, h, m = run("straight_lead_car")
     lead = int(np.argmax([(t == AgentType.VEHICLE) for t in h.agent_types]))
@@ -59,6 +61,7 @@ def test_stops_behind_the_braking_lead_car():
     assert d[-1] < 8.0                                          # ... close behind, not far back
 
 
+@pytest.mark.slow
 def test_stops_at_the_red_light_line():
     sc, h, m = run("red_light_intersection")
     # the ego's route stop line and its light state over the run
@@ -80,6 +83,7 @@ def test_stops_at_the_red_light_line():
     assert ahead[-1] < 6.0 and e[-1, 3] < 0.5                   # and stops at the line, not far before it
 
 
+@pytest.mark.slow
 def test_yields_to_the_pedestrian():
     sc, h, m = run("pedestrian_crossing")
     ped = [i for i, t in enumerate(h.agent_types) if t == AgentType.PEDESTRIAN]

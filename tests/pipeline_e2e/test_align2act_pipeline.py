@@ -58,6 +58,7 @@ def test_registered_in_the_simulator():
     assert isinstance(get_planner("align2act", config="no_llm"), Align2ActPlanner)
 
 
+@pytest.mark.slow
 def test_shield_and_mpc_stop_a_proposal_that_drives_into_the_lead_car():
     sc = get_scenario("handbuilt/straight_lead_car")
     proposer = TextProposer(_straight(15.0))  # full speed ahead, straight through the braking lead car
@@ -72,6 +73,7 @@ def test_shield_and_mpc_stop_a_proposal_that_drives_into_the_lead_car():
     assert planner.stats["shield_interventions"] > 0
 
 
+@pytest.mark.slow
 def test_garbage_proposals_never_crash_or_freeze_the_ego():
     sc = get_scenario("handbuilt/straight_lead_car")
 
@@ -90,6 +92,7 @@ def test_garbage_proposals_never_crash_or_freeze_the_ego():
     assert all(np.all(np.isfinite(p.poses)) for p in plans)
 
 
+@pytest.mark.slow
 def test_rule_fallback_pipeline_scores_on_the_handbuilt_scenarios():
     for sid in ("handbuilt/straight_lead_car", "handbuilt/red_light_intersection"):
         sc = get_scenario(sid)
@@ -98,6 +101,7 @@ def test_rule_fallback_pipeline_scores_on_the_handbuilt_scenarios():
         assert m.cls >= 0.75, (sid, m.terms)
 
 
+@pytest.mark.slow
 def test_unparsable_answers_fall_back_without_calling_the_model_every_step():
     sc = get_scenario("handbuilt/straight_lead_car")
 

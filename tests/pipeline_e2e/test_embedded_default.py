@@ -20,6 +20,7 @@ def proposer():
     return load_default_proposer()
 
 
+@pytest.mark.slow
 def test_embedded_model_answers_parse(proposer):
     from align2act.scenarios.registry import get_scenario
 
@@ -31,6 +32,7 @@ def test_embedded_model_answers_parse(proposer):
         assert result.generation.new_tokens <= 200  # DESIGN §10: at most 200 tokens per plan
 
 
+@pytest.mark.slow
 def test_full_pipeline_with_the_embedded_model(proposer):
     from align2act.metrics import evaluate
     from align2act.pipeline import Align2ActPlanner

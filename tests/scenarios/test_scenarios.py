@@ -73,7 +73,8 @@ def _assert_full_stop_for_pedestrian(s):
     assert in_lane, "no pedestrian crosses the ego's lane inside the simulated window"
     walking = np.hypot(s.agents.states[..., 3], s.agents.states[..., 4]) > 0.1  # not standing at the kerb
     on_cw = sorted({k for k in range(s.num_frames) for i in peds
-                    if s.agents.valid[k, i] and walking[k, i] and cw.contains(shapely.Point(*s.agents.states[k, i, :2]))})
+                    if s.agents.valid[k, i] and walking[k, i]
+                    and cw.contains(shapely.Point(*s.agents.states[k, i, :2]))})
     assert not any(cw.contains(shapely.Point(*front[k])) for k in on_cw)  # never on it with a pedestrian
     assert v[on_cw].min() < 0.01  # a full stop, not a roll-through
     stopped = np.array(on_cw)[v[on_cw] < 0.01]
@@ -105,14 +106,16 @@ def _ego_speed(s):
 
 def test_defining_situations(samples):
     s = samples["stopping_with_lead"]
-    lead = [i for i in range(len(s.agents.ids)) if np.linalg.norm(s.agents.states[20, i, :2] - s.ego_states[20, :2]) < 60]
+    lead = [i for i in range(len(s.agents.ids))
+            if np.linalg.norm(s.agents.states[20, i, :2] - s.ego_states[20, :2]) < 60]
     sp = np.hypot(s.agents.states[:, :, 3], s.agents.states[:, :, 4])
     assert any(sp[20, i] > 5 and sp[169, i] < 0.05 for i in lead)
     assert _ego_speed(s)[20] > 5 and np.all(_ego_speed(s)[160:170] < 0.01)  # at rest inside the 15 s
     s = samples["changing_lane"]
     a, b = s.route.lane_ids[:2]
     assert s.map.lanes[a].left_neighbor == b or s.map.lanes[a].right_neighbor == b
-    lat0 = np.linalg.norm(s.ego_states[0, :2] - s.map.lanes[a].centerline[np.argmin(np.linalg.norm(s.map.lanes[a].centerline - s.ego_states[0, :2], axis=1))])
+    line = s.map.lanes[a].centerline
+    lat0 = np.linalg.norm(s.ego_states[0, :2] - line[np.argmin(np.linalg.norm(line - s.ego_states[0, :2], axis=1))])
     assert lat0 < 0.3 and b in s.map.lanes_containing(s.ego_states[169, :2])
     s = samples["high_lateral_acceleration"]
     alat = np.abs(_ego_speed(s) * s.ego_states[:, EgoIndex.ANGULAR_VELOCITY])
@@ -163,6 +166,7 @@ def test_generation_is_deterministic_by_hash(tmp_path):
 CURVED = {"starting_left_turn", "starting_right_turn", "high_lateral_acceleration"}
 
 
+@pytest.mark.slow
 def test_log_replay_with_perfect_tracking_scores_exactly_100(samples):
     # the ego is the logged expert: every metric term scores the scenario itself (collisions, TTC, drivable
     # area, direction, progress, speed limit, comfort) and each must be 1 on every type
@@ -173,6 +177,7 @@ def test_log_replay_with_perfect_tracking_scores_exactly_100(samples):
         assert m.cls == 1.0, (t, {k: v for k, v in m.terms.items() if v < 1})
 
 
+@pytest.mark.slow
 def test_log_replay_scores_100_and_constant_velocity_lower(samples):
     from align2act.metrics import evaluate
     from align2act.sim import get_planner, simulate
@@ -190,9 +195,11 @@ def test_log_replay_scores_100_and_constant_velocity_lower(samples):
     assert np.mean(list(cv.values())) < 0.8 * np.mean([m.cls for m in lr.values()])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [6, 8])
 def test_tracked_right_turn_stays_on_the_road(seed):
-    # these two right turns took a footprint corner > 0.3 m past the kerb with the 5 m junction margin (9 m corner radius)
+    # the two seeds whose right turns come closest to the kerb: the junction's corner radius must leave the
+    # tracked expert's footprint on the road
     from align2act.metrics import evaluate
     from align2act.metrics.drivable import drivable_from_states
     from align2act.sim import get_planner, simulate

@@ -3,7 +3,8 @@ agents seen early, curve speeds and the red line behind the bumper."""
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from shield import Agents, AgentType, EgoSpec, plan_with_rules
 from shield.check import PreparedScene, check_trajectory, is_advisory
@@ -13,7 +14,6 @@ from shield.proposals import curve_speed_cap
 from shield.rules import limits_at, red_crossings, speed_limit_rule, traffic_light_rule
 from shield.rules.traffic_light import states_at
 from shield.types import LightState
-
 from tests.builders import H, red_light, road_map, straight
 
 

@@ -1,12 +1,25 @@
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from shield import (Agents, AgentType, EgoSpec, InterventionLevel, Level, LightState, Proposal, Shield,
-                    ShieldConfig, InvalidAgentsError, InvalidProposalError, plan_with_rules, validate_agents,
-                    validate_proposal)
+from shield import (
+    Agents,
+    AgentType,
+    EgoSpec,
+    InterventionLevel,
+    InvalidAgentsError,
+    InvalidProposalError,
+    Level,
+    LightState,
+    Proposal,
+    Shield,
+    ShieldConfig,
+    plan_with_rules,
+    validate_agents,
+    validate_proposal,
+)
 from shield.check import PreparedScene, check_trajectory, is_advisory
-
 from tests.builders import H, one_agent, red_light, road_map, straight
 
 

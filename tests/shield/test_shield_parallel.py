@@ -5,12 +5,11 @@ import numpy as np
 import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
-from tests.builders import H, one_agent, road_map, straight
 
-from shield import (Agents, AgentType, EgoSpec, InterventionLevel, Level, Proposal, Shield,
-                    ShieldConfig)
+from shield import Agents, AgentType, EgoSpec, InterventionLevel, Level, Proposal, Shield, ShieldConfig
 from shield.check import PreparedScene, check_trajectory, is_advisory
 from shield.rules import ParallelTraffic, collision_rule
+from tests.builders import H, one_agent, road_map, straight
 
 EGO_HALF_W = 0.5 * 2.297
 C = 1.461  # rear axle -> box centre

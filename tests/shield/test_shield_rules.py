@@ -1,15 +1,22 @@
 import numpy as np
 import pytest
 import shapely
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from shield import Level, LightState, Maneuver, ShieldConfig, load_config, ConfigError, config_from_dict
+from shield import ConfigError, Level, LightState, Maneuver, ShieldConfig, config_from_dict, load_config
 from shield.check import PreparedScene, check_trajectory
 from shield.geometry import box_corners, box_distance
-from shield.rules import (collision_rule, drivable_area_rule, kinematics_rule, lane_boundary_rule,
-                          prepare_boundaries, speed_limit_rule, traffic_light_rule)
+from shield.rules import (
+    collision_rule,
+    drivable_area_rule,
+    kinematics_rule,
+    lane_boundary_rule,
+    prepare_boundaries,
+    speed_limit_rule,
+    traffic_light_rule,
+)
 from shield.types import EgoSpec, LaneBoundary
-
 from tests.builders import H, red_light, road_map, straight
 
 box = st.tuples(st.floats(-20, 20), st.floats(-20, 20), st.floats(-np.pi, np.pi), st.floats(0.1, 8),

@@ -1,12 +1,11 @@
 import numpy as np
+import pytest
 
 from align2act.sim import simulate
 from align2act.sim.agents import IDMAgents, IDMParameters
 from align2act.sim.planners import ConstantVelocityPlanner
 from align2act.types import AgentType, LightState
-
-from tests.builders import (START, constant_track, ego_log_from_speeds, make_scenario, red_light_scenario,
-                       straight_lane)
+from tests.builders import START, constant_track, ego_log_from_speeds, make_scenario, red_light_scenario, straight_lane
 
 FRONT = 5.176 - 1.127
 REAR = 1.127
@@ -19,6 +18,7 @@ def _standing_ego_scenario(agents, num_iterations=120):
                          num_iterations=num_iterations)
 
 
+@pytest.mark.slow
 def test_reactive_agent_does_not_drive_into_a_stopped_ego():
     t = START + 200 + 90
     # Logged: the follower drives straight through where the ego stands.

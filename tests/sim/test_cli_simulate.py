@@ -5,7 +5,6 @@ import pytest
 
 from align2act.commands import simulate as cmd
 from align2act.scenario_io import save_scenario
-
 from tests.builders import straight_lead_scenario
 
 

@@ -6,7 +6,6 @@ from align2act.planning import Planner
 from align2act.sim import get_planner, planner_names, register_planner, simulate
 from align2act.sim.planners import ConstantVelocityPlanner, IDMPlanner
 from align2act.types import EgoIndex
-
 from tests.builders import red_light_scenario, straight_lead_scenario
 
 FRONT = 5.176 - 1.127  # rear axle to front bumper
@@ -79,7 +78,6 @@ def test_registry():
 
 def test_idm_yields_to_a_crossing_pedestrian():
     from align2act.types import AgentType
-
     from tests.builders import START, constant_track, ego_log_from_speeds, make_scenario, straight_lane
     t = START + 100 + 90
     ego = ego_log_from_speeds(-8.0 * START * 0.1, np.full(t, 8.0))

@@ -5,7 +5,6 @@ from align2act.planning import Plan, Planner
 from align2act.sim import LogReplayPlanner, get_planner, simulate
 from align2act.sim.planners import ConstantVelocityPlanner
 from align2act.types import EgoIndex
-
 from tests.builders import straight_lead_scenario
 
 
@@ -80,6 +79,7 @@ def test_failing_planner_is_recorded_and_the_ego_brakes(scenario, how):
     assert expected in reason
 
 
+@pytest.mark.slow
 def test_intermittent_failure_continues_on_the_last_plan(scenario):
     fail_at = set(range(30, 45))
     h = simulate(scenario, BadPlanner("raise", at=fail_at))

@@ -8,7 +8,8 @@ from ...types import LightState
 from ..agents import parked, vehicle_on_path, walker
 from ..generator import DT, N_FRAMES, Draft, signal_states
 from ..paths import Path
-from ..roads import LANE_WIDTH, Intersection, Road, curve_profile, join_paths, offset_path, path_from_curvature, straight_path
+from ..roads import (LANE_WIDTH, Intersection, Road, curve_profile, join_paths, offset_path, path_from_curvature,
+                     straight_path)
 
 T_ALL = N_FRAMES * DT
 
@@ -108,7 +109,8 @@ def set_signals(d: Draft, inter: Intersection, greens: dict[str, list[tuple[floa
 def junction_route(inter: Intersection, arm_in: str, arm_out: str, lane_index: int = 0) -> list[int]:
     a, b = inter.arms[arm_in], inter.arms[arm_out]
     for (lin, lout), cid in inter.connectors.items():
-        if lin in a.incoming and lout in b.outgoing and (lane_index < 0 or lin == a.incoming[min(lane_index, len(a.incoming) - 1)]):
+        if lin in a.incoming and lout in b.outgoing and (
+                lane_index < 0 or lin == a.incoming[min(lane_index, len(a.incoming) - 1)]):
             return [lin, cid, lout]
     raise ValueError(f"no connector from {arm_in} to {arm_out}")
 

@@ -139,7 +139,8 @@ def high_lateral_acceleration(d: Draft) -> None:
     curve = [(before, 0.0), (arc, np.sign(angle) / radius), (400.0, 0.0)]
     # long easements (as highway design does): the tracked ego's heading keeps up on entry and exit
     road, lane, ei, length = _road(d, limit, 2, 1, curve=curve, ramp=RAMP)
-    d.driver = Driver.sample(rng, lat_accel_max=alat + 0.25, yaw_rate_max=0.8, desired_factor=float(rng.uniform(0.95, 0.99)))
+    d.driver = Driver.sample(rng, lat_accel_max=alat + 0.25, yaw_rate_max=0.8,
+                             desired_factor=float(rng.uniform(0.95, 0.99)))
     d.v_desired = limit
     d.ego_v0 = float(v_curve * rng.uniform(0.9, 1.0))
     _background(d, road, limit, before + arc + 300, parked=0, pedestrians=1, oncoming=0)
@@ -227,7 +228,8 @@ def waiting_for_pedestrian_to_cross(d: Draft) -> None:
     right_kerb = offset_path(c[None], -(fwd * road.lane_width + 1.2))[0, :2]
     left_kerb = offset_path(c[None], bwd * road.lane_width + 1.2)[0, :2]
     along = np.array([np.cos(c[2]), np.sin(c[2])]) * rng.uniform(-1.0, 1.0)
-    d.add(walker(rng, right_kerb + along, left_kerb + along, d.n, DT, t_start, float(rng.uniform(1.2, 1.6)), role="yield"))
+    d.add(walker(rng, right_kerb + along, left_kerb + along, d.n, DT, t_start, float(rng.uniform(1.2, 1.6)),
+                 role="yield"))
     if rng.uniform() < 0.5:  # a second one, a little behind
         d.add(walker(rng, right_kerb - along, left_kerb - along, d.n, DT, t_start + float(rng.uniform(0.5, 1.5)),
                      float(rng.uniform(1.2, 1.6)), role="yield"))
