@@ -2,6 +2,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from align2act.cli import build_parser, main
 
 
@@ -24,6 +26,7 @@ def test_bad_scenario_id_is_one_clear_line(capsys):
     assert "handbuilt/no_such_thing" in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_evaluate_writes_scores_table_and_plot(tmp_path, capsys):
     rc = main(["evaluate", "--scenarios", "handbuilt/straight_lead_car", "--planners", "log_replay",
                "constant_velocity", "--out", str(tmp_path)])

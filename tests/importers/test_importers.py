@@ -134,6 +134,7 @@ def test_round_trip_through_npz(sn_scenarios, cr_scenarios, tmp_path):
         assert len(back.map.lanes) == len(sc.map.lanes) and len(back.map.stop_lines) == len(sc.map.stop_lines)
 
 
+@pytest.mark.slow
 @needs_data
 def test_import_files_writes_npz(tmp_path):
     paths = import_files("scenarionet", SN_FILES[:1], tmp_path) + import_files("commonroad", CR_FILES, tmp_path)
