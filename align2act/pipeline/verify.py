@@ -1,0 +1,134 @@
+"""Check the chain's factual claims against the scene (DESIGN §5: the shield checks the reasoning too).
+
+The facts come from the same functions that write the prompt and the training labels: `route_context` (the
+light and stop line on the route, the route's maneuver) and `hazards_for` (the shield's footprint-to-footprint
+distance against the agents' predicted boxes). A claim is therefore false exactly when the label the model was
+trained on would have said otherwise, which makes the count comparable across models.
+
+The hazards a trajectory meets depend on the trajectory: a model that brakes for a phantom sees no hazard on
+its own path. So a claimed hazard is verified against two paths: the model's own poses and a *nominal* path
+(the route centerline at the current speed, at least `nominal_min_speed`), the path the ego would drive if it
+did not yield. A cautious action (stop, slow down, yield) is supported when one of its reasons holds on the
+scene: a red or yellow light with its stop line ahead, a hazard on the nominal path, or a speed above the limit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..llm.chain import POSE_TIMES, Chain, interp_polyline, project_points, route_arclength
+from ..llm.labels import LabelConfig, hazards_for
+from ..llm.prompt import PromptConfig, route_centerline_ego, route_context
+from ..scene import Scene
+
+CAUTIOUS_ACTIONS = frozenset({"stop", "stop_at_line", "slow_down", "yield"})
+ROUTE_MANEUVERS = frozenset({"follow_lane", "change_lane_left", "change_lane_right", "turn_left", "turn_right"})
+
+
+@dataclass(frozen=True)
+class VerifyConfig:
+    stop_line_tolerance_m: float = 2.0  # a claimed stop line this close to the scene's counts as right
+    light_relevant_m: float = 80.0  # a red/yellow light farther ahead than this is no reason to stop now
+    nominal_min_speed: float = 3.0  # m/s: the nominal path of a standing ego still moves, to find what blocks it
+    labels: LabelConfig = LabelConfig()
+
+
+@dataclass(frozen=True)
+class ClaimCheck:
+    """One claim of the chain against the scene. `field`: light | stop_line | hazard | speed_state | maneuver."""
+
+    field: str
+    claimed: str
+    actual: str
+    ok: bool
+
+
+@dataclass(frozen=True)
+class Verification:
+    checks: tuple[ClaimCheck, ...]
+    reasons: tuple[str, ...]  # verified reasons for caution: light | hazard | speed
+    cautious: bool  # the chain's action (or its speed intent) holds the ego back
+    route_maneuver: str
+
+    @property
+    def mismatches(self) -> tuple[ClaimCheck, ...]:
+        return tuple(c for c in self.checks if not c.ok)
+
+    @property
+    def unsupported(self) -> bool:
+        """A cautious action with no verified reason: not to be executed on that claim."""
+        return self.cautious and not self.reasons
+
+    def chain_line(self) -> str:
+        """The mismatches as one clause for the fifth chain step ('' when every claim holds)."""
+        if not self.mismatches:
+            return ""
+        parts = [f"{c.field} {c.claimed} (scene: {c.actual})" for c in self.mismatches]
+        tail = "; caution without a verified reason" if self.unsupported else ""
+        return "chain claims corrected: " + "; ".join(parts) + tail
+
+
+def nominal_poses(scene: Scene, speed: float) -> np.ndarray:
+    """`(16, 3)` ego-frame poses along the route centerline at constant `speed` from the ego's projection."""
+    line = route_centerline_ego(scene)
+    cum = route_arclength(line[:, :2])
+    s0, _ = project_points(np.zeros((1, 2)), line[:, :2], cum)
+    xy, heading = interp_polyline(line[:, :2], cum, np.clip(s0[0] + speed * POSE_TIMES, 0.0, cum[-1]))
+    return np.column_stack([xy, heading])
+
+
+def _fmt_line(d: float | None) -> str:
+    return "none" if d is None else f"{d:.1f} m"
+
+
+def verify_chain(scene: Scene, chain: Chain, agent_ids: np.ndarray, poses: np.ndarray,
+                 config: VerifyConfig = VerifyConfig(), prompt_config: PromptConfig = PromptConfig()) -> Verification:
+    """Every factual claim of `chain` against `scene`. `agent_ids`: the scene ids in prompt order (`aK` is
+    `agent_ids[K]`); `poses (16, 3)`: the model's trajectory in the ego frame."""
+    ctx = route_context(scene, prompt_config)
+    checks: list[ClaimCheck] = []
+
+    checks.append(ClaimCheck("light", chain.light, ctx.light, chain.light == ctx.light))
+    if chain.light in ("red", "yellow", "green") or ctx.stop_line is not None:
+        ok = (chain.stop_line is None) == (ctx.stop_line is None) and (
+            ctx.stop_line is None or abs(chain.stop_line - ctx.stop_line) <= config.stop_line_tolerance_m)
+        checks.append(ClaimCheck("stop_line", _fmt_line(chain.stop_line), _fmt_line(ctx.stop_line), ok))
+
+    lc = config.labels
+    v0 = scene.ego.speed
+    nominal = nominal_poses(scene, max(v0, config.nominal_min_speed))
+    on_nominal = hazards_for(scene, agent_ids, nominal, lc)
+    on_own = hazards_for(scene, agent_ids, np.asarray(poses, float), lc)
+    seen = {h.index for h in on_nominal} | {h.index for h in on_own}
+    for h in chain.hazards:
+        checks.append(ClaimCheck("hazard", f"a{h.index} {h.level}", "present" if h.index in seen else "absent",
+                                 h.index in seen))
+
+    limit = scene.speed_limit
+    actual_speed = ("above" if v0 > limit + lc.at_limit_mps else "at" if v0 >= limit - lc.at_limit_mps else "below")
+    checks.append(ClaimCheck("speed_state", chain.speed_state, actual_speed, chain.speed_state == actual_speed))
+
+    route = _route_maneuver(ctx.mission)
+    if chain.maneuver in ROUTE_MANEUVERS:
+        checks.append(ClaimCheck("maneuver", chain.maneuver, route, chain.maneuver == route))
+
+    reasons = []
+    if ctx.light in ("red", "yellow") and ctx.stop_line is not None and ctx.stop_line <= config.light_relevant_m:
+        reasons.append("light")
+    if on_nominal:
+        reasons.append("hazard")
+    if actual_speed == "above":
+        reasons.append("speed")
+    cautious = (chain.action in CAUTIOUS_ACTIONS or chain.maneuver == "stop"
+                or chain.speed_intent in ("decelerate", "stop"))
+    return Verification(tuple(checks), tuple(reasons), cautious, route)
+
+
+def _route_maneuver(mission: str) -> str:
+    for words, maneuver in (("change to the left", "change_lane_left"), ("change to the right", "change_lane_right"),
+                            ("turn left", "turn_left"), ("turn right", "turn_right")):
+        if mission.startswith(words):
+            return maneuver
+    return "follow_lane"
