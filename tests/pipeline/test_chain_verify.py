@@ -68,9 +68,8 @@ def test_caution_without_any_reason_is_unsupported():
     got = {c.field for c in v.mismatches}
     assert {"light", "stop_line", "maneuver"} <= got
     assert v.route_maneuver == "turn_left"
-    if "hazard" not in v.reasons:  # oncoming traffic may be a real reason; the light never is
-        assert v.unsupported
-    assert "light" not in v.reasons
+    assert v.reasons == () and v.unsupported  # the oncoming cars do not cross the nominal path in 8 s
+    assert "light red (scene: green)" in v.chain_line()
 
 
 def test_speed_state_is_checked_against_the_limit():
