@@ -7,6 +7,8 @@ from pathlib import Path
 
 import yaml
 
+from .select import SelectionConfig
+
 REPO_CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
@@ -32,6 +34,8 @@ class PipelineConfig:
     # With the MPC on, the rule proposals take the ego's lateral error out within this curvature (1/m), unless
     # the shield config sets its own `proposals.error_blend_curvature` (> 0). 0: as the shield config says.
     mpc_error_blend_curvature: float = 0.1
+    # the executed plan is chosen among the LLM's and the rule proposals' candidates (needs the shield)
+    selection: SelectionConfig = field(default_factory=SelectionConfig)
 
     @classmethod
     def from_dict(cls, data: dict, where: str = "pipeline config") -> "PipelineConfig":
@@ -41,7 +45,11 @@ class PipelineConfig:
         if not isinstance(llm, dict):
             raise ValueError(f"{where}: field 'llm' must be a mapping, got {llm!r}")
         _reject_unknown(llm, LLMStageConfig, f"{where}: llm")
-        return cls(llm=LLMStageConfig(**llm), **data)
+        sel = data.pop("selection", {}) or {}
+        if not isinstance(sel, dict):
+            raise ValueError(f"{where}: field 'selection' must be a mapping, got {sel!r}")
+        _reject_unknown(sel, SelectionConfig, f"{where}: selection")
+        return cls(llm=LLMStageConfig(**llm), selection=SelectionConfig(**sel), **data)
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> "PipelineConfig":

@@ -21,7 +21,9 @@ from ..frames import poses_from_frame, poses_to_frame
 from ..planning import PLAN_DT, PLAN_HORIZON_S, Plan, Planner
 from ..scene import Scene
 from .config import PipelineConfig, load_pipeline_config
+from .select import Candidate, select_candidate
 from .shield_adapter import scene_to_shield
+from .verify import Verification, verify_chain
 
 PLAN_TIMES = PLAN_DT * np.arange(int(round(PLAN_HORIZON_S / PLAN_DT)) + 1)  # 0 .. 8 s
 
@@ -35,6 +37,7 @@ class _Anchored:
     maneuver: str
     chain_text: str
     source: str  # llm | rules
+    verification: Verification | None = None  # the chain's claims against the scene (LLM proposals)
 
 
 def route_maneuver(scene: Scene) -> str:
@@ -64,14 +67,18 @@ class Align2ActPlanner(Planner):
             # (measured on one scenario per type, k = 0.1: CLS-NR 97.6 -> 98.8).
             self.rules_config = dataclasses.replace(
                 self.rules_config, proposals=dataclasses.replace(self.rules_config.proposals, error_blend_curvature=k))
+        self.base_rules_config = shield.load_config(self.config.shield_config)  # what the `rules` planner runs
         self.shield = shield.Shield(self.rules_config) if self.config.shield else None
         mpc_cfg = mpc.MPCConfig.from_yaml(self.config.mpc_config) if self.config.mpc_config else mpc.MPCConfig()
         self.smoother = mpc.make_smoother(mpc_cfg) if self.config.mpc else None
         self._proposer = proposer
         self._last: _Anchored | None = None
         self._last_llm_iteration: int | None = None
-        self.stats = {"llm_calls": 0, "parse_failures": 0, "rule_fallbacks": 0, "shield_interventions": 0,
-                      "mpc_fallbacks": 0}
+        self._selected: str | None = None  # the candidate executed at the last step
+        self.stats = {"steps": 0, "llm_calls": 0, "parse_failures": 0, "rule_fallbacks": 0,
+                      "shield_interventions": 0, "mpc_fallbacks": 0, "llm_selected": 0, "llm_selected_as_proposed": 0,
+                      "llm_candidate_steps": 0,
+                      "chain_claims": 0, "chain_claims_false": 0, "unsupported_caution": 0}
 
     # -- stages ------------------------------------------------------------------------------------
 
@@ -97,7 +104,15 @@ class Align2ActPlanner(Planner):
             return None
         p = result.proposal
         poses = poses_from_frame(p.poses, scene.ego.pose)
-        return _Anchored(scene.time_s + np.asarray(p.times), poses, p.maneuver, result.generation.text, "llm")
+        verification = None
+        prompt = getattr(result, "prompt", None)
+        if prompt is not None:
+            verification = verify_chain(scene, p.chain, prompt.agent_ids, p.poses)
+            self.stats["chain_claims"] += len(verification.checks)
+            self.stats["chain_claims_false"] += len(verification.mismatches)
+            self.stats["unsupported_caution"] += int(verification.unsupported)
+        return _Anchored(scene.time_s + np.asarray(p.times), poses, p.maneuver, result.generation.text, "llm",
+                         verification)
 
     def _proposal(self, scene: Scene, inputs) -> _Anchored:
         c = self.config.llm
@@ -113,7 +128,7 @@ class Align2ActPlanner(Planner):
             ahead = self._last.times > scene.time_s + 1e-6
             if ahead.sum() >= 2:  # re-anchor the last LLM proposal: drop what is past
                 return _Anchored(self._last.times[ahead], self._last.poses[ahead], self._last.maneuver,
-                                 self._last.chain_text, self._last.source)
+                                 self._last.chain_text, self._last.source, self._last.verification)
         self.stats["rule_fallbacks"] += int(c.enabled)
         return self._rules_proposal(scene, inputs)
 
@@ -126,37 +141,89 @@ class Align2ActPlanner(Planner):
         proposal = self._proposal(scene, inputs)
         self._last = proposal
         t2 = time.perf_counter()
-        rel_times = proposal.times - scene.time_s
-        times, poses, info = rel_times, proposal.poses, {"source": proposal.source, "chain": proposal.chain_text}
+        info = {"source": proposal.source, "chain": proposal.chain_text}
+        if proposal.verification is not None:
+            info["chain_check"] = proposal.verification.chain_line()
+        stage = {"adapter": t1 - t0, "proposal": t2 - t1, "shield": 0.0, "mpc": 0.0}
+        candidates = self._execute(scene, inputs, proposal, info, stage)
+        self.stats["steps"] += 1
+        sel_cfg = self.config.selection
+        if self.shield is not None and sel_cfg.enabled:
+            t5 = time.perf_counter()
+            if proposal.source == "llm":
+                self.stats["llm_candidate_steps"] += 1
+                if proposal.verification is not None and proposal.verification.unsupported:
+                    # caution resting on claims the scene does not back is not executed on those claims
+                    candidates = []
+                    info["chain_check"] += " -> not executed"
+                candidates += self._execute(scene, inputs, self._rules_proposal(scene, inputs), {}, stage)
+            best = shield.plan_with_rules(inputs.ego, inputs.map, inputs.agents, inputs.lights, self.base_rules_config)
+            candidates.append(Candidate("rules", "rules", np.concatenate([scene.ego.pose[None], best.poses]),
+                                        np.concatenate([[scene.ego.speed], best.speeds])))
+            prep = shield.PreparedScene(inputs.ego, inputs.agents, inputs.lights, inputs.map)
+            sel = select_candidate(prep, PLAN_TIMES, candidates, self.base_rules_config, sel_cfg, self._selected)
+            self._selected = sel.name
+            chosen = candidates[sel.index]
+            info.update(selected=sel.name, candidates=sel.summary(), source=chosen.source)
+            self.stats["llm_selected"] += int(chosen.source == "llm")
+            # ... and not replaced inside the shield by a rule proposal or a stop
+            self.stats["llm_selected_as_proposed"] += int(chosen.source == "llm" and info.get("shield_level") in
+                                                          ("none", "retime", "pull_back"))
+            stage["select"] = time.perf_counter() - t5
+        else:
+            chosen = candidates[0]
+        info["stage_s"] = stage
+        info["runtime_s"] = time.perf_counter() - t0
+        return Plan(PLAN_TIMES.copy(), chosen.poses, chosen.speeds, info=info)
+
+    def _execute(self, scene: Scene, inputs, proposal: _Anchored, info: dict, stage: dict) -> list[Candidate]:
+        """Shield and MPC on one proposal: the smoothed plan first, then (when the MPC ran and the selection
+        wants it) the shield's trajectory resampled onto the plan grid."""
+        t0 = time.perf_counter()
+        times, poses = proposal.times - scene.time_s, proposal.poses
         if self.shield is not None:
-            result = self.shield.check_and_correct(inputs.ego, shield.Proposal(rel_times, poses, proposal.maneuver),
+            result = self.shield.check_and_correct(inputs.ego, shield.Proposal(times, poses, proposal.maneuver),
                                                    inputs.agents, inputs.lights, inputs.map)
             times, poses = result.times, result.poses
             info.update(shield_level=result.level.name.lower(), shield_step=result.chain_step)
             self.stats["shield_interventions"] += int(result.changed)
-        t3 = time.perf_counter()
-        plan_poses, speeds = self._smooth(scene, times, poses, info)
-        t4 = time.perf_counter()
-        info["stage_s"] = {"adapter": t1 - t0, "proposal": t2 - t1, "shield": t3 - t2, "mpc": t4 - t3}
-        info["runtime_s"] = t4 - t0
-        return Plan(PLAN_TIMES.copy(), plan_poses, speeds, info=info)
+        t1 = time.perf_counter()
+        out = []
+        smoothed = self._mpc(scene, times, poses, info)
+        if smoothed is not None:
+            out.append(Candidate(f"{proposal.source}+mpc", proposal.source, *smoothed))
+        # the rule proposals behind the MPC blend the lateral error out gently, which the tracker alone does
+        # not follow well: their unsmoothed form is never a candidate (the `rules` plan stands for it)
+        if smoothed is None or (self.config.selection.include_unsmoothed and proposal.source == "llm"):
+            out.append(Candidate(proposal.source, proposal.source, self._resample(scene, times, poses), None))
+        stage["shield"] += t1 - t0
+        stage["mpc"] += time.perf_counter() - t1
+        return out
 
-    def _smooth(self, scene: Scene, times: np.ndarray, poses: np.ndarray, info: dict) -> tuple[np.ndarray, np.ndarray | None]:
-        """MPC in the ego frame (small, well-scaled numbers); resampling when the MPC is off or fails."""
+    def _mpc(self, scene: Scene, times: np.ndarray, poses: np.ndarray, info: dict):
+        """MPC in the ego frame (small, well-scaled numbers): (poses, speeds) on the plan grid, or None when
+        the MPC is off or fails."""
+        if self.smoother is None:
+            return None
         ego = scene.ego
         local = poses_to_frame(poses, ego.pose)
-        if self.smoother is not None:
-            res = self.smoother.solve(mpc.Reference(times, local),
-                                      mpc.InitialState(0.0, 0.0, 0.0, ego.speed, ego.acceleration, ego.steering))
-            info.update(mpc_status=res.status, mpc_fallback=res.fallback)
-            self.stats["mpc_fallbacks"] += int(res.fallback)
-            if not res.fallback and len(res.times) >= 2 and res.times[-1] >= PLAN_HORIZON_S - 1e-6:
-                out = np.column_stack([np.interp(PLAN_TIMES, res.times, res.states[:, i]) for i in range(4)])
-                return poses_from_frame(out[:, :3], ego.pose), np.maximum(out[:, 3], 0.0)
-        # Resample the shield's trajectory onto the plan grid, starting at the current pose.
+        res = self.smoother.solve(mpc.Reference(times, local),
+                                  mpc.InitialState(0.0, 0.0, 0.0, ego.speed, ego.acceleration, ego.steering))
+        info.update(mpc_status=res.status, mpc_fallback=res.fallback)
+        self.stats["mpc_fallbacks"] += int(res.fallback)
+        if res.fallback or len(res.times) < 2 or res.times[-1] < PLAN_HORIZON_S - 1e-6:
+            return None
+        out = np.column_stack([np.interp(PLAN_TIMES, res.times, res.states[:, i]) for i in range(4)])
+        return poses_from_frame(out[:, :3], ego.pose), np.maximum(out[:, 3], 0.0)
+
+    @staticmethod
+    def _resample(scene: Scene, times: np.ndarray, poses: np.ndarray) -> np.ndarray:
+        """A trajectory onto the plan grid, starting at the current pose (held after its last pose)."""
+        ego = scene.ego
+        local = poses_to_frame(poses, ego.pose)
         t = np.concatenate([[0.0], times])
         p = np.concatenate([np.zeros((1, 3)), local])
         heading = np.unwrap(p[:, 2])
         out = np.column_stack([np.interp(PLAN_TIMES, t, p[:, 0]), np.interp(PLAN_TIMES, t, p[:, 1]),
                                np.interp(PLAN_TIMES, t, heading)])
-        return poses_from_frame(out, ego.pose), None
+        return poses_from_frame(out, ego.pose)

@@ -5,6 +5,8 @@
 - `red_light_intersection`: a signalised 4-way intersection; the ego approaches at 10 m/s, its light stays
   red, it stops at the stop line while cross traffic flows.
 - `pedestrian_crossing`: a pedestrian walks over a crosswalk 50 m ahead; the ego stops, waits, goes on.
+- `cyclist_crossing`: a signalised junction, the ego's light green; a cyclist crosses the junction from the
+  right through the ego's path, timed to be in it when the ego would arrive at its speed; the ego yields.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from ..scenario import Scenario
 from .agents import vehicle_on_path, walker
 from .expert import Driver
 from .generator import DT, Draft, finalize
-from .kinds.common import cross_flow, junction_route, lane_path, make_road, set_signals, stop_line_s
+from .kinds.common import cross_flow, junction_path, junction_route, lane_path, make_road, set_signals, stop_line_s
 from .paths import Path
 from .roads import offset_path
 
@@ -70,5 +72,26 @@ def pedestrian_crossing() -> Scenario:
     return finalize(d, "handbuilt-pedestrian_crossing")
 
 
+def cyclist_crossing() -> Scenario:
+    d = _draft("cyclist_crossing")
+    inter = d.builder.add_intersection(lanes_in=1, lanes_out=1, arm_length=250.0, speed_limit=13.41)
+    route = junction_route(inter, "S", "N", 0)
+    s_line = stop_line_s(d, route)
+    d.route_lanes, d.ego_s0, d.ego_v0 = route, s_line - 3.915 - 25.0, 9.0
+    set_signals(d, inter, {"NS": [(-100.0, 1e3)], "EW": []})
+    # the crossing point: the middle of the junction on the ego's route
+    s_mid = s_line + 0.5 * Path(d.builder.lane_path(route[1]), resample=None).length
+    c = junction_path(d, route).poses(np.array([s_mid]))[0]
+    start, end = offset_path(c[None], -14.0)[0, :2], offset_path(c[None], 14.0)[0, :2]
+    speed = 4.5
+    # at 9 m/s the ego's front reaches the crossing point at t_arrive; the cyclist reaches it then too
+    t_arrive = (s_mid - d.ego_s0 - 3.915) / d.ego_v0
+    d.add(walker(d.rng, start, end, d.n, DT, t_arrive - 14.0 / speed, speed, kind="bicycle", role="yield"))
+    d.yield_hold_s, d.yield_post_s = s_line, 1.0
+    d.instruction = "go straight through the intersection"
+    d.metadata["situation"] = "a cyclist crosses the junction through the ego's path; the ego's light is green"
+    return finalize(d, "handbuilt-cyclist_crossing")
+
+
 HANDBUILT = {"straight_lead_car": straight_lead_car, "red_light_intersection": red_light_intersection,
-             "pedestrian_crossing": pedestrian_crossing}
+             "pedestrian_crossing": pedestrian_crossing, "cyclist_crossing": cyclist_crossing}
