@@ -1,6 +1,6 @@
 """Scenario ids and splits: `handbuilt/<name>`, `builtin/<type>/<seed>`, or a path to a `.a2a.npz` file.
 
-Splits: `handbuilt` (3), `builtin-test14` (14 types x seeds 0..9 = 140, fixed), `builtin-train`
+Splits: `handbuilt` (4), `builtin-test14` (14 types x seeds 0..9 = 140, fixed), `builtin-train`
 (seeds from TRAIN_SEED_BASE on, any number; never shares a seed with the test split). Generated scenarios
 are cached in memory (they are deterministic), so repeated lookups are free.
 """

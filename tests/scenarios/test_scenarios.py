@@ -216,7 +216,7 @@ def test_splits_are_fixed_and_disjoint():
     train = list_scenarios("builtin-train", n=500)
     assert len(train) == 500 and not set(test) & set(train)
     assert list_scenarios("handbuilt") == ["handbuilt/straight_lead_car", "handbuilt/red_light_intersection",
-                                           "handbuilt/pedestrian_crossing"]
+                                           "handbuilt/pedestrian_crossing", "handbuilt/cyclist_crossing"]
     with pytest.raises(ValueError, match="did you mean"):
         get_scenario("builtin/stoping_with_lead/1")
 
