@@ -12,7 +12,7 @@ from .corrections import emergency_stop, pull_back, retime
 from .geometry import project_to_polyline_fast
 from .motion import derive_motion
 from .proposals import plan_with_rules, score_proposals
-from .rules.kinematics import structure_violations
+from .rules.kinematics import reach_violation, structure_violations
 from .types import (Agents, EgoSpec, InterventionLevel, Level, Map, Maneuver, Proposal, ShieldResult,
                     TrafficLights)
 
@@ -29,6 +29,17 @@ def _summary(violations: list, limit: int = 2) -> str:
         parts.append(f"{v.rule} {v.level.name.lower()}{who} ({v.detail.split(' ')[0]}{tag}){when}")
     more = f" +{len(order) - limit} more" if len(order) > limit else ""
     return "; ".join(parts) + more
+
+
+def _reachable(prep: PreparedScene, times: np.ndarray, poses, cfg: ShieldConfig) -> bool:
+    """Can the car get to the first pose from its current state? Tested on every trajectory the shield might
+    return, whatever the rule switches say: an unreachable plan is not a plan (the MPC and the tracker would
+    jump or refuse), so no amount of safety elsewhere makes it one."""
+    if poses is None:
+        return False
+    return not reach_violation(prep.pose0, prep.v0, prep.a0, float(times[0]), np.asarray(poses, float)[0],
+                               cfg.accel_min, cfg.accel_max, cfg.max_curvature, cfg.yaw_rate_max,
+                               cfg.reach_tolerance, cfg.reach_heading_tolerance)
 
 
 class Shield:
@@ -72,22 +83,26 @@ class Shield:
             times = np.asarray(proposal.times, float)
             before = check_trajectory(prep, times, proposal.poses, maneuver, cfg)
             usable = True
-        if usable and before.passes:
+        # an input whose first pose is out of reach is never returned: only its corrections (re-timed or pulled
+        # back from the current state, each checked for reach), the rule proposal or a stop
+        reach_in = usable and _reachable(prep, times, proposal.poses, cfg)
+        if reach_in and before.passes:
             poses = np.asarray(proposal.poses, float)
             hz = [v for v in before.violations]
             why = f"no change; hazards noted: {_summary(hz)}" if hz else "no change; all rules pass"
             return self._result(prep, times, poses, InterventionLevel.NONE, before, before, [],
                                 f"5. Shield: {why}.", "passes")
 
-        tried = []  # (level, description, poses, check)
+        tried = []  # (level, description, poses, check, reachable)
         interventions = []
 
         def consider(level, desc, poses):
             res = check_trajectory(prep, times, poses, maneuver, cfg)
-            tried.append((level, desc, poses, res))
+            reach = _reachable(prep, times, poses, cfg)
+            tried.append((level, desc, poses, res, reach))
             interventions.append(f"{level.name.lower()}: {desc} -> "
-                                 f"{'ok' if res.passes else _summary(res.blocking, 1)}")
-            return res.passes
+                                 f"{'ok' if res.passes and reach else _summary(res.blocking, 1) or 'out of reach'}")
+            return res.passes and reach
 
         sw = cfg.corrections
         poses_in = np.asarray(proposal.poses, float) if usable else None
@@ -125,26 +140,30 @@ class Shield:
         # (d) stopping is for safety: only when every option so far (the input too) keeps a critical or
         # collision finding. For soft findings alone (a speed-limit or kinematic-bound hazard) a stop fixes
         # nothing the MPC does not, and costs all progress: the least severe option is kept instead.
-        least = min([r for *_, r in tried] + ([before] if usable else []), key=lambda r: r.severity_key,
+        # Only what can be driven counts: an option out of reach is no option, however few findings it has.
+        least = min([r for *_, r, ok in tried if ok] + ([before] if reach_in else []), key=lambda r: r.severity_key,
                     default=None)
         unsafe = least is None or least.count(Level.COLLISION, True) + least.count(Level.CRITICAL, True) > 0
+        # an unreachable input's path starts where the car cannot go: stop along the route or straight ahead
+        stop_along = poses_in if reach_in else None
         if not done and sw.emergency and unsafe:
-            p = emergency_stop(prep, times, poses_in, cfg)
+            p = emergency_stop(prep, times, stop_along, cfg)
             done = consider(InterventionLevel.EMERGENCY, f"comfortable stop ({cfg.emergency_decel:.1f} m/s2)", p)
             if not done:
                 if tried[-1][3].count(Level.COLLISION, blocking_only=True):
                     done = consider(InterventionLevel.EMERGENCY,
                              f"hard stop ({cfg.hard_emergency_decel:.1f} m/s2): collision otherwise certain",
-                             emergency_stop(prep, times, poses_in, cfg, hard=True))
+                             emergency_stop(prep, times, stop_along, cfg, hard=True))
         if not tried and not (usable and (sw.retime or sw.pull_back or sw.replace or sw.emergency)):
             return self._last_resort(ego, proposal, "every correction is switched off", prep=prep)
         if done:
-            level, desc, poses, after = tried[-1]
+            level, desc, poses, after, _ = tried[-1]
             reason = "corrected"
         else:
-            # nothing fully clean: the least severe option (the input too, if usable), least intervention on ties
-            options = list(tried)
-            if usable:
+            # nothing fully clean: the least severe reachable option (the input too, if usable and reachable),
+            # least intervention on ties
+            options = [o[:4] for o in tried if o[4]]
+            if reach_in:
                 # never trade up: an option may not have more collision findings, nor more critical-or-worse
                 # ones, than the proposal itself (which always qualifies)
                 def grave(r):
@@ -153,6 +172,9 @@ class Shield:
                 g_in = grave(before)
                 options = [o for o in options if all(a <= b for a, b in zip(grave(o[3]), g_in))]
                 options.append((InterventionLevel.NONE, "kept the proposal", poses_in, before))
+            if not options:
+                return self._last_resort(ego, proposal, "no correction can be reached from the current state",
+                                         prep=prep)
             level, desc, poses, after = min(options, key=lambda o: (o[3].severity_key, int(o[0])))
             reason = "no correction removed every violation; kept the least severe"
         why = _summary(before.blocking or before.violations)
