@@ -16,6 +16,13 @@ PLAN_DT = 0.1
 PLAN_HORIZON_S = 8.0
 
 
+# What a planner counts in its `stats` dict (int per key) when one of its own last-resort paths runs; the
+# simulator records the counts of each run (SimulationHistory.planner_stats) and `evaluate` reports their totals.
+# The *_exceptions are bugs caught by a stage's own guard (the step still gets a plan): expected to stay 0.
+FALLBACK_COUNTERS = ("shield_exceptions", "mpc_exceptions", "mpc_fallbacks", "emergency_stops", "parse_failures",
+                     "rule_fallbacks")
+
+
 class PlanError(ValueError):
     """A plan that the simulator cannot execute (too short, non-finite, times out of order)."""
 

@@ -131,17 +131,23 @@ class CasadiSmoother:
     def solve(self, reference: Reference, initial_state: InitialState) -> MPCResult:
         t0 = time.perf_counter()
         c, _N = self.cfg, self.N
+        rejected = ""
         try:
             g = prepare(reference, initial_state, c)
-        except Exception as exc:
+        except Exception as exc:  # never raise out of solve: plan a stop from a sanitised state
             g = prepare(Reference(np.zeros(0), np.zeros((0, 3))), initial_state, c)
-            g.notes.append(f"reference rejected ({type(exc).__name__}: {exc})")
+            rejected = f"reference rejected ({type(exc).__name__}: {exc})"
+            g.notes.append(rejected)
         try:
-            return self._solve(g, t0)
-        except Exception as exc:
+            res = self._solve(g, t0)
+        except Exception as exc:  # numerical trouble of any kind: flagged fallback
             self.reset()
-            return fallback(g, c, status="error", solve_time_s=time.perf_counter() - t0,
-                            message=f"CasADi smoother error: {type(exc).__name__}: {exc}")
+            error = f"CasADi smoother error: {type(exc).__name__}: {exc}"
+            res = fallback(g, c, status="error", solve_time_s=time.perf_counter() - t0, message=error,
+                           exception=error)
+        if rejected and not res.exception:
+            res.exception = rejected
+        return res
 
     def _solve(self, g: GridReference, t0: float) -> MPCResult:
         c, N = self.cfg, self.N

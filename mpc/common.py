@@ -157,7 +157,7 @@ def finalize(x0, inputs, g: GridReference, cfg: MPCConfig, states: np.ndarray | 
 
 
 def fallback(g: GridReference, cfg: MPCConfig, status="fallback", iterations=0, solve_time_s=0.0,
-             sqp_passes=0, message="solver failed", success=False) -> MPCResult:
+             sqp_passes=0, message="solver failed", success=False, exception: str = "") -> MPCResult:
     """The reference resampled onto the plan grid, flagged."""
     states = np.nan_to_num(g.states.copy(), nan=0.0, posinf=0.0, neginf=0.0)
     states[0] = g.x0
@@ -167,4 +167,4 @@ def fallback(g: GridReference, cfg: MPCConfig, status="fallback", iterations=0, 
     msg = "; ".join([message] + g.notes).strip("; ")
     return MPCResult(times=g.times.copy(), states=states, inputs=u, status=status, success=False, fallback=True,
                      iterations=int(iterations), solve_time_s=float(solve_time_s), sqp_passes=int(sqp_passes),
-                     violations=viol, message=msg)
+                     violations=viol, message=msg, exception=exception)

@@ -52,6 +52,9 @@ class MPCResult:
     sqp_passes: int
     violations: dict[str, float] = field(default_factory=dict)
     message: str = ""
+    # set when the smoother caught an exception of its own (a rejected reference, numerical trouble, a bug):
+    # `fallback` says whether the plan is usable, this says the last-resort path ran; callers count it
+    exception: str = ""
 
     @property
     def poses(self) -> np.ndarray:

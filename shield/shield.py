@@ -59,7 +59,10 @@ class Shield:
         try:
             return self._run(ego, proposal, agents, lights, map_)
         except Exception as exc:  # the planner must always get a trajectory: last-resort stop, say why
-            return self._last_resort(ego, proposal, f"internal error: {type(exc).__name__}: {exc}")
+            error = f"{type(exc).__name__}: {exc}"
+            result = self._last_resort(ego, proposal, f"internal error: {error}")
+            result.errors.append(error)
+            return result
 
     # ----------------------------------------------------------------------------------------------
 
@@ -186,12 +189,14 @@ class Shield:
 
     def _result(self, prep, times, poses, level, before, after, interventions, chain, reason) -> ShieldResult:
         m = derive_motion(prep.pose0, prep.v0, prep.a0, times, poses, self.cfg.min_step_for_curvature)
+        errors = []
         try:
             score = float(score_proposals(prep, times, poses[None], self.cfg).total[0])
-        except Exception:  # the score is informative only
+        except Exception as exc:  # the score is informative only; the error is still reported
             score = float("nan")
+            errors.append(f"score: {type(exc).__name__}: {exc}")
         return ShieldResult(times, poses, m.speed, level, before.violations, after.violations, interventions,
-                            chain, reason, score)
+                            chain, reason, score, errors)
 
     def _last_resort(self, ego, proposal, reason: str, prep: Optional[PreparedScene] = None) -> ShieldResult:
         """Stop along the current heading from whatever state is finite; used when nothing else can run."""

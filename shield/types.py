@@ -240,6 +240,9 @@ class ShieldResult:
     chain_step: str                # "5. Shield: ..."
     reason: str = ""               # why this level (e.g. "invalid input: poses contain NaN")
     score: float = float("nan")    # score of the output (same scorer as the rule proposals)
+    # exceptions the shield caught in its own code (a bug, never the input's fault): the last-resort stop (or a
+    # nan score) covered for them; callers count these, a test expecting none asserts the list is empty
+    errors: list = field(default_factory=list)
 
     @property
     def changed(self) -> bool:

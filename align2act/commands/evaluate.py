@@ -55,15 +55,18 @@ def run(args: argparse.Namespace) -> int:
     rows, summary = [], {}
     for spec in args.planners:
         for mode in args.modes:
-            results = []
+            results, stats = [], {}
             for sid in tqdm(ids, desc=f"{spec} [{mode}]", unit="scn"):
                 sc = get_scenario(sid)
                 history = simulate(sc, make_planner(spec, sc), mode=mode)
                 m = evaluate(history, sc)
                 results.append(m)
                 rows.append({"planner": spec, "mode": mode, "scenario": sid, "type": sc.scenario_type,
-                             "score": m.score, "failures": len(history.failures), "terms": m.terms})
-            summary[f"{spec}|{mode}"] = aggregate(results)
+                             "score": m.score, "failures": len(history.failures), "terms": m.terms,
+                             "planner_stats": history.planner_stats})
+                for k, v in history.planner_stats.items():
+                    stats[k] = stats.get(k, 0) + v
+            summary[f"{spec}|{mode}"] = {**aggregate(results), "planner_stats": stats}
     (args.out / "results.json").write_text(json.dumps(_clean({"scenarios": ids, "summary": summary, "rows": rows}),
                                                       indent=2))
     table = format_table(summary)
@@ -87,13 +90,25 @@ def _clean(x):
     return x
 
 
+def _fallbacks(stats: dict | None) -> str:
+    """The planner's internal fallbacks (planning.FALLBACK_COUNTERS) that happened, e.g. `emergency_stops 3`;
+    `0` when none did, `-` for a planner that counts none."""
+    from ..planning import FALLBACK_COUNTERS
+
+    counted = {k: v for k, v in (stats or {}).items() if k in FALLBACK_COUNTERS}
+    if not counted:
+        return "-"
+    return ", ".join(f"{k} {v}" for k, v in counted.items() if v) or "0"
+
+
 def format_table(summary: dict) -> str:
-    lines = ["| planner | mode | score | scenarios | planner failures |", "|---|---|---|---|---|"]
+    lines = ["| planner | mode | score | scenarios | planner failures | internal fallbacks |",
+             "|---|---|---|---|---|---|"]
     for key, agg in summary.items():
         spec, mode = key.split("|")
         m = agg["modes"][mode]
         lines.append(f"| {spec} | {mode} | {m['score']:.2f} ({m['score_name']}) | {m['num_scenarios']} | "
-                     f"{m['planner_failures']} |")
+                     f"{m['planner_failures']} | {_fallbacks(agg.get('planner_stats'))} |")
     return "\n".join(lines)
 
 

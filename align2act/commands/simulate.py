@@ -82,6 +82,7 @@ def metrics_report(scenario, history, controller: str) -> dict:
         "planner_failures": len(history.failures),
         "failures": [{"iteration": f.iteration, "reason": f.reason} for f in history.failures],
         "planner_runtime": runtime_stats(history.planner_runtimes_s),
+        "planner_stats": dict(history.planner_stats),
         "planner_runtimes_s": history.planner_runtimes_s.tolist(),
     }
     try:

@@ -18,7 +18,7 @@ import mpc
 import shield
 
 from ..frames import poses_from_frame, poses_to_frame
-from ..planning import PLAN_DT, PLAN_HORIZON_S, Plan, Planner
+from ..planning import FALLBACK_COUNTERS, PLAN_DT, PLAN_HORIZON_S, Plan, Planner
 from ..scene import Scene
 from .config import PipelineConfig, load_pipeline_config
 from .shield_adapter import scene_to_shield
@@ -70,8 +70,10 @@ class Align2ActPlanner(Planner):
         self._proposer = proposer
         self._last: _Anchored | None = None
         self._last_llm_iteration: int | None = None
-        self.stats = {"llm_calls": 0, "parse_failures": 0, "rule_fallbacks": 0, "shield_interventions": 0,
-                      "mpc_fallbacks": 0}
+        # counters over the planner's life; FALLBACK_COUNTERS are its last-resort paths (each step's own are
+        # also listed in Plan.info["fallbacks"])
+        self.stats = {"llm_calls": 0, "shield_interventions": 0, **dict.fromkeys(FALLBACK_COUNTERS, 0)}
+        self._step_fallbacks: list[str] = []
 
     # -- stages ------------------------------------------------------------------------------------
 
@@ -93,7 +95,7 @@ class Align2ActPlanner(Planner):
         result = self._get_proposer().propose(scene)
         self.stats["llm_calls"] += 1
         if not result.ok:
-            self.stats["parse_failures"] += 1
+            self._count("parse_failures")
             return None
         p = result.proposal
         poses = poses_from_frame(p.poses, scene.ego.pose)
@@ -114,13 +116,19 @@ class Align2ActPlanner(Planner):
             if ahead.sum() >= 2:  # re-anchor the last LLM proposal: drop what is past
                 return _Anchored(self._last.times[ahead], self._last.poses[ahead], self._last.maneuver,
                                  self._last.chain_text, self._last.source)
-        self.stats["rule_fallbacks"] += int(c.enabled)
+        if c.enabled:
+            self._count("rule_fallbacks")
         return self._rules_proposal(scene, inputs)
+
+    def _count(self, counter: str) -> None:
+        self.stats[counter] += 1
+        self._step_fallbacks.append(counter)
 
     # -- the planner -------------------------------------------------------------------------------
 
     def plan(self, scene: Scene) -> Plan:
         t0 = time.perf_counter()
+        self._step_fallbacks = []
         inputs = scene_to_shield(scene)
         t1 = time.perf_counter()
         proposal = self._proposal(scene, inputs)
@@ -134,11 +142,17 @@ class Align2ActPlanner(Planner):
             times, poses = result.times, result.poses
             info.update(shield_level=result.level.name.lower(), shield_step=result.chain_step)
             self.stats["shield_interventions"] += int(result.changed)
+            if result.errors:  # the shield's own code raised: its last-resort stop was returned
+                self._count("shield_exceptions")
+                info["shield_errors"] = list(result.errors)
+            if result.level == shield.InterventionLevel.EMERGENCY:
+                self._count("emergency_stops")
         t3 = time.perf_counter()
         plan_poses, speeds = self._smooth(scene, times, poses, info)
         t4 = time.perf_counter()
         info["stage_s"] = {"adapter": t1 - t0, "proposal": t2 - t1, "shield": t3 - t2, "mpc": t4 - t3}
         info["runtime_s"] = t4 - t0
+        info["fallbacks"] = list(self._step_fallbacks)
         return Plan(PLAN_TIMES.copy(), plan_poses, speeds, info=info)
 
     def _smooth(self, scene: Scene, times: np.ndarray, poses: np.ndarray, info: dict) -> tuple[np.ndarray, np.ndarray | None]:
@@ -148,9 +162,14 @@ class Align2ActPlanner(Planner):
         if self.smoother is not None:
             res = self.smoother.solve(mpc.Reference(times, local),
                                       mpc.InitialState(0.0, 0.0, 0.0, ego.speed, ego.acceleration, ego.steering))
-            info.update(mpc_status=res.status, mpc_fallback=res.fallback)
-            self.stats["mpc_fallbacks"] += int(res.fallback)
-            if not res.fallback and len(res.times) >= 2 and res.times[-1] >= PLAN_HORIZON_S - 1e-6:
+            used = not res.fallback and len(res.times) >= 2 and res.times[-1] >= PLAN_HORIZON_S - 1e-6
+            info.update(mpc_status=res.status, mpc_fallback=not used)
+            if res.exception:  # the smoother's own guard caught an exception (or it rejected the shield's output)
+                self._count("mpc_exceptions")
+                info["mpc_error"] = res.exception
+            if not used:
+                self._count("mpc_fallbacks")
+            else:
                 out = np.column_stack([np.interp(PLAN_TIMES, res.times, res.states[:, i]) for i in range(4)])
                 return poses_from_frame(out[:, :3], ego.pose), np.maximum(out[:, 3], 0.0)
         # Resample the shield's trajectory onto the plan grid, starting at the current pose.

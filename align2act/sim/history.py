@@ -26,7 +26,9 @@ class SimulationHistory:
     agent_states: (S, N, 5) AgentIndex and agent_valid: (S, N) as simulated (replayed or reactive);
     light_lane_ids (L,), light_states (S, L);
     plans: the Plan returned at iterations 0..S-2 (None where the planner failed);
-    planner_runtimes_s: (S-1,); failures: the planner failures; mode: nonreactive | reactive | open_loop.
+    planner_runtimes_s: (S-1,); failures: the planner failures; mode: nonreactive | reactive | open_loop;
+    planner_stats: what the planner's integer `stats` counters (its internal fallbacks among them, see
+    planning.FALLBACK_COUNTERS) gained during this run; empty for a planner that keeps none.
     """
 
     scenario_token: str
@@ -45,6 +47,7 @@ class SimulationHistory:
     plans: list[Plan | None] = field(default_factory=list)
     planner_runtimes_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     failures: list[PlannerFailure] = field(default_factory=list)
+    planner_stats: dict[str, int] = field(default_factory=dict)
 
     @property
     def num_iterations(self) -> int:

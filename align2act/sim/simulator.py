@@ -62,6 +62,13 @@ def _check_plan(plan) -> Plan:
     return plan.validate(PLAN_HORIZON_S)
 
 
+def _counters(planner) -> dict[str, int]:
+    stats = getattr(planner, "stats", None)
+    if not isinstance(stats, dict):
+        return {}
+    return {str(k): int(v) for k, v in stats.items() if isinstance(v, (int, np.integer)) and not isinstance(v, bool)}
+
+
 def simulate(scenario: Scenario, planner: Planner, mode: str = "nonreactive",
              controller: str | EgoController = "two_stage", max_agents: int = 32,
              predictor: Predictor | None = None, progress: bool = False,
@@ -110,6 +117,7 @@ def simulate(scenario: Scenario, planner: Planner, mode: str = "nonreactive",
     failures: list[PlannerFailure] = []
     runtimes = np.zeros(max(n_iter - 1, 0))
 
+    stats0 = _counters(planner)  # a planner may be reused: record what this run adds
     oracle = getattr(planner, "bind_scenario", None)
     if callable(oracle):
         oracle(scenario)
@@ -176,4 +184,5 @@ def simulate(scenario: Scenario, planner: Planner, mode: str = "nonreactive",
         agent_states=np.array(sim_states[sl]), agent_valid=np.array(sim_valid[sl]),
         light_lane_ids=scenario.traffic_lights.lane_ids.copy(),
         light_states=scenario.traffic_lights.states[sl].copy(),
-        plans=plans, planner_runtimes_s=runtimes, failures=failures)
+        plans=plans, planner_runtimes_s=runtimes, failures=failures,
+        planner_stats={k: v - stats0.get(k, 0) for k, v in _counters(planner).items()})

@@ -79,9 +79,12 @@ def test_garbage_proposals_never_crash_or_freeze_the_ego():
         rng = np.random.default_rng(scene.iteration)
         return rng.normal(0, 50, (16, 3))
 
-    history = simulate(sc, Align2ActPlanner({"llm": {"replan_every": 1}}, proposer=TextProposer(garbage)),
-                       mode="nonreactive")
+    planner = Align2ActPlanner({"llm": {"replan_every": 1}}, proposer=TextProposer(garbage))
+    history = simulate(sc, planner, mode="nonreactive")
     assert not history.failures
+    # garbage is the input's fault: it is corrected by the rules, never by a stage's exception guard
+    assert planner.stats["shield_exceptions"] == 0 and planner.stats["mpc_exceptions"] == 0
+    assert history.planner_stats == planner.stats
     plans = [p for p in history.plans if p is not None]
     assert len(plans) == 149
     # Never an all-zero "stop here now" plan while moving: the first plan keeps the current speed's reach.
