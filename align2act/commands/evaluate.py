@@ -11,6 +11,8 @@ import json
 import math
 from pathlib import Path
 
+from .simulate import add_step_time_limit
+
 MODES = ("nonreactive", "reactive", "open_loop")
 
 
@@ -23,6 +25,7 @@ def register(subparsers) -> None:
     p.add_argument("--planners", nargs="+", default=["log_replay", "constant_velocity", "idm", "rules"])
     p.add_argument("--modes", nargs="+", choices=MODES, default=["nonreactive"])
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    add_step_time_limit(p)
     p.set_defaults(func=run)
 
 
@@ -55,18 +58,21 @@ def run(args: argparse.Namespace) -> int:
     rows, summary = [], {}
     for spec in args.planners:
         for mode in args.modes:
-            results, stats = [], {}
+            results, stats, timeouts = [], {}, 0
             for sid in tqdm(ids, desc=f"{spec} [{mode}]", unit="scn"):
                 sc = get_scenario(sid)
-                history = simulate(sc, make_planner(spec, sc), mode=mode)
+                history = simulate(sc, make_planner(spec, sc), mode=mode,
+                                   step_time_limit_s=getattr(args, "step_time_limit", None))
                 m = evaluate(history, sc)
                 results.append(m)
+                n_late = sum(f.kind == "timeout" for f in history.failures)
+                timeouts += n_late
                 rows.append({"planner": spec, "mode": mode, "scenario": sid, "type": sc.scenario_type,
-                             "score": m.score, "failures": len(history.failures), "terms": m.terms,
-                             "planner_stats": history.planner_stats})
+                             "score": m.score, "failures": len(history.failures), "step_timeouts": n_late,
+                             "terms": m.terms, "planner_stats": history.planner_stats})
                 for k, v in history.planner_stats.items():
                     stats[k] = stats.get(k, 0) + v
-            summary[f"{spec}|{mode}"] = {**aggregate(results), "planner_stats": stats}
+            summary[f"{spec}|{mode}"] = {**aggregate(results), "planner_stats": stats, "step_timeouts": timeouts}
     (args.out / "results.json").write_text(json.dumps(_clean({"scenarios": ids, "summary": summary, "rows": rows}),
                                                       indent=2))
     table = format_table(summary)

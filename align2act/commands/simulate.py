@@ -27,7 +27,25 @@ def register(subparsers) -> None:
     p.add_argument("--render", action="store_true", help="also write a PNG of the run")
     p.add_argument("--max-agents", type=int, default=32)
     p.add_argument("--progress", action="store_true", help="show a progress bar")
+    add_step_time_limit(p)
     p.set_defaults(func=run)
+
+
+def positive_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
+    return value
+
+
+def add_step_time_limit(p) -> None:
+    p.add_argument("--step-time-limit", type=positive_seconds, default=None, metavar="SECONDS",
+                   help="a planner step that takes longer is recorded as a failure (the ego keeps its last plan) "
+                        "and the run goes on; nuPlan's challenge allowed 1 s. Default: no limit, so that "
+                        "scores do not depend on the machine's speed or load")
 
 
 def load_scenario_arg(id_or_path: str):
@@ -80,7 +98,8 @@ def metrics_report(scenario, history, controller: str) -> dict:
         "mode": history.mode, "controller": "log_playback" if history.mode == "open_loop" else controller,
         "num_iterations": int(history.num_iterations), "planner_calls": int(len(history.planner_runtimes_s)),
         "planner_failures": len(history.failures),
-        "failures": [{"iteration": f.iteration, "reason": f.reason} for f in history.failures],
+        "failures": [{"iteration": f.iteration, "reason": f.reason, "kind": f.kind} for f in history.failures],
+        "step_timeouts": sum(f.kind == "timeout" for f in history.failures),
         "planner_runtime": runtime_stats(history.planner_runtimes_s),
         "planner_stats": dict(history.planner_stats),
         "planner_runtimes_s": history.planner_runtimes_s.tolist(),
@@ -102,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario_arg(args.scenario)
     planner = get_planner(args.planner, scenario=scenario)
     history = simulate(scenario, planner, mode=args.mode, controller=args.controller, max_agents=args.max_agents,
-                       progress=args.progress)
+                       progress=args.progress, step_time_limit_s=args.step_time_limit)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     report = metrics_report(scenario, history, args.controller)

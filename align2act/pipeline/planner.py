@@ -75,6 +75,13 @@ class Align2ActPlanner(Planner):
         self.stats = {"llm_calls": 0, "shield_interventions": 0, **dict.fromkeys(FALLBACK_COUNTERS, 0)}
         self._step_fallbacks: list[str] = []
 
+    def initialize(self, initialization) -> None:
+        super().initialize(initialization)
+        if self.config.llm.enabled:
+            # the model is loaded here, not in the first step: a step time limit would otherwise cut the
+            # loading short, and every step would start it again
+            self._get_proposer()
+
     # -- stages ------------------------------------------------------------------------------------
 
     def _get_proposer(self):

@@ -15,6 +15,7 @@ class PlannerFailure:
 
     iteration: int
     reason: str
+    kind: str = "raised"  # raised | invalid_plan | timeout | initialize
 
 
 @dataclass

@@ -4,15 +4,20 @@ A scenario of N iterations is simulated at 0.1 s: the planner is called at itera
 with 2 s of history, the ego is moved by the controller from each plan, the agents by the log (non-reactive,
 open loop) or IDM (reactive). In `open_loop` mode the ego replays the expert and the plans are only scored.
 
-A planner that raises, returns something that is not an executable Plan (NaN, < 8 s, too few poses) does not
-end the run: the step is a `PlannerFailure`, and the ego follows the last valid plan re-timed from now, or,
-with none (or when it has run out), brakes comfortably along its heading.
+A planner that raises, returns something that is not an executable Plan (NaN, < 8 s, too few poses), or runs
+past the step time limit (`step_time_limit_s`, off by default) does not end the run: the step is a
+`PlannerFailure`, and the ego follows the last valid plan re-timed from now, or, with none (or when it has run
+out), brakes comfortably along its heading. (nuPlan itself ends the whole simulation when a planner raises: a
+failed RunnerReport, no metrics; its devkit records step runtimes but enforces no limit, its challenge allowed
+1 s per step.)
 """
 
 from __future__ import annotations
 
 import copy
 import math
+import signal
+import threading
 import time
 
 import numpy as np
@@ -56,6 +61,70 @@ def retime_plan(plan: Plan, elapsed_s: float) -> Plan | None:
     return Plan(t, poses, speeds=speeds, info={**plan.info, "retimed_by_s": elapsed_s})
 
 
+class StepTimeout(BaseException):
+    """Raised inside a planner step that runs past the step time limit. A BaseException, like
+    KeyboardInterrupt, so that a stage's own `except Exception` guard (the shield's, the MPC's) cannot turn
+    it into a fallback result and let the step run on."""
+
+
+class _StepTimer:
+    """The per-step time limit.
+
+    Where it can (Unix, the main thread, no interval timer already armed, e.g. by a test runner's timeout), a
+    one-shot SIGALRM timer raises StepTimeout inside the step at the deadline: that stops a step that sleeps,
+    waits on I/O or loops in Python. A step inside one long C call (a solver, a big numpy or torch operation)
+    is interrupted only when that call returns to Python. Elsewhere the overrun is recorded once the step
+    returns (post hoc): a step that never returns still hangs the run there. Either way the late plan is
+    discarded, as it would have come too late in real time.
+
+    Not a worker thread with a join timeout: a Python thread cannot be stopped, so a late step would run on
+    beside the next ones, calling the same planner (whose state is not thread-safe), and under the GIL a busy
+    loop would slow every later step. Not a subprocess: the planner's state (warm starts, the last proposal)
+    lives in this process. An interrupted planner is called again at the next step as it is: a planner whose
+    state a timeout can leave half-updated must tolerate that (the Align2Act stages do: each rebuilds its
+    inputs every step).
+    """
+
+    def __init__(self, limit_s: float | None):
+        if limit_s is not None and not (isinstance(limit_s, (int, float)) and math.isfinite(limit_s)
+                                        and limit_s > 0):
+            raise ValueError(f"step_time_limit_s: must be a positive number of seconds or None, got {limit_s!r}")
+        self.limit_s = None if limit_s is None else float(limit_s)
+        self.interrupts = (self.limit_s is not None and hasattr(signal, "setitimer")
+                           and threading.current_thread() is threading.main_thread()
+                           and signal.getitimer(signal.ITIMER_REAL)[0] == 0.0)
+        self._armed = False
+        self._previous = None
+
+    def __enter__(self) -> "_StepTimer":
+        if self.interrupts:
+            self._previous = signal.signal(signal.SIGALRM, self._fire)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.interrupts:
+            self.stop()
+            signal.signal(signal.SIGALRM, self._previous if self._previous is not None else signal.SIG_DFL)
+
+    def _fire(self, signum, frame) -> None:
+        if self._armed:  # a signal that arrives after the step ended is ignored
+            self._armed = False
+            raise StepTimeout
+
+    def start(self) -> None:
+        if self.interrupts:
+            self._armed = True
+            signal.setitimer(signal.ITIMER_REAL, self.limit_s)
+
+    def stop(self) -> None:
+        self._armed = False
+        if self.interrupts:
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
+
+    def over(self, elapsed_s: float) -> bool:
+        return self.limit_s is not None and elapsed_s > self.limit_s
+
+
 def _check_plan(plan) -> Plan:
     if not isinstance(plan, Plan):
         raise PlanError(f"planner returned {type(plan).__name__}, not a Plan")
@@ -72,17 +141,26 @@ def _counters(planner) -> dict[str, int]:
 def simulate(scenario: Scenario, planner: Planner, mode: str = "nonreactive",
              controller: str | EgoController = "two_stage", max_agents: int = 32,
              predictor: Predictor | None = None, progress: bool = False,
-             idm: IDMParameters | None = None) -> SimulationHistory:
+             idm: IDMParameters | None = None, step_time_limit_s: float | None = None) -> SimulationHistory:
     """Run `planner` through `scenario` and return the recorded `SimulationHistory`.
 
     mode: nonreactive (agents replay the log) | reactive (IDM agents) | open_loop (the ego replays the log);
     controller: two_stage (nuPlan's LQR + kinematic bicycle) | perfect | an `EgoController`;
-    max_agents: how many agents (nearest first) the planner sees; predictor: their prediction model.
+    max_agents: how many agents (nearest first) the planner sees; predictor: their prediction model;
+    step_time_limit_s: a planner step that takes longer is a failure (kind "timeout", see _StepTimer for how
+    it is stopped); None: no limit, so that results do not depend on the machine's speed or load.
     """
     if mode not in MODES:
         raise ValueError(f"mode: unknown mode {mode!r} (known: {', '.join(MODES)})")
     if not isinstance(planner, Planner):
         raise ValueError(f"planner: expected an align2act.planning.Planner, got {type(planner).__name__}")
+    timer = _StepTimer(step_time_limit_s)
+    with timer:
+        return _run(scenario, planner, mode, controller, max_agents, predictor, progress, idm, timer)
+
+
+def _run(scenario: Scenario, planner: Planner, mode: str, controller, max_agents: int, predictor, progress: bool,
+         idm, timer: _StepTimer) -> SimulationHistory:
     dt = scenario.dt
     k0 = scenario.start_index
     n_iter = scenario.num_iterations
@@ -125,7 +203,7 @@ def simulate(scenario: Scenario, planner: Planner, mode: str = "nonreactive",
         planner.initialize(PlannerInitialization(scenario.map, scenario.route, scenario.token,
                                                  scenario.scenario_type, scenario.vehicle))
     except Exception as exc:  # noqa: BLE001 - recorded, the run goes on
-        failures.append(PlannerFailure(0, f"initialize raised {type(exc).__name__}: {exc}"))
+        failures.append(PlannerFailure(0, f"initialize raised {type(exc).__name__}: {exc}", kind="initialize"))
 
     last_plan: Plan | None = None
     last_plan_iter = 0
@@ -149,13 +227,26 @@ def simulate(scenario: Scenario, planner: Planner, mode: str = "nonreactive",
         plan: Plan | None = None
         t0 = time.perf_counter()
         try:
-            plan = planner.plan(scene)
+            try:
+                timer.start()
+                plan = planner.plan(scene)
+            finally:
+                timer.stop()
             runtimes[i] = time.perf_counter() - t0
+            if timer.over(runtimes[i]):  # returned late (a C call outlived the deadline, or no timer here)
+                raise StepTimeout
             plan = _check_plan(plan)
+        except StepTimeout:
+            runtimes[i] = time.perf_counter() - t0
+            how = "interrupted" if plan is None else "returned late, plan discarded"
+            failures.append(PlannerFailure(i, f"timeout: step ran {runtimes[i]:.3f} s, over the "
+                                              f"{timer.limit_s:g} s limit ({how})", kind="timeout"))
+            plan = None
         except Exception as exc:  # noqa: BLE001 - a planner failure is recorded, never fatal
             if runtimes[i] == 0.0:
                 runtimes[i] = time.perf_counter() - t0
-            failures.append(PlannerFailure(i, f"{type(exc).__name__}: {exc}"))
+            failures.append(PlannerFailure(i, f"{type(exc).__name__}: {exc}",
+                                           kind="invalid_plan" if isinstance(exc, PlanError) else "raised"))
             plan = None
         plans.append(plan)
 
