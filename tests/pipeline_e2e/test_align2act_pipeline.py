@@ -70,6 +70,7 @@ def test_shield_and_mpc_stop_a_proposal_that_drives_into_the_lead_car():
     assert not shielded.failures
     assert proposer.calls == pytest.approx(149 / 5, abs=1)
     assert planner.stats["shield_interventions"] > 0
+    assert planner.stats["shield_exceptions"] == 0 and planner.stats["mpc_exceptions"] == 0
 
 
 def test_garbage_proposals_never_crash_or_freeze_the_ego():
@@ -96,8 +97,10 @@ def test_garbage_proposals_never_crash_or_freeze_the_ego():
 def test_rule_fallback_pipeline_scores_on_the_handbuilt_scenarios():
     for sid in ("handbuilt/straight_lead_car", "handbuilt/red_light_intersection"):
         sc = get_scenario(sid)
-        m = evaluate(simulate(sc, Align2ActPlanner("no_llm"), mode="nonreactive"), sc)
+        history = simulate(sc, Align2ActPlanner("no_llm"), mode="nonreactive")
+        m = evaluate(history, sc)
         assert m.terms["no_ego_at_fault_collisions"] == 1.0 and m.terms["drivable_area_compliance"] == 1.0
+        assert history.planner_stats["shield_exceptions"] == 0 and history.planner_stats["mpc_exceptions"] == 0
         assert m.cls >= 0.75, (sid, m.terms)
 
 
