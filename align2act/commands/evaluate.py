@@ -11,6 +11,8 @@ import json
 import math
 from pathlib import Path
 
+from .simulate import add_step_time_limit
+
 MODES = ("nonreactive", "reactive", "open_loop")
 
 
@@ -23,6 +25,7 @@ def register(subparsers) -> None:
     p.add_argument("--planners", nargs="+", default=["log_replay", "constant_velocity", "idm", "rules"])
     p.add_argument("--modes", nargs="+", choices=MODES, default=["nonreactive"])
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    add_step_time_limit(p)
     p.set_defaults(func=run)
 
 
@@ -55,15 +58,21 @@ def run(args: argparse.Namespace) -> int:
     rows, summary = [], {}
     for spec in args.planners:
         for mode in args.modes:
-            results = []
+            results, stats, timeouts = [], {}, 0
             for sid in tqdm(ids, desc=f"{spec} [{mode}]", unit="scn"):
                 sc = get_scenario(sid)
-                history = simulate(sc, make_planner(spec, sc), mode=mode)
+                history = simulate(sc, make_planner(spec, sc), mode=mode,
+                                   step_time_limit_s=getattr(args, "step_time_limit", None))
                 m = evaluate(history, sc)
                 results.append(m)
+                n_late = sum(f.kind == "timeout" for f in history.failures)
+                timeouts += n_late
                 rows.append({"planner": spec, "mode": mode, "scenario": sid, "type": sc.scenario_type,
-                             "score": m.score, "failures": len(history.failures), "terms": m.terms})
-            summary[f"{spec}|{mode}"] = aggregate(results)
+                             "score": m.score, "failures": len(history.failures), "step_timeouts": n_late,
+                             "terms": m.terms, "planner_stats": history.planner_stats})
+                for k, v in history.planner_stats.items():
+                    stats[k] = stats.get(k, 0) + v
+            summary[f"{spec}|{mode}"] = {**aggregate(results), "planner_stats": stats, "step_timeouts": timeouts}
     (args.out / "results.json").write_text(json.dumps(_clean({"scenarios": ids, "summary": summary, "rows": rows}),
                                                       indent=2))
     table = format_table(summary)
@@ -87,13 +96,25 @@ def _clean(x):
     return x
 
 
+def _fallbacks(stats: dict | None) -> str:
+    """The planner's internal fallbacks (planning.FALLBACK_COUNTERS) that happened, e.g. `emergency_stops 3`;
+    `0` when none did, `-` for a planner that counts none."""
+    from ..planning import FALLBACK_COUNTERS
+
+    counted = {k: v for k, v in (stats or {}).items() if k in FALLBACK_COUNTERS}
+    if not counted:
+        return "-"
+    return ", ".join(f"{k} {v}" for k, v in counted.items() if v) or "0"
+
+
 def format_table(summary: dict) -> str:
-    lines = ["| planner | mode | score | scenarios | planner failures |", "|---|---|---|---|---|"]
+    lines = ["| planner | mode | score | scenarios | planner failures | internal fallbacks |",
+             "|---|---|---|---|---|---|"]
     for key, agg in summary.items():
         spec, mode = key.split("|")
         m = agg["modes"][mode]
         lines.append(f"| {spec} | {mode} | {m['score']:.2f} ({m['score_name']}) | {m['num_scenarios']} | "
-                     f"{m['planner_failures']} |")
+                     f"{m['planner_failures']} | {_fallbacks(agg.get('planner_stats'))} |")
     return "\n".join(lines)
 
 

@@ -18,7 +18,7 @@ import mpc
 import shield
 
 from ..frames import poses_from_frame, poses_to_frame
-from ..planning import PLAN_DT, PLAN_HORIZON_S, Plan, Planner
+from ..planning import FALLBACK_COUNTERS, PLAN_DT, PLAN_HORIZON_S, Plan, Planner
 from ..scene import Scene
 from .config import PipelineConfig, load_pipeline_config
 from .select import Candidate, select_candidate
@@ -62,10 +62,21 @@ class Align2ActPlanner(Planner):
         self._last: _Anchored | None = None
         self._last_llm_iteration: int | None = None
         self._selected: str | None = None  # the candidate executed at the last step
-        self.stats = {"steps": 0, "llm_calls": 0, "parse_failures": 0, "rule_fallbacks": 0,
-                      "shield_interventions": 0, "mpc_fallbacks": 0, "llm_selected": 0, "llm_selected_as_proposed": 0,
-                      "llm_candidate_steps": 0,
-                      "chain_claims": 0, "chain_claims_false": 0, "unsupported_caution": 0}
+        # counters over the planner's life; FALLBACK_COUNTERS are its last-resort paths (each step's own are
+        # also listed in Plan.info["fallbacks"])
+        self.stats = {"steps": 0, "llm_calls": 0, "shield_interventions": 0, "llm_selected": 0,
+                      "llm_selected_as_proposed": 0, "llm_candidate_steps": 0, "chain_claims": 0,
+                      "chain_claims_false": 0, "unsupported_caution": 0, **dict.fromkeys(FALLBACK_COUNTERS, 0)}
+        self._step_fallbacks: list[str] = []
+
+    def initialize(self, initialization) -> None:
+        super().initialize(initialization)
+        # a new scenario: nothing of the last one carries over (a reused planner plans as a fresh one)
+        self._last, self._last_llm_iteration, self._selected = None, None, None
+        if self.config.llm.enabled:
+            # the model is loaded here, not in the first step: a step time limit would otherwise cut the
+            # loading short, and every step would start it again
+            self._get_proposer()
 
     # -- stages ------------------------------------------------------------------------------------
 
@@ -87,7 +98,7 @@ class Align2ActPlanner(Planner):
         result = self._get_proposer().propose(scene)
         self.stats["llm_calls"] += 1
         if not result.ok:
-            self.stats["parse_failures"] += 1
+            self._count("parse_failures")
             return None
         p = result.proposal
         poses = poses_from_frame(p.poses, scene.ego.pose)
@@ -117,13 +128,19 @@ class Align2ActPlanner(Planner):
             if ahead.sum() >= 2:  # re-anchor the last LLM proposal: drop what is past
                 return _Anchored(self._last.times[ahead], self._last.poses[ahead], self._last.maneuver,
                                  self._last.chain_text, self._last.source, self._last.verification)
-        self.stats["rule_fallbacks"] += int(c.enabled)
+        if c.enabled:
+            self._count("rule_fallbacks")
         return self._rules_proposal(scene, inputs)
+
+    def _count(self, counter: str) -> None:
+        self.stats[counter] += 1
+        self._step_fallbacks.append(counter)
 
     # -- the planner -------------------------------------------------------------------------------
 
     def plan(self, scene: Scene) -> Plan:
         t0 = time.perf_counter()
+        self._step_fallbacks = []
         inputs = scene_to_shield(scene)
         t1 = time.perf_counter()
         proposal = self._proposal(scene, inputs)
@@ -162,6 +179,7 @@ class Align2ActPlanner(Planner):
             chosen = candidates[0]
         info["stage_s"] = stage
         info["runtime_s"] = time.perf_counter() - t0
+        info["fallbacks"] = list(self._step_fallbacks)
         return Plan(PLAN_TIMES.copy(), chosen.poses, chosen.speeds, info=info)
 
     def _execute(self, scene: Scene, inputs, proposal: _Anchored, info: dict, stage: dict) -> list[Candidate]:
@@ -175,6 +193,11 @@ class Align2ActPlanner(Planner):
             times, poses = result.times, result.poses
             info.update(shield_level=result.level.name.lower(), shield_step=result.chain_step)
             self.stats["shield_interventions"] += int(result.changed)
+            if result.errors:  # the shield's own code raised: its last-resort stop was returned
+                self._count("shield_exceptions")
+                info["shield_errors"] = list(result.errors)
+            if result.level == shield.InterventionLevel.EMERGENCY:
+                self._count("emergency_stops")
         t1 = time.perf_counter()
         out = []
         smoothed = self._mpc(scene, times, poses, info)
@@ -197,9 +220,13 @@ class Align2ActPlanner(Planner):
         local = poses_to_frame(poses, ego.pose)
         res = self.smoother.solve(mpc.Reference(times, local),
                                   mpc.InitialState(0.0, 0.0, 0.0, ego.speed, ego.acceleration, ego.steering))
-        info.update(mpc_status=res.status, mpc_fallback=res.fallback)
-        self.stats["mpc_fallbacks"] += int(res.fallback)
-        if res.fallback or len(res.times) < 2 or res.times[-1] < PLAN_HORIZON_S - 1e-6:
+        used = not res.fallback and len(res.times) >= 2 and res.times[-1] >= PLAN_HORIZON_S - 1e-6
+        info.update(mpc_status=res.status, mpc_fallback=not used)
+        if res.exception:  # the smoother's own guard caught an exception (or it rejected the shield's output)
+            self._count("mpc_exceptions")
+            info["mpc_error"] = res.exception
+        if not used:
+            self._count("mpc_fallbacks")
             return None
         out = np.column_stack([np.interp(PLAN_TIMES, res.times, res.states[:, i]) for i in range(4)])
         return poses_from_frame(out[:, :3], ego.pose), np.maximum(out[:, 3], 0.0)
