@@ -8,21 +8,9 @@ from functools import cached_property
 import numpy as np
 import shapely
 
+from .core.polyline import polyline_arclength, polyline_headings  # noqa: F401 (re-exported for the map's users)
 from .types import BoundaryType
 from .validation import as_array, check_positive
-
-
-def polyline_headings(points: np.ndarray) -> np.ndarray:
-    """Heading `(P,)` of a polyline `(P, 2)` at each vertex (forward difference, last repeats)."""
-    d = np.diff(points, axis=0)
-    h = np.arctan2(d[:, 1], d[:, 0])
-    return np.concatenate([h, h[-1:]]) if len(h) else np.zeros(len(points))
-
-
-def polyline_arclength(points: np.ndarray) -> np.ndarray:
-    """Cumulative arc length `(P,)` of a polyline `(P, 2)`, starting at 0."""
-    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    return np.concatenate([[0.0], np.cumsum(seg)])
 
 
 @dataclass

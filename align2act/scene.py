@@ -12,8 +12,9 @@ from typing import Protocol
 
 import numpy as np
 
+from .core.polyline import polyline_arclength, polyline_headings, project_to_polyline
 from .frames import wrap_angle
-from .map import MapData, polyline_arclength, polyline_headings
+from .map import MapData
 from .types import AGENT_STATE_DIM, EGO_STATE_DIM, AgentIndex, AgentType, EgoIndex, LightState
 from .validation import as_array, check_increasing, check_positive, finite_mask_error, light_arrays
 from .vehicle import PACIFICA, VehicleParameters
@@ -206,18 +207,11 @@ class Route:
         return polyline_arclength(self.centerline[:, :2])
 
     def project(self, point: np.ndarray) -> tuple[float, float]:
-        """Arc length along the route and signed lateral offset (left positive) of a point `(2,)`."""
-        c = self.centerline[:, :2]
-        seg = np.diff(c, axis=0)
-        seg_len2 = np.maximum(np.sum(seg**2, axis=1), 1e-12)
-        rel = point[None, :2] - c[:-1]
-        u = np.clip(np.sum(rel * seg, axis=1) / seg_len2, 0.0, 1.0)
-        foot = c[:-1] + u[:, None] * seg
-        d = np.linalg.norm(point[None, :2] - foot, axis=1)
-        i = int(np.argmin(d))
-        s = self.arclength[i] + u[i] * np.sqrt(seg_len2[i])
-        cross = seg[i, 0] * rel[i, 1] - seg[i, 1] * rel[i, 0]
-        return float(s), float(np.sign(cross) * d[i])
+        """Arc length along the route and signed lateral offset (left positive) of a point `(2,)`: the nearest
+        point of the centerline itself (no extension past its ends), the offset measured to that point."""
+        s, lat, _ = project_to_polyline(np.asarray(point, dtype=np.float64)[None, :2], self.centerline[:, :2],
+                                        self.arclength, ends="clamp", lateral="foot")
+        return float(s[0]), float(lat[0])
 
 
 @dataclass

@@ -1,46 +1,18 @@
-"""Vectorised planar geometry: oriented boxes, exact box-to-box distance, polyline projection, crossings."""
+"""The shield's planar geometry: exact box-to-box distance and segment crossings (boxes, angles and polylines
+are the core's, re-exported here)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-_TINY = 1e-300
+from align2act.core.frames import wrap_angle  # noqa: F401
+from align2act.core.geometry import box_corners, rear_axle_to_center  # noqa: F401
+from align2act.core.polyline import (interpolate_polyline, polyline_arclength, polyline_headings,  # noqa: F401
+                                     project_to_polyline)
 
-
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Wrap radians to (-pi, pi]."""
-    w = np.remainder(np.asarray(a, dtype=float) + np.pi, 2.0 * np.pi) - np.pi
-    edge = w == -np.pi
-    if edge.any():
-        return np.where(edge, np.pi, w)
-    return w
-
-
-def box_corners(centers: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:
-    """centers: (..., 3) [x, y, heading] of box centres; length, width broadcastable to (...).
-    Returns (..., 4, 2) corners in order front-left, rear-left, rear-right, front-right (counter-clockwise)."""
-    c = np.asarray(centers, dtype=float)
-    hl = 0.5 * np.asarray(length, dtype=float)
-    hw = 0.5 * np.asarray(width, dtype=float)
-    cos, sin = np.cos(c[..., 2]), np.sin(c[..., 2])
-    fx, fy = hl * cos, hl * sin       # half-length along heading
-    lx, ly = -hw * sin, hw * cos      # half-width to the left
-    x, y = c[..., 0], c[..., 1]
-    out = np.empty(c.shape[:-1] + (4, 2))
-    out[..., 0, 0], out[..., 0, 1] = x + fx + lx, y + fy + ly
-    out[..., 1, 0], out[..., 1, 1] = x - fx + lx, y - fy + ly
-    out[..., 2, 0], out[..., 2, 1] = x - fx - lx, y - fy - ly
-    out[..., 3, 0], out[..., 3, 1] = x + fx - lx, y + fy - ly
-    return out
-
-
-def rear_axle_to_center(poses: np.ndarray, offset: float) -> np.ndarray:
-    """poses: (..., 3) rear axle -> (..., 3) box centres `offset` m ahead along heading."""
-    p = np.asarray(poses, dtype=float)
-    out = p.copy()
-    out[..., 0] += offset * np.cos(p[..., 2])
-    out[..., 1] += offset * np.sin(p[..., 2])
-    return out
+# Candidate (point, segment) pairs above which the shield's projections search coarse-to-fine (see
+# project_to_polyline's `budget`): many agent samples against a long route.
+FAST_PROJECTION_BUDGET = 4000
 
 
 def _local_extent(points: np.ndarray, center: np.ndarray, half_l: np.ndarray, half_w: np.ndarray):
@@ -91,66 +63,7 @@ def box_distance(ca: np.ndarray, la, wa, cb: np.ndarray, lb, wb, corners_a: np.n
     return np.where(sep[:k] | sep[k:], np.sqrt(np.minimum(d2[:k], d2[k:])), 0.0)
 
 
-# -------------------------------------------------------------------------------------- polylines
-
-
-def polyline_arclength(points: np.ndarray) -> np.ndarray:
-    """points: (P, 2) -> (P,) cumulative arc length from the first point."""
-    p = np.asarray(points, dtype=float)
-    if p.shape[0] == 0:
-        return np.zeros(0)
-    seg = np.hypot(*np.diff(p, axis=0).T) if p.shape[0] > 1 else np.zeros(0)
-    return np.concatenate([[0.0], np.cumsum(seg)])
-
-
-def polyline_headings(points: np.ndarray) -> np.ndarray:
-    """(P, 2) -> (P,) heading of each point (of the segment leaving it; the last copies the previous)."""
-    p = np.asarray(points, dtype=float)
-    if p.shape[0] < 2:
-        return np.zeros(p.shape[0])
-    d = np.diff(p, axis=0)
-    h = np.arctan2(d[:, 1], d[:, 0])
-    return np.concatenate([h, h[-1:]])
-
-
-def project_to_polyline(points: np.ndarray, polyline: np.ndarray, cum_s: np.ndarray | None = None):
-    """Nearest point on a polyline for each query point.
-    points: (K, 2); polyline: (P, 2) with P >= 2. Returns (s (K,), lateral (K,) signed, + left of the
-    polyline's direction, seg (K,) segment index). Points beyond the ends are projected onto the extended
-    first/last segment, so s can be < 0 or > length."""
-    q = np.asarray(points, dtype=float).reshape(-1, 2)
-    line = np.asarray(polyline, dtype=float)
-    cs = polyline_arclength(line) if cum_s is None else cum_s
-    a = line[:-1]
-    d = line[1:] - a                                              # (S, 2)
-    dd = np.maximum(np.einsum("sd,sd->s", d, d), _TINY)
-    rel = q[:, None, :] - a[None, :, :]                           # (K, S, 2)
-    t_raw = np.einsum("ksd,sd->ks", rel, d) / dd
-    t = np.clip(t_raw, 0.0, 1.0)
-    diff = rel - t[..., None] * d
-    dist2 = np.einsum("ksd,ksd->ks", diff, diff)
-    seg = np.argmin(dist2, axis=1)
-    k = np.arange(q.shape[0])
-    tr = t_raw[k, seg]
-    last = d.shape[0] - 1
-    tr = np.where((seg == 0) & (tr < 0), tr, np.where((seg == last) & (tr > 1), tr, np.clip(tr, 0, 1)))
-    seglen = np.sqrt(dd[seg])
-    s = cs[seg] + tr * seglen
-    r = rel[k, seg]
-    lateral = (d[seg, 0] * r[:, 1] - d[seg, 1] * r[:, 0]) / seglen
-    return s, lateral, seg
-
-
-def interpolate_polyline(polyline: np.ndarray, cum_s: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Points (K, 2) and headings (K,) at arc lengths s along a polyline (linear extrapolation past ends)."""
-    line = np.asarray(polyline, dtype=float)
-    s = np.asarray(s, dtype=float)
-    seg = np.clip(np.searchsorted(cum_s, s, side="right") - 1, 0, line.shape[0] - 2)
-    d = line[seg + 1] - line[seg]
-    seglen = np.maximum(cum_s[seg + 1] - cum_s[seg], 1e-12)
-    t = (s - cum_s[seg]) / seglen
-    pts = line[seg] + t[:, None] * d
-    return pts, np.arctan2(d[:, 1], d[:, 0])
+# -------------------------------------------------------------------------------------- crossings
 
 
 def segment_crossings(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray):
@@ -165,40 +78,3 @@ def segment_crossings(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.nda
         v = (qp[..., 0] * r[..., 1] - qp[..., 1] * r[..., 0]) / denom
     hit = (np.abs(denom) > 1e-12) & (u >= 0) & (u <= 1) & (v >= 0) & (v <= 1)
     return hit, np.where(hit, u, np.nan)
-
-
-def project_to_polyline_fast(points: np.ndarray, polyline: np.ndarray, cum_s: np.ndarray | None = None,
-                             budget: int = 4000):
-    """project_to_polyline for many points on long polylines: the nearest segment of a decimated polyline
-    first, then the exact projection onto the fine segments around it. Same outputs as project_to_polyline;
-    identical whenever the nearest fine segment lies within a coarse segment of the coarse nearest one
-    (always, for paths that do not fold back on themselves within a few metres)."""
-    q = np.asarray(points, dtype=float).reshape(-1, 2)
-    line = np.asarray(polyline, dtype=float)
-    n_seg = line.shape[0] - 1
-    if n_seg <= 24 or q.shape[0] * n_seg <= budget:
-        return project_to_polyline(q, line, cum_s)
-    cs = polyline_arclength(line) if cum_s is None else cum_s
-    m = max(2, int(np.sqrt(n_seg)))
-    knots = np.unique(np.concatenate([np.arange(0, n_seg + 1, m), [n_seg]]))
-    _, _, cseg = project_to_polyline(q, line[knots], cs[knots])                 # coarse segment index
-    lo = np.maximum(knots[np.maximum(cseg - 1, 0)], 0)                        # fine window start (K,)
-    w = 3 * m + 1
-    idx = np.minimum(lo[:, None] + np.arange(w)[None, :], n_seg - 1)          # (K, W) fine segments
-    a = line[idx]                                                             # (K, W, 2)
-    d = line[idx + 1] - a
-    dd = np.maximum(np.einsum("kwd,kwd->kw", d, d), _TINY)
-    rel = q[:, None, :] - a
-    t_raw = np.einsum("kwd,kwd->kw", rel, d) / dd
-    t = np.clip(t_raw, 0.0, 1.0)
-    diff = rel - t[..., None] * d
-    j = np.argmin(np.einsum("kwd,kwd->kw", diff, diff), axis=1)
-    k = np.arange(q.shape[0])
-    seg = idx[k, j]
-    tr = t_raw[k, j]
-    tr = np.where((seg == 0) & (tr < 0), tr, np.where((seg == n_seg - 1) & (tr > 1), tr, np.clip(tr, 0, 1)))
-    seglen = np.sqrt(dd[k, j])
-    s = cs[seg] + tr * seglen
-    r, dv = rel[k, j], d[k, j]
-    lateral = (dv[:, 0] * r[:, 1] - dv[:, 1] * r[:, 0]) / seglen
-    return s, lateral, seg

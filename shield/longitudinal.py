@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import project_to_polyline_fast
+from .geometry import FAST_PROJECTION_BUDGET, project_to_polyline
 from .motion import Path, advance_step
 from .rules.traffic_light import first_crossings, states_at
 from .types import AgentType, LightState
@@ -109,7 +109,8 @@ class PathObstacles:
         types = prep.agent_types[keep] if prep.agent_types.size == prep.agent_sizes.shape[0] else \
             np.zeros(keep.size, int)
         n, c = ac.shape[:2]
-        s, lat, _ = project_to_polyline_fast(ac[..., :2].reshape(-1, 2), path.xy, path.cum_s)
+        s, lat, _ = project_to_polyline(ac[..., :2].reshape(-1, 2), path.xy, path.cum_s,
+                                       budget=FAST_PROJECTION_BUDGET)
         s, lat = s.reshape(n, c), lat.reshape(n, c)
         dh = ac[..., 2] - np.interp(s, path.cum_s, path.headings)
         cth, sth = np.abs(np.cos(dh)), np.abs(np.sin(dh))

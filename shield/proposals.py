@@ -13,7 +13,7 @@ import numpy as np
 
 from .check import PreparedScene
 from .config import ShieldConfig
-from .geometry import (box_corners, interpolate_polyline, project_to_polyline, project_to_polyline_fast,
+from .geometry import (FAST_PROJECTION_BUDGET, box_corners, interpolate_polyline, project_to_polyline,
                        rear_axle_to_center, wrap_angle)
 from .longitudinal import rollout_along, sample_rollout
 from .motion import Path, derive_motion_batch
@@ -256,8 +256,8 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
     if progress is not None:
         distance = np.asarray(progress, float).reshape(k)
     elif prep.route_xy is not None:
-        s_end, _, _ = project_to_polyline_fast(poses[:, -1, :2], prep.route_xy, prep.route_s)
-        s_now, _, _ = project_to_polyline_fast(prep.pose0[None, :2], prep.route_xy, prep.route_s)
+        s_end, _, _ = project_to_polyline(poses[:, -1, :2], prep.route_xy, prep.route_s, budget=FAST_PROJECTION_BUDGET)
+        s_now, _, _ = project_to_polyline(prep.pose0[None, :2], prep.route_xy, prep.route_s, budget=FAST_PROJECTION_BUDGET)
         distance = s_end - s_now[0]
     else:
         distance = m.s[:, -1].copy()

@@ -9,7 +9,7 @@ import numpy as np
 from .check import CheckResult, PreparedScene, check_trajectory
 from .config import ShieldConfig, load_config
 from .corrections import emergency_stop, pull_back, retime
-from .geometry import project_to_polyline_fast
+from .geometry import FAST_PROJECTION_BUDGET, project_to_polyline
 from .motion import derive_motion
 from .proposals import plan_with_rules, score_proposals
 from .rules.kinematics import structure_violations
@@ -105,7 +105,8 @@ class Shield:
         # proposal drifting off the route); for a longitudinal problem on the centerline it is the same path
         off_route = usable and prep.route_xy is not None and (path_fault or any(
             v.rule == "collision" and v.detail in ("left", "right") for v in before.blocking) or
-            np.abs(project_to_polyline_fast(poses_in[:, :2], prep.route_xy, prep.route_s)[1]).max() > 0.5)
+            np.abs(project_to_polyline(poses_in[:, :2], prep.route_xy, prep.route_s,
+                                        budget=FAST_PROJECTION_BUDGET)[1]).max() > 0.5)
         if not done and off_route and sw.pull_back:
             p = pull_back(prep, times, before.motion)
             if consider(InterventionLevel.PULL_BACK, "pulled back to the route centerline", p):

@@ -31,6 +31,8 @@ from typing import Literal
 
 import numpy as np
 
+from ..core.polyline import interpolate_polyline, polyline_arclength, project_to_polyline
+
 NUM_POSES = 16
 POSE_DT = 0.5
 POSE_TIMES = POSE_DT * np.arange(1, NUM_POSES + 1)  # (16,) s
@@ -164,46 +166,13 @@ def _dm(value: float) -> int:
     return int(round(float(value) * 10.0))
 
 
-def route_arclength(centerline: np.ndarray) -> np.ndarray:
-    seg = np.linalg.norm(np.diff(centerline[:, :2], axis=0), axis=1)
-    return np.concatenate([[0.0], np.cumsum(seg)])
-
-
-def project_points(points: np.ndarray, line: np.ndarray, cum: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Arc length and signed lateral offset (left +) of points (K, 2) on a polyline (P, 2); extrapolates
-    past the ends along the end segments so a plan running off the centerline stays meaningful."""
-    a, d = line[:-1], np.diff(line, axis=0)
-    dd = np.maximum(np.sum(d * d, axis=1), 1e-12)
-    rel = points[:, None, :] - a[None]
-    t_raw = np.sum(rel * d[None], axis=2) / dd
-    t = np.clip(t_raw, 0.0, 1.0)
-    dist2 = np.sum((rel - t[..., None] * d[None]) ** 2, axis=2)
-    seg = np.argmin(dist2, axis=1)
-    k = np.arange(len(points))
-    tr = t_raw[k, seg]
-    last = len(d) - 1
-    tr = np.where((seg == 0) & (tr < 0), tr, np.where((seg == last) & (tr > 1), tr, np.clip(tr, 0, 1)))
-    seglen = np.sqrt(dd[seg])
-    r = rel[k, seg]
-    lateral = (d[seg, 0] * r[:, 1] - d[seg, 1] * r[:, 0]) / seglen
-    return cum[seg] + tr * seglen, lateral
-
-
-def interp_polyline(line: np.ndarray, cum: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    seg = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(line) - 2)
-    d = line[seg + 1] - line[seg]
-    seglen = np.maximum(cum[seg + 1] - cum[seg], 1e-12)
-    t = (s - cum[seg]) / seglen
-    return line[seg] + t[:, None] * d, np.arctan2(d[:, 1], d[:, 0])
-
-
 def ego_to_route(poses: np.ndarray, centerline: np.ndarray) -> np.ndarray:
     """Ego-frame poses (T, 3) -> (T, 2) [progress from the ego's own projection, lateral] along the route
     centerline given in the ego frame (P, 2|3)."""
     line = _dedupe(np.asarray(centerline, float)[:, :2])
-    cum = route_arclength(line)
-    s0, _ = project_points(np.zeros((1, 2)), line, cum)
-    s, lat = project_points(np.asarray(poses, float)[:, :2], line, cum)
+    cum = polyline_arclength(line)
+    s0, _, _ = project_to_polyline(np.zeros((1, 2)), line, cum)
+    s, lat, _ = project_to_polyline(np.asarray(poses, float)[:, :2], line, cum)
     return np.column_stack([s - s0[0], lat])
 
 
@@ -211,10 +180,10 @@ def route_to_ego(route_poses: np.ndarray, centerline: np.ndarray) -> np.ndarray:
     """(T, 2) [progress, lateral] -> ego-frame poses (T, 3); heading from the direction of travel
     (the previous heading where the ego barely moves, 0 = the current heading at the start)."""
     line = _dedupe(np.asarray(centerline, float)[:, :2])
-    cum = route_arclength(line)
-    s0, _ = project_points(np.zeros((1, 2)), line, cum)
+    cum = polyline_arclength(line)
+    s0, _, _ = project_to_polyline(np.zeros((1, 2)), line, cum)
     rp = np.asarray(route_poses, float)
-    pts, head = interp_polyline(line, cum, s0[0] + rp[:, 0])
+    pts, head = interpolate_polyline(line, cum, s0[0] + rp[:, 0])
     normal = np.column_stack([-np.sin(head), np.cos(head)])
     xy = pts + rp[:, 1:2] * normal
     prev, h_prev = np.zeros(2), 0.0

@@ -14,12 +14,13 @@ import numpy as np
 
 from shield.geometry import box_distance
 
+from ..core.polyline import polyline_arclength, project_to_polyline
 from ..frames import poses_to_frame, rear_axle_to_center, wrap_angle
 from ..scenario import Scenario
 from ..scene import Scene
 from ..types import EgoIndex
 from ..vehicle import VehicleParameters
-from .chain import MAX_HAZARDS, NUM_POSES, POSE_DT, POSE_TIMES, Chain, Hazard, project_points, render, route_arclength
+from .chain import MAX_HAZARDS, NUM_POSES, POSE_DT, POSE_TIMES, Chain, Hazard, render
 from .prompt import Prompt, PromptConfig, build_prompt, route_context
 
 
@@ -146,8 +147,8 @@ def _lateral_shift(scene: Scene, lane_id: int | None, end_pose_ego: np.ndarray) 
     if lane_id is None or lane_id not in scene.map.lanes:
         return scene.route.project(end)[1] - scene.route.project(scene.ego_pose[:2])[1]
     line = scene.map.lanes[lane_id].centerline
-    cum = route_arclength(line)
-    _, lat = project_points(np.stack([scene.ego_pose[:2], end]), line, cum)
+    cum = polyline_arclength(line)
+    _, lat, _ = project_to_polyline(np.stack([scene.ego_pose[:2], end]), line, cum)
     return float(lat[1] - lat[0])
 
 

@@ -14,11 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.polyline import polyline_arclength, project_to_polyline
 from ..frames import points_to_frame, poses_to_frame, vectors_to_frame
 from ..scene import Scene
 from ..types import AgentType, EgoIndex, LightState
 from ..vehicle import PACIFICA, VehicleParameters
-from .chain import ACTIONS, FRAME_MODES, MANEUVERS, project_points, route_arclength
+from .chain import ACTIONS, FRAME_MODES, MANEUVERS
 
 AGENT_WORDS = {AgentType.VEHICLE: "vehicle", AgentType.PEDESTRIAN: "pedestrian", AgentType.BICYCLE: "bicycle",
                AgentType.STATIC_OBJECT: "object"}
@@ -201,7 +202,7 @@ def route_context(scene: Scene, config: PromptConfig = PromptConfig()) -> RouteC
 def route_centerline_ego(scene: Scene, behind_m: float = 20.0, ahead_m: float = 200.0) -> np.ndarray:
     """The route centerline `(P, 3)` in the ego frame, cropped to [-behind_m, ahead_m] around the ego."""
     c = scene.route.centerline
-    cum = route_arclength(c)
+    cum = polyline_arclength(c)
     s_ego, _ = scene.route.project(scene.ego_pose[:2])
     keep = (cum >= s_ego - behind_m) & (cum <= s_ego + ahead_m)
     idx = np.nonzero(keep)[0]
@@ -262,8 +263,8 @@ def build_prompt(scene: Scene, config: PromptConfig = PromptConfig(), user_instr
     # route centerline ahead, sparse
     rc = route_centerline_ego(scene, behind_m=0.0, ahead_m=config.route_max_ahead_m + config.route_step_m)
     ahead = float(np.clip(8.0 * scene.ego.speed + 20.0, config.route_min_ahead_m, config.route_max_ahead_m))
-    cum = route_arclength(rc)
-    s0 = float(project_points(np.zeros((1, 2)), rc[:, :2], cum)[0][0])
+    cum = polyline_arclength(rc)
+    s0 = float(project_to_polyline(np.zeros((1, 2)), rc[:, :2], cum)[0][0])
     stations = np.arange(config.route_step_m, ahead + 1e-6, config.route_step_m) + s0
     stations = stations[stations <= cum[-1]]
     pts = np.column_stack([np.interp(stations, cum, rc[:, 0]), np.interp(stations, cum, rc[:, 1])])

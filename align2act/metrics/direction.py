@@ -11,9 +11,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..core.polyline import project_to_polyline
 from ..map import MapData
 from ..vehicle import PACIFICA, VehicleParameters
-from .geometry import ego_centers, project_onto_polyline
+from .geometry import ego_centers
 
 COMPLIANCE_M = 2.0
 VIOLATION_M = 6.0
@@ -35,7 +36,8 @@ def lane_progress(map_data: MapData, centers: np.ndarray, driven_lane: np.ndarra
     arc = np.full(s, np.nan)
     for lane_id in np.unique(driven_lane[driven_lane >= 0]):
         rows = np.nonzero(driven_lane == lane_id)[0]
-        arc[rows] = project_onto_polyline(centers[rows, :2], map_data.lanes[int(lane_id)].centerline)[0]
+        arc[rows] = project_to_polyline(centers[rows, :2], map_data.lanes[int(lane_id)].centerline, ends="clamp",
+                                        lateral="foot")[0]
     progress = np.zeros(s)
     prev_lane = int(driven_lane[0]) if s and driven_lane[0] >= 0 else None
     prev_arc = None

@@ -1,10 +1,10 @@
-"""Vectorised geometry shared by the metrics: ego/agent boxes, convex overlap (SAT), polyline projection."""
+"""Vectorised geometry shared by the metrics: ego/agent boxes, convex overlap (SAT)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..frames import box_corners, rear_axle_to_center
+from ..core.geometry import box_corners, ego_corners, rear_axle_to_center  # noqa: F401 (ego_corners: for the metrics)
 from ..types import AgentIndex, EgoIndex
 from ..vehicle import VehicleParameters
 
@@ -17,11 +17,6 @@ def ego_speeds(ego_states: np.ndarray) -> np.ndarray:
 def ego_centers(ego_states: np.ndarray, vehicle: VehicleParameters) -> np.ndarray:
     """Box-centre poses `(S, 3)` of rear-axle ego states `(S, 11)`."""
     return rear_axle_to_center(ego_states[:, :3], vehicle.rear_axle_to_center)
-
-
-def ego_corners(ego_states: np.ndarray, vehicle: VehicleParameters) -> np.ndarray:
-    """Footprint corners `(S, 4, 2)` in the order FL, RL, RR, FR (as nuPlan's OrientedBox)."""
-    return box_corners(ego_centers(ego_states, vehicle), vehicle.length, vehicle.width)
 
 
 def agent_corners(poses: np.ndarray, sizes: np.ndarray) -> np.ndarray:
@@ -84,29 +79,3 @@ def relative_angle(ref_poses: np.ndarray, points: np.ndarray) -> np.ndarray:
     norm = np.linalg.norm(d, axis=-1)
     cos = (np.cos(ref_poses[..., 2]) * d[..., 0] + np.sin(ref_poses[..., 2]) * d[..., 1]) / np.where(norm > 0, norm, 1.0)
     return np.arccos(np.clip(np.where(norm > 0, cos, 1.0), -1.0, 1.0))
-
-
-def project_onto_polyline(points: np.ndarray, polyline: np.ndarray, extrapolate: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Arc length `(P,)` of the closest point on `polyline (Q, 2)` to each of `points (P, 2)`, and the distance `(P,)`.
-
-    With `extrapolate`, the first and last segments are extended beyond the ends (negative / > length)."""
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    c = np.asarray(polyline, dtype=np.float64)[:, :2]
-    seg = np.diff(c, axis=0)
-    seg_len = np.linalg.norm(seg, axis=1)
-    cum = np.concatenate([[0.0], np.cumsum(seg_len)])
-    seg_len2 = np.maximum(seg_len**2, 1e-12)
-    rel = points[:, None, :] - c[None, :-1, :]  # (P, Q-1, 2)
-    u = np.einsum("pqd,qd->pq", rel, seg) / seg_len2
-    lo = np.zeros_like(u)
-    hi = np.ones_like(u)
-    if extrapolate:
-        lo[:, 0] = -np.inf
-        hi[:, -1] = np.inf
-    u = np.clip(u, lo, hi)
-    foot = c[None, :-1] + u[..., None] * seg[None]
-    dist = np.linalg.norm(points[:, None, :] - foot, axis=-1)
-    i = np.argmin(dist, axis=1)
-    rows = np.arange(len(points))
-    s = cum[i] + u[rows, i] * seg_len[i]
-    return s, dist[rows, i]

@@ -17,7 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..map import MapData, polyline_arclength
+from ..core.polyline import project_to_segments
+from ..map import MapData
 from ..scene import Route
 from ..vehicle import PACIFICA, VehicleParameters
 from .geometry import ego_centers
@@ -40,18 +41,7 @@ class ProgressResult:
 
 def _project_sequence(points: np.ndarray, line: np.ndarray) -> np.ndarray:
     """Arc length `(S,)` of each point, extending the end segments, preferring projections near the last."""
-    seg = np.diff(line, axis=0)
-    seg_len = np.linalg.norm(seg, axis=1)
-    cum = polyline_arclength(line)
-    seg_len2 = np.maximum(seg_len**2, 1e-12)
-    rel = points[:, None, :] - line[None, :-1, :]
-    u = np.einsum("pqd,qd->pq", rel, seg) / seg_len2
-    lo = np.zeros_like(u)
-    hi = np.ones_like(u)
-    lo[:, 0], hi[:, -1] = -np.inf, np.inf
-    u = np.clip(u, lo, hi)
-    s_all = cum[None, :-1] + u * seg_len[None]
-    dist = np.linalg.norm(points[:, None, :] - (line[None, :-1] + u[..., None] * seg[None]), axis=-1)
+    s_all, dist = project_to_segments(points, line, ends="lines")
     out = np.empty(len(points))
     prev = None
     for k in range(len(points)):

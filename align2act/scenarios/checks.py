@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from ..frames import box_corners, rear_axle_to_center
+from ..frames import box_corners, ego_corners, rear_axle_to_center
 from ..scenario import Scenario
 from ..types import EgoIndex, LightState
 from .paths import Path
@@ -40,12 +40,6 @@ def boxes_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return overlap
 
 
-def ego_corners(scenario: Scenario, poses: np.ndarray, inflate: float = 0.0) -> np.ndarray:
-    v = scenario.vehicle
-    centres = rear_axle_to_center(poses, v.rear_axle_to_center)
-    return box_corners(centres, v.length + 2 * inflate, v.width + 2 * inflate)
-
-
 def check_scenario(scenario: Scenario, path: Path | None = None, limits: np.ndarray | None = None,
                    collision_margin: float = 0.3, ttc_s: float = 1.0) -> CheckReport:
     """Run every check over the whole log; return the failures (empty = clean)."""
@@ -56,7 +50,7 @@ def check_scenario(scenario: Scenario, path: Path | None = None, limits: np.ndar
     # collisions with a safety margin, over every frame
     ag = scenario.agents
     if len(ag.ids):
-        ec = ego_corners(scenario, poses, collision_margin)  # (T, 4, 2)
+        ec = ego_corners(poses, scenario.vehicle, collision_margin)  # (T, 4, 2)
         ac = box_corners(ag.states[..., :3], ag.sizes[None, :, 0], ag.sizes[None, :, 1])  # (T, N, 4, 2)
         hit = boxes_overlap(ec[:, None], ac) & ag.valid
         if np.any(hit):
@@ -79,13 +73,13 @@ def check_scenario(scenario: Scenario, path: Path | None = None, limits: np.ndar
             apos = np.stack([st[:, None, 0] + st[:, None, 3] * taus, st[:, None, 1] + st[:, None, 4] * taus,
                              np.broadcast_to(st[:, None, 2], (len(kk), len(taus)))], -1)
             sizes = ag.sizes[fi]
-            hit = boxes_overlap(ego_corners(scenario, ep), box_corners(apos, sizes[:, None, 0], sizes[:, None, 1]))
+            hit = boxes_overlap(ego_corners(ep, scenario.vehicle), box_corners(apos, sizes[:, None, 0], sizes[:, None, 1]))
             if np.any(hit):
                 p_, j = np.argwhere(hit)[0]
                 fails.append(f"ttc: expert would hit agent {int(ag.ids[fi[p_]])} within {taus[j]:.1f} s at frame "
                              f"{int(kk[p_])}")
     # drivable area: every corner inside
-    corners = ego_corners(scenario, poses).reshape(-1, 2)
+    corners = ego_corners(poses, scenario.vehicle).reshape(-1, 2)
     inside = shapely.contains_xy(scenario.map.drivable_geometry, corners[:, 0], corners[:, 1])
     if not np.all(inside):
         k = int(np.argmax(~inside)) // 4

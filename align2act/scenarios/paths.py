@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..core.polyline import polyline_arclength, project_to_polyline
 from ..frames import wrap_angle
 
 
@@ -16,7 +17,7 @@ class Path:
         seg = np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1)
         keep = np.concatenate([[True], seg > 1e-6])
         poses = poses[keep]
-        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1))])
+        s = polyline_arclength(poses[:, :2])
         if resample:
             n = max(2, int(np.ceil(s[-1] / resample)) + 1)
             grid = np.linspace(0.0, s[-1], n)
@@ -59,24 +60,6 @@ class Path:
             self._tree = cKDTree(self.xy)
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         _, idx = self._tree.query(pts)
-        best_s = np.zeros(len(pts))
-        best_d = np.full(len(pts), np.inf)
-        best_lat = np.zeros(len(pts))
-        for off in (-1, 0):
-            i = np.clip(idx + off, 0, len(self.xy) - 2)
-            a, b = self.xy[i], self.xy[i + 1]
-            seg = b - a
-            l2 = np.maximum(np.sum(seg**2, axis=1), 1e-12)
-            u = np.sum((pts - a) * seg, axis=1) / l2
-            # allow extrapolation at the path ends only
-            lo = np.where(i == 0, -np.inf, 0.0)
-            hi = np.where(i == len(self.xy) - 2, np.inf, 1.0)
-            u = np.clip(u, lo, hi)
-            foot = a + u[:, None] * seg
-            d = np.linalg.norm(pts - foot, axis=1)
-            cross = seg[:, 0] * (pts[:, 1] - a[:, 1]) - seg[:, 1] * (pts[:, 0] - a[:, 0])
-            better = d < best_d
-            best_d = np.where(better, d, best_d)
-            best_s = np.where(better, self.s[i] + u * np.sqrt(l2), best_s)
-            best_lat = np.where(better, np.sign(cross) * d, best_lat)
-        return best_s, best_lat
+        # the two segments beside the nearest vertex; extrapolation at the path ends only
+        s, lat, _ = project_to_polyline(pts, self.xy, self.s, ends="lines", lateral="foot", near=idx)
+        return s, lat

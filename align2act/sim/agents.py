@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
+from ..core.polyline import project_to_samples
 from ..frames import box_corners, rear_axle_to_center
 from ..map import MapData, polyline_arclength, polyline_headings
 from ..scenario import Scenario
@@ -162,20 +163,6 @@ def _resample(points: np.ndarray, lane_of_point: np.ndarray, spacing: float) -> 
     heading = np.interp(q, s, h)
     idx = np.clip(np.searchsorted(s, q, side="right") - 1, 0, len(s) - 1)
     return np.column_stack([x, y, heading]), lane_of_point[idx]
-
-
-def _project(points: np.ndarray, samples: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    """Along-path (m from the first sample) and lateral (left +) coordinates of points `(C, Q, 2)` against
-    per-row path samples `(C, K, 3)` spaced `spacing` m: nearest sample, refined on its tangent."""
-    dx = points[:, :, None, 0] - samples[:, None, :, 0]
-    dy = points[:, :, None, 1] - samples[:, None, :, 1]
-    near = np.argmin(dx * dx + dy * dy, axis=2)  # (C, Q)
-    rows = np.arange(len(points))[:, None]
-    cols = np.arange(points.shape[1])[None, :]
-    ex, ey = dx[rows, cols, near], dy[rows, cols, near]
-    h = samples[rows, near, 2]
-    c, s = np.cos(h), np.sin(h)
-    return near * spacing + c * ex + s * ey, -s * ex + c * ey
 
 
 def _boxes_overlap(c1: np.ndarray, c2: np.ndarray) -> bool:
@@ -351,7 +338,7 @@ class IDMAgents:
         ai, oi = np.nonzero(obstacle_valid & (dist < p.lookahead + radii[None, :] + sp))
         if len(ai):
             # Pass 1: centres only; keep obstacles whose bounding circle can touch the corridor ahead.
-            along_c, lat_c = _project(centres[oi][:, None], samples[ai], sp)
+            along_c, lat_c = project_to_samples(centres[oi][:, None], samples[ai], sp)
             along_c, lat_c = along_c[:, 0], lat_c[:, 0]
             r = radii[oi]
             keep = (np.abs(lat_c) < self.widths[ai] / 2.0 + r) & (along_c > -r) & (along_c - r <= ahead_len[ai] + sp)
@@ -363,7 +350,7 @@ class IDMAgents:
                 keep = along_c - r <= upper[ai]
                 ai, oi = ai[keep], oi[keep]
                 # Pass 2: boundary points of the remaining candidates.
-                along, lat = _project(obstacles[oi], samples[ai], sp)
+                along, lat = project_to_samples(obstacles[oi], samples[ai], sp)
                 inside = ((np.abs(lat) < self.widths[ai, None] / 2.0) & (along > 0.0)
                           & (along <= ahead_len[ai, None] + sp))
                 hit = np.any(inside, axis=1)

@@ -19,6 +19,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..core.polyline import project_to_samples
 from ..frames import box_corners
 from ..map import polyline_arclength
 from ..planning import PLAN_DT, PLAN_HORIZON_S, Plan, Planner, PlanError, PlannerInitialization
@@ -97,7 +98,21 @@ class IDMPlannerParameters:
     crossing_horizon_s: float = 3.0  # look this far along the agents' predictions for crossing agents
 
 
-def _path_frame_points(points: np.ndarray, path: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+class IDMPlannerParameters:
+    """nuPlan's IDM planner defaults, with the lane's speed limit as target."""
+
+    min_gap_to_lead_agent: float = 1.0
+    headway_time: float = 1.5
+    accel_max: float = 1.0
+    decel_max: float = 3.0
+    fallback_target_velocity: float = 10.0
+    corridor_margin: float = 0.3  # m added to the ego half-width when testing what is in the path
+    sample_spacing: float = 1.0  # m between route samples of the path ahead
+    offset_decay_s: float = 2.0  # the plan pulls a lateral offset back onto the centreline over this time
+    crossing_horizon_s: float = 3.0  # look this far along the agents' predictions for crossing agents
+
+
+def project_to_samples(points: np.ndarray, path: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
     """Longitudinal (m along `path` from its start) and lateral offsets of `points (..., 2)` against path
     samples `path (K, 3)` spaced `spacing` m apart (nearest sample, refined on its tangent)."""
     dx = points[..., 0, None] - path[:, 0]  # (..., K)
@@ -157,7 +172,7 @@ class IDMPlanner(Planner):
                 continue
             s_stop = float(hits[0] * p.sample_spacing)
             if lid in stop_mid:
-                lon, lat = _path_frame_points(stop_mid[lid], self._path, p.sample_spacing)
+                lon, lat = project_to_samples(stop_mid[lid], self._path, p.sample_spacing)
                 if abs(float(lat)) < 4.0:
                     s_stop = float(lon)
             self._stops.append((lid, s_stop))
@@ -179,7 +194,7 @@ class IDMPlanner(Planner):
         pred = agents.predictions[:, cols, :2]  # (N, P, 2)
         ok = agents.prediction_valid[:, cols]
         radius = 0.5 * agents.sizes[:, 1]
-        lon, lat = _path_frame_points(pred, window, p.sample_spacing)
+        lon, lat = project_to_samples(pred, window, p.sample_spacing)
         lon = lon + lo * p.sample_spacing - s0
         inside = ok & (np.abs(lat) < half_w + radius[:, None]) & (lon > front)
         out = []
@@ -199,12 +214,12 @@ class IDMPlanner(Planner):
         if self._hint is not None:
             lo = max(0, int((self._hint - 20.0) / sp))
             hi = min(len(self._path), int((self._hint + 60.0) / sp) + 1)
-            lon, lat = _path_frame_points(point, self._path[lo:hi], sp)
+            lon, lat = project_to_samples(point, self._path[lo:hi], sp)
             lon = float(lon) + lo * sp
             if abs(float(lat)) < 5.0 and lo * sp < lon < (hi - 1) * sp:
                 self._hint = lon
                 return lon, float(lat)
-        lon, lat = _path_frame_points(point, self._path, sp)
+        lon, lat = project_to_samples(point, self._path, sp)
         self._hint = float(lon)
         return float(lon), float(lat)
 
@@ -229,7 +244,7 @@ class IDMPlanner(Planner):
             window = self._path[lo:hi]
             # Pass 1: centres; keep agents whose bounding circle can reach the corridor ahead.
             radius = 0.5 * np.hypot(agents.sizes[:, 0], agents.sizes[:, 1])
-            lon_c, lat_c = _path_frame_points(st[:, :2], window, p.sample_spacing)
+            lon_c, lat_c = project_to_samples(st[:, :2], window, p.sample_spacing)
             lon_c = lon_c + lo * p.sample_spacing - s0
             cand = np.nonzero((np.abs(lat_c) < half_w + radius) & (lon_c > -radius))[0]
             if len(cand):
@@ -237,7 +252,7 @@ class IDMPlanner(Planner):
                 corners = box_corners(sub[:, :3], agents.sizes[cand, 0], agents.sizes[cand, 1])
                 pts = np.concatenate([sub[:, None, :2], corners, 0.5 * (corners + np.roll(corners, -1, axis=1))],
                                      axis=1)
-                lon, lat = _path_frame_points(pts, window, p.sample_spacing)
+                lon, lat = project_to_samples(pts, window, p.sample_spacing)
                 lon = lon + lo * p.sample_spacing - s0  # relative to the ego's rear axle
                 inside = (np.abs(lat) < half_w) & (lon > 0.0)
                 for c in np.nonzero(np.any(inside, axis=1))[0]:

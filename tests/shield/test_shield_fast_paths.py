@@ -7,7 +7,7 @@ from hypothesis import given, settings, strategies as st
 
 from shield import Agents, AgentType, EgoSpec, plan_with_rules
 from shield.check import PreparedScene, check_trajectory, is_advisory
-from shield.geometry import project_to_polyline, project_to_polyline_fast
+from shield.geometry import project_to_polyline
 from shield.motion import derive_motion, derive_motion_batch, interp_predictions
 from shield.proposals import curve_speed_cap
 from shield.rules import limits_at, red_crossings, speed_limit_rule, traffic_light_rule
@@ -24,7 +24,7 @@ def test_fast_projection_matches_exact(radius, sweep, seed):
     line = np.stack([radius * np.sin(a), radius * (1 - np.cos(a))], axis=1)
     q = np.random.default_rng(seed).uniform(-10, 60, (300, 2))
     s1, l1, _ = project_to_polyline(q, line)
-    s2, l2, _ = project_to_polyline_fast(q, line, budget=0)
+    s2, l2, _ = project_to_polyline(q, line, budget=0)
     # on a path that does not fold back, the windowed search finds the same nearest point; where two
     # segments are equally near, (s, lateral) may differ but the distance to the path may not
     same = np.isclose(s1, s2, atol=1e-6)

@@ -1,0 +1,85 @@
+"""The one coordinate convention of the project, written once.
+
+Ego frame: origin at the ego's **rear axle**, x forward, y left, heading counter-clockwise from +x,
+radians wrapped to (-pi, pi]. Global (map) frame: any right-handed planar frame, same units.
+A pose is `[x, y, heading]`; arrays of poses are `(..., 3)`. Boxes and the rear-axle shift: `geometry`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+_TWO_PI = 2.0 * math.pi
+
+
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
+    """Wrap radians to (-pi, pi]; a Python float in gives a float out (scalar fast path, same rounding)."""
+    if type(angle) is float:
+        w = math.pi - (math.pi - angle) % _TWO_PI
+        return math.pi if w == -math.pi else w
+    wrapped = np.pi - np.mod(np.pi - np.asarray(angle, dtype=np.float64), _TWO_PI)
+    if np.ndim(wrapped) == 0:
+        w = float(wrapped)
+        return math.pi if w == -math.pi else w
+    # mod can round up to exactly 2 pi, which would give -pi
+    edge = wrapped == -np.pi
+    return np.where(edge, np.pi, wrapped) if edge.any() else wrapped
+
+
+def rotation(heading: float) -> np.ndarray:
+    """2x2 rotation matrix taking frame-local vectors to the parent frame."""
+    c, s = np.cos(heading), np.sin(heading)
+    return np.array([[c, -s], [s, c]])
+
+
+def points_to_frame(points: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """Express global points `(..., 2)` in the frame whose global pose is `origin (3,)`."""
+    points = np.asarray(points, dtype=np.float64)
+    c, s = np.cos(origin[2]), np.sin(origin[2])
+    dx = points[..., 0] - origin[0]
+    dy = points[..., 1] - origin[1]
+    return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
+
+
+def points_from_frame(points: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """Inverse of `points_to_frame`: frame-local points `(..., 2)` to global."""
+    points = np.asarray(points, dtype=np.float64)
+    c, s = np.cos(origin[2]), np.sin(origin[2])
+    x, y = points[..., 0], points[..., 1]
+    return np.stack([origin[0] + c * x - s * y, origin[1] + s * x + c * y], axis=-1)
+
+
+def poses_to_frame(poses: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """Global poses `(..., 3)` expressed in the frame at global pose `origin (3,)`."""
+    poses = np.asarray(poses, dtype=np.float64)
+    out = np.empty(poses.shape, dtype=np.float64)
+    out[..., :2] = points_to_frame(poses[..., :2], origin)
+    out[..., 2] = wrap_angle(poses[..., 2] - origin[2])
+    return out
+
+
+def poses_from_frame(poses: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """Frame-local poses `(..., 3)` to global, for a frame at global pose `origin (3,)`."""
+    poses = np.asarray(poses, dtype=np.float64)
+    out = np.empty(poses.shape, dtype=np.float64)
+    out[..., :2] = points_from_frame(poses[..., :2], origin)
+    out[..., 2] = wrap_angle(poses[..., 2] + origin[2])
+    return out
+
+
+def vectors_to_frame(vectors: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """Rotate global free vectors `(..., 2)` (velocities) into the frame at `origin`; no translation."""
+    vectors = np.asarray(vectors, dtype=np.float64)
+    c, s = np.cos(origin[2]), np.sin(origin[2])
+    return np.stack([c * vectors[..., 0] + s * vectors[..., 1],
+                     -s * vectors[..., 0] + c * vectors[..., 1]], axis=-1)
+
+
+def vectors_from_frame(vectors: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """Rotate frame-local free vectors `(..., 2)` to global."""
+    vectors = np.asarray(vectors, dtype=np.float64)
+    c, s = np.cos(origin[2]), np.sin(origin[2])
+    return np.stack([c * vectors[..., 0] - s * vectors[..., 1],
+                     s * vectors[..., 0] + c * vectors[..., 1]], axis=-1)

@@ -1,0 +1,54 @@
+"""Oriented boxes: corners, the rear-axle <-> box-centre shift, the ego footprint.
+
+Poses are `(..., 3)` [x, y, heading] in any one planar frame (see `frames`); the ego's pose is at its rear
+axle, its box centre `rear_axle_to_center` m ahead along the heading.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def box_corners(centers: np.ndarray, length: np.ndarray | float, width: np.ndarray | float) -> np.ndarray:
+    """Corners `(..., 4, 2)` of oriented boxes with centre poses `(..., 3)`; length, width broadcastable to `(...)`.
+
+    Order: front-left, rear-left, rear-right, front-right (counter-clockwise), as nuPlan's OrientedBox.
+    """
+    c = np.asarray(centers, dtype=np.float64)
+    hl = 0.5 * np.asarray(length, dtype=np.float64)
+    hw = 0.5 * np.asarray(width, dtype=np.float64)
+    cos, sin = np.cos(c[..., 2]), np.sin(c[..., 2])
+    fx, fy = hl * cos, hl * sin       # half-length along heading
+    lx, ly = -hw * sin, hw * cos      # half-width to the left
+    x, y = c[..., 0], c[..., 1]
+    # written into one array (not stacked): this runs for every shield proposal
+    out = np.empty(np.broadcast_shapes(c.shape[:-1], hl.shape, hw.shape) + (4, 2))
+    out[..., 0, 0], out[..., 0, 1] = x + fx + lx, y + fy + ly
+    out[..., 1, 0], out[..., 1, 1] = x - fx + lx, y - fy + ly
+    out[..., 2, 0], out[..., 2, 1] = x - fx - lx, y - fy - ly
+    out[..., 3, 0], out[..., 3, 1] = x + fx - lx, y + fy - ly
+    return out
+
+
+def rear_axle_to_center(poses: np.ndarray, offset: float) -> np.ndarray:
+    """Move rear-axle poses `(..., 3)` forward along heading by `offset` m to the box centre."""
+    poses = np.asarray(poses, dtype=np.float64)
+    out = poses.copy()
+    out[..., 0] += offset * np.cos(poses[..., 2])
+    out[..., 1] += offset * np.sin(poses[..., 2])
+    return out
+
+
+def center_to_rear_axle(poses: np.ndarray, offset: float) -> np.ndarray:
+    """Inverse of `rear_axle_to_center`."""
+    return rear_axle_to_center(poses, -offset)
+
+
+def ego_corners(poses: np.ndarray, vehicle, inflate: float = 0.0) -> np.ndarray:
+    """Footprint corners `(..., 4, 2)` (order as `box_corners`) of rear-axle poses `(..., >=3)`.
+
+    vehicle: anything with `length`, `width` and `rear_axle_to_center` (a `VehicleParameters`, the shield's
+    `EgoSpec`); inflate: m added on every side.
+    """
+    centers = rear_axle_to_center(np.asarray(poses, dtype=np.float64)[..., :3], vehicle.rear_axle_to_center)
+    return box_corners(centers, vehicle.length + 2 * inflate, vehicle.width + 2 * inflate)

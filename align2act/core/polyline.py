@@ -1,0 +1,181 @@
+"""Polylines `(P, 2)`: arc length, headings, interpolation and projection, written once.
+
+One projection family, `project_to_polyline`, whose options are the variants the stages need:
+- `ends`: what happens beyond the first and last points. "extend" (default): the nearest segment is found on
+  the polyline itself; when it is an end segment the foot may slide onto its extension (s < 0 or > length).
+  "clamp": feet stay on the polyline. "lines": the end segments count as lines running to infinity
+  already while the nearest segment is chosen (a point far behind the start projects behind it).
+- `lateral`: "line" (default): signed distance to the chosen segment's line, + left of the direction of
+  travel. "foot": signed distance to the foot point itself (differs from "line" where a foot is clamped to a vertex).
+- the search: every segment (default); `budget`: coarse-to-fine for many points on long polylines;
+  `near`: only the two segments beside a given vertex per point (e.g. from a k-d tree).
+`project_to_segments` gives the foot on every segment (for callers with their own choice rule), and
+`project_to_samples` the cheap variant for paths resampled at a fixed spacing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_TINY = 1e-300  # floor on squared segment lengths: a repeated point gives a zero-length segment, never a NaN
+_ENDS = ("extend", "clamp", "lines")
+_LATERAL = ("line", "foot")
+
+
+def polyline_arclength(points: np.ndarray) -> np.ndarray:
+    """Cumulative arc length `(P,)` of a polyline `(P, 2)`, starting at 0."""
+    p = np.asarray(points, dtype=np.float64)
+    if p.shape[0] == 0:
+        return np.zeros(0)
+    seg = np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(seg)])
+
+
+def polyline_headings(points: np.ndarray) -> np.ndarray:
+    """Heading `(P,)` at each vertex of a polyline `(P, 2)`: of the segment leaving it, the last repeats."""
+    p = np.asarray(points, dtype=np.float64)
+    if p.shape[0] < 2:
+        return np.zeros(p.shape[0])
+    d = np.diff(p[:, :2], axis=0)
+    h = np.arctan2(d[:, 1], d[:, 0])
+    return np.concatenate([h, h[-1:]])
+
+
+def interpolate_polyline(polyline: np.ndarray, cum_s: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Points `(K, 2)` and segment headings `(K,)` at arc lengths `s (K,)` (linear extrapolation past the ends)."""
+    line = np.asarray(polyline, dtype=np.float64)
+    s = np.asarray(s, dtype=np.float64)
+    seg = np.clip(np.searchsorted(cum_s, s, side="right") - 1, 0, line.shape[0] - 2)
+    d = line[seg + 1] - line[seg]
+    seglen = np.maximum(cum_s[seg + 1] - cum_s[seg], 1e-12)
+    t = (s - cum_s[seg]) / seglen
+    return line[seg] + t[:, None] * d, np.arctan2(d[:, 1], d[:, 0])
+
+
+def _bounds(ends: str, seg_index: np.ndarray, n_seg: int):
+    """Clip bounds of the fraction along each candidate segment while the nearest one is chosen."""
+    if ends == "lines":
+        return (np.where(seg_index == 0, -np.inf, 0.0), np.where(seg_index == n_seg - 1, np.inf, 1.0))
+    return 0.0, 1.0
+
+
+def _feet(q: np.ndarray, a: np.ndarray, d: np.ndarray, dd: np.ndarray, lo, hi, foot: bool):
+    """Feet of points `q (K, 2)` on candidate segments a -> a + d: shared `(S, 2)` or per point `(K, W, 2)`.
+    Returns rel (K, S, 2), t_raw (K, S) unclipped fraction, t (K, S) clipped to [lo, hi], dist2 (K, S)."""
+    rel = q[:, None, :] - a
+    t_raw = (np.einsum("ksd,sd->ks", rel, d) if a.ndim == 2 else np.einsum("ksd,ksd->ks", rel, d)) / dd
+    t = np.clip(t_raw, lo, hi)
+    # "foot" measures q - foot (as the callers that report that distance always did); "line" the cheaper rel - t d
+    diff = q[:, None, :] - (a + t[..., None] * d) if foot else rel - t[..., None] * d
+    return rel, t_raw, t, np.einsum("ksd,ksd->ks", diff, diff)
+
+
+def _check(ends: str, lateral: str) -> None:
+    if ends not in _ENDS:
+        raise ValueError(f"polyline projection: ends must be one of {_ENDS}, got {ends!r}")
+    if lateral not in _LATERAL:
+        raise ValueError(f"polyline projection: lateral must be one of {_LATERAL}, got {lateral!r}")
+
+
+def project_to_polyline(points: np.ndarray, polyline: np.ndarray, cum_s: np.ndarray | None = None, *,
+                        ends: str = "extend", lateral: str = "line", budget: int | None = None,
+                        near: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nearest point on a polyline `(P, 2)`, P >= 2, for each of `points (K, 2)` (see the module doc for options).
+
+    cum_s: the polyline's arc length `(P,)` when known (else computed). budget: above K * (P - 1) candidate
+    pairs (and 24 segments), the nearest segment of a decimated polyline is found first and only the fine
+    segments around it are searched; identical to the full search whenever the nearest fine segment lies
+    within a coarse segment of the coarse nearest one (always, for paths that do not fold back on themselves
+    within a few metres). near: `(K,)` vertex index per point; only the segments on either side are searched.
+    Returns s `(K,)` arc length of the foot, lateral `(K,)` signed offset, seg `(K,)` segment index.
+    """
+    _check(ends, lateral)
+    q = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    line = np.asarray(polyline, dtype=np.float64)
+    n_seg = line.shape[0] - 1
+    cs = polyline_arclength(line) if cum_s is None else cum_s
+    foot = lateral == "foot"
+    k = np.arange(q.shape[0])
+    if near is not None:
+        idx = np.clip(np.asarray(near, dtype=np.int64)[:, None] + np.array([-1, 0]), 0, n_seg - 1)
+    elif budget is not None and n_seg > 24 and q.shape[0] * n_seg > budget:
+        m = max(2, int(np.sqrt(n_seg)))
+        knots = np.unique(np.concatenate([np.arange(0, n_seg + 1, m), [n_seg]]))
+        _, _, cseg = project_to_polyline(q, line[knots], cs[knots], ends=ends)  # coarse segment index
+        lo = np.maximum(knots[np.maximum(cseg - 1, 0)], 0)  # fine window start (K,)
+        idx = np.minimum(lo[:, None] + np.arange(3 * m + 1)[None, :], n_seg - 1)  # (K, W) fine segments
+    else:
+        idx = None
+    if idx is None:  # every segment, shared by all points
+        a = line[:-1]
+        d = line[1:] - a
+        dd = np.maximum(np.einsum("sd,sd->s", d, d), _TINY)
+        tlo, thi = _bounds(ends, np.arange(n_seg), n_seg)
+        rel, t_raw, t, dist2 = _feet(q, a, d, dd, tlo, thi, foot)
+        j = seg = np.argmin(dist2, axis=1)
+        dv, dd_j = d[seg], dd[seg]
+    else:  # per point candidate segments idx (K, W)
+        a = line[idx]
+        d = line[idx + 1] - a
+        dd = np.maximum(np.einsum("kwd,kwd->kw", d, d), _TINY)
+        tlo, thi = _bounds(ends, idx, n_seg)
+        rel, t_raw, t, dist2 = _feet(q, a, d, dd, tlo, thi, foot)
+        j = np.argmin(dist2, axis=1)
+        seg = idx[k, j]
+        dv, dd_j = d[k, j], dd[k, j]
+    if ends == "extend":
+        tr = t_raw[k, j]
+        tr = np.where((seg == 0) & (tr < 0), tr, np.where((seg == n_seg - 1) & (tr > 1), tr, np.clip(tr, 0, 1)))
+    else:
+        tr = t[k, j]
+    seglen = np.sqrt(dd_j)
+    s = cs[seg] + tr * seglen
+    r = rel[k, j]
+    cross = dv[:, 0] * r[:, 1] - dv[:, 1] * r[:, 0]
+    if not foot:
+        return s, cross / seglen, seg
+    if ends == "extend":  # the foot may have moved onto the extension: measure to where it ended up
+        fd = q - (line[seg] + tr[:, None] * dv)
+        dist = np.sqrt(np.einsum("kd,kd->k", fd, fd))
+    else:
+        dist = np.sqrt(dist2[k, j])
+    return s, np.sign(cross) * dist, seg
+
+
+def project_to_segments(points: np.ndarray, polyline: np.ndarray, cum_s: np.ndarray | None = None, *,
+                        ends: str = "lines") -> tuple[np.ndarray, np.ndarray]:
+    """The foot of each of `points (K, 2)` on every segment of `polyline (P, 2)`: arc length `(K, P-1)` and
+    distance `(K, P-1)`, for callers that choose among them by their own rule (e.g. continuity along a log).
+    ends: "lines" or "clamp" as in `project_to_polyline`."""
+    if ends not in ("lines", "clamp"):
+        raise ValueError(f"project_to_segments: ends must be 'lines' or 'clamp', got {ends!r}")
+    q = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    line = np.asarray(polyline, dtype=np.float64)
+    n_seg = line.shape[0] - 1
+    cs = polyline_arclength(line) if cum_s is None else cum_s
+    a = line[:-1]
+    d = line[1:] - a
+    dd = np.maximum(np.einsum("sd,sd->s", d, d), _TINY)
+    tlo, thi = _bounds(ends, np.arange(n_seg), n_seg)
+    _, _, t, dist2 = _feet(q, a, d, dd, tlo, thi, True)
+    return cs[None, :-1] + t * np.sqrt(dd)[None], np.sqrt(dist2)
+
+
+def project_to_samples(points: np.ndarray, samples: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Along-path (m from the first sample) and lateral (+ left) coordinates of points against a path
+    resampled every `spacing` m: nearest sample, refined on its tangent (no segment search; exact on
+    straight stretches, within spacing^2 * curvature / 2 on curves).
+
+    samples: `(K, 3)` [x, y, heading] with points `(..., 2)`; or one path per row, `(B, K, 3)` with points
+    `(B, Q, 2)`. Returns two arrays shaped as the points without their last axis."""
+    samples = np.asarray(samples, dtype=np.float64)
+    if samples.ndim == 3:  # one path per row: line the samples up behind the rows' point axis
+        samples = samples[:, None]
+    dx = points[..., 0, None] - samples[..., 0]  # (..., K)
+    dy = points[..., 1, None] - samples[..., 1]
+    near = np.argmin(dx * dx + dy * dy, axis=-1)[..., None]
+    ex = np.take_along_axis(dx, near, -1)[..., 0]
+    ey = np.take_along_axis(dy, near, -1)[..., 0]
+    h = np.take_along_axis(np.broadcast_to(samples[..., 2], dx.shape), near, -1)[..., 0]
+    c, s = np.cos(h), np.sin(h)
+    return near[..., 0] * spacing + c * ex + s * ey, -s * ex + c * ey
