@@ -3,8 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from align2act.core.frames import wrap_angle
+
 from .config import MPCConfig
-from .model import chain, lat_accel, wrap_angle, yaw_accel, yaw_rate
+from .model import chain, lat_accel, yaw_accel, yaw_rate
 from .reference import GridReference
 from .types import MPCResult
 

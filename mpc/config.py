@@ -10,23 +10,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+from align2act.core.vehicle import VehicleParameters  # the one vehicle (nuPlan Pacifica); the state is at the rear axle
+
 BACKENDS = ("osqp", "ipopt", "fatrop")
-
-
-@dataclass(frozen=True)
-class VehicleParameters:
-    """nuPlan Pacifica geometry (m); the state lives at the rear axle."""
-
-    length: float = 5.176
-    width: float = 2.297
-    wheelbase: float = 3.089
-    rear_axle_to_center: float = 1.461
-
-    def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if not (isinstance(v, (int, float)) and v > 0):
-                raise ValueError(f"VehicleParameters.{f.name} must be a positive number, got {v!r}")
 
 
 @dataclass

@@ -225,9 +225,3 @@ def yaw_accel(states: np.ndarray, delta_rate: np.ndarray, wheelbase: float) -> n
     """d/dt (v tan(delta) / L) = (a tan(delta) + v delta_rate / cos^2(delta)) / L."""
     d = states[..., 5]
     return (states[..., 4] * np.tan(d) + states[..., 3] * delta_rate / np.cos(d) ** 2) / wheelbase
-
-
-def wrap_angle(a):
-    """Wrap to (-pi, pi]."""
-    w = np.mod(np.asarray(a, float) + np.pi, 2 * np.pi) - np.pi
-    return np.where(w == -np.pi, np.pi, w)

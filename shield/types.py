@@ -13,21 +13,10 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
+from align2act.core.types import AgentType, LightState  # noqa: F401 (the project's one definition, re-exported)
+from align2act.core.vehicle import PACIFICA
+
 # --------------------------------------------------------------------------------------------- enums
-
-
-class AgentType(IntEnum):
-    VEHICLE = 0
-    PEDESTRIAN = 1
-    BICYCLE = 2
-    STATIC_OBJECT = 3
-
-
-class LightState(IntEnum):
-    GREEN = 0
-    YELLOW = 1
-    RED = 2
-    UNKNOWN = 3
 
 
 class Level(IntEnum):
@@ -80,12 +69,6 @@ class Side(IntEnum):
 
 # ------------------------------------------------------------------------------------------- inputs
 
-PACIFICA_LENGTH = 5.176
-PACIFICA_WIDTH = 2.297
-PACIFICA_WHEELBASE = 3.089
-PACIFICA_REAR_AXLE_TO_CENTER = 1.461
-
-
 @dataclass
 class EgoSpec:
     """Ego state now (t = 0). pose: (3,) rear axle [x, y, heading]; speed m/s (signed, + forward);
@@ -94,10 +77,10 @@ class EgoSpec:
     pose: np.ndarray
     speed: float
     acceleration: float = 0.0
-    length: float = PACIFICA_LENGTH
-    width: float = PACIFICA_WIDTH
-    wheelbase: float = PACIFICA_WHEELBASE
-    rear_axle_to_center: float = PACIFICA_REAR_AXLE_TO_CENTER
+    length: float = PACIFICA.length
+    width: float = PACIFICA.width
+    wheelbase: float = PACIFICA.wheelbase
+    rear_axle_to_center: float = PACIFICA.rear_axle_to_center
 
     @property
     def front_offset(self) -> float:

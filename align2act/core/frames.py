@@ -15,9 +15,10 @@ _TWO_PI = 2.0 * math.pi
 
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
-    """Wrap radians to (-pi, pi]; a Python float in gives a float out (scalar fast path, same rounding)."""
-    if type(angle) is float:
-        w = math.pi - (math.pi - angle) % _TWO_PI
+    """Wrap radians to (-pi, pi]; a float (or numpy float scalar) in gives a float out, by a scalar fast path
+    with the same rounding as the array path."""
+    if isinstance(angle, float):
+        w = math.pi - (math.pi - float(angle)) % _TWO_PI
         return math.pi if w == -math.pi else w
     wrapped = np.pi - np.mod(np.pi - np.asarray(angle, dtype=np.float64), _TWO_PI)
     if np.ndim(wrapped) == 0:

@@ -16,18 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import solveh_banded
 
+from ..core.frames import wrap_angle
 from ..planning import Plan
 from ..scene import ego_state_array_from_poses
 from ..types import EGO_STATE_DIM, EgoIndex
 from ..vehicle import PACIFICA, VehicleParameters
-
-TWO_PI = 2.0 * math.pi
-
-
-def _wrap(a: float) -> float:
-    """Wrap radians to (-pi, pi] (scalar fast path)."""
-    return math.pi - (math.pi - a) % TWO_PI
-
 
 @dataclass(frozen=True)
 class LQRParameters:
@@ -166,7 +159,7 @@ class LQRTracker:
         times, poses = resample_plan(plan, dt)
         velocity, _ = fit_velocity_profile(poses, dt, p.jerk_penalty)
         dheading = np.diff(poses[:, 2])
-        dheading = np.pi - np.mod(np.pi - dheading, TWO_PI)
+        dheading = wrap_angle(dheading)
         curvature, _ = fit_curvature_profile(dheading, velocity, dt, p.curvature_rate_penalty)
         t = times[:-1]
         v_ref = float(np.interp(p.tracking_horizon * dt, t, velocity))
@@ -182,7 +175,7 @@ class LQRTracker:
         ey = state[EgoIndex.Y] - ref0[1]
         sh, ch = math.sin(ref0[2]), math.cos(ref0[2])
         lateral = -ex * sh + ey * ch
-        heading_err = _wrap(state[EgoIndex.HEADING] - ref0[2])
+        heading_err = wrap_angle(state[EgoIndex.HEADING] - ref0[2])
         v0 = float(state[EgoIndex.VELOCITY_X])
         steer = float(state[EgoIndex.STEERING_ANGLE])
 
@@ -206,8 +199,8 @@ class LQRTracker:
             g_vec = step @ g_vec
             g_vec[1] -= v * k * dt
         err = a_mat @ np.array([lateral, heading_err, steer]) + g_vec
-        err[1] = _wrap(err[1])
-        err[2] = _wrap(err[2])
+        err[1] = wrap_angle(err[1])
+        err[2] = wrap_angle(err[2])
         qb = self._q_lat @ b_vec
         steering_rate = -float(qb @ err) / (float(b_vec @ qb) + p.r_lateral)
         return float(accel), steering_rate
@@ -240,7 +233,7 @@ class KinematicBicycle:
         out = np.zeros(EGO_STATE_DIM)
         out[EgoIndex.X] = state[EgoIndex.X] + dt * v * math.cos(h)
         out[EgoIndex.Y] = state[EgoIndex.Y] + dt * v * math.sin(h)
-        out[EgoIndex.HEADING] = _wrap(h + dt * v * math.tan(steer) / self.wheelbase)
+        out[EgoIndex.HEADING] = wrap_angle(h + dt * v * math.tan(steer) / self.wheelbase)
         v_new = v + dt * accel_new
         steer_new = min(max(steer + dt * steer_rate, -p.max_steering_angle), p.max_steering_angle)
         yaw_rate = v_new * math.tan(steer_new) / self.wheelbase

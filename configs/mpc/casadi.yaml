@@ -50,4 +50,4 @@ vehicle:
   length: 5.176
   width: 2.297
   wheelbase: 3.089
-  rear_axle_to_center: 1.461
+  rear_axle_to_rear_bumper: 1.127
