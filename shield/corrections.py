@@ -11,10 +11,10 @@ from .check import PreparedScene
 from .config import ShieldConfig
 from .geometry import interpolate_polyline, project_to_polyline, wrap_angle
 from .longitudinal import rollout_along, sample_rollout
-from .motion import Motion, Path, stop_profile
+from .motion import Motion, PathFrame, stop_profile
 
 
-def _sample(path: Path, t_roll: np.ndarray, s_roll: np.ndarray, times: np.ndarray) -> np.ndarray:
+def _sample(path: PathFrame, t_roll: np.ndarray, s_roll: np.ndarray, times: np.ndarray) -> np.ndarray:
     return path.at(np.interp(times, t_roll, s_roll))
 
 
@@ -25,7 +25,7 @@ def retime(prep: PreparedScene, times: np.ndarray, poses: np.ndarray, motion: Mo
     corridor, and at the path's end when the proposal stops there. Returns [(factor, poses (T, 3))]."""
     factors = np.asarray(cfg.retime_speed_factors if factors is None else factors, float)
     stops = motion.speed[-1] < 0.5
-    path = Path.from_poses(np.vstack([prep.pose0, poses]), extend=0.0 if stops else 200.0)
+    path = PathFrame.from_poses(np.vstack([prep.pose0, poses]), extend=0.0 if stops else 200.0)
     s_knots = np.concatenate([[0.0], motion.s])
     v_knots = np.maximum(np.concatenate([[prep.v0], motion.speed]), 0.0)
     lim_path = prep.speed_limits_at(path.xy)
@@ -76,7 +76,7 @@ def emergency_stop(prep: PreparedScene, times: np.ndarray, poses: Optional[np.nd
     stop_len = float(s[-1]) + 1.0
     path = None
     if poses is not None and np.isfinite(poses).all() and poses.shape[0] >= 1:
-        cand = Path.from_poses(np.vstack([prep.pose0, poses]), extend=stop_len)
+        cand = PathFrame.from_poses(np.vstack([prep.pose0, poses]), extend=stop_len)
         if cand.length >= stop_len and cand.xy.shape[0] >= 2:
             path = cand
     if path is None and prep.route_xy is not None:
@@ -85,9 +85,9 @@ def emergency_stop(prep: PreparedScene, times: np.ndarray, poses: Optional[np.nd
             grid = np.linspace(0.0, stop_len + 5.0, 64)
             xy, hd = interpolate_polyline(prep.route_xy, prep.route_s, s0[0] + grid)
             xy[0] = prep.pose0[:2]
-            path = Path.from_poses(np.column_stack([xy, hd]))
+            path = PathFrame.from_poses(np.column_stack([xy, hd]))
     if path is None:
         h = prep.pose0[2]
         end = prep.pose0 + np.array([np.cos(h), np.sin(h), 0.0]) * (stop_len + 5.0)
-        path = Path.from_poses(np.vstack([prep.pose0, end]))
+        path = PathFrame.from_poses(np.vstack([prep.pose0, end]))
     return _sample(path, dt * np.arange(steps + 1), s, times)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from .geometry import FAST_PROJECTION_BUDGET, project_to_polyline
-from .motion import Path, advance_step
+from .motion import PathFrame, advance_step
 from .rules.traffic_light import first_crossings, states_at
 from .types import AgentType, LightState
 
@@ -37,7 +37,7 @@ class PathObstacles:
     when not an obstacle); lead_v (F, N) its speed along the path (>= 0); lines: s of the front bumper at each
     on-route stop line (L,) and states (F, L)."""
 
-    def __init__(self, prep, path: Path, dt: float, steps: int, cfg, group_lateral: np.ndarray | None = None):
+    def __init__(self, prep, path: PathFrame, dt: float, steps: int, cfg, group_lateral: np.ndarray | None = None):
         self.cfg = cfg
         self.front = prep.ego.front_offset
         self.half_w = 0.5 * prep.ego.width + cfg.proposals.corridor_margin
@@ -156,7 +156,7 @@ class PathObstacles:
         self.n = n
 
 
-def rollout_along(prep, path: Path, v_target, steps: int, dt: float, cfg, group_lateral=None, group_of=None,
+def rollout_along(prep, path: PathFrame, v_target, steps: int, dt: float, cfg, group_lateral=None, group_of=None,
                   s_max=None, hard: bool = False, end_stop=None, obstacles: PathObstacles | None = None):
     """IDM rollout along `path` for K candidates at once.
 

@@ -96,7 +96,7 @@ def interp_predictions(boxes: np.ndarray, valid: np.ndarray, pred_times: np.ndar
 
 
 @dataclass
-class Path:
+class PathFrame:
     """A rear-axle path: xy (S, 2), headings (S,) unwrapped, cum_s (S,) arc length from the first point."""
 
     xy: np.ndarray
@@ -104,7 +104,7 @@ class Path:
     cum_s: np.ndarray
 
     @classmethod
-    def from_poses(cls, poses: np.ndarray, extend: float = 0.0) -> "Path":
+    def from_poses(cls, poses: np.ndarray, extend: float = 0.0) -> "PathFrame":
         """Poses (S, 3) -> path, dropping repeated points; `extend` m appended along the final heading."""
         p = np.asarray(poses, float)
         keep = np.concatenate([[True], np.hypot(*np.diff(p[:, :2], axis=0).T) > 1e-6])

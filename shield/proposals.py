@@ -16,7 +16,7 @@ from .config import ShieldConfig
 from .geometry import (FAST_PROJECTION_BUDGET, box_corners, interpolate_polyline, project_to_polyline,
                        rear_axle_to_center, wrap_angle)
 from .longitudinal import rollout_along, sample_rollout
-from .motion import Path, derive_motion_batch
+from .motion import PathFrame, derive_motion_batch
 from .rules import pair_distances, traffic_light_rule
 from .rules.drivable_area import outside_distances
 from .rules.traffic_light import red_crossings
@@ -159,7 +159,7 @@ def generate_rule_proposals(prep: PreparedScene, cfg: Optional[ShieldConfig] = N
     slope0 = float(np.clip(np.tan(wrap_angle(prep.pose0[2] - gh[0])), -0.5, 0.5))
     s_blend = _blend_lengths(offs, lat0, prep.v0, pc, slope0)            # (O,) per candidate offset
     group_lat, _ = _lateral_profile(gs[None, :], s_blend[:, None], lat0, slope0, offs[:, None])  # (O, S) at the grid
-    base = Path(gxy, gh, gs)
+    base = PathFrame(gxy, gh, gs)
     vcap = curve_speed_cap(gs, gh, pc.curve_lat_accel, cfg.yaw_rate_max * pc.curve_yaw_fraction,
                            pc.curve_decel)
     target = np.minimum(glim, vcap)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..types import AgentType
-from .paths import Path
+from .paths import ArcPath
 
 # (length, width) ranges per kind
 SIZES = {
@@ -80,7 +80,7 @@ def distance_from_speed(v: np.ndarray, dt: float, s0: float = 0.0) -> np.ndarray
     return s0 + np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)])
 
 
-def on_path(path: Path, s: np.ndarray, v: np.ndarray, allow_beyond: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def on_path(path: ArcPath, s: np.ndarray, v: np.ndarray, allow_beyond: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Box-centre states `(T, 5)` and validity `(T,)` of an agent at arc lengths `s (T,)` with speeds `v`."""
     poses = path.poses(s)
     states = np.column_stack([poses, v * np.cos(poses[:, 2]), v * np.sin(poses[:, 2])])
@@ -88,7 +88,7 @@ def on_path(path: Path, s: np.ndarray, v: np.ndarray, allow_beyond: bool = False
     return states, valid
 
 
-def vehicle_on_path(rng: np.random.Generator, path: Path, n: int, dt: float, s0: float, v0: float,
+def vehicle_on_path(rng: np.random.Generator, path: ArcPath, n: int, dt: float, s0: float, v0: float,
                     schedule: list[tuple[float, float]] | None = None, kind: str = "car", role: str = "none",
                     size: tuple[float, float] | None = None, speeds: np.ndarray | None = None, **kw) -> AgentLog:
     v = speed_profile(n, dt, v0, schedule, **kw) if speeds is None else speeds

@@ -11,7 +11,7 @@ import shapely
 from ..frames import box_corners, ego_corners, rear_axle_to_center
 from ..scenario import Scenario
 from ..types import EgoIndex, LightState
-from .paths import Path
+from .paths import ArcPath
 
 # raw-signal bounds, inside nuPlan's comfort limits (which apply to Savitzky-Golay-filtered signals)
 COMFORT = {"lon_accel": (-3.8, 2.3), "lat_accel": 4.4, "jerk": 4.0, "yaw_rate": 0.85, "yaw_accel": 1.7}
@@ -40,7 +40,7 @@ def boxes_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return overlap
 
 
-def check_scenario(scenario: Scenario, path: Path | None = None, limits: np.ndarray | None = None,
+def check_scenario(scenario: Scenario, path: ArcPath | None = None, limits: np.ndarray | None = None,
                    collision_margin: float = 0.3, ttc_s: float = 1.0) -> CheckReport:
     """Run every check over the whole log; return the failures (empty = clean)."""
     fails: list[str] = []

@@ -19,7 +19,7 @@ import osqp
 import scipy.sparse as sp
 
 from ..types import EGO_STATE_DIM, EgoIndex
-from .paths import Path
+from .paths import ArcPath
 
 
 OSQP_SETTINGS = dict(verbose=False, eps_abs=1e-5, eps_rel=1e-5, max_iter=20000, polishing=True)
@@ -61,7 +61,7 @@ class Driver:
         return cls(**d)
 
 
-def curvature_speed_limit(path: Path, limits: np.ndarray, driver: Driver, window: float = 8.0) -> np.ndarray:
+def curvature_speed_limit(path: ArcPath, limits: np.ndarray, driver: Driver, window: float = 8.0) -> np.ndarray:
     """Max speed `(P,)` on the path grid: the lane limit, lateral acceleration and yaw rate; widened by
     `window` m each way so a slightly different arrival time still respects it."""
     k = np.maximum(np.abs(path.kappa), 1e-6)
@@ -78,7 +78,7 @@ END_SETTLE = 30  # frames at the end of the window kept under the start speed (e
 COARSE = 5  # knots every COARSE frames: the QP is solved at 0.5 s and evaluated exactly at 0.1 s
 
 
-def plan_speed(path: Path, limits: np.ndarray, n: int, dt: float, v0: float, driver: Driver,
+def plan_speed(path: ArcPath, limits: np.ndarray, n: int, dt: float, v0: float, driver: Driver,
                s_upper: np.ndarray | None = None, lead_upper: np.ndarray | None = None,
                a0: float = 0.0, v_desired: float | np.ndarray | None = None, iterations: int = 2, s0: float = 0.0,
                end_speed: tuple[int, int, float] | None = None, rest: list[tuple[int, int]] = (),
@@ -282,7 +282,7 @@ def braking_distance(n: int, dt: float, v0: float, a0: float, driver: Driver) ->
     return s
 
 
-def ego_states_along(path: Path, s: np.ndarray, v: np.ndarray, a: np.ndarray, dt: float,
+def ego_states_along(path: ArcPath, s: np.ndarray, v: np.ndarray, a: np.ndarray, dt: float,
                      wheelbase: float) -> np.ndarray:
     """Ego states `(n, 11)` (rear axle) driving `path` with the profile s, v, a."""
     n = len(s)

@@ -23,7 +23,7 @@ from ..vehicle import PACIFICA
 from .agents import AgentLog
 from .checks import check_scenario
 from .expert import Driver, ScenarioGenerationError, ego_states_along, plan_speed
-from .paths import Path
+from .paths import ArcPath
 from .roads import MapBuilder, join_paths
 
 DT = 0.1
@@ -92,7 +92,7 @@ def signal_states(t_green: list[tuple[float, float]], yellow_s: float = 3.0) -> 
     return out
 
 
-def _route_limits(m: MapData, lanes: list[int], path: Path) -> np.ndarray:
+def _route_limits(m: MapData, lanes: list[int], path: ArcPath) -> np.ndarray:
     """Speed limit `(P,)` on the path grid: the lowest limit of the route lanes near each point."""
     limits = np.full(len(path.s), np.inf)
     for lane_id in lanes:
@@ -109,7 +109,7 @@ def finalize(d: Draft, token: str) -> Scenario:
     m = d.builder.build()
     veh = PACIFICA
     raw = d.ego_path if d.ego_path is not None else join_paths([d.builder.lane_path(i) for i in d.route_lanes])
-    path = Path(raw, resample=0.5)
+    path = ArcPath(raw, resample=0.5)
     limits = _route_limits(m, d.route_lanes, path)
     driver = d.driver or Driver.sample(d.rng)
     n = d.n

@@ -16,7 +16,7 @@ from .agents import vehicle_on_path, walker
 from .expert import Driver
 from .generator import DT, Draft, finalize
 from .kinds.common import cross_flow, junction_route, lane_path, make_road, set_signals, stop_line_s
-from .paths import Path
+from .paths import ArcPath
 from .roads import offset_path
 
 DRIVER = Driver(desired_factor=0.95, accel_max=1.5, decel_max=2.8, jerk_max=2.0, headway=1.6, min_gap=3.0,
@@ -59,7 +59,7 @@ def pedestrian_crossing() -> Scenario:
     lane = road.forward[0]
     d.route_lanes, d.ego_s0, d.ego_v0 = [lane], 40.0, 9.0
     s_cw = 40.0 + 3.915 + 50.0
-    ref = Path(road.reference, resample=1.0)
+    ref = ArcPath(road.reference, resample=1.0)
     c = ref.poses(np.array([s_cw]))[0]
     d.builder.add_crosswalk(offset_path(c[None], 0.0)[0, :2], c[2] + np.pi / 2, 2 * road.lane_width + 4.0, 4.0)
     start = offset_path(c[None], -(road.lane_width + 1.2))[0, :2]

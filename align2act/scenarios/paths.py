@@ -9,7 +9,7 @@ from ..core.polyline import polyline_arclength, project_to_polyline
 from ..frames import wrap_angle
 
 
-class Path:
+class ArcPath:
     """A polyline path `(P, 3)` [x, y, heading] with arc length `s (P,)` and curvature `kappa (P,)`."""
 
     def __init__(self, poses: np.ndarray, resample: float | None = 0.5) -> None:

@@ -11,7 +11,7 @@ from align2act.map import polyline_headings
 from align2act.scenario_io import load_scenario, save_scenario
 from align2act.scenarios.checks import check_scenario
 from align2act.scenarios.generator import SCENARIO_TYPES, generate
-from align2act.scenarios.paths import Path
+from align2act.scenarios.paths import ArcPath
 from align2act.scenarios.registry import get_scenario, list_scenarios
 from align2act.scenarios.roads import MapBuilder
 from align2act.types import AgentType, EgoIndex, LightState

@@ -7,7 +7,7 @@ import numpy as np
 from ...types import LightState
 from ..agents import parked, vehicle_on_path, walker
 from ..generator import DT, N_FRAMES, Draft, signal_states
-from ..paths import Path
+from ..paths import ArcPath
 from ..roads import LANE_WIDTH, Intersection, Road, curve_profile, join_paths, offset_path, path_from_curvature, straight_path
 
 T_ALL = N_FRAMES * DT
@@ -33,8 +33,8 @@ def make_road(d: Draft, forward: int, backward: int, limit: float, length: float
     return d.builder.add_road(ref, forward, backward, lane_width, limit, shoulder=shoulder)
 
 
-def lane_path(d: Draft, lane_id: int) -> Path:
-    return Path(d.builder.lane_path(lane_id), resample=0.5)
+def lane_path(d: Draft, lane_id: int) -> ArcPath:
+    return ArcPath(d.builder.lane_path(lane_id), resample=0.5)
 
 
 def oncoming_traffic(d: Draft, road: Road, limit: float, count: int, s_range: tuple[float, float]) -> None:
@@ -65,7 +65,7 @@ def kerb_life(d: Draft, road: Road, s_range: tuple[float, float], parked_cars: i
               cyclists: int = 0, shoulder: float = 2.5, keep_clear: list[tuple[float, float]] = ()) -> None:
     """Parked cars on the shoulder, pedestrians walking on the sidewalk, cyclists on the shoulder."""
     rng = d.rng
-    ref = Path(road.reference, resample=1.0)
+    ref = ArcPath(road.reference, resample=1.0)
     n_f = len(road.forward)
     w = road.lane_width
     used: list[float] = []
@@ -84,7 +84,7 @@ def kerb_life(d: Draft, road: Road, s_range: tuple[float, float], parked_cars: i
         b = offset_path(ref.poses(np.array([s + walk])), side)[0, :2]
         d.add(walker(rng, a, b, d.n, DT, float(rng.uniform(0, 3)), float(rng.uniform(1.0, 1.4))))
     if cyclists:
-        p = Path(offset_path(road.reference, -(n_f * w + shoulder / 2)), resample=0.5)
+        p = ArcPath(offset_path(road.reference, -(n_f * w + shoulder / 2)), resample=0.5)
         speed = float(rng.uniform(3.5, 5.5))
         for s0 in np.sort(rng.uniform(*s_range, size=cyclists)):
             d.add(vehicle_on_path(rng, p, d.n, DT, float(s0), speed, kind="bicycle"))
@@ -113,8 +113,8 @@ def junction_route(inter: Intersection, arm_in: str, arm_out: str, lane_index: i
     raise ValueError(f"no connector from {arm_in} to {arm_out}")
 
 
-def junction_path(d: Draft, lanes: list[int]) -> Path:
-    return Path(join_paths([d.builder.lane_path(i) for i in lanes]), resample=0.5)
+def junction_path(d: Draft, lanes: list[int]) -> ArcPath:
+    return ArcPath(join_paths([d.builder.lane_path(i) for i in lanes]), resample=0.5)
 
 
 def cross_flow(d: Draft, inter: Intersection, arms: tuple[str, ...], green_until: float, speed: float,
@@ -146,7 +146,7 @@ def cross_flow(d: Draft, inter: Intersection, arms: tuple[str, ...], green_until
 
 
 def _len(d: Draft, lane_id: int) -> float:
-    from ..paths import Path as P
+    from ..paths import ArcPath as P
     return P(d.builder.lane_path(lane_id), resample=None).length
 
 

@@ -7,7 +7,7 @@ import numpy as np
 from ..agents import vehicle_on_path, walker
 from ..expert import Driver
 from ..generator import DT, Draft
-from ..paths import Path
+from ..paths import ArcPath
 from ..roads import offset_path, rectangle
 from .common import T_ALL, kerb_life, lane_path, make_road, oncoming_traffic, side_lane_traffic, vehicle_kind
 
@@ -187,7 +187,7 @@ def traversing_pickup_dropoff(d: Draft) -> None:
     lane = road.forward[-1]
     d.route_lanes = [lane]
     d.ego_v0 = float(rng.uniform(0.6, 0.9) * limit)
-    ref = Path(road.reference, resample=1.0)
+    ref = ArcPath(road.reference, resample=1.0)
     n_f = len(road.forward)
     s_bay = EGO_S0 + float(rng.uniform(30.0, 70.0))
     bay_len = float(rng.uniform(30.0, 45.0))
@@ -216,7 +216,7 @@ def waiting_for_pedestrian_to_cross(d: Draft) -> None:
     d.ego_v0 = v0
     dist = float(rng.uniform(35.0, 55.0))  # from the ego's front to the crosswalk at frame 0
     s_cw = EGO_S0 + 3.9 + dist
-    ref = Path(road.reference, resample=1.0)
+    ref = ArcPath(road.reference, resample=1.0)
     c = ref.poses(np.array([s_cw]))[0]
     width = (fwd + bwd) * road.lane_width
     mid = offset_path(c[None], (bwd - fwd) * road.lane_width / 2)[0]
