@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .core.frames import wrap_angle
 from .map import MapData
 from .scene import Route, Scene
 from .validation import as_array, check_increasing
@@ -62,7 +63,7 @@ class Plan:
         heading = np.unwrap(self.poses[:, 2])
         out = np.stack([np.interp(t, self.times, self.poses[:, 0]), np.interp(t, self.times, self.poses[:, 1]),
                         np.interp(t, self.times, heading)], axis=-1)
-        out[:, 2] = np.pi - np.mod(np.pi - out[:, 2], 2 * np.pi)
+        out[:, 2] = wrap_angle(out[:, 2])
         return out
 
 

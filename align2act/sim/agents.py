@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
+from ..core.frames import wrap_angle
 from ..core.polyline import project_to_samples
 from ..frames import box_corners, rear_axle_to_center
 from ..map import MapData, polyline_arclength, polyline_headings
@@ -306,7 +307,7 @@ class IDMAgents:
         pose = self._poses_at(self.progress)
         out = np.empty((len(pose), 5))
         out[:, :3] = pose
-        out[:, 2] = np.pi - np.mod(np.pi - pose[:, 2], 2 * np.pi)
+        out[:, 2] = wrap_angle(pose[:, 2])
         out[:, 3] = self.speed * np.cos(pose[:, 2])
         out[:, 4] = self.speed * np.sin(pose[:, 2])
         return out

@@ -19,6 +19,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..core.frames import wrap_angle
 from ..core.polyline import project_to_samples
 from ..frames import box_corners
 from ..map import polyline_arclength
@@ -96,33 +97,6 @@ class IDMPlannerParameters:
     sample_spacing: float = 1.0  # m between route samples of the path ahead
     offset_decay_s: float = 2.0  # the plan pulls a lateral offset back onto the centreline over this time
     crossing_horizon_s: float = 3.0  # look this far along the agents' predictions for crossing agents
-
-
-class IDMPlannerParameters:
-    """nuPlan's IDM planner defaults, with the lane's speed limit as target."""
-
-    min_gap_to_lead_agent: float = 1.0
-    headway_time: float = 1.5
-    accel_max: float = 1.0
-    decel_max: float = 3.0
-    fallback_target_velocity: float = 10.0
-    corridor_margin: float = 0.3  # m added to the ego half-width when testing what is in the path
-    sample_spacing: float = 1.0  # m between route samples of the path ahead
-    offset_decay_s: float = 2.0  # the plan pulls a lateral offset back onto the centreline over this time
-    crossing_horizon_s: float = 3.0  # look this far along the agents' predictions for crossing agents
-
-
-def project_to_samples(points: np.ndarray, path: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    """Longitudinal (m along `path` from its start) and lateral offsets of `points (..., 2)` against path
-    samples `path (K, 3)` spaced `spacing` m apart (nearest sample, refined on its tangent)."""
-    dx = points[..., 0, None] - path[:, 0]  # (..., K)
-    dy = points[..., 1, None] - path[:, 1]
-    near = np.argmin(dx * dx + dy * dy, axis=-1)
-    ex = np.take_along_axis(dx, near[..., None], -1)[..., 0]
-    ey = np.take_along_axis(dy, near[..., None], -1)[..., 0]
-    h = path[near, 2]
-    c, s = np.cos(h), np.sin(h)
-    return near * spacing + c * ex + s * ey, -s * ex + c * ey
 
 
 class IDMPlanner(Planner):
@@ -311,7 +285,7 @@ class IDMPlanner(Planner):
         dh = ego[EgoIndex.HEADING] - h[0]
         dh = math.atan2(math.sin(dh), math.cos(dh))
         h = h + dh * w
-        poses = np.column_stack([x, y, np.pi - np.mod(np.pi - h, 2 * np.pi)])
+        poses = np.column_stack([x, y, wrap_angle(h)])
         poses[0] = ego[:3]
         return Plan(PLAN_TIMES.copy(), poses, speeds=v,
                     info={"planner": self.name, "lead_gap_m": float(gap0), "lead_speed": float(lead_v),

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry import segment_crossings
+from ..geometry import polyline_arclength, segment_crossings
 from ..types import Level, LightState, Violation
 
 RULE = "traffic_light"
@@ -52,8 +52,8 @@ def first_crossings(pose0: np.ndarray, times: np.ndarray, poses: np.ndarray, fro
     q1 = stop_lines[:, None, None, 1, :]
     hit, u = segment_crossings(a0[None], a1[None], q0, q1)                            # (M, T, 3)
     u = np.where(hit, u, np.inf).min(axis=2)                                         # (M, T)
-    seg_len = np.hypot(*np.diff(p[:, :2], axis=0).T)
-    cum = np.concatenate([[0.0], np.cumsum(seg_len)])
+    cum = polyline_arclength(p[:, :2])
+    seg_len = np.diff(cum)
     tc = np.full(m, np.nan)
     sc = np.full(m, np.nan)
     any_hit = np.isfinite(u)
@@ -82,8 +82,7 @@ def traffic_light_rule(pose0: np.ndarray, times: np.ndarray, poses: np.ndarray, 
     tc, sc = first_crossings(pose0, times, poses, front_offset, half_width, stop_lines[idx])
     t_all = np.concatenate([[0.0], times])
     v_all = np.concatenate([[v0], speeds])
-    seg = np.hypot(*np.diff(np.concatenate([pose0[None, :3], poses])[:, :2], axis=0).T)
-    s_all = np.concatenate([[0.0], np.cumsum(seg)])
+    s_all = polyline_arclength(np.concatenate([pose0[None, :3], poses])[:, :2])
     for j, line in enumerate(idx):
         if not np.isfinite(tc[j]):
             continue
