@@ -21,8 +21,11 @@ def box_corners(centers: np.ndarray, length: np.ndarray | float, width: np.ndarr
     fx, fy = hl * cos, hl * sin       # half-length along heading
     lx, ly = -hw * sin, hw * cos      # half-width to the left
     x, y = c[..., 0], c[..., 1]
+    shape = c.shape[:-1]
+    if hl.ndim or hw.ndim:
+        shape = np.broadcast_shapes(shape, hl.shape, hw.shape)
     # written into one array (not stacked): this runs for every shield proposal
-    out = np.empty(np.broadcast_shapes(c.shape[:-1], hl.shape, hw.shape) + (4, 2))
+    out = np.empty(shape + (4, 2))
     out[..., 0, 0], out[..., 0, 1] = x + fx + lx, y + fy + ly
     out[..., 1, 0], out[..., 1, 1] = x - fx + lx, y - fy + ly
     out[..., 2, 0], out[..., 2, 1] = x - fx - lx, y - fy - ly

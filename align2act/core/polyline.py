@@ -27,7 +27,9 @@ def polyline_arclength(points: np.ndarray) -> np.ndarray:
     p = np.asarray(points, dtype=np.float64)
     if p.shape[0] == 0:
         return np.zeros(0)
-    seg = np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1)
+    d = np.diff(p[:, :2], axis=0)
+    # sqrt(dx^2 + dy^2) rounds as np.linalg.norm(axis=1) does (the generated scenarios depend on it), with less overhead
+    seg = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
     return np.concatenate([[0.0], np.cumsum(seg)])
 
 
