@@ -21,7 +21,7 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
         w = math.pi - (math.pi - float(angle)) % _TWO_PI
         return math.pi if w == -math.pi else w
     wrapped = np.pi - np.mod(np.pi - np.asarray(angle, dtype=np.float64), _TWO_PI)
-    if np.ndim(wrapped) == 0:
+    if wrapped.ndim == 0:
         w = float(wrapped)
         return math.pi if w == -math.pi else w
     # mod can round up to exactly 2 pi, which would give -pi
