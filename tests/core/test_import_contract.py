@@ -26,8 +26,10 @@ def test_import_contracts_hold():
     run = subprocess.run([exe, "--no-cache"], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout + run.stderr
     assert "0 broken" in run.stdout and "BROKEN" not in run.stdout
-    # every contract of pyproject.toml was checked (none silently dropped by a config typo)
-    assert run.stdout.count(" KEPT") == 5, run.stdout
+    # the five layering contracts were all checked (none silently dropped by a config typo)
+    for name in ("align2act.core imports nothing else", "shield and mpc use nothing of align2act",
+                 "shield and mpc are independent", "never import the LLM stack", "only the nuPlan importer"):
+        assert name in run.stdout, (name, run.stdout)
 
 
 def _modules_after(code: str) -> set[str]:
