@@ -13,10 +13,10 @@ import numpy as np
 
 from .check import PreparedScene
 from .config import ShieldConfig
-from .geometry import (box_corners, interpolate_polyline, project_to_polyline, project_to_polyline_fast,
+from .geometry import (FAST_PROJECTION_BUDGET, box_corners, interpolate_polyline, project_to_polyline,
                        rear_axle_to_center, wrap_angle)
 from .longitudinal import rollout_along, sample_rollout
-from .motion import Path, derive_motion_batch
+from .motion import PathFrame, derive_motion_batch
 from .rules import pair_distances, traffic_light_rule
 from .rules.drivable_area import outside_distances
 from .rules.traffic_light import red_crossings
@@ -159,7 +159,7 @@ def generate_rule_proposals(prep: PreparedScene, cfg: Optional[ShieldConfig] = N
     slope0 = float(np.clip(np.tan(wrap_angle(prep.pose0[2] - gh[0])), -0.5, 0.5))
     s_blend = _blend_lengths(offs, lat0, prep.v0, pc, slope0)            # (O,) per candidate offset
     group_lat, _ = _lateral_profile(gs[None, :], s_blend[:, None], lat0, slope0, offs[:, None])  # (O, S) at the grid
-    base = Path(gxy, gh, gs)
+    base = PathFrame(gxy, gh, gs)
     vcap = curve_speed_cap(gs, gh, pc.curve_lat_accel, cfg.yaw_rate_max * pc.curve_yaw_fraction,
                            pc.curve_decel)
     target = np.minimum(glim, vcap)
@@ -256,8 +256,8 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
     if progress is not None:
         distance = np.asarray(progress, float).reshape(k)
     elif prep.route_xy is not None:
-        s_end, _, _ = project_to_polyline_fast(poses[:, -1, :2], prep.route_xy, prep.route_s)
-        s_now, _, _ = project_to_polyline_fast(prep.pose0[None, :2], prep.route_xy, prep.route_s)
+        s_end, _, _ = project_to_polyline(poses[:, -1, :2], prep.route_xy, prep.route_s, budget=FAST_PROJECTION_BUDGET)
+        s_now, _, _ = project_to_polyline(prep.pose0[None, :2], prep.route_xy, prep.route_s, budget=FAST_PROJECTION_BUDGET)
         distance = s_end - s_now[0]
     else:
         distance = m.s[:, -1].copy()

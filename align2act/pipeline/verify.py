@@ -18,7 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..llm.chain import POSE_TIMES, Chain, interp_polyline, project_points, route_arclength
+from ..core.polyline import interpolate_polyline, polyline_arclength, project_to_polyline
+from ..llm.chain import POSE_TIMES, Chain
 from ..llm.labels import LabelConfig, hazards_for
 from ..llm.prompt import PromptConfig, route_centerline_ego, route_context
 from ..scene import Scene
@@ -73,9 +74,9 @@ class Verification:
 def nominal_poses(scene: Scene, speed: float) -> np.ndarray:
     """`(16, 3)` ego-frame poses along the route centerline at constant `speed` from the ego's projection."""
     line = route_centerline_ego(scene)
-    cum = route_arclength(line[:, :2])
-    s0, _ = project_points(np.zeros((1, 2)), line[:, :2], cum)
-    xy, heading = interp_polyline(line[:, :2], cum, np.clip(s0[0] + speed * POSE_TIMES, 0.0, cum[-1]))
+    cum = polyline_arclength(line[:, :2])
+    s0 = project_to_polyline(np.zeros((1, 2)), line[:, :2], cum)[0]
+    xy, heading = interpolate_polyline(line[:, :2], cum, np.clip(s0[0] + speed * POSE_TIMES, 0.0, cum[-1]))
     return np.column_stack([xy, heading])
 
 
