@@ -9,13 +9,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from align2act.core.idm import IDMParams, free_road_accel, interaction_accel
+
 from .geometry import project_to_polyline_fast
-from .motion import Path, advance_step
+from .motion import Path
 from .rules.traffic_light import first_crossings, states_at
 from .types import AgentType, LightState
 
 _LINE_BACK_M = 1.5           # a red line up to this far behind the front bumper still holds the ego
 _PROJECT_EVERY_S = 0.5       # project agents onto the path every 0.5 s, interpolate between
+_END_MARGIN_M = 0.3          # the rear axle stops this far beyond end_stop at most (IDM standstill gap)
 
 
 def _any_within(mask: np.ndarray, w: int) -> np.ndarray:
@@ -175,18 +178,15 @@ def rollout_along(prep, path: Path, v_target, steps: int, dt: float, cfg, group_
     else:
         k = np.asarray(v_target(0, np.zeros(1)), float).size
     gk = np.zeros(k, int) if group_of is None else np.asarray(group_of, int)
-    accel_max = min(pc.idm_accel_max, cfg.accel_max)
-    decel = cfg.comfort_decel
-    headway, delta = pc.idm_headway, pc.idm_delta
+    idm = shield_idm(cfg)
+    accel_max, decel = idm.accel_max, idm.decel_max
     hard_decel = cfg.hard_emergency_decel if hard else -cfg.accel_min
     a_floor = max(cfg.accel_min, -hard_decel)
     # jerk allowance per step; it grows from 0 over the first idm_jerk_ramp_in s, so that the plan first
     # continues the current acceleration: the tracker then sees no step change in the demanded acceleration
     ramp = np.clip(dt * np.arange(1, steps + 1) / max(pc.idm_jerk_ramp_in, 1e-6), 0.0, 1.0)
     dj_steps = min(pc.idm_jerk, cfg.jerk_max) * dt * (ramp if pc.idm_jerk_ramp_in > 0 else np.ones(steps))
-    inv_2sab = 1.0 / (2.0 * np.sqrt(accel_max * decel))
-    front = obs.front
-    s0_agent, s0_line = pc.idm_min_gap, cfg.stop_line_margin
+    s0_line = cfg.stop_line_margin
     s = np.zeros((k, steps + 1))
     v = np.zeros((k, steps + 1))
     a = np.zeros((k, steps + 1))
@@ -197,36 +197,26 @@ def rollout_along(prep, path: Path, v_target, steps: int, dt: float, cfg, group_
     lines = obs.line_s.size > 0 and not obs.lines_merged
     committed = np.zeros((k, obs.line_s.size), bool)
     smax = None if s_max is None else np.asarray(s_max, float)
-    # loop-invariant pieces, so that each step is a handful of array operations
-    c_free_hi = accel_max
-    lo_g = obs.lead_lo[gk] if has_agents else None                                 # (K, F, N)
+    # loop-invariant pieces, so that each step is a handful of array operations: per step and candidate,
+    # the obstacles' near edges as gaps from the rear axle (front bumper offset taken out once)
+    lo_g = obs.lead_lo[gk] - obs.front if has_agents else None                     # (K, F, N)
     c_g = obs.lead_c[gk] if has_agents else None
     red = obs.red
+    half_dt = 0.5 * dt
     for i in range(steps):
         si, vi, ai = s[:, i], v[:, i], a[:, i]
         dj = dj_steps[i]
         vt = vt_c if const_target else np.maximum(v_target(i, si), 0.05)
         if cap is not None:
             vt = np.minimum(vt, np.interp(si, path.cum_s, cap))
-        r = vi / vt
-        if delta == 4.0:            # the usual exponent: two multiplications instead of a power
-            r4 = r * r
-            r4 *= r4
-        else:
-            r4 = r ** delta
-        # above the target speed, brake gently towards it (bounded by the comfort decel) instead of the
-        # plain IDM's -a_max (v/v0)^delta, which explodes when the target is far below the current speed
-        a_free = np.where(r4 <= 1.0, c_free_hi - c_free_hi * r4, decel / np.maximum(r4, 1.0) - decel)
-        inter = None
+        a_free = free_road_accel(vi, vt, idm)
+        push = None                   # the strongest braking any obstacle asks for (IDM interaction term)
         if has_agents:
             g = np.where(c_g[:, i] > si[:, None], lo_g[:, i], np.inf)
             j = np.argmin(g, axis=1)
-            gap = g[rows, j] - (si + front)
+            gap = g[rows, j] - si
             if np.isfinite(gap).any():
-                dv = vi - obs.lead_v[i, j]
-                star = s0_agent + np.maximum(0.0, vi * (headway + dv * inv_2sab))
-                q = star / np.maximum(gap, 1e-3)
-                inter = q * q                                 # inf gap -> 0
+                push = interaction_accel(vi, vi - obs.lead_v[i, j], gap, idm)           # inf gap -> 0
         if lines:
             gl = obs.line_s[None, :] - si[:, None]                                 # front bumper to each line
             if obs.any_yellow:
@@ -237,24 +227,39 @@ def rollout_along(prep, path: Path, v_target, steps: int, dt: float, cfg, group_
             else:
                 act = red[i][None, :] & (gl > -_LINE_BACK_M)
             if act.any():
-                gmin = np.where(act, gl, np.inf).min(axis=1)
-                q = (s0_line + vi * (headway + vi * inv_2sab)) / np.maximum(gmin, 1e-3)
-                inter = q * q if inter is None else np.maximum(inter, q * q)
+                pl = interaction_accel(vi, vi, np.where(act, gl, np.inf).min(axis=1), idm, min_gap=s0_line)
+                push = pl if push is None else np.maximum(push, pl)
         if end_stop is not None:
-            ge = max(end_stop, 0.0) - si + 0.3
-            q = (0.3 + vi * (headway + vi * inv_2sab)) / np.maximum(ge, 1e-3)
-            inter = q * q if inter is None else np.maximum(inter, q * q)
-        if inter is None:
+            pe = interaction_accel(vi, vi, max(end_stop, 0.0) - si + _END_MARGIN_M, idm, min_gap=_END_MARGIN_M)
+            push = pe if push is None else np.maximum(push, pe)
+        if push is None:
             acc = np.minimum(a_free, accel_max)
             low = np.maximum(ai - dj, a_floor)
         else:
-            push = accel_max * inter
             acc = np.minimum(a_free - push, accel_max)
             # the jerk limit is lifted only when an obstacle demands more than the comfort deceleration
             low = np.where(push > decel, -hard_decel, np.maximum(ai - dj, a_floor))
         acc = np.minimum(np.maximum(acc, low), ai + dj)
-        advance_step(s, v, a, i, acc, dt, smax)
+        # advance (speed floored at 0, trapezoidal distance, never beyond s_max)
+        vn = np.maximum(vi + acc * dt, 0.0)
+        ds = (vi + vn) * half_dt
+        if smax is not None:
+            ds = np.minimum(ds, np.maximum(smax - si, 0.0))
+            vn = np.where(si + ds >= smax - 1e-9, np.minimum(vn, ds / dt), vn)
+        s[:, i + 1] = si + ds
+        v[:, i + 1] = vn
+        a[:, i + 1] = (vn - vi) / dt
     return s, v, a
+
+
+def shield_idm(cfg) -> IDMParams:
+    """The shield's IDM (rule proposals and re-timed corrections): the proposals' gains, the comfort
+    deceleration as b, braking gently towards a target below the speed, Treiber's clamped desired gap, and
+    no gap floor but a guard against division by zero (the margins are in the gaps already)."""
+    pc = cfg.proposals
+    return IDMParams(target_speed=pc.default_speed_limit, min_gap=pc.idm_min_gap, headway=pc.idm_headway,
+                     accel_max=min(pc.idm_accel_max, cfg.accel_max), decel_max=cfg.comfort_decel,
+                     delta=pc.idm_delta, gentle_above_target=True, clamp_dynamic_gap=True, gap_floor=1e-3)
 
 
 def sample_rollout(dt: float, s: np.ndarray, v: np.ndarray, times: np.ndarray):

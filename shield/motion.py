@@ -130,20 +130,6 @@ class Path:
         return np.stack([x, y, wrap_angle(h)], axis=1)
 
 
-def advance_step(s: np.ndarray, v: np.ndarray, a: np.ndarray, i: int, acc: np.ndarray, dt: float, s_max=None):
-    """Integrate step i -> i+1 of (K, steps+1) rollout arrays in place with acceleration acc (K,):
-    speed floored at 0, trapezoidal distance, never beyond s_max (K,) when given."""
-    si, vi = s[:, i], v[:, i]
-    vn = np.maximum(vi + acc * dt, 0.0)
-    ds = (vi + vn) * (0.5 * dt)
-    if s_max is not None:
-        ds = np.minimum(ds, np.maximum(s_max - si, 0.0))
-        vn = np.where(si + ds >= s_max - 1e-9, np.minimum(vn, ds / dt), vn)
-    s[:, i + 1] = si + ds
-    v[:, i + 1] = vn
-    a[:, i + 1] = (vn - vi) / dt
-
-
 def stop_profile(v0: float, a0: float, dt: float, steps: int, decel: float, jerk_max: float):
     """Deceleration to standstill: jerk-limited ramp from a0 to -decel, then hold until v = 0.
     Returns s, v, a: (steps+1,) with index 0 = now."""

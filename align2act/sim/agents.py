@@ -18,21 +18,22 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
+from ..core.idm import IDMParams, idm_accel
 from ..frames import box_corners, rear_axle_to_center
 from ..map import MapData, polyline_arclength, polyline_headings
 from ..scenario import Scenario
 from ..types import AgentType, EgoIndex, LightState
 
 
+# nuPlan's IDM agents (DESIGN §7); the lane's speed limit is the target where it has one
+NUPLAN_AGENT_IDM = IDMParams(target_speed=10.0, min_gap=1.0, headway=1.5, accel_max=1.0, decel_max=2.0)
+
+
 @dataclass(frozen=True)
 class IDMParameters:
-    """nuPlan's IDM agent defaults."""
+    """nuPlan's IDM agent defaults: the IDM itself and how the agents' paths and leaders are found."""
 
-    target_velocity: float = 10.0  # m/s, used where the lane has no speed limit
-    min_gap_to_lead_agent: float = 1.0  # m
-    headway_time: float = 1.5  # s
-    accel_max: float = 1.0  # m/s^2
-    decel_max: float = 2.0  # m/s^2
+    idm: IDMParams = NUPLAN_AGENT_IDM
     path_spacing: float = 0.5  # m, resampling of the lane paths
     lookahead: float = 60.0  # m of path ahead searched for a leading obstacle
     range_radius: float = 100.0  # m: agents farther than this from the ego are removed (nuPlan)
@@ -251,7 +252,7 @@ class IDMAgents:
         self.widths = tracks.sizes[self.idm_index, 1]
         self.speed_limits = np.array([[map_.lanes[int(lid)].speed_limit for lid in row] for row in self.path_lane[:, ::20]]
                                      ) if m else np.zeros((0, 1))
-        self.speed_limits = np.where(np.isfinite(self.speed_limits), self.speed_limits, p.target_velocity)
+        self.speed_limits = np.where(np.isfinite(self.speed_limits), self.speed_limits, p.idm.target_speed)
         self._build_stops(scenario)
         # Vehicles valid at the start that could not be put on a lane: they replay.
         is_vehicle = tracks.types == AgentType.VEHICLE
@@ -371,7 +372,7 @@ class IDMAgents:
                     ai, oi, inside, along = ai[hit], oi[hit], inside[hit], along[hit]
                     first = np.where(inside, along, np.inf).min(axis=1)
                     # nuPlan measures from the agent's projected footprint (extended by v * headway).
-                    g = np.maximum(first - self.lengths[ai] / 2.0 - self.speed[ai] * p.headway_time, 0.0)
+                    g = np.maximum(first - self.lengths[ai] / 2.0 - self.speed[ai] * p.idm.headway, 0.0)
                     order = np.lexsort((g, ai))
                     agents_hit, first_idx = np.unique(ai[order], return_index=True)
                     best = order[first_idx]
@@ -389,7 +390,7 @@ class IDMAgents:
             ok = red & (ahead > 0)
             if np.any(ok):
                 d = np.where(ok, ahead, np.inf).min(axis=1)
-                g = np.maximum(d - self.lengths / 2.0 - self.speed * p.headway_time, 0.0)
+                g = np.maximum(d - self.lengths / 2.0 - self.speed * p.idm.headway, 0.0)
                 closer = np.isfinite(d) & (g < gap - lead_lr)
                 gap = np.where(closer, g, gap)
                 lead_v = np.where(closer, 0.0, lead_v)
@@ -443,11 +444,8 @@ class IDMAgents:
         # IDM (nuPlan's forward Euler, velocity clipped to >= 0).
         seg = np.minimum((self.progress / (20 * p.path_spacing)).astype(np.int64), self.speed_limits.shape[1] - 1)
         v0 = self.speed_limits[np.arange(m), seg]
+        accel = idm_accel(self.speed, v0, gap - lead_lr, lead_v, p.idm)
         v = self.speed
-        s_star = p.min_gap_to_lead_agent + v * p.headway_time + v * (v - lead_v) / (2.0 * np.sqrt(p.accel_max * p.decel_max))
-        s_alpha = np.maximum(gap - lead_lr, p.min_gap_to_lead_agent)
-        accel = p.accel_max * (1.0 - (v / v0) ** 4 - (s_star / s_alpha) ** 2)
-        accel = np.clip(accel, -p.decel_max, p.accel_max)
         move = self.active
         self.progress = np.where(move, np.minimum(self.progress + dt * v, self.path_end), self.progress)
         self.speed = np.where(move, np.maximum(v + dt * accel, 0.0), self.speed)

@@ -19,6 +19,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..core.idm import IDMParams, idm_rollout
 from ..frames import box_corners
 from ..map import polyline_arclength
 from ..planning import PLAN_DT, PLAN_HORIZON_S, Plan, Planner, PlanError, PlannerInitialization
@@ -82,15 +83,16 @@ class ConstantVelocityPlanner(Planner):
         return Plan(PLAN_TIMES.copy(), poses, speeds=np.full(NUM_POSES, v), info={"planner": self.name})
 
 
+# nuPlan's IDM planner: like its agents but braking harder (decel_max 3); the lane's limit is its target
+NUPLAN_PLANNER_IDM = IDMParams(target_speed=10.0, min_gap=1.0, headway=1.5, accel_max=1.0, decel_max=3.0)
+
+
 @dataclass(frozen=True)
 class IDMPlannerParameters:
-    """nuPlan's IDM planner defaults, with the lane's speed limit as target."""
+    """nuPlan's IDM planner defaults, with the lane's speed limit as target (idm.target_speed where the route
+    and the scene have none)."""
 
-    min_gap_to_lead_agent: float = 1.0
-    headway_time: float = 1.5
-    accel_max: float = 1.0
-    decel_max: float = 3.0
-    fallback_target_velocity: float = 10.0
+    idm: IDMParams = NUPLAN_PLANNER_IDM
     corridor_margin: float = 0.3  # m added to the ego half-width when testing what is in the path
     sample_spacing: float = 1.0  # m between route samples of the path ahead
     offset_decay_s: float = 2.0  # the plan pulls a lateral offset back onto the centreline over this time
@@ -257,32 +259,11 @@ class IDMPlanner(Planner):
         k0 = int(np.clip(round(s0 / p.sample_spacing), 0, len(self._path) - 1))
         target = self._limit_at[k0]
         if not np.isfinite(target):
-            target = scene.speed_limit if np.isfinite(scene.speed_limit) else p.fallback_target_velocity
+            target = scene.speed_limit if np.isfinite(scene.speed_limit) else p.idm.target_speed
 
-        # Roll IDM forward (plain floats: 80 sequential steps); the lead keeps its speed along the path.
-        dt = PLAN_DT
-        s_list, v_list = [0.0], [v0]
-        si, vi, lead = 0.0, v0, float(gap0)
-        lead_v = float(lead_v)
-        target = float(target)
-        root = 2.0 * math.sqrt(p.accel_max * p.decel_max)
-        s_min, hw, amax, dmax = p.min_gap_to_lead_agent, p.headway_time, p.accel_max, p.decel_max
-        for _ in range(NUM_POSES - 1):
-            s_star = s_min + vi * hw + vi * (vi - lead_v) / root
-            s_alpha = max(lead - si, s_min)
-            a = amax * (1.0 - (vi / target) ** 4 - (s_star / s_alpha) ** 2)
-            a = min(max(a, -dmax), amax)
-            s_next = si + dt * vi
-            v_next = max(vi + dt * a, 0.0)
-            lead += lead_v * dt
-            limit = max(si, lead - 0.1)  # never drive into the obstacle
-            if s_next > limit:
-                s_next, v_next = limit, min(v_next, (limit - si) / dt)
-            si, vi = s_next, v_next
-            s_list.append(si)
-            v_list.append(vi)
-        s = np.array(s_list)
-        v = np.array(v_list)
+        # Roll IDM forward; the lead keeps its speed along the path.
+        s, v = idm_rollout(v0, float(target), float(gap0), float(lead_v), p.idm, PLAN_DT, NUM_POSES - 1)
+        s, v = s[0], v[0]
 
         # Poses on the centreline, with the current lateral / heading offset decaying smoothly.
         arc = np.clip(s0 + s, 0.0, self._length)
