@@ -1,53 +1,136 @@
-"""Per-step cost of the non-LLM Align2Act pipeline (adapter, rule proposal, shield, MPC) in closed loop.
+"""Per-step cost of the non-LLM Align2Act pipeline (adapter, rule proposal, shield, MPC) in closed loop,
+beside the same measurement of a baseline commit in the same run.
 
-DESIGN §10: the whole non-LLM pipeline well under 10 ms per step on this 2-core machine. Prints medians and
-p99 per stage over every planner call, next to the IDM baseline planner measured in the same run.
+Target (issue 10): rule proposals + shield + MPC (N = 16) at most 3 ms median per step on builtin-test14.
+The baseline (`--baseline-ref`, default the commit before the batched IDM) is checked out into a temporary
+`git worktree` and measured by this same script in a subprocess whose imports resolve to that tree; the
+current tree is measured the same way. Rounds alternate baseline / current so that a change in the machine's
+load hits both. Wall time per stage (the planner's own `stage_s`) and the CPU time of each planner call
+(less sensitive to other processes on a shared machine) are printed, with medians, p90 and their ratios.
 
-    python benchmarks/bench_pipeline.py [--scenarios N]
+    python benchmarks/bench_pipeline.py [--scenarios N] [--rounds R] [--baseline-ref REF | --no-baseline]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
-from align2act.pipeline import Align2ActPlanner
-from align2act.scenarios.registry import get_scenario, list_scenarios
-from align2act.sim.planners import get_planner
-from align2act.sim.simulator import simulate
+ROOT = Path(__file__).resolve().parents[1]
+STAGES = ("adapter", "proposal", "shield", "mpc")
+DEFAULT_BASELINE = "0f370ff"
+
+
+def _worker(n_scenarios: int) -> None:
+    """Measure the tree this process imports; print one JSON line: per call ms for every stage, the sum
+    proposal + shield + mpc, and the CPU time of the whole call."""
+    from align2act.pipeline import Align2ActPlanner
+    from align2act.scenarios.registry import get_scenario, list_scenarios
+    from align2act.sim.simulator import simulate
+
+    ids = list_scenarios("handbuilt") + list_scenarios("builtin-test14")[::10][:n_scenarios]
+    out: dict[str, list[float]] = {k: [] for k in STAGES + ("psm", "cpu")}
+    for sid in ids:
+        planner = Align2ActPlanner("no_llm")
+        inner = planner.plan
+        cpu: list[float] = []
+
+        def timed(scene, inner=inner, cpu=cpu):
+            t = time.thread_time()
+            plan = inner(scene)
+            cpu.append(time.thread_time() - t)
+            return plan
+
+        planner.plan = timed
+        h = simulate(get_scenario(sid), planner, mode="nonreactive")
+        plans = [p for p in h.plans if p is not None]
+        for plan in plans:
+            st = plan.info["stage_s"]
+            for k in STAGES:
+                out[k].append(1e3 * st[k])
+            out["psm"].append(1e3 * (st["proposal"] + st["shield"] + st["mpc"]))
+        out["cpu"].extend(1e3 * c for c in cpu)
+    import align2act
+    print(json.dumps({"tree": str(Path(align2act.__file__).resolve().parents[1]), "scenarios": len(ids), **out}))
+
+
+def _measure(tree: Path, n_scenarios: int) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    r = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--worker", "--scenarios", str(n_scenarios)],
+                       cwd=tree, env=env, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise SystemExit(f"measurement in {tree} failed (exit {r.returncode}):\n{r.stderr[-3000:]}")
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    if Path(res["tree"]) != tree.resolve():
+        raise SystemExit(f"measurement in {tree} imported align2act from {res['tree']}: check PYTHONPATH")
+    return res
+
+
+def _row(name: str, a: list[float]) -> str:
+    x = np.asarray(a)
+    return f"{name:<24} {np.median(x):>9.2f} {np.percentile(x, 90):>8.2f} {np.percentile(x, 99):>8.2f}"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenarios", type=int, default=14, help="how many builtin-test14 scenarios (one per type first)")
+    ap.add_argument("--rounds", type=int, default=1, help="alternating baseline/current rounds")
+    ap.add_argument("--baseline-ref", default=DEFAULT_BASELINE, help="git ref measured beside the current tree")
+    ap.add_argument("--no-baseline", action="store_true", help="measure the current tree only")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    ids = list_scenarios("handbuilt") + list_scenarios("builtin-test14")[::10][: args.scenarios]
-    stages: dict[str, list[float]] = {"adapter": [], "proposal": [], "shield": [], "mpc": [], "total": []}
-    idm_ms: list[float] = []
+    if args.worker:
+        _worker(args.scenarios)
+        return
     t0 = time.perf_counter()
-    for sid in ids:
-        sc = get_scenario(sid)
-        h = simulate(sc, Align2ActPlanner("no_llm"), mode="nonreactive")
-        for plan in h.plans:
-            if plan is None:
-                continue
-            for k, v in plan.info["stage_s"].items():
-                stages[k].append(1e3 * v)
-            stages["total"].append(1e3 * plan.info["runtime_s"])
-        base = simulate(sc, get_planner("idm", scenario=sc), mode="nonreactive")
-        idm_ms.extend(1e3 * base.planner_runtimes_s)
-    print(f"{len(ids)} scenarios, {len(stages['total'])} planner calls, {time.perf_counter() - t0:.1f} s; "
-          f"load average {os.getloadavg()[0]:.2f}")
-    print(f"{'stage':<10} {'median ms':>10} {'p90 ms':>8} {'p99 ms':>8}")
-    for k, v in stages.items():
-        a = np.array(v)
-        print(f"{k:<10} {np.median(a):>10.2f} {np.percentile(a, 90):>8.2f} {np.percentile(a, 99):>8.2f}")
-    a = np.array(idm_ms)
-    print(f"{'idm (ref)':<10} {np.median(a):>10.2f} {np.percentile(a, 90):>8.2f} {np.percentile(a, 99):>8.2f}")
-    print(f"pipeline / IDM median ratio: {np.median(stages['total']) / np.median(a):.1f}x (target: total well under 10 ms)")
+    load0 = os.getloadavg()
+    trees = {"current": ROOT}
+    tmp = None
+    if not args.no_baseline:
+        tmp = Path(tempfile.mkdtemp(prefix="a2a-bench-base-")) / "tree"
+        r = subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tmp), args.baseline_ref],
+                           capture_output=True, text=True)
+        if r.returncode != 0:
+            raise SystemExit(f"--baseline-ref {args.baseline_ref!r}: git worktree add failed: {r.stderr.strip()}")
+        trees = {f"baseline {args.baseline_ref}": tmp, "current": ROOT}
+    try:
+        res: dict[str, dict[str, list[float]]] = {k: {} for k in trees}
+        for _ in range(args.rounds):
+            for name, tree in trees.items():
+                m = _measure(tree, args.scenarios)
+                for k, v in m.items():
+                    if isinstance(v, list):
+                        res[name].setdefault(k, []).extend(v)
+                res[name]["_scenarios"] = m["scenarios"]
+    finally:
+        if tmp is not None:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tmp)], capture_output=True)
+    load1 = os.getloadavg()
+    for name, r in res.items():
+        print(f"\n{name}: {r['_scenarios']} scenarios x {args.rounds} round(s), {len(r['psm'])} planner calls")
+        print(f"{'stage (wall ms)':<24} {'median':>9} {'p90':>8} {'p99':>8}")
+        for k in STAGES:
+            print(_row(k, r[k]))
+        print(_row("proposal+shield+mpc", r["psm"]))
+        print(_row("cpu ms per call", r["cpu"]))
+    print(f"\n{time.perf_counter() - t0:.0f} s; load average (1/5/15 min) before {load0[0]:.2f}/{load0[1]:.2f}/"
+          f"{load0[2]:.2f}, after {load1[0]:.2f}/{load1[1]:.2f}/{load1[2]:.2f} on {os.cpu_count()} cpus")
+    cur = np.median(res["current"]["psm"])
+    if len(res) == 2:
+        base = res[next(iter(res))]
+        for k in ("proposal", "psm", "cpu"):
+            b, c = np.median(base[k]), np.median(res["current"][k])
+            print(f"{k:<10} median baseline {b:.2f} ms, current {c:.2f} ms: current / baseline = {c / b:.2f}")
+    print(f"target: proposal+shield+mpc median <= 3 ms per step; current {cur:.2f} ms "
+          f"({'met' if cur <= 3.0 else 'not met'} on this machine)")
 
 
 if __name__ == "__main__":

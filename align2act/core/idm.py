@@ -12,7 +12,8 @@ asks for braking; nuPlan leaves it unclamped)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -32,6 +33,7 @@ class IDMParams:
     gentle_above_target: bool = False
     clamp_dynamic_gap: bool = False
     gap_floor: float | None = None
+    root: float = field(init=False, repr=False, compare=False)    # 2 sqrt(a b), once
 
     def __post_init__(self):
         for name in ("min_gap", "headway", "accel_max", "decel_max", "delta", "target_speed"):
@@ -40,6 +42,7 @@ class IDMParams:
                 raise ValueError(f"IDMParams.{name}: expected a finite value > 0, got {value!r}")
         if self.gap_floor is not None and not (np.isfinite(self.gap_floor) and self.gap_floor > 0):
             raise ValueError(f"IDMParams.gap_floor: expected None or a finite value > 0, got {self.gap_floor!r}")
+        object.__setattr__(self, "root", 2.0 * math.sqrt(self.accel_max * self.decel_max))
 
 
 def free_road_accel(v, v_target, p: IDMParams):
@@ -47,6 +50,8 @@ def free_road_accel(v, v_target, p: IDMParams):
     r = np.power(np.divide(v, v_target), p.delta)
     if not p.gentle_above_target:
         return p.accel_max * (1.0 - r)
+    if r.max() <= 1.0:           # the usual case: nobody above its target
+        return p.accel_max - p.accel_max * r
     return np.where(r <= 1.0, p.accel_max - p.accel_max * r, p.decel_max / np.maximum(r, 1.0) - p.decel_max)
 
 
@@ -54,10 +59,9 @@ def desired_gap(v, dv, p: IDMParams, min_gap=None):
     """s*: the gap wanted at speed v closing at dv (= v - leader's speed); min_gap overrides s0 (a stop line
     keeps another margin than a car)."""
     s0 = p.min_gap if min_gap is None else min_gap
-    root = 2.0 * np.sqrt(p.accel_max * p.decel_max)
     if p.clamp_dynamic_gap:
-        return s0 + np.maximum(v * p.headway + v * dv / root, 0.0)
-    return s0 + v * p.headway + v * dv / root
+        return s0 + np.maximum(v * p.headway + v * dv / p.root, 0.0)
+    return s0 + v * p.headway + v * dv / p.root
 
 
 def _gap_ratio(v, dv, gap, p: IDMParams, min_gap=None):
