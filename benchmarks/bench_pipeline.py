@@ -65,7 +65,7 @@ def _worker(n_scenarios: int) -> None:
 def _measure(tree: Path, n_scenarios: int) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree))
     r = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--worker", "--scenarios", str(n_scenarios)],
-                       cwd=tree, env=env, capture_output=True, text=True)
+                       cwd=tree, env=env, capture_output=True, text=True, check=False)
     if r.returncode != 0:
         raise SystemExit(f"measurement in {tree} failed (exit {r.returncode}):\n{r.stderr[-3000:]}")
     res = json.loads(r.stdout.strip().splitlines()[-1])
@@ -97,7 +97,7 @@ def main() -> None:
     if not args.no_baseline:
         tmp = Path(tempfile.mkdtemp(prefix="a2a-bench-base-")) / "tree"
         r = subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tmp), args.baseline_ref],
-                           capture_output=True, text=True)
+                           capture_output=True, text=True, check=False)
         if r.returncode != 0:
             raise SystemExit(f"--baseline-ref {args.baseline_ref!r}: git worktree add failed: {r.stderr.strip()}")
         trees = {f"baseline {args.baseline_ref}": tmp, "current": ROOT}
@@ -112,7 +112,7 @@ def main() -> None:
                 res[name]["_scenarios"] = m["scenarios"]
     finally:
         if tmp is not None:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tmp)], capture_output=True)
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tmp)], capture_output=True, check=False)
     load1 = os.getloadavg()
     for name, r in res.items():
         print(f"\n{name}: {r['_scenarios']} scenarios x {args.rounds} round(s), {len(r['psm'])} planner calls")

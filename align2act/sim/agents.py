@@ -24,7 +24,6 @@ from ..map import MapData, polyline_arclength, polyline_headings
 from ..scenario import Scenario
 from ..types import AgentType, EgoIndex, LightState
 
-
 # nuPlan's IDM agents (DESIGN §7); the lane's speed limit is the target where it has one
 NUPLAN_AGENT_IDM = IDMParams(target_speed=10.0, min_gap=1.0, headway=1.5, accel_max=1.0, decel_max=2.0)
 

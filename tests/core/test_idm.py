@@ -3,8 +3,14 @@
 import numpy as np
 import pytest
 
-from align2act.core.idm import (IDMParams, desired_gap, free_road_accel, idm_accel, idm_rollout,
-                                interaction_accel)
+from align2act.core.idm import (
+    IDMParams,
+    desired_gap,
+    free_road_accel,
+    idm_accel,
+    idm_rollout,
+    interaction_accel,
+)
 
 NUPLAN = IDMParams(target_speed=10.0, min_gap=1.0, headway=1.5, accel_max=1.0, decel_max=2.0)
 

@@ -5,12 +5,11 @@ light); and the `idm` planner and the reactive IDM agents in closed loop."""
 
 import numpy as np
 import pytest
+from shield_helpers import one_agent, red_light, road_map
 
 from shield import EgoSpec, ShieldConfig, plan_with_rules
 from shield.check import PreparedScene
 from shield.proposals import generate_rule_proposals
-
-from shield_helpers import one_agent, red_light, road_map
 
 # scene -> (speeds (5 fractions x [2, 4, 6, 8 s]) on the centre lane, route arc length at 8 s per fraction)
 RECORDED = {
