@@ -1,17 +1,20 @@
-"""Shield configuration: dataclasses loaded from configs/shield/*.yaml; unknown keys are an error."""
+"""Shield configuration: dataclasses whose defaults are the shield's settings (DESIGN §4, §5).
+
+Loaded with the project's one config loader (`align2act.core.config`): types and ranges checked, unknown
+keys rejected, a YAML file or mapping holds only what differs from these defaults.
+"""
 
 from __future__ import annotations
 
-import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Optional, Union
+from typing import Any
 
-DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "configs" / "shield" / "default.yaml"
+from align2act.core.config import ConfigError, from_mapping, load, overlay, setting, validate
 
-
-class ConfigError(ValueError):
-    """A shield config key or value is wrong."""
+__all__ = ["ConfigError", "CorrectionSwitches", "ProposalConfig", "RuleSwitches", "ShieldConfig",
+           "config_from_dict", "load_config"]
 
 
 @dataclass
@@ -34,147 +37,113 @@ class CorrectionSwitches:
 
 @dataclass
 class ProposalConfig:
-    horizon: float = 8.0
-    dt: float = 0.1
-    rollout_dt: float = 0.2
-    lateral_offsets: tuple = (-1.0, 0.0, 1.0)
-    speed_fractions: tuple = (0.2, 0.4, 0.6, 0.8, 1.0)
-    default_speed_limit: float = 13.4
-    idm_accel_max: float = 1.5
-    idm_min_gap: float = 2.0
-    idm_headway: float = 1.5
-    idm_delta: float = 4.0
-    corridor_margin: float = 0.3
-    lookahead_vehicle: float = 2.0
-    lookahead_vru: float = 4.0
-    vru_caution_lateral: float = 3.0
-    vru_caution_decel: float = 1.0
-    vru_caution_speed: float = 3.0
-    idm_jerk: float = 1.5
-    idm_jerk_ramp_in: float = 1.0
-    offset_blend: float = 2.0
-    offset_blend_min: float = 8.0
-    error_blend: float = 0.2
-    error_blend_min: float = 1.0
-    error_blend_curvature: float = 0.0
-    center_preference: float = 0.02
-    curve_lat_accel: float = 2.5
-    curve_yaw_fraction: float = 0.8
-    curve_decel: float = 1.5
-    weight_progress: float = 5.0
-    weight_ttc: float = 5.0
-    weight_speed_limit: float = 4.0
-    weight_comfort: float = 2.0
-    ttc_threshold: float = 0.95
+    """The rule proposals (PDM-Closed's idea): IDM rollouts along lateral offsets of the route, scored."""
+
+    horizon: float = setting(8.0, gt=0)
+    dt: float = setting(0.1, gt=0)  # s between output poses
+    rollout_dt: float = setting(0.2, gt=0)  # s, IDM integration step (sampled to dt with constant accel)
+    lateral_offsets: tuple[float, ...] = setting((-1.0, 0.0, 1.0), min_len=1)  # m from the route centerline
+    speed_fractions: tuple[float, ...] = setting((0.2, 0.4, 0.6, 0.8, 1.0), min_len=1, ge=0)  # of the limit
+    default_speed_limit: float = setting(13.4, gt=0)  # m/s when the route has no limit
+    idm_accel_max: float = setting(1.5, gt=0)
+    # m, standstill gap kept to an agent stopped for (IDM s0), in the rule proposals and re-timed corrections
+    idm_min_gap: float = setting(2.0, ge=0)
+    idm_headway: float = setting(1.5, ge=0)
+    idm_delta: float = setting(4.0, gt=0)
+    corridor_margin: float = setting(0.3, ge=0)  # m added to the ego half-width when looking for lead agents
+    lookahead_vehicle: float = setting(2.0, ge=0)  # s: a vehicle entering the corridor this soon is in it now
+    lookahead_vru: float = setting(4.0, ge=0)  # s: the same for pedestrians and bicycles (they cross slowly)
+    vru_caution_lateral: float = setting(3.0, ge=0)  # m beyond the corridor: a standing VRU this close...
+    vru_caution_decel: float = setting(1.0, gt=0)  # m/s2 ...caps the approach speed to what stops at this...
+    vru_caution_speed: float = setting(3.0, ge=0)  # m/s ...but never below this (creep past if it stays put)
+    idm_jerk: float = setting(1.5, gt=0)  # m/s3, rollout jerk limit (lifted only for urgent braking)
+    # s over which that limit grows from 0: plans first continue the current acceleration
+    idm_jerk_ramp_in: float = setting(1.0, ge=0)
+    offset_blend: float = setting(2.0, ge=0)  # s per sqrt(m) of shift over which a new offset is reached...
+    offset_blend_min: float = setting(8.0, ge=0)  # ...and at least this many m
+    error_blend: float = setting(0.2, ge=0)  # s over which the ego's error from its offset is taken out...
+    error_blend_min: float = setting(1.0, ge=0)  # ...at least this many m (the tracker closes the rest)
+    # 1/m, > 0: ...and long enough that the blend curves less than this. Off for the rules planner (it feeds
+    # nuPlan's lagging LQR, which left the road in a right turn with 0.1-0.22); the pipeline sets it when its
+    # MPC is on (an MPC brakes to follow a fast blend)
+    error_blend_curvature: float = setting(0.0, ge=0)
+    center_preference: float = setting(0.02, ge=0)  # score per m of offset: an offset must win by more
+    curve_lat_accel: float = setting(2.5, gt=0)  # m/s2: target speeds in curves keep v^2 kappa below this...
+    curve_yaw_fraction: float = setting(0.8, gt=0)  # ...and the yaw rate below this fraction of yaw_rate_max
+    curve_decel: float = setting(1.5, gt=0)  # m/s2 ...slowing down for the curve ahead at most this hard
+    weight_progress: float = setting(5.0, ge=0)
+    weight_ttc: float = setting(5.0, ge=0)
+    weight_speed_limit: float = setting(4.0, ge=0)
+    weight_comfort: float = setting(2.0, ge=0)
+    ttc_threshold: float = setting(0.95, gt=0)  # s, nuPlan's TTC bound
+
+    def __post_init__(self) -> None:
+        validate(self)
 
 
 @dataclass
 class ShieldConfig:
-    hazard_distance: float = 3.0
-    critical_distance: float = 1.5
-    drivable_tolerance: float = 0.3
-    speed_tolerance: float = 0.0
-    at_limit_band: float = 0.1
-    accel_at_limit_tolerance: float = 0.1
-    overspeed_slowdown_decel: float = 2.0
-    overspeed_slowdown_delay: float = 1.0
-    comfort_decel: float = 3.0
-    stop_line_margin: float = 1.0
-    parallel_advisory: bool = True            # side-by-side parallel traffic closer than critical: advisory
-    parallel_heading_tolerance: float = 0.2   # rad
-    parallel_min_lateral_gap: float = 0.5     # m
-    parallel_min_speed: float = 0.0           # m/s (0: parked cars beside the path count too)
-    accel_min: float = -4.0
-    accel_max: float = 2.3
-    jerk_max: float = 4.0
-    max_curvature: float = 0.2216
-    yaw_rate_max: float = 0.9
-    speed_max: float = 40.0
-    max_reverse_speed: float = 0.5
-    min_step_for_curvature: float = 0.2
-    reach_tolerance: float = 1.0
-    reach_heading_tolerance: float = 0.2
-    kinematic_bound_slack: float = 0.05
-    pose_counts: tuple = (16, 80)
-    max_horizon: float = 8.05
-    emergency_decel: float = 4.0
-    hard_emergency_decel: float = 7.0
+    __config_dir__ = "shield"  # named configs: align2act/configs/shield/<name>.yaml
+
+    hazard_distance: float = setting(3.0, gt=0)  # m, footprint to footprint: closer is a hazard
+    critical_distance: float = setting(1.5, gt=0)  # m, closer is critical; an overlap is a collision
+    drivable_tolerance: float = setting(0.3, ge=0)  # m a corner may lie outside the drivable area (nuPlan)
+    speed_tolerance: float = setting(0.0, ge=0)  # m/s allowed above the limit
+    at_limit_band: float = setting(0.1, ge=0)  # m/s below the limit that still counts as "at the limit"
+    accel_at_limit_tolerance: float = setting(0.1, ge=0)  # m/s2 of acceleration tolerated at the limit
+    overspeed_slowdown_decel: float = setting(2.0, gt=0)  # m/s2: over the limit, slow down this fast...
+    overspeed_slowdown_delay: float = setting(1.0, ge=0)  # s ...after this reaction time
+    comfort_decel: float = setting(3.0, gt=0)  # m/s2, yellow light: stop if doable within this; re-timed stops
+    stop_line_margin: float = setting(1.0, ge=0)  # m before a stop line (the tracker overshoots a little)
+    # Side-by-side parallel traffic: a critical finding (no overlap) on the ego's left/right with a vehicle
+    # whose heading stays within the tolerance and whose lateral gap never falls below the floor (within
+    # hazard_distance) is advisory: reported, not corrected. Pedestrians, cyclists, static objects,
+    # front/rear findings and closing gaps stay blocking.
+    parallel_advisory: bool = True
+    parallel_heading_tolerance: float = setting(0.2, ge=0, lt=3.15)  # rad, |agent heading - ego heading|
+    parallel_min_lateral_gap: float = setting(0.5, ge=0)  # m, lateral gap floor in the ego's frame
+    # m/s: a slower vehicle stays blocking unless the ego stands too. 0: a parked car beside the path with a
+    # stable gap above the floor is advisory too (0.5 stopped the ego for good beside a car parked in a
+    # pickup bay, 1.2 m off its path)
+    parallel_min_speed: float = setting(0.0, ge=0)
+    # kinematic bounds, matching the MPC (DESIGN §6)
+    accel_min: float = setting(-4.0, lt=0)
+    accel_max: float = setting(2.3, gt=0)
+    jerk_max: float = setting(4.0, gt=0)
+    max_curvature: float = setting(0.2216, gt=0)  # 1/m, tan(0.6 rad steering) / wheelbase 3.089
+    yaw_rate_max: float = setting(0.9, gt=0)  # rad/s
+    speed_max: float = setting(40.0, gt=0)  # m/s, sanity bound
+    max_reverse_speed: float = setting(0.5, ge=0)  # m/s backward motion tolerated (noise at standstill)
+    min_step_for_curvature: float = setting(0.2, gt=0)  # m, curvature is not measured over shorter steps
+    reach_tolerance: float = setting(1.0, ge=0)  # m, first pose vs what the current state can reach
+    reach_heading_tolerance: float = setting(0.2, ge=0)  # rad
+    # fraction above a bound tolerated (finite-difference noise of 0.5 s poses)
+    kinematic_bound_slack: float = setting(0.05, ge=0)
+    pose_counts: tuple[int, ...] = setting((16, 80), min_len=1, ge=2)  # accepted proposal lengths
+    max_horizon: float = setting(8.05, gt=0)  # s, last proposal time allowed
+    emergency_decel: float = setting(4.0, gt=0)  # m/s2, comfortable emergency stop (= MPC bound)
+    hard_emergency_decel: float = setting(7.0, gt=0)  # m/s2, only when a collision is otherwise certain
     rules: RuleSwitches = field(default_factory=RuleSwitches)
     corrections: CorrectionSwitches = field(default_factory=CorrectionSwitches)
-    retime_speed_factors: tuple = (1.0, 0.6, 0.3)
+    # x the proposal's own speed; the IDM also stops for lines and agents
+    retime_speed_factors: tuple[float, ...] = setting((1.0, 0.6, 0.3), min_len=1, gt=0)
     proposals: ProposalConfig = field(default_factory=ProposalConfig)
 
     def __post_init__(self) -> None:
-        if not 0 < self.critical_distance <= self.hazard_distance:
-            raise ConfigError(f"need 0 < critical_distance <= hazard_distance, got "
-                              f"{self.critical_distance} and {self.hazard_distance}")
-        if not self.accel_min < 0 < self.accel_max:
-            raise ConfigError(f"need accel_min < 0 < accel_max, got {self.accel_min}, {self.accel_max}")
-        if not 0 <= self.parallel_heading_tolerance < 3.15:
-            raise ConfigError(f"parallel_heading_tolerance must be in [0, pi] rad, got "
-                              f"{self.parallel_heading_tolerance!r}")
-        if not self.parallel_min_lateral_gap >= 0 or not self.parallel_min_speed >= 0:
-            raise ConfigError(f"parallel_min_lateral_gap and parallel_min_speed must be >= 0, got "
-                              f"{self.parallel_min_lateral_gap!r}, {self.parallel_min_speed!r}")
-        for name in ("comfort_decel", "emergency_decel", "hard_emergency_decel", "jerk_max", "yaw_rate_max",
-                     "max_curvature", "speed_max"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        validate(self)
+        if not self.critical_distance <= self.hazard_distance:
+            raise ConfigError(f"must be at most hazard_distance ({self.hazard_distance!r})",
+                              key="critical_distance", value=self.critical_distance)
 
 
-_NESTED = {"rules": RuleSwitches, "corrections": CorrectionSwitches, "proposals": ProposalConfig}
+def config_from_dict(data: Mapping[str, Any] | None) -> ShieldConfig:
+    """A ShieldConfig from a (possibly partial) mapping; missing keys take the defaults."""
+    return from_mapping(ShieldConfig, data or {})
 
 
-def _build(cls: type, data: Mapping[str, Any], where: str) -> Any:
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"{where or 'shield config'} must be a mapping, got {type(data).__name__}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        raise ConfigError(f"unknown shield config key(s) {', '.join(where + k for k in unknown)}; "
-                          f"allowed: {', '.join(sorted(fields))}")
-    kwargs = {}
-    for key, value in data.items():
-        default = getattr(cls(), key) if cls is not ShieldConfig else getattr(ShieldConfig(), key)
-        if key in _NESTED and cls is ShieldConfig:
-            kwargs[key] = _build(_NESTED[key], value or {}, f"{key}.")
-        elif isinstance(default, bool):
-            if not isinstance(value, bool):
-                raise ConfigError(f"{where}{key} must be true/false, got {value!r}")
-            kwargs[key] = value
-        elif isinstance(default, tuple):
-            try:
-                kwargs[key] = tuple(type(default[0])(v) for v in value)
-            except (TypeError, ValueError):
-                raise ConfigError(f"{where}{key} must be a list of numbers, got {value!r}") from None
-        else:
-            try:
-                kwargs[key] = float(value)
-            except (TypeError, ValueError):
-                raise ConfigError(f"{where}{key} must be a number, got {value!r}") from None
-    return cls(**kwargs)
-
-
-def config_from_dict(data: Optional[Mapping[str, Any]]) -> ShieldConfig:
-    """Build a ShieldConfig from a (possibly partial) mapping; missing keys take the defaults."""
-    return _build(ShieldConfig, data or {}, "")
-
-
-def load_config(path: Union[str, Path, None] = None, overrides: Optional[Mapping[str, Any]] = None
-                ) -> ShieldConfig:
-    """Load configs/shield/default.yaml (or `path`), then apply `overrides` (same nesting)."""
-    import yaml  # only here: the rules themselves need numpy and shapely only
-
-    p = Path(path) if path is not None else DEFAULT_CONFIG_PATH
-    try:
-        data = yaml.safe_load(p.read_text()) or {}
-    except FileNotFoundError:
-        raise ConfigError(f"shield config file not found: {p}") from None
-    if overrides:
-        data = dict(data)
-        for k, v in overrides.items():
-            if k in _NESTED and isinstance(v, Mapping):
-                data[k] = {**(data.get(k) or {}), **v}
-            else:
-                data[k] = v
-    return config_from_dict(data)
+def load_config(path: str | Path | Mapping[str, Any] | ShieldConfig | None = None,
+                overrides: Mapping[str, Any] | None = None) -> ShieldConfig:
+    """The defaults; or a YAML file (a path or a name under align2act/configs/shield/) or a mapping over
+    them; or a ShieldConfig as it is. Then `overrides` (same nesting) over that."""
+    config = load(ShieldConfig, path)
+    return overlay(config, overrides) if overrides else config

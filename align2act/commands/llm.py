@@ -34,8 +34,11 @@ def register(subparsers) -> None:
     b.set_defaults(func=_data_build)
 
     t = subparsers.add_parser("train", help="train / fine-tune the LLM from a YAML config")
-    t.add_argument("--config", required=True)
-    t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key (YAML value)")
+    t.add_argument("--config", required=True, metavar="NAME_OR_PATH",
+                   help="a YAML file, or a named config: embedded_cpu, embedded_cpu_phase2, paper_llama2_7b, "
+                        "smollm2_lora_cpu")
+    t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key, nested with dots (lora.rank=8); the value is YAML")
     t.set_defaults(func=_train)
 
     llm = subparsers.add_parser("llm", help="language-model utilities")
@@ -122,8 +125,7 @@ def _data_build(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
-    import yaml
-
+    from ..core.config import dotted, yaml_value
     from ..llm.train import TrainConfig, train
 
     overrides = {}
@@ -131,8 +133,8 @@ def _train(args: argparse.Namespace) -> int:
         if "=" not in kv:
             raise ValueError(f"--set: expected KEY=VALUE, got {kv!r}")
         k, v = kv.split("=", 1)
-        overrides[k] = yaml.safe_load(v)
-    cfg = TrainConfig.load(args.config, overrides)
+        overrides[k] = yaml_value(v, key=k)
+    cfg = TrainConfig.load(args.config, dotted(overrides))
     res = train(cfg)
     print(f"trained {res.steps} steps in {res.seconds:.0f} s; final loss {res.losses[-1]:.4f}; saved {res.output_dir}")
     return 0

@@ -7,9 +7,12 @@ PromptConfig of its training data — a model must be prompted the way it was tr
 from __future__ import annotations
 
 import json
-from dataclasses import fields
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
+from ..core.config import ConfigError, from_mapping, overlay
+from .config import GenerationConfig
 from .prompt import PromptConfig
 
 EMBEDDED_DIR = Path(__file__).resolve().parents[1] / "assets" / "models" / "embedded"
@@ -45,12 +48,11 @@ def load_prompt_config(model_dir: Path) -> PromptConfig:
     path = Path(model_dir) / PROMPT_CONFIG_FILE
     if not path.is_file():
         return PromptConfig()
-    data = json.loads(path.read_text())
-    known = {f.name for f in fields(PromptConfig)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ValueError(f"{path}: unknown field {unknown[0]!r}")
-    return PromptConfig(**data)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"cannot be read as JSON ({exc})", source=str(path)) from None
+    return from_mapping(PromptConfig, data, source=str(path))
 
 
 def save_prompt_config(model_dir: Path, config: PromptConfig) -> Path:
@@ -60,14 +62,16 @@ def save_prompt_config(model_dir: Path, config: PromptConfig) -> Path:
 
 
 def load_default_proposer(model: str | Path | None = None, adapter: str | Path | None = None,
-                          temperature: float = 0.0, top_p: float = 0.75, constrained: bool = True,
-                          max_new_tokens: int = 400, dtype: str = "fp32"):
-    """An LLMProposer over the named model (the embedded default when None), prompted as it was trained."""
-    from .model import GenerationConfig, Generator, load_model
+                          generation: GenerationConfig | None = None, prompt: Mapping[str, Any] | None = None,
+                          dtype: str = "fp32"):
+    """An LLMProposer over the named model (the embedded default when None), prompted as it was trained
+    (its saved PromptConfig) with the keys of `prompt` changed."""
+    from .model import Generator, load_model
     from .propose import LLMProposer
 
     path = resolve_model(model)
+    prompt_config = load_prompt_config(path)
+    if prompt:
+        prompt_config = overlay(prompt_config, prompt, prefix="llm.prompt")
     net, tok = load_model(path, dtype, adapter=adapter)
-    gen = Generator(net, tok, GenerationConfig(max_new_tokens=max_new_tokens, temperature=temperature, top_p=top_p,
-                                               constrained=constrained))
-    return LLMProposer(gen, load_prompt_config(path))
+    return LLMProposer(Generator(net, tok, generation or GenerationConfig()), prompt_config)

@@ -5,28 +5,11 @@ safetensors."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
-ATTENTION = ("q_proj", "k_proj", "v_proj", "o_proj")
-MLP = ("gate_proj", "up_proj", "down_proj")
+from .config import ATTENTION, MLP, LoraSettings
+
 NORMS = ("input_layernorm", "post_attention_layernorm", "norm")
-
-
-@dataclass(frozen=True)
-class LoraSettings:
-    rank: int = 16
-    alpha: float = 16.0
-    dropout: float = 0.05
-    target_modules: tuple[str, ...] = ATTENTION + MLP
-    train_norms: bool = True
-    bias: str = "all"  # none | all | lora_only
-
-    def __post_init__(self) -> None:
-        if self.rank < 1:
-            raise ValueError(f"lora.rank: must be >= 1, got {self.rank!r}")
-        if self.bias not in ("none", "all", "lora_only"):
-            raise ValueError(f"lora.bias: none | all | lora_only, got {self.bias!r}")
 
 
 def apply_lora(model, settings: LoraSettings = LoraSettings()):

@@ -14,27 +14,11 @@ from pathlib import Path
 
 import torch
 
+from .config import GenerationConfig
 from .prompt import alpaca_prefix, alpaca_suffix
 
+# the names are config.DTYPE_NAMES (what a config may say)
 DTYPES = {"fp32": torch.float32, "float32": torch.float32, "bf16": torch.bfloat16, "bfloat16": torch.bfloat16}
-
-
-@dataclass(frozen=True)
-class GenerationConfig:
-    max_new_tokens: int = 400
-    temperature: float = 0.0  # 0 = greedy (the paper)
-    top_p: float = 0.75
-    constrained: bool = True
-    prefix_cache: bool = True
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if self.max_new_tokens < 1:
-            raise ValueError(f"generation.max_new_tokens: must be >= 1, got {self.max_new_tokens!r}")
-        if self.temperature < 0:
-            raise ValueError(f"generation.temperature: must be >= 0, got {self.temperature!r}")
-        if not 0 < self.top_p <= 1:
-            raise ValueError(f"generation.top_p: must be in (0, 1], got {self.top_p!r}")
 
 
 @dataclass

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.config import setting, validate
 from ..frames import points_to_frame, poses_to_frame, vectors_to_frame
 from ..scene import Scene
 from ..types import AgentType, EgoIndex, LightState
@@ -28,27 +29,22 @@ LIGHT_WORDS = {LightState.GREEN: "green", LightState.YELLOW: "yellow", LightStat
 
 @dataclass(frozen=True)
 class PromptConfig:
-    max_agents: int = 32  # k nearest agents listed
-    agent_range_m: float = 80.0  # agents farther than this are left out
-    route_step_m: float = 10.0  # route centerline sampled every this many metres ahead
-    route_min_ahead_m: float = 40.0
-    route_max_ahead_m: float = 120.0
-    history_step_s: float = 0.5
-    history_s: float = 2.0
-    turn_lookahead_m: float = 300.0
-    frame_mode: str = "route_delta"  # trajectory frame of the answer (stated in the instruction): the default
-    # is the one that planned best in closed loop (embedded MODEL_CARD.md, "Frame choice"); "ego" is the paper's
-    instruction_style: str = "full"  # full (pretrained instruct models) | short (~60 tokens, models trained here)
+    max_agents: int = setting(32, ge=0, le=32)  # k nearest agents listed
+    agent_range_m: float = setting(80.0, gt=0)  # agents farther than this are left out
+    route_step_m: float = setting(10.0, gt=0)  # route centerline sampled every this many metres ahead
+    route_min_ahead_m: float = setting(40.0, ge=0)
+    route_max_ahead_m: float = setting(120.0, gt=0)
+    history_step_s: float = setting(0.5, gt=0)
+    history_s: float = setting(2.0, ge=0)
+    turn_lookahead_m: float = setting(300.0, ge=0)
+    # trajectory frame of the answer (stated in the instruction): the default is the one that planned best in
+    # closed loop (embedded MODEL_CARD.md, "Frame choice"); "ego" is the paper's
+    frame_mode: str = setting("route_delta", choices=FRAME_MODES)
+    # full (pretrained instruct models) | short (~60 tokens, models trained here)
+    instruction_style: str = setting("full", choices=("full", "short"))
 
     def __post_init__(self) -> None:
-        if not 0 <= self.max_agents <= 32:
-            raise ValueError(f"prompt.max_agents: must be 0..32, got {self.max_agents!r}")
-        if self.frame_mode not in FRAME_MODES:  # ("ego", "route", "route_delta")
-            raise ValueError(f"prompt.frame_mode: one of {FRAME_MODES}, got {self.frame_mode!r}")
-        if self.instruction_style not in ("full", "short"):
-            raise ValueError(f"prompt.instruction_style: 'full' or 'short', got {self.instruction_style!r}")
-        if not self.route_step_m > 0:
-            raise ValueError(f"prompt.route_step_m: must be > 0, got {self.route_step_m!r}")
+        validate(self)
 
 
 @dataclass
@@ -306,25 +302,3 @@ def _lane_text(scene: Scene, lane_id: int | None) -> str:
         nb.append("right")
     return (f"left {offset(lane.left_boundary)} {lt}, right {offset(lane.right_boundary)} {rt}; "
             f"neighbours {' '.join(nb) if nb else 'none'}")
-
-
-def load_llm_config(path: str | None = None) -> dict:
-    """configs/llm/default.yaml (or `path`) as {'model', 'adapter', 'dtype', 'prompt': PromptConfig,
-    'generation': dict for model.GenerationConfig} (torch-free)."""
-    from pathlib import Path
-
-    import yaml
-
-    p = Path(path) if path else Path(__file__).resolve().parents[2] / "configs" / "llm" / "default.yaml"
-    if not p.exists():
-        raise ValueError(f"llm config: {str(p)!r} does not exist")
-    data = yaml.safe_load(p.read_text()) or {}
-    known = {"model", "adapter", "dtype", "prompt", "generation"}
-    if set(data) - known:
-        raise ValueError(f"llm config {p.name}: unknown keys {sorted(set(data) - known)}")
-    try:
-        prompt = PromptConfig(**(data.get("prompt") or {}))
-    except TypeError as exc:
-        raise ValueError(f"llm config {p.name}: prompt: {exc}") from None
-    return {"model": data.get("model", "embedded"), "adapter": data.get("adapter"), "dtype": data.get("dtype", "fp32"),
-            "prompt": prompt, "generation": dict(data.get("generation") or {})}

@@ -5,92 +5,24 @@ no pickles) and a seed.
 Three kinds of model (`model:` in the YAML):
 - `embedded`: a new LLaMA from `model_config` with a tokenizer trained on the corpus (full training);
 - `tiny`: the test-sized LLaMA (same, smaller);
-- a path to any HF causal LM folder (e.g. the converted SmolLM2 or LLaMA-2-7B) — usually with `lora: true`.
+- a path to any HF causal LM folder (e.g. the converted SmolLM2 or LLaMA-2-7B) — usually with `lora: {...}`.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import os
 import random
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from .config import TrainConfig
 from .data import read_dataset
 from .model import encode_pieces, resolve_dtype, tiny_llama
-
-
-@dataclass
-class TrainConfig:
-    data: str = "data.jsonl"
-    output_dir: str = "runs/llm"
-    model: str = "embedded"  # embedded | tiny | path to an HF model folder
-    model_config: dict = field(default_factory=lambda: {"hidden_size": 256, "intermediate_size": 768,
-                                                        "num_hidden_layers": 4, "num_attention_heads": 8,
-                                                        "num_key_value_heads": 4})
-    tokenizer: str | None = None  # a tokenizer folder; None = the model's own, or trained on the corpus
-    tokenizer_vocab: int = 1024
-    lora: bool = False
-    lora_rank: int = 16
-    lora_alpha: float = 16.0
-    lora_dropout: float = 0.05
-    train_norms: bool = True
-    lora_bias: str = "all"
-    add_biases: bool = False  # load a LLaMA with attention_bias/mlp_bias = True (zero-initialised)
-    max_tokens: int = 2048
-    epochs: float = 6.0
-    max_steps: int | None = None  # optimizer steps; caps epochs
-    stop_after: int | None = None  # stop (with a checkpoint) after this many steps in this invocation
-    batch_size: int = 1
-    grad_accum: int = 2
-    lr: float = 5e-5
-    min_lr: float = 5e-6
-    weight_decay: float = 0.02
-    grad_clip: float = 2.0
-    warmup_epochs: float = 1.0
-    warmup_steps: int | None = None  # overrides warmup_epochs
-    dtype: str = "fp32"
-    seed: int = 0
-    save_every: int = 200  # optimizer steps between checkpoints
-    log_every: int = 10
-    num_threads: int | None = None
-    resume: bool = True
-    progress: bool = True
-
-    @classmethod
-    def from_dict(cls, data: dict) -> "TrainConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"train config: unknown keys {unknown}")
-        cfg = cls(**data)
-        for name in ("data", "output_dir", "model"):     # paths may start with ~ (e.g. ~/.cache/align2act/...)
-            value = getattr(cfg, name)
-            if isinstance(value, str) and value.startswith("~"):
-                setattr(cfg, name, os.path.expanduser(value))
-        for name in ("lr", "min_lr", "epochs"):
-            if not float(getattr(cfg, name)) > 0:
-                raise ValueError(f"train.{name}: must be > 0, got {getattr(cfg, name)!r}")
-        if cfg.batch_size < 1 or cfg.grad_accum < 1:
-            raise ValueError(f"train.batch_size / grad_accum: must be >= 1, got {cfg.batch_size}, {cfg.grad_accum}")
-        resolve_dtype(cfg.dtype)
-        return cfg
-
-    @classmethod
-    def load(cls, path: str | Path, overrides: dict | None = None) -> "TrainConfig":
-        import yaml
-
-        path = Path(path)
-        if not path.exists():
-            raise ValueError(f"train config: {str(path)!r} does not exist")
-        data = yaml.safe_load(path.read_text()) or {}
-        data.update(overrides or {})
-        return cls.from_dict(data)
 
 
 @dataclass
@@ -238,10 +170,9 @@ def train(cfg: TrainConfig, records: list[dict] | None = None) -> TrainResult:
     model, tok = _build_model(cfg, records)
     if tok.pad_token_id is None:
         tok.pad_token = tok.eos_token
-    if cfg.lora:
-        from .lora import LoraSettings, apply_lora
-        model = apply_lora(model, LoraSettings(cfg.lora_rank, cfg.lora_alpha, cfg.lora_dropout,
-                                               train_norms=cfg.train_norms, bias=cfg.lora_bias))
+    if cfg.lora is not None:
+        from .lora import apply_lora
+        model = apply_lora(model, cfg.lora)
     from .lora import report_trainable
     trainable = report_trainable(model)
     examples = tokenize_records(records, tok, cfg.max_tokens)
@@ -305,8 +236,8 @@ def train(cfg: TrainConfig, records: list[dict] | None = None) -> TrainResult:
         bar.close()
     model.eval()
     save_checkpoint(model, opt, step, losses, ckpt)
-    final = out / ("adapter" if cfg.lora else "model")
-    if cfg.lora:
+    final = out / ("adapter" if cfg.lora is not None else "model")
+    if cfg.lora is not None:
         from .lora import save_adapter
         save_adapter(model, final)
     else:

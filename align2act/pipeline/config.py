@@ -1,78 +1,79 @@
-"""Configuration of the Align2Act pipeline: which stages run (ablations) and how."""
+"""Configuration of the Align2Act pipeline: which stages run (ablations) and how, one nested dataclass.
+
+`PipelineConfig` composes the stage configs: `llm` (model, prompt, decoding), `shield` (a ShieldConfig) and
+`mpc` (an MPCConfig), each with its `enabled` switch. A YAML file holds only what differs from the defaults,
+e.g. `configs/pipeline/no_llm.yaml` is `llm: {enabled: false}`; `shield:` and `mpc:` may also name a file
+(a path, or a named config such as `mpc: casadi`). Loaded by the project's one config loader
+(`align2act.core.config`): types and ranges checked, unknown keys rejected, file, key and value named.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
-import yaml
+import mpc
+import shield
 
-REPO_CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+from ..core.config import from_mapping, load, setting, validate
+from ..llm.config import DTYPE_NAMES, GenerationConfig
+from ..llm.prompt import PromptConfig
 
 
 @dataclass
 class LLMStageConfig:
     enabled: bool = True
-    model: str | None = None  # HF folder; None = the embedded default
-    adapter: str | None = None  # peft LoRA folder (safetensors)
-    replan_every: int = 10  # simulation steps between LLM calls; shield and MPC run at every step
-    temperature: float = 0.0
-    top_p: float = 0.75
-    constrained: bool = True
-    max_new_tokens: int = 400
+    model: str | None = None  # HF folder, "embedded" or "smollm2"; None = the embedded default
+    adapter: str | None = None  # peft LoRA folder (safetensors) on top of `model`
+    dtype: str = setting("fp32", choices=DTYPE_NAMES)  # bf16 measured 8x slower on a CPU without AVX-512
+    replan_every: int = setting(10, ge=1)  # simulation steps between LLM calls; shield and MPC run every step
+    # Keys changed from the prompt the model was trained with (the PromptConfig saved beside it): a model must
+    # be prompted the way it was trained, so only what is given here differs.
+    prompt: dict[str, Any] = setting(default_factory=dict, overlay_of=PromptConfig)
+    generation: GenerationConfig = field(default_factory=GenerationConfig)
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+@dataclass
+class ShieldStageConfig(shield.ShieldConfig):
+    """The shield's config, and whether the shield runs at all."""
+
+    enabled: bool = True
+
+
+@dataclass
+class MPCStageConfig(mpc.MPCConfig):
+    """The MPC's config, and whether it runs (off: the shield's trajectory is resampled, not smoothed)."""
+
+    enabled: bool = True
 
 
 @dataclass
 class PipelineConfig:
+    __config_dir__ = "pipeline"  # named configs: align2act/configs/pipeline/<name>.yaml
+
     llm: LLMStageConfig = field(default_factory=LLMStageConfig)
-    shield: bool = True
-    shield_config: str | None = None  # path to a configs/shield/*.yaml (None = defaults)
-    mpc: bool = True
-    mpc_config: str | None = None  # path to a configs/mpc/*.yaml (None = defaults)
+    shield: ShieldStageConfig = field(default_factory=ShieldStageConfig)
+    mpc: MPCStageConfig = field(default_factory=MPCStageConfig)
     # With the MPC on, the rule proposals take the ego's lateral error out within this curvature (1/m), unless
     # the shield config sets its own `proposals.error_blend_curvature` (> 0). 0: as the shield config says.
-    mpc_error_blend_curvature: float = 0.1
+    mpc_error_blend_curvature: float = setting(0.1, ge=0)
+
+    def __post_init__(self) -> None:
+        validate(self)
 
     @classmethod
-    def from_dict(cls, data: dict, where: str = "pipeline config") -> "PipelineConfig":
-        data = dict(data or {})
-        _reject_unknown(data, cls, where)
-        llm = data.pop("llm", {}) or {}
-        if not isinstance(llm, dict):
-            raise ValueError(f"{where}: field 'llm' must be a mapping, got {llm!r}")
-        _reject_unknown(llm, LLMStageConfig, f"{where}: llm")
-        return cls(llm=LLMStageConfig(**llm), **data)
+    def from_dict(cls, data: dict, where: str | None = None) -> PipelineConfig:
+        return from_mapping(cls, data, source=where)
 
     @classmethod
-    def from_yaml(cls, path: str | Path) -> "PipelineConfig":
-        path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"pipeline config: no such file {str(path)!r}")
-        try:
-            data = yaml.safe_load(path.read_text()) or {}
-        except yaml.YAMLError as exc:
-            raise ValueError(f"{path}: not valid YAML ({exc})") from None
-        if not isinstance(data, dict):
-            raise ValueError(f"{path}: expected a mapping at the top level")
-        return cls.from_dict(data, str(path))
-
-
-def _reject_unknown(data: dict, cls, where: str) -> None:
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ValueError(f"{where}: unknown field {unknown[0]!r} (known: {', '.join(sorted(known))})")
+    def from_yaml(cls, path: str | Path) -> PipelineConfig:
+        return load(cls, Path(path))
 
 
 def load_pipeline_config(config: str | Path | dict | PipelineConfig | None) -> PipelineConfig:
-    """A PipelineConfig from a path, a dict, a name under configs/pipeline/, or None (defaults)."""
-    if config is None:
-        return PipelineConfig()
-    if isinstance(config, PipelineConfig):
-        return config
-    if isinstance(config, dict):
-        return PipelineConfig.from_dict(config)
-    path = Path(config)
-    if not path.exists() and (REPO_CONFIGS / "pipeline" / f"{config}.yaml").is_file():
-        path = REPO_CONFIGS / "pipeline" / f"{config}.yaml"
-    return PipelineConfig.from_yaml(path)
+    """A PipelineConfig from a path, a dict, a name under align2act/configs/pipeline/, or None (defaults)."""
+    return load(PipelineConfig, config)

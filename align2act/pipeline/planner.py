@@ -55,18 +55,17 @@ class Align2ActPlanner(Planner):
 
     def __init__(self, config: str | Path | dict | PipelineConfig | None = None, proposer=None):
         self.config = load_pipeline_config(config)
-        self.rules_config = shield.load_config(self.config.shield_config)
+        self.rules_config = self.config.shield
         k = self.config.mpc_error_blend_curvature
-        if self.config.mpc and k > 0 and self.rules_config.proposals.error_blend_curvature <= 0:
+        if self.config.mpc.enabled and k > 0 and self.rules_config.proposals.error_blend_curvature <= 0:
             # The rule proposals take the ego's lateral error out fast, for nuPlan's lagging LQR tracker (the
             # `rules` planner). An MPC tracks such a path faithfully and brakes to do so within its
             # lateral-acceleration bound: behind the MPC the blend is kept within k of curvature instead
             # (measured on one scenario per type, k = 0.1: CLS-NR 97.6 -> 98.8).
             self.rules_config = dataclasses.replace(
                 self.rules_config, proposals=dataclasses.replace(self.rules_config.proposals, error_blend_curvature=k))
-        self.shield = shield.Shield(self.rules_config) if self.config.shield else None
-        mpc_cfg = mpc.MPCConfig.from_yaml(self.config.mpc_config) if self.config.mpc_config else mpc.MPCConfig()
-        self.smoother = mpc.make_smoother(mpc_cfg) if self.config.mpc else None
+        self.shield = shield.Shield(self.rules_config) if self.config.shield.enabled else None
+        self.smoother = mpc.make_smoother(self.config.mpc) if self.config.mpc.enabled else None
         self._proposer = proposer
         self._last: _Anchored | None = None
         self._last_llm_iteration: int | None = None
@@ -80,9 +79,8 @@ class Align2ActPlanner(Planner):
             from ..llm.default import load_default_proposer  # torch is imported only here
 
             c = self.config.llm
-            self._proposer = load_default_proposer(model=c.model, adapter=c.adapter, temperature=c.temperature,
-                                                   top_p=c.top_p, constrained=c.constrained,
-                                                   max_new_tokens=c.max_new_tokens)
+            self._proposer = load_default_proposer(model=c.model, adapter=c.adapter, generation=c.generation,
+                                                   prompt=c.prompt, dtype=c.dtype)
         return self._proposer
 
     def _rules_proposal(self, scene: Scene, inputs) -> _Anchored:

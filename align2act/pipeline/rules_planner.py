@@ -17,11 +17,10 @@ from .shield_adapter import scene_to_shield
 class RulesPlanner(Planner):
     name = "rules"
 
-    def __init__(self, shield_config: str | Path | dict | None = None):
-        if isinstance(shield_config, dict):
-            self.config = shield.config_from_dict(shield_config)
-        else:
-            self.config = shield.load_config(shield_config)
+    def __init__(self, config: str | Path | dict | shield.ShieldConfig | None = None):
+        """`config`: a ShieldConfig, a mapping over the defaults, a YAML path or a named shield config
+        (`rules:NAME` on the command line); None: the defaults."""
+        self.config = shield.load_config(config)
 
     def plan(self, scene: Scene) -> Plan:
         inputs = scene_to_shield(scene)

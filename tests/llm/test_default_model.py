@@ -15,7 +15,7 @@ def test_prompt_config_saved_beside_a_model_round_trips(tmp_path):
 
 def test_prompt_config_with_unknown_field_is_refused(tmp_path):
     (tmp_path / default.PROMPT_CONFIG_FILE).write_text(json.dumps({"max_agent": 3}))
-    with pytest.raises(ValueError, match="unknown field 'max_agent'"):
+    with pytest.raises(ValueError, match="max_agent: unknown key"):
         default.load_prompt_config(tmp_path)
 
 

@@ -100,12 +100,11 @@ def test_hazards_follow_the_geometry():
     assert scene.agents.predictions is not None
 
 
-def test_default_llm_config_loads():
-    from align2act.llm.prompt import load_llm_config
+def test_default_llm_stage_config():
+    from align2act.pipeline.config import PipelineConfig
 
-    cfg = load_llm_config()
-    assert cfg["prompt"] == PromptConfig() and cfg["generation"]["temperature"] == 0.0
-    assert cfg["generation"]["top_p"] == 0.75
+    cfg = PipelineConfig().llm
+    assert cfg.prompt == {} and cfg.generation.temperature == 0.0 and cfg.generation.top_p == 0.75
 
 
 def test_short_instruction_keeps_the_frame_facts():

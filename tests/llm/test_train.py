@@ -66,7 +66,7 @@ def _cfg(dataset, tmp_path, **kw):
 
 
 def test_lora_run_loss_down_save_load_plan(dataset, tmp_path, scenarios):
-    res = train(_cfg(dataset, tmp_path, lora=True, lr=2e-2, epochs=3))
+    res = train(_cfg(dataset, tmp_path, lora={}, lr=2e-2, epochs=3))
     first, last = sum(res.losses[:3]) / 3, sum(res.losses[-3:]) / 3
     assert last < first - 0.3, res.losses
     assert (res.output_dir / "adapter_model.safetensors").exists() and (tmp_path / "run" / "loss.png").exists()
@@ -92,7 +92,7 @@ def test_full_run_and_resume(dataset, tmp_path):
 
 
 def test_train_config_validates(tmp_path):
-    with pytest.raises(ValueError, match="unknown keys"):
+    with pytest.raises(ValueError, match="learning_rate: unknown key"):
         TrainConfig.from_dict({"learning_rate": 1})
     with pytest.raises(ValueError, match="dtype"):
         TrainConfig.from_dict({"dtype": "fp8"})
@@ -108,13 +108,13 @@ def test_config_paths_expand_the_home_folder(tmp_path):
 
 def test_shipped_configs_load():
     from pathlib import Path
-    root = Path(__file__).resolve().parents[2] / "configs" / "train"
+    root = Path(__file__).resolve().parents[2] / "align2act" / "configs" / "train"
     paper = TrainConfig.load(root / "paper_llama2_7b.yaml")
     assert (paper.lr, paper.min_lr, paper.weight_decay, paper.grad_clip, paper.grad_accum, paper.batch_size,
-            paper.dtype, paper.epochs, paper.warmup_epochs, paper.lora, paper.lora_rank) == \
-        (5e-5, 5e-6, 0.02, 2.0, 2, 1, "bf16", 6, 1.0, True, 16)
-    TrainConfig.load(root / "embedded_cpu.yaml")
-    TrainConfig.load(root / "smollm2_lora_cpu.yaml")
+            paper.dtype, paper.epochs, paper.warmup_epochs, paper.lora.rank, paper.lora.alpha) == \
+        (5e-5, 5e-6, 0.02, 2.0, 2, 1, "bf16", 6, 1.0, 16, 16)
+    assert TrainConfig.load("embedded_cpu").lora is None   # by name: the configs ship in the package
+    assert TrainConfig.load(root / "smollm2_lora_cpu.yaml").lora.alpha == 32
 
 
 def test_import_align2act_llm_is_torch_free():
@@ -146,7 +146,7 @@ def test_smollm2_lora_route_end_to_end(dataset, tmp_path, scenarios):
     base = converted_path()
     if base is None or not (base / "config.json").exists():
         pytest.skip("SmolLM2 not converted (align2act llm convert-smollm2)")
-    res = train(_cfg(dataset, tmp_path, model=str(base), lora=True, lr=2e-4, max_steps=2, grad_accum=1,
+    res = train(_cfg(dataset, tmp_path, model=str(base), lora={}, lr=2e-4, max_steps=2, grad_accum=1,
                      max_tokens=4096))
     assert res.steps == 2 and all(x == x for x in res.losses)   # finite losses
     assert (res.output_dir / "adapter_model.safetensors").exists()

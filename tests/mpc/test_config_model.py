@@ -17,8 +17,7 @@ def test_config_defaults_and_yaml(tmp_path):
     assert (c.a_min, c.a_max, c.jerk_max, c.delta_max, c.delta_rate_max) == (-4.0, 2.3, 4.0, 0.6, 0.5)
     assert (c.lat_accel_max, c.yaw_rate_max, c.yaw_accel_max) == (4.5, 0.9, 1.8)
     assert c.backend == "osqp" and c.n_steps == 80 and MPCConfig(dt=0.5).n_steps == 16
-    assert MPCConfig.from_yaml("configs/mpc/default.yaml") == c
-    assert MPCConfig.from_yaml("configs/mpc/casadi.yaml").backend in ("ipopt", "fatrop")
+    assert MPCConfig.from_yaml("casadi").backend in ("ipopt", "fatrop")
     f = tmp_path / "bad.yaml"
     f.write_text("backend: osqp\nw_lonn: 3\n")
     with pytest.raises(ValueError, match="w_lonn"):

@@ -37,12 +37,12 @@ def _straight(speed):
 
 
 def test_config_rejects_unknown_fields_and_loads_named_ablations():
-    with pytest.raises(ValueError, match="unknown field 'shild'"):
+    with pytest.raises(ValueError, match="shild: unknown key"):
         PipelineConfig.from_dict({"shild": True})
-    with pytest.raises(ValueError, match="llm: unknown field 'temp'"):
+    with pytest.raises(ValueError, match="llm.temp: unknown key"):
         PipelineConfig.from_dict({"llm": {"temp": 0.3}})
     assert load_pipeline_config("no_llm").llm.enabled is False
-    assert load_pipeline_config("llm_only").shield is False
+    assert load_pipeline_config("llm_only").shield.enabled is False
 
 
 def test_error_blend_behind_the_mpc_comes_from_the_pipeline_config():

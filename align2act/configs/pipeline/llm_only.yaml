@@ -1,5 +1,5 @@
 # Ablation: the raw LLM trajectory, neither shield nor MPC (the paper's setting).
-llm:
-  enabled: true
-shield: false
-mpc: false
+shield:
+  enabled: false
+mpc:
+  enabled: false
