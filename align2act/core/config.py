@@ -165,16 +165,16 @@ def from_mapping(cls: type, data: Any, *, base: Any = None, source: str | None =
         if not isinstance(key, str):
             raise ConfigError("keys must be strings", key=_join(prefix, _show(key)), source=source)
         if key not in fields:
-            raise ConfigError(_unknown(cls, key, fields, hints), key=_join(prefix, key), source=source)
+            raise ConfigError(_unknown(cls, key, fields, hints, prefix), key=_join(prefix, key), source=source)
     kwargs = {}
     for key, value in data.items():
         f = fields[key]
         current = getattr(base, key) if base is not None else _default_of(f)
         kwargs[key] = _convert(hints[key], value, _join(prefix, key), source, current, f.metadata.get(_META, {}))
     try:
-        if base is not None:
-            return dataclasses.replace(base, **kwargs)
-        return cls(**kwargs)
+        config = dataclasses.replace(base, **kwargs) if base is not None else cls(**kwargs)
+        validate(config)  # also where a dataclass does not call it itself
+        return config
     except ConfigError as exc:
         raise exc.located(prefix, source) from None
     except (TypeError, ValueError, ArithmeticError) as exc:  # a cross-field check of the dataclass itself
@@ -198,10 +198,11 @@ def _default_of(f: dataclasses.Field) -> Any:
     return None
 
 
-def _unknown(cls: type, key: str, fields: Mapping, hints: Mapping) -> str:
+def _unknown(cls: type, key: str, fields: Mapping, hints: Mapping, prefix: str) -> str:
     text = f"unknown key of {cls.__name__}"
     close = difflib.get_close_matches(key, list(fields), n=1, cutoff=0.75)
-    nested = [f"{name}.{key}" for name in fields if (c := _dataclass_in(hints[name])) and _has_field(c, key)]
+    nested = [_join(prefix, f"{name}.{key}") for name in fields
+              if (c := _dataclass_in(hints[name])) and _has_field(c, key)]
     if close:
         text += f" (did you mean {close[0]!r}?)"
     elif nested:
@@ -229,8 +230,17 @@ def _dataclass_in(tp: Any) -> type | None:
 
 
 def _describe(tp: Any) -> str:
+    origin = get_origin(tp)
     if tp is type(None):
         return "null"
+    if tp in (list, tuple) or origin in (list, tuple):
+        return "a list"
+    if tp is dict or origin is dict:
+        return "a mapping"
+    if origin is Literal:
+        return f"one of {', '.join(map(repr, get_args(tp)))}"
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
+        return f"a mapping of {tp.__name__} keys"
     if isinstance(tp, type):
         return {bool: "true or false", int: "an integer", float: "a number", str: "a string"}.get(
             tp, f"a {tp.__name__}")
@@ -252,9 +262,14 @@ def _convert(tp: Any, value: Any, key: str, source: str | None, current: Any, ch
             if type(None) in options:
                 return None
             raise fail(" or ".join(_describe(o) for o in options))
-        options = [o for o in options if o is not type(None)]
+        nullable = len(options) > len(options := [o for o in options if o is not type(None)])
         if len(options) == 1:
-            return _convert(options[0], value, key, source, current, checks)
+            try:
+                return _convert(options[0], value, key, source, current, checks)
+            except ConfigError as exc:
+                if not (nullable and exc.key == key and exc.value is value and exc.message.startswith("must be ")):
+                    raise
+                raise ConfigError(exc.message + " or null", key=key, value=value, source=source) from None
         for option in options:
             try:
                 return _convert(option, value, key, source, current, checks)
@@ -272,7 +287,14 @@ def _convert(tp: Any, value: Any, key: str, source: str | None, current: Any, ch
         if isinstance(value, tp):
             return value
         if isinstance(value, str) and getattr(tp, "__config_dir__", None):
-            return load(tp, value, kind=tp.__config_dir__, relative_to=source)
+            kind = tp.__config_dir__
+            try:
+                path = resolve(kind, value, relative_to=source)
+            except ConfigError:
+                names = ", ".join(["default"] + [n for n in named_configs(kind) if n != "default"])
+                raise fail(f"a mapping of {tp.__name__} keys, a YAML file path or the name of a {kind} config "
+                           f"({names})") from None
+            return tp() if path is None else from_mapping(tp, read_yaml(path), source=str(path))
         return from_mapping(tp, value, base=current if isinstance(current, tp) else None, source=source, prefix=key)
     if isinstance(tp, type) and issubclass(tp, enum.Enum):
         if isinstance(value, tp):
