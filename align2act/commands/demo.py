@@ -15,7 +15,7 @@ def register(subparsers) -> None:
                               formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--scenario", default=DEFAULT_SCENARIO, help="scenario id or .a2a.npz path")
     p.add_argument("--planner", default=DEFAULT_PLANNER, help="planner name (see `align2act simulate --help`)")
-    p.add_argument("--config", default="default", help="pipeline config (configs/pipeline/NAME.yaml) for align2act")
+    p.add_argument("--config", default="default", help="pipeline config for align2act: a name (default, no_llm, llm_only, no_mpc) or a YAML path")
     p.add_argument("--mode", default="nonreactive", choices=["nonreactive", "reactive", "open_loop"])
     p.add_argument("--out", type=Path, default=Path("out/demo"))
     p.set_defaults(func=run)

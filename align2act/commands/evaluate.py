@@ -1,7 +1,7 @@
 """`align2act evaluate`: several planners over a scenario split, nuPlan-style scores, a table and a plot.
 
 A planner is given as NAME or NAME:CONFIG, e.g. `rules`, `idm`, `align2act:no_llm`, `align2act:default`
-(CONFIG is a pipeline config name under configs/pipeline/ or a YAML path).
+(CONFIG is a named pipeline config, align2act/configs/pipeline/NAME.yaml, or a YAML path).
 """
 
 from __future__ import annotations

@@ -204,9 +204,9 @@ def _unknown(cls: type, key: str, fields: Mapping, hints: Mapping, prefix: str) 
     nested = [_join(prefix, f"{name}.{key}") for name in fields
               if (c := _dataclass_in(hints[name])) and _has_field(c, key)]
     if close:
-        text += f" (did you mean {close[0]!r}?)"
-    elif nested:
-        text += f" (it belongs under {nested[0]!r})"
+        return text + f" (did you mean {close[0]!r}?)"
+    if nested:
+        return text + f" (it belongs under {nested[0]!r})"
     return text + f"; known: {', '.join(sorted(fields))}"
 
 
@@ -286,6 +286,8 @@ def _convert(tp: Any, value: Any, key: str, source: str | None, current: Any, ch
     if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
             return value
+        if dataclasses.is_dataclass(value) and issubclass(tp, type(value)):  # e.g. a ShieldConfig for a stage
+            return tp(**{f.name: getattr(value, f.name) for f in dataclasses.fields(value) if f.init})
         if isinstance(value, str) and getattr(tp, "__config_dir__", None):
             kind = tp.__config_dir__
             try:

@@ -22,7 +22,7 @@ PROMPT_CONFIG_FILE = "prompt_config.json"
 def embedded_model_dir() -> Path:
     if not (EMBEDDED_DIR / "config.json").is_file():
         raise ValueError(f"the embedded default model is missing at {EMBEDDED_DIR} (this build ships none); "
-                         "train one (see configs/train/embedded_cpu.yaml) or name a model with llm.model")
+                         "train one (`align2act train --config embedded_cpu`) or name a model with llm.model")
     return EMBEDDED_DIR
 
 

@@ -82,6 +82,8 @@ def test_the_planners_use_the_nested_configs():
     p = Align2ActPlanner({"llm": {"enabled": False}, "shield": {"enabled": False}, "mpc": {"backend": "ipopt"}},
                          proposer=object())
     assert p.shield is None and p.smoother.cfg.backend == "ipopt"
+    tight = Align2ActPlanner({"shield": shield.ShieldConfig(drivable_tolerance=0.2)}, proposer=object())
+    assert tight.shield.cfg.drivable_tolerance == 0.2 and tight.config.shield.enabled  # a plain ShieldConfig
     assert RulesPlanner({"proposals": {"speed_fractions": [0.3]}}).config.proposals.speed_fractions == (0.3,)
     with pytest.raises(ConfigError, match="proposals.speed_fractions"):
         RulesPlanner({"proposals": {"speed_fractions": "fast"}})
