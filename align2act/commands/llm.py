@@ -126,7 +126,7 @@ def _data_build(args: argparse.Namespace) -> int:
 
 def _train(args: argparse.Namespace) -> int:
     from ..core.config import dotted, yaml_value
-    from ..llm.train import TrainConfig, train
+    from ..llm.config import TrainConfig
 
     overrides = {}
     for kv in args.set:
@@ -134,7 +134,9 @@ def _train(args: argparse.Namespace) -> int:
             raise ValueError(f"--set: expected KEY=VALUE, got {kv!r}")
         k, v = kv.split("=", 1)
         overrides[k] = yaml_value(v, key=k)
-    cfg = TrainConfig.load(args.config, dotted(overrides))
+    cfg = TrainConfig.load(args.config, dotted(overrides))  # checked before torch is imported
+    from ..llm.train import train
+
     res = train(cfg)
     print(f"trained {res.steps} steps in {res.seconds:.0f} s; final loss {res.losses[-1]:.4f}; saved {res.output_dir}")
     return 0

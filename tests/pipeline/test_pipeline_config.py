@@ -103,4 +103,6 @@ def test_cli_turns_a_config_error_into_one_line_and_exit_2(tmp_path, capsys):
     assert main(["train", "--config", str(t)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"align2act train: error: {t}: lora: must be a mapping of LoraSettings keys or null")
+    assert main(["train", "--config", "paper_llama2_7b", "--set", "lora.rank=0"]) == 2  # nested --set keys
+    assert capsys.readouterr().err.strip() == "align2act train: error: lora.rank: must be at least 1, got 0"
     assert not (tmp_path / "out").exists()
