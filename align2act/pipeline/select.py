@@ -16,17 +16,22 @@ import numpy as np
 
 import shield
 
+from ..core.config import setting, validate
+
 
 @dataclass(frozen=True)
 class SelectionConfig:
     enabled: bool = True
-    llm_margin: float = 0.02  # score the LLM's candidate may trail the best rule candidate by and still run
+    llm_margin: float = setting(0.02, ge=0, le=1)  # score the LLM's candidate may trail the best rule one by
     include_unsmoothed: bool = True  # the shield's trajectory of the LLM proposal without the MPC is one too
-    score_dt: float = 0.2  # s between scored poses (the candidates are smooth)
+    score_dt: float = setting(0.2, gt=0, le=1)  # s between scored poses (the candidates are smooth)
     # the family (MPC-smoothed or not) executed at the last step stays unless the other beats it by more
     # than this: the two hand the tracker differently blended paths, and flipping between them lets the
     # tracker's lag build up (a right turn left the road that way)
-    switch_margin: float = 0.2
+    switch_margin: float = setting(0.2, ge=0, le=1)
+
+    def __post_init__(self) -> None:
+        validate(self)
 
 
 @dataclass
