@@ -9,7 +9,16 @@ import numpy as np
 from .map import MapData
 from .scene import Agents, EgoState, Predictor, Route, Scene, TrafficLights, predict
 from .types import AGENT_STATE_DIM, EGO_STATE_DIM, AgentType
-from .validation import as_array, check_increasing, check_positive, finite_mask_error, light_arrays
+from .validation import (
+    as_array,
+    as_count,
+    as_positive_number,
+    check_increasing,
+    check_positive,
+    check_vehicle,
+    finite_mask_error,
+    light_arrays,
+)
 from .vehicle import PACIFICA, VehicleParameters
 
 DT = 0.1
@@ -90,6 +99,10 @@ class Scenario:
     metadata: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        check_vehicle(self.vehicle, "scenario.vehicle")
+        self.dt = as_positive_number("scenario.dt", self.dt)
+        self.start_index = as_count("scenario.start_index", self.start_index)
+        self.num_iterations = as_count("scenario.num_iterations", self.num_iterations)
         self.timestamps = as_array("scenario.timestamps", self.timestamps, (None,))
         check_increasing("scenario.timestamps", self.timestamps)
         t = len(self.timestamps)
@@ -101,6 +114,8 @@ class Scenario:
             "scenario.ego_valid", self.ego_valid, (t,), dtype=bool)
         self.ego_states = as_array("scenario.ego_states", self.ego_states, (t, EGO_STATE_DIM), finite=False)
         finite_mask_error("scenario.ego_states", self.ego_states, self.ego_valid)
+        if not 0 <= self.start_index < t:
+            raise ValueError(f"scenario.start_index: {self.start_index} outside 0..{t - 1}")
         if not self.ego_valid[self.start_index]:
             raise ValueError(f"scenario.ego_valid: the ego must be known at start_index {self.start_index}")
         if self.agents.states.shape[0] != t:
@@ -113,10 +128,6 @@ class Scenario:
         for lane_id in self.route.lane_ids:
             if lane_id not in self.map.lanes:
                 raise ValueError(f"route.lane_ids: unknown lane id {lane_id}")
-        self.start_index = int(self.start_index)
-        self.num_iterations = int(self.num_iterations)
-        if not 0 <= self.start_index < t:
-            raise ValueError(f"scenario.start_index: {self.start_index} outside 0..{t - 1}")
         if self.num_iterations < 2 or self.start_index + self.num_iterations > t:
             raise ValueError(f"scenario.num_iterations: {self.num_iterations} frames from {self.start_index} "
                              f"exceed the log's {t} frames")

@@ -58,3 +58,71 @@ def light_arrays(lane_ids, states, per_frame: bool) -> tuple[np.ndarray, np.ndar
     if np.any(bad):
         raise ValueError(f"traffic_lights.states: unknown light state {int(states[bad][0])}")
     return lane_ids, states
+
+
+# Vehicle fields that may be zero (a rear axle at the rear bumper); every other physical field is a size or
+# a limit and must be strictly positive. Fields are read by name so the check follows the dataclass, wherever
+# it lives.
+_VEHICLE_NONNEGATIVE = {"rear_axle_to_rear_bumper"}
+_VEHICLE_SIGNED = {"rear_axle_to_center"}  # may sit behind the box centre only on an odd vehicle; finite
+
+
+def check_vehicle(vehicle, name: str = "vehicle") -> None:
+    """Every physical field of a vehicle-parameters dataclass is a finite real number in range.
+
+    Sizes, wheelbase and limits must be > 0, the rear overhang >= 0, and the axles must lie inside the body
+    (overhang < length, wheelbase <= rear axle to front bumper). A negative width or a zero wheelbase would
+    otherwise give a planner a car that passes through others or a division by zero."""
+    import dataclasses
+    import math
+
+    if not dataclasses.is_dataclass(vehicle):
+        raise ValueError(f"{name}: expected vehicle parameters, got {type(vehicle).__name__}")
+    values = {}
+    for f in dataclasses.fields(vehicle):
+        v = getattr(vehicle, f.name)
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+            raise ValueError(f"{name}.{f.name}: must be a number (got {v!r})")  # noqa: TRY004 - the CLI reports ValueErrors as bad input
+        v = float(v)
+        if not math.isfinite(v):
+            raise ValueError(f"{name}.{f.name}: must be finite (got {v!r})")
+        if f.name in _VEHICLE_NONNEGATIVE:
+            if v < 0:
+                raise ValueError(f"{name}.{f.name}: must be >= 0 (got {v!r})")
+        elif f.name not in _VEHICLE_SIGNED and v <= 0:
+            raise ValueError(f"{name}.{f.name}: must be > 0 (got {v!r})")
+        values[f.name] = v
+    length = values.get("length")
+    if length is None:
+        return
+    rear = values.get("rear_axle_to_rear_bumper")
+    if rear is not None and rear >= length:
+        raise ValueError(f"{name}.rear_axle_to_rear_bumper: must be shorter than the length {length!r} (got {rear!r})")
+    if "rear_axle_to_center" in values and abs(values["rear_axle_to_center"]) >= length / 2:
+        raise ValueError(f"{name}.rear_axle_to_center: the rear axle must lie inside the body of length {length!r} "
+                         f"(got {values['rear_axle_to_center']!r})")
+    if rear is None and "rear_axle_to_center" in values:
+        rear = length / 2 - values["rear_axle_to_center"]
+    wheelbase = values.get("wheelbase")
+    if wheelbase is not None and rear is not None and wheelbase > length - rear + 1e-9:
+        raise ValueError(f"{name}.wheelbase: the front axle must lie inside the body: wheelbase {wheelbase!r} > "
+                         f"rear axle to front bumper {length - rear!r}")
+
+
+def as_count(name: str, value) -> int:
+    """An integer field (frame index, iteration count): a Python or numpy integer, or a float holding an
+    integer; strings, booleans and fractions are refused rather than silently truncated."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name}: must be an integer (got {value!r})")  # noqa: TRY004 - the CLI reports ValueErrors as bad input
+    if isinstance(value, (float, np.floating)) and not (np.isfinite(value) and float(value).is_integer()):
+        raise ValueError(f"{name}: must be an integer (got {value!r})")
+    return int(value)
+
+
+def as_positive_number(name: str, value) -> float:
+    """A finite number > 0 (time steps, speeds)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name}: must be a number (got {value!r})")  # noqa: TRY004 - the CLI reports ValueErrors as bad input
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{name}: must be a finite number > 0 (got {value!r})")
+    return float(value)
