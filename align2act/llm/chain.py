@@ -130,11 +130,12 @@ def _alt(options: tuple[str, ...]) -> str:
     return "(" + "|".join(sorted(options, key=len, reverse=True)) + ")"
 
 
-_INT = r"-?(?:0|[1-9]\d{0,3})"
-_UINT = r"(?:0|[1-9]\d{0,3})"
-_HEAD = r"-?(?:0|[1-9]\d?|[12]\d\d|30\d|31[0-5])"  # |heading| <= 315 centirad
-_LAT = r"-?(?:0|[1-9]\d{0,2})"  # |lateral| <= 999 dm
-HAZARD_RE = rf"a(\d{{1,2}}) {_alt(SIDES)} ({_UINT}) ({_UINT}) {_alt(LEVELS)}"
+# `[0-9]`, never `\d`: `\d` matches every Unicode digit (`a٣` would be agent 3); the grammar is ASCII.
+_INT = r"-?(?:0|[1-9][0-9]{0,3})"
+_UINT = r"(?:0|[1-9][0-9]{0,3})"
+_HEAD = r"-?(?:0|[1-9][0-9]?|[12][0-9][0-9]|30[0-9]|31[0-5])"  # |heading| <= 315 centirad
+_LAT = r"-?(?:0|[1-9][0-9]{0,2})"  # |lateral| <= 999 dm
+HAZARD_RE = rf"a([0-9]{{1,2}}) {_alt(SIDES)} ({_UINT}) ({_UINT}) {_alt(LEVELS)}"
 PLAN_RE = rf"Plan: {_alt(MANEUVERS)} {_alt(SPEED_INTENTS)}"
 HAZARDS_RE = rf"Hazards: (none|{HAZARD_RE}(?:; {HAZARD_RE}){{0,{MAX_HAZARDS - 1}}})"
 TRAFFIC_RE = (rf"Traffic: light {_alt(LIGHTS)}(?: ({_UINT}))?; speed {_alt(SPEED_STATES)}; "
@@ -145,6 +146,9 @@ EGO_POSE_RE = rf"({_INT}) ({_INT}) ({_HEAD})"
 ROUTE_POSE_RE = rf"({_INT}) ({_LAT})"
 ROUTE_DELTA_POSE_RE = rf"({_LAT}) ({_LAT})"  # |step| <= MAX_STEP_DM = 999, |lateral| <= 999
 POSE_RES = {"ego": EGO_POSE_RE, "route": ROUTE_POSE_RE, "route_delta": ROUTE_DELTA_POSE_RE}
+
+_LINE_BREAK = re.compile(r"\r\n|\n|\r")
+_BLANKS = " \t"
 
 _SECTIONS = ("Plan", "Hazards", "Traffic", "Action", "Trajectory")
 
@@ -310,7 +314,9 @@ def parse(text: object, frame_mode: str | None = None, route_centerline: np.ndar
 def _parse(text, frame_mode, route_centerline, num_poses) -> Proposal | ParseFailure:
     if not isinstance(text, str):
         return ParseFailure(f"not text: {type(text).__name__}")
-    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    # ASCII line breaks and blanks only: str.splitlines/strip also split on U+2028, U+0085, ... and
+    # strip U+00A0, which the grammar (and the constrained decoder) never produce.
+    lines = [ln.strip(_BLANKS) for ln in _LINE_BREAK.split(text) if ln.strip(_BLANKS)]
     if not lines:
         return ParseFailure("empty answer")
     seen: list[str] = []
