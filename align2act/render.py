@@ -12,6 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
 
+from .atomic import atomic_output  # noqa: E402
 from .frames import box_corners, rear_axle_to_center  # noqa: E402
 from .scenario import Scenario  # noqa: E402
 from .types import AgentType, LightState  # noqa: E402
@@ -104,7 +105,8 @@ def _save(fig, ax, path: str | FsPath, dpi: int) -> FsPath:
     ax.legend(fontsize=6, loc="upper right")
     out = FsPath(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=dpi, bbox_inches="tight")
+    with atomic_output(out) as tmp:
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
     plt.close(fig)
     return out
 
@@ -153,6 +155,7 @@ def render_gif(scenario: Scenario, path: str | FsPath, every: int = 5, radius: f
     anim = FuncAnimation(fig, draw, frames=frames)
     out = FsPath(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    anim.save(out, writer=PillowWriter(fps=max(1, int(round(1.0 / (scenario.dt * every))))), dpi=dpi)
+    with atomic_output(out) as tmp:
+        anim.save(tmp, writer=PillowWriter(fps=max(1, int(round(1.0 / (scenario.dt * every))))), dpi=dpi)
     plt.close(fig)
     return out

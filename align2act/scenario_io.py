@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_output
 from .map import Lane, MapArea, MapData, StopLine
 from .scenario import AgentTracks, LightTimeline, Scenario
 from .scene import Route
@@ -97,7 +98,7 @@ _ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)
 def _write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """Like np.savez_compressed, but byte-reproducible: fixed member order and a fixed zip date
     (np.savez stamps the current time into every member)."""
-    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+    with atomic_output(path) as tmp, zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
         for name in sorted(arrays):
             buf = io.BytesIO()
             np.lib.format.write_array(buf, np.ascontiguousarray(arrays[name]), allow_pickle=False)

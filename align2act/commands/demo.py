@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from ..atomic import write_atomic
+
 DEFAULT_SCENARIO = "handbuilt/straight_lead_car"
 DEFAULT_PLANNER = "align2act"  # the full pipeline: embedded LLM -> shield -> MPC
 
@@ -35,16 +37,16 @@ def run(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     result = {"scenario": args.scenario, "planner": args.planner, "mode": args.mode,
               "planner_failures": [vars(f) for f in history.failures], **metrics.to_dict()}
-    (args.out / "metrics.json").write_text(json.dumps(result, indent=2))
+    write_atomic(args.out / "metrics.json", json.dumps(result, indent=2))
     png = render_simulation(scenario, history, args.out / "simulation.png")
     chains = [f"step {i}: source {p.info.get('source', '?')}\n{p.info.get('chain', '')}\n{p.info.get('shield_step', '')}"
               for i, p in enumerate(history.plans) if p is not None and p.info.get("chain")]
     if chains:  # what the LLM said, and what the shield made of it, at each replanning step
-        (args.out / "chains.txt").write_text("\n\n".join(chains) + "\n")
+        write_atomic(args.out / "chains.txt", "\n\n".join(chains) + "\n")
         print(chains[0])
     if hasattr(planner, "stats"):
         result["pipeline_stats"] = planner.stats
-        (args.out / "metrics.json").write_text(json.dumps(result, indent=2))
+        write_atomic(args.out / "metrics.json", json.dumps(result, indent=2))
     score = result.get("cls", result.get("ols"))
     print(f"{args.scenario} with {args.planner} ({args.mode}): score {score} -> {args.out / 'metrics.json'}, {png}")
     return 0

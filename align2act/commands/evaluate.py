@@ -11,6 +11,8 @@ import json
 import math
 from pathlib import Path
 
+from ..atomic import atomic_output, write_atomic
+
 MODES = ("nonreactive", "reactive", "open_loop")
 
 
@@ -64,10 +66,10 @@ def run(args: argparse.Namespace) -> int:
                 rows.append({"planner": spec, "mode": mode, "scenario": sid, "type": sc.scenario_type,
                              "score": m.score, "failures": len(history.failures), "terms": m.terms})
             summary[f"{spec}|{mode}"] = aggregate(results)
-    (args.out / "results.json").write_text(json.dumps(_clean({"scenarios": ids, "summary": summary, "rows": rows}),
+    write_atomic(args.out / "results.json", json.dumps(_clean({"scenarios": ids, "summary": summary, "rows": rows}),
                                                       indent=2))
     table = format_table(summary)
-    (args.out / "summary.md").write_text(table + "\n")
+    write_atomic(args.out / "summary.md", table + "\n")
     print(table)
     _plot(summary, args.out / "scores.png")
     print(f"wrote {args.out / 'results.json'}, {args.out / 'summary.md'}, {args.out / 'scores.png'}")
@@ -113,5 +115,6 @@ def _plot(summary: dict, path: Path) -> None:
     for i, s in enumerate(scores):
         ax.text(i, s + 1, f"{s:.1f}", ha="center", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)

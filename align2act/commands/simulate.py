@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import write_atomic
+
 MODES = ("nonreactive", "reactive", "open_loop")
 
 
@@ -114,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
             png = render_simulation(scenario, history, out / "simulation.png")
             report["render"] = str(png)
     path = out / "metrics.json"
-    path.write_text(json.dumps(_jsonable(report), indent=2) + "\n")
+    write_atomic(path, json.dumps(_jsonable(report), indent=2) + "\n")
     m = report.get("metrics") or {}
     score = next((f"{k}={m[k]:.3f}" for k in ("cls", "ols", "score") if isinstance(m.get(k), (int, float))), "")
     print(f"{scenario.token} [{history.mode}] planner={history.planner_name} failures={len(history.failures)} "

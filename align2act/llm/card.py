@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_output, write_atomic
+
 
 def plot_losses(losses: list[float], path: Path, smooth: int = 20) -> Path:
     import matplotlib
@@ -28,7 +30,8 @@ def plot_losses(losses: list[float], path: Path, smooth: int = 20) -> Path:
     ax.legend()
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)
     return path
 
@@ -92,7 +95,7 @@ plan (p50).
 {notes}
 """
     path = model_dir / "MODEL_CARD.md"
-    path.write_text(text)
+    write_atomic(path, text)
     return path
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import write_atomic
 from ..scenario import Scenario
 from .chain import NUM_POSES, POSE_DT
 from .labels import LabelConfig, Sample, sample_from_scenario
@@ -122,11 +123,9 @@ def write_dataset(samples: list[Sample], card: dict, out: str | Path) -> tuple[P
     """`out` (.jsonl) and its card (`<out>.card.md` + `<out>.card.json`)."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    with out.open("w") as fh:
-        for s in samples:
-            fh.write(json.dumps(s.record()) + "\n")
+    write_atomic(out, "".join(json.dumps(s.record()) + "\n" for s in samples))
     card_json = out.with_suffix(".card.json")
-    card_json.write_text(json.dumps(card, indent=2))
+    write_atomic(card_json, json.dumps(card, indent=2))
     lines = [f"# Dataset card: {out.name}", "", f"{card['samples']} samples from {card['scenarios_read']} scenarios "
              f"(dropped: {card['dropped_too_long']} too long, {card['dropped_no_future']} without 8 s of future).",
              "", "| scenario type | samples |", "|---|---|"]
@@ -141,7 +140,7 @@ def write_dataset(samples: list[Sample], card: dict, out: str | Path) -> tuple[P
               "| tokens | samples |", "|---|---|"]
     lines += [f"| {a}-{b} | {c} |" for a, b, c in zip(tl["edges"][:-1], tl["edges"][1:], tl["counts"]) if c]
     card_md = out.with_suffix(".card.md")
-    card_md.write_text("\n".join(lines) + "\n")
+    write_atomic(card_md, "\n".join(lines) + "\n")
     return card_json, card_md
 
 

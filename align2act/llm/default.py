@@ -10,6 +10,7 @@ import json
 from dataclasses import fields
 from pathlib import Path
 
+from ..atomic import write_atomic
 from .prompt import PromptConfig
 
 EMBEDDED_DIR = Path(__file__).resolve().parents[1] / "assets" / "models" / "embedded"
@@ -55,7 +56,7 @@ def load_prompt_config(model_dir: Path) -> PromptConfig:
 
 def save_prompt_config(model_dir: Path, config: PromptConfig) -> Path:
     path = Path(model_dir) / PROMPT_CONFIG_FILE
-    path.write_text(json.dumps({f.name: getattr(config, f.name) for f in fields(PromptConfig)}, indent=2))
+    write_atomic(path, json.dumps({f.name: getattr(config, f.name) for f in fields(PromptConfig)}, indent=2))
     return path
 
 

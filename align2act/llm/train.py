@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..atomic import atomic_output, write_atomic
 from .data import read_dataset
 from .model import encode_pieces, resolve_dtype, tiny_llama
 
@@ -160,8 +161,9 @@ def _save_optimizer(opt: torch.optim.Optimizer, path: Path) -> None:
     for idx, st in sd["state"].items():
         for k, v in st.items():
             tensors[f"{idx}.{k}"] = v if torch.is_tensor(v) else torch.tensor(v)
-    save_file({k: v.contiguous() for k, v in tensors.items()}, str(path / "optimizer.safetensors"))
-    (path / "optimizer_groups.json").write_text(json.dumps(sd["param_groups"]))
+    with atomic_output(path / "optimizer.safetensors") as tmp:
+        save_file({k: v.contiguous() for k, v in tensors.items()}, str(tmp))
+    write_atomic(path / "optimizer_groups.json", json.dumps(sd["param_groups"]))
 
 
 def _load_optimizer(opt: torch.optim.Optimizer, path: Path) -> None:
@@ -186,10 +188,12 @@ def save_checkpoint(model, opt, step: int, losses: list[float], path: Path) -> N
     path.mkdir(parents=True, exist_ok=True)
     state = _trainable_state(model)
     # tied embeddings share storage: safetensors refuses shared tensors, clones avoid that
-    save_file(state, str(path / "trainable.safetensors"))
+    with atomic_output(path / "trainable.safetensors") as tmp:
+        save_file(state, str(tmp))
     _save_optimizer(opt, path)
-    save_file({"cpu": torch.get_rng_state()}, str(path / "rng.safetensors"))
-    (path / "state.json").write_text(json.dumps({"step": step, "losses": losses}))
+    with atomic_output(path / "rng.safetensors") as tmp:
+        save_file({"cpu": torch.get_rng_state()}, str(tmp))
+    write_atomic(path / "state.json", json.dumps({"step": step, "losses": losses}))  # last: marks the checkpoint complete
 
 
 def load_checkpoint(model, opt, path: Path) -> tuple[int, list[float]]:
@@ -263,7 +267,7 @@ def train(cfg: TrainConfig, records: list[dict] | None = None) -> TrainResult:
     step, losses = 0, []
     if cfg.resume and (ckpt / "state.json").exists():
         step, losses = load_checkpoint(model, opt, ckpt)
-    (out / "train_config.json").write_text(json.dumps(asdict(cfg), indent=2))
+    write_atomic(out / "train_config.json", json.dumps(asdict(cfg), indent=2))
     model.train()
     bar = None
     if cfg.progress:
@@ -312,7 +316,7 @@ def train(cfg: TrainConfig, records: list[dict] | None = None) -> TrainResult:
     else:
         model.save_pretrained(final, safe_serialization=True)
     tok.save_pretrained(final)
-    (out / "losses.json").write_text(json.dumps(losses))
+    write_atomic(out / "losses.json", json.dumps(losses))
     _plot_losses(losses, out / "loss.png")
     return TrainResult(final, step, losses, time.perf_counter() - t0, trainable, model, tok)
 
@@ -330,5 +334,6 @@ def _plot_losses(losses: list[float], path: Path) -> None:
     ax.set_ylabel("loss (answer tokens)")
     ax.set_yscale("log")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=100)
     plt.close(fig)
