@@ -237,7 +237,27 @@ def _read_members(path: Path, zf: zipfile.ZipFile) -> tuple[dict, dict[str, np.n
         data[name] = arr
     for n in _POLYLINES:
         _check_offsets(path, n, data[f"{n}_offsets"], len(data[f"{n}_points"]))
+    for name, cols in _POSITIONS.items():
+        if name in data:
+            _check_coordinates(path, name, data[name][..., cols])
     return header, data
+
+
+# Positions beyond 100 000 km are no place on Earth (UTM and map frames stay below 1e7 m); far enough out
+# float64 cannot tell points a metre apart and axis limits overflow, so geometry and pictures would be
+# silent garbage or a crash.
+MAX_COORDINATE = 1e8
+_POSITIONS = {"ego_states": slice(0, 2), "agent_states": slice(0, 2), "route_centerline": slice(0, 2),
+              "route_goal": slice(0, 2), **{f"{n}_points": slice(0, 2) for n in _POLYLINES}}
+
+
+def _check_coordinates(path: Path, name: str, xy: np.ndarray) -> None:
+    with np.errstate(invalid="ignore"):
+        bad = np.abs(xy) > MAX_COORDINATE  # NaN compares False: invalid frames are checked elsewhere
+    if np.any(bad):
+        i = tuple(int(k) for k in np.argwhere(bad)[0])
+        raise ScenarioFormatError(f"{path}: member {name!r}: coordinate beyond {MAX_COORDINATE:.0e} m at index {i} "
+                                  f"(got {xy[i].item()!r})")
 
 
 try:

@@ -11,6 +11,8 @@ from ..atomic import write_atomic
 DEFAULT_SCENARIO = "handbuilt/straight_lead_car"
 DEFAULT_PLANNER = "align2act"  # the full pipeline: embedded LLM -> shield -> MPC
 
+from ._args import output_dir
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("demo", help="run the main job on the embedded defaults (no downloads)",
@@ -19,7 +21,7 @@ def register(subparsers) -> None:
     p.add_argument("--planner", default=DEFAULT_PLANNER, help="planner name (see `align2act simulate --help`)")
     p.add_argument("--config", default="default", help="pipeline config (configs/pipeline/NAME.yaml) for align2act")
     p.add_argument("--mode", default="nonreactive", choices=["nonreactive", "reactive", "open_loop"])
-    p.add_argument("--out", type=Path, default=Path("out/demo"))
+    p.add_argument("--out", type=output_dir, default=Path("out/demo"))
     p.set_defaults(func=run)
 
 

@@ -15,16 +15,18 @@ from ..atomic import atomic_output, write_atomic
 
 MODES = ("nonreactive", "reactive", "open_loop")
 
+from ._args import output_dir, positive_int
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("evaluate", help="score planners over a scenario split (CLS-NR, CLS-R, OLS)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--split", default="builtin-test14", help="scenario split (see `align2act scenarios list`)")
     p.add_argument("--scenarios", nargs="*", default=None, metavar="ID", help="explicit scenario ids instead")
-    p.add_argument("--limit", type=int, default=None, help="at most this many scenarios (every k-th, all types)")
+    p.add_argument("--limit", type=positive_int, default=None, help="at most this many scenarios (every k-th, all types)")
     p.add_argument("--planners", nargs="+", default=["log_replay", "constant_velocity", "idm", "rules"])
     p.add_argument("--modes", nargs="+", choices=MODES, default=["nonreactive"])
-    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--out", type=output_dir, required=True, metavar="DIR")
     p.set_defaults(func=run)
 
 

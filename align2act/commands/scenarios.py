@@ -7,6 +7,8 @@ import os
 import sys
 from pathlib import Path
 
+from ._args import nonnegative_int, output_dir, output_file, positive_int
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("scenarios", help="list, render, export and import scenarios")
@@ -14,32 +16,32 @@ def register(subparsers) -> None:
 
     ls = sub.add_parser("list", help="print scenario ids")
     ls.add_argument("--split", default=None, help="handbuilt | builtin-test14 | builtin-train (default: all fixed)")
-    ls.add_argument("-n", type=int, default=None, help="how many builtin-train ids")
+    ls.add_argument("-n", type=positive_int, default=None, help="how many builtin-train ids")
     ls.add_argument("--json", action="store_true")
     ls.set_defaults(func=_list)
 
     rd = sub.add_parser("render", help="render a scenario to PNG (or the whole log to GIF)")
     rd.add_argument("id", help="scenario id or .a2a.npz path")
-    rd.add_argument("--out", required=True)
+    rd.add_argument("--out", required=True, type=output_file)
     rd.add_argument("--gif", action="store_true")
-    rd.add_argument("--frame", type=int, default=None, help="frame index (default: first simulated frame)")
+    rd.add_argument("--frame", type=nonnegative_int, default=None, help="frame index (default: first simulated frame)")
     rd.set_defaults(func=_render)
 
     ex = sub.add_parser("export", help="write a split's scenarios as .a2a.npz files")
     ex.add_argument("--split", required=True)
-    ex.add_argument("-n", type=int, default=None)
-    ex.add_argument("--out", required=True)
+    ex.add_argument("-n", type=positive_int, default=None)
+    ex.add_argument("--out", required=True, type=output_dir)
     ex.set_defaults(func=_export)
 
     im = sub.add_parser("import", help="convert real logs (ScenarioNet pickles, CommonRoad XML, nuPlan log "
                                        "databases) to .a2a.npz")
     im.add_argument("--source", required=True, choices=["scenarionet", "commonroad", "nuplan"])
     im.add_argument("paths", nargs="+", help="files; for nuplan: a data folder or .db files")
-    im.add_argument("--out", required=True)
+    im.add_argument("--out", required=True, type=output_dir)
     im.add_argument("--nuplan-map-root", default=os.environ.get("NUPLAN_MAPS_ROOT"),
                     help="nuplan: the maps folder (default $NUPLAN_MAPS_ROOT)")
     im.add_argument("--scenario-types", nargs="+", default=None, help="nuplan: only these scenario types")
-    im.add_argument("--limit", type=int, default=None, help="nuplan: at most this many scenarios")
+    im.add_argument("--limit", type=positive_int, default=None, help="nuplan: at most this many scenarios")
     im.set_defaults(func=_import)
 
 
@@ -49,7 +51,7 @@ def _split_ids(args) -> list[str] | None:
     try:
         return list_scenarios(args.split, n=args.n) if args.split == "builtin-train" else list_scenarios(args.split)
     except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"align2act: error: --split: {exc}", file=sys.stderr)
         return None
 
 
@@ -64,12 +66,8 @@ def _list(args) -> int:
 def _render(args) -> int:
     from ..render import render_gif, render_scenario
     from ..scenarios.registry import get_scenario
-    try:
-        scenario = get_scenario(args.id)
-        out = render_gif(scenario, args.out) if args.gif else render_scenario(scenario, args.frame, args.out)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    scenario = get_scenario(args.id)  # bad input: a ValueError, reported on one line by the CLI
+    out = render_gif(scenario, args.out) if args.gif else render_scenario(scenario, args.frame, args.out)
     print(out)
     return 0
 

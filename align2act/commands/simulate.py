@@ -13,6 +13,8 @@ from ..atomic import write_atomic
 
 MODES = ("nonreactive", "reactive", "open_loop")
 
+from ._args import output_dir, positive_int
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -25,9 +27,9 @@ def register(subparsers) -> None:
                    help="planner name: log_replay, constant_velocity, idm, or one another package registers")
     p.add_argument("--mode", choices=MODES, default="nonreactive")
     p.add_argument("--controller", choices=("two_stage", "perfect"), default="two_stage")
-    p.add_argument("--out", required=True, type=Path, metavar="DIR")
+    p.add_argument("--out", required=True, type=output_dir, metavar="DIR")
     p.add_argument("--render", action="store_true", help="also write a PNG of the run")
-    p.add_argument("--max-agents", type=int, default=32)
+    p.add_argument("--max-agents", type=positive_int, default=32)
     p.add_argument("--progress", action="store_true", help="show a progress bar")
     p.set_defaults(func=run)
 
