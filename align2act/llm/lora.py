@@ -95,7 +95,19 @@ def save_adapter(model, path: str | Path) -> Path:
 def load_adapter(model, path: str | Path, trainable: bool = False):
     from peft import PeftModel
 
-    path = Path(path)
-    if not (path / "adapter_model.safetensors").exists():
-        raise ValueError(f"adapter path: {str(path)!r} has no adapter_model.safetensors")
-    return PeftModel.from_pretrained(model, path, is_trainable=trainable)
+    from .model import check_safetensors
+
+    path = Path(path).expanduser()
+    if not path.is_dir():
+        raise ValueError(f"adapter path: {str(path)!r} is not a folder")
+    weights = path / "adapter_model.safetensors"
+    if not weights.exists():
+        pickled = " (adapter_model.bin is refused: pickled weights can run code)" if (path / "adapter_model.bin").exists() else ""
+        raise ValueError(f"adapter path: {str(path)!r} has no adapter_model.safetensors{pickled}")
+    if not (path / "adapter_config.json").is_file():
+        raise ValueError(f"adapter path: {str(path)!r} has no adapter_config.json")
+    check_safetensors(weights)  # peft reads safetensors whenever the file is there, never the pickle
+    try:
+        return PeftModel.from_pretrained(model, path, is_trainable=trainable)
+    except (OSError, RuntimeError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: cannot load the adapter ({type(exc).__name__}: {str(exc).strip()[:300]})") from None

@@ -8,6 +8,7 @@ so the token boundary at the prefix is the same in both.
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -72,29 +73,100 @@ def tiny_llama(tokenizer, hidden_size: int = 64, layers: int = 2, heads: int = 4
     return LlamaForCausalLM(cfg).eval()
 
 
+def check_model_folder(path: str | Path) -> Path:
+    """A model folder we will load: `config.json` and safetensors weights (one `model.safetensors` or an
+    index and every shard it lists), each with a readable header covering the file. Pickled weights
+    (`pytorch_model.bin`) are refused: `torch.load` of a pickle can run code. ValueError names the file."""
+    path = Path(path).expanduser()   # configs may say ~/.cache/...
+    if not path.exists():
+        raise ValueError(f"model path: {str(path)!r} does not exist")
+    if not path.is_dir():
+        raise ValueError(f"model path: {str(path)!r} is not a folder")
+    cfg = path / "config.json"
+    try:
+        config = json.loads(cfg.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no config.json, not a model folder") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{cfg}: not readable JSON ({exc})") from None
+    if not isinstance(config, dict):
+        raise ValueError(f"{cfg}: expected a JSON object (got {type(config).__name__})")  # noqa: TRY004
+    index = path / "model.safetensors.index.json"
+    if (path / "model.safetensors").is_file():
+        shards = [path / "model.safetensors"]
+    elif index.is_file():
+        try:
+            weight_map = json.loads(index.read_text())["weight_map"]
+            shards = [path / name for name in sorted(set(weight_map.values()))]
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, AttributeError) as exc:
+            raise ValueError(f"{index}: not a safetensors index ({type(exc).__name__}: {exc})") from None
+    else:
+        pickled = sorted(p.name for p in path.glob("*.bin")) + sorted(p.name for p in path.glob("*.pt*"))
+        hint = f" ({', '.join(pickled)} is refused: pickled weights can run code when loaded)" if pickled else ""
+        raise ValueError(f"{path}: no model.safetensors weights{hint}")
+    for shard in shards:
+        check_safetensors(shard)
+    return path
+
+
+def check_safetensors(file: Path) -> None:
+    """The safetensors header is JSON and its tensors lie inside the file (a truncated download is caught
+    here, with its name, instead of deep inside transformers)."""
+    import struct
+
+    try:
+        size = file.stat().st_size
+        with open(file, "rb") as f:
+            head = f.read(8)
+            if len(head) < 8:
+                raise ValueError("shorter than its 8-byte header length")
+            (n,) = struct.unpack("<Q", head)
+            if n > min(size - 8, 100 << 20):
+                raise ValueError(f"header length {n} runs past the end of the {size}-byte file")
+            header = json.loads(f.read(n))
+    except FileNotFoundError:
+        raise ValueError(f"{file}: missing (listed in the safetensors index)") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, ValueError) as exc:
+        raise ValueError(f"{file}: not a readable safetensors file ({exc})") from None
+    if not isinstance(header, dict):
+        raise ValueError(f"{file}: safetensors header is not a JSON object")  # noqa: TRY004
+    end = max((int(t["data_offsets"][1]) for k, t in header.items() if k != "__metadata__"
+               and isinstance(t, dict) and isinstance(t.get("data_offsets"), list) and len(t["data_offsets"]) == 2),
+              default=0)
+    if 8 + n + end > size:
+        raise ValueError(f"{file}: truncated: its tensors need {8 + n + end} bytes, the file has {size}")
+
+
 def load_model(path: str | Path, dtype: str = "fp32", adapter: str | Path | None = None,
                add_biases: bool = False):
     """Any HF causal LM folder (config + safetensors) and its tokenizer. `add_biases` loads a LLaMA with
     `attention_bias=True, mlp_bias=True` and zero biases (the analogue of LLaMA-Accessory's bias tuning);
-    `adapter` is a peft LoRA folder (safetensors)."""
+    `adapter` is a peft LoRA folder (safetensors). Weights load only from safetensors (never a pickle);
+    a missing, truncated or inconsistent folder is a ValueError naming it."""
     from transformers import AutoConfig, AutoModelForCausalLM, AutoTokenizer
 
-    path = Path(path).expanduser()   # configs may say ~/.cache/...
-    if not path.exists():
-        raise ValueError(f"model path: {str(path)!r} does not exist")
-    tokenizer = AutoTokenizer.from_pretrained(path)
-    kwargs = {}
-    if add_biases:
-        cfg = AutoConfig.from_pretrained(path)
-        cfg.attention_bias, cfg.mlp_bias = True, True
-        kwargs["config"] = cfg
-    model = AutoModelForCausalLM.from_pretrained(path, dtype=resolve_dtype(dtype), **kwargs)
+    path = check_model_folder(path)
+    try:
+        tokenizer = AutoTokenizer.from_pretrained(path)
+        kwargs = {}
+        if add_biases:
+            cfg = AutoConfig.from_pretrained(path)
+            cfg.attention_bias, cfg.mlp_bias = True, True
+            kwargs["config"] = cfg
+        model = AutoModelForCausalLM.from_pretrained(path, dtype=resolve_dtype(dtype), use_safetensors=True, **kwargs)
+    except (OSError, RuntimeError, KeyError, TypeError) as exc:  # transformers' errors for a broken folder
+        raise ValueError(f"{path}: cannot load the model ({type(exc).__name__}: {_first_line(exc)})") from None
     if add_biases:
         zero_new_biases(model)
     if adapter is not None:
         from .lora import load_adapter
         model = load_adapter(model, adapter)
     return model.eval(), tokenizer
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0][:300] if text else type(exc).__name__
 
 
 def zero_new_biases(model) -> None:
