@@ -42,7 +42,6 @@ def write_atomic(path: str | os.PathLike, data: str | bytes, encoding: str = "ut
     """Write `data` (text or bytes) to `path` atomically. Returns the path."""
     path = Path(path)
     raw = data.encode(encoding) if isinstance(data, str) else bytes(data)
-    with atomic_output(path) as tmp:
-        with open(tmp, "xb") as f:
-            f.write(raw)
+    with atomic_output(path) as tmp, open(tmp, "xb") as f:
+        f.write(raw)
     return path

@@ -174,7 +174,7 @@ def test_one_line_through_the_real_entry_point(valid, tmp_path):
     """The same through `python -m align2act`: exit status 2, one line, no traceback."""
     bad = _rewrite(valid, tmp_path / "bad.a2a.npz", lambda h: [h])
     out = subprocess.run([sys.executable, "-m", "align2act", "simulate", "--scenario", str(bad), "--out",
-                          str(tmp_path / "o")], cwd=REPO, capture_output=True, text=True, timeout=300)
+                          str(tmp_path / "o")], cwd=REPO, capture_output=True, text=True, timeout=300, check=False)
     assert_one_line(out.returncode, out.stderr, str(bad), "header")
 
 

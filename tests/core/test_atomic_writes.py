@@ -31,10 +31,9 @@ def test_write_atomic_replaces_and_leaves_no_temp(tmp_path):
 def test_failure_inside_the_block_keeps_the_old_file(tmp_path):
     target = tmp_path / "results.json"
     write_atomic(target, '{"score": 0.93}')
-    with pytest.raises(RuntimeError, match="half-way"):
-        with atomic_output(target) as tmp:
-            tmp.write_text('{"score": 0.')  # truncated, as an interrupted dump would leave it
-            raise RuntimeError("failed half-way")
+    with pytest.raises(RuntimeError, match="half-way"), atomic_output(target) as tmp:
+        tmp.write_text('{"score": 0.')  # truncated, as an interrupted dump would leave it
+        raise RuntimeError("failed half-way")
     assert target.read_text() == '{"score": 0.93}'
     assert _leftovers(tmp_path) == []
 

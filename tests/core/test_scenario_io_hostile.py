@@ -222,7 +222,7 @@ print(json.dumps({"outcome": outcome, "peak_kb": resource.getrusage(resource.RUS
 
 
 def _peak(path: Path) -> dict:
-    out = subprocess.run([sys.executable, "-c", _PEAK, str(path)], cwd=REPO, capture_output=True, text=True,
+    out = subprocess.run([sys.executable, "-c", _PEAK, str(path)], cwd=REPO, capture_output=True, text=True, check=False,
                          timeout=300)
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout.strip().splitlines()[-1])

@@ -11,7 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from align2act.importers.safe_pickle import PickleTooLargeError, UnsafePickleError, check_opcodes, safe_load, safe_loads
+from align2act.importers.safe_pickle import (
+    PickleTooLargeError,
+    UnsafePickleError,
+    check_opcodes,
+    safe_load,
+    safe_loads,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -92,7 +98,7 @@ print(json.dumps({"outcome": outcome, "peak_kb": resource.getrusage(resource.RUS
 
 
 def _peak(data: bytes) -> dict:
-    out = subprocess.run([sys.executable, "-c", _PEAK, data.hex()], cwd=REPO, capture_output=True, text=True,
+    out = subprocess.run([sys.executable, "-c", _PEAK, data.hex()], cwd=REPO, capture_output=True, text=True, check=False,
                          timeout=120)
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout.strip().splitlines()[-1])
