@@ -77,73 +77,84 @@ def alloc_budget(size: int) -> int:
     return (16 << 20) + 8 * size
 
 
-# Argument bytes of every opcode: fixed size, or a length prefix of 1/4/8 bytes, or newline-terminated lines.
-def _opcode_table() -> dict[int, tuple[str, int]]:
-    table = {}
+# Argument bytes of every opcode, indexed by the opcode byte: >= 0 a fixed size; _LINES1/_LINES2 one or two
+# newline-terminated lines; _PREFIXED a length prefix (`_PREFIX[code]` bytes, signed for 4-byte BINSTRING);
+# _INVALID not an opcode.
+_INVALID, _LINES1, _LINES2, _PREFIXED = -1, -2, -3, -4
+
+
+def _opcode_tables() -> tuple[list[int], list[tuple[int, bool]]]:
+    fixed, prefix = [_INVALID] * 256, [(0, False)] * 256
     for op in pickletools.opcodes:
-        arg = op.arg
+        code, arg = op.code.encode("latin-1")[0], op.arg
         if arg is None:
-            kind = ("fixed", 0)
+            fixed[code] = 0
         elif arg.n >= 0:
-            kind = ("fixed", arg.n)
+            fixed[code] = arg.n
         elif arg.n == pickletools.UP_TO_NEWLINE:
-            kind = ("lines", 2 if arg.name == "stringnl_noescape_pair" else 1)
+            fixed[code] = _LINES2 if arg.name == "stringnl_noescape_pair" else _LINES1
         else:
-            kind = ({pickletools.TAKEN_FROM_ARGUMENT4: "signed"}.get(arg.n, "prefixed"),
-                    {pickletools.TAKEN_FROM_ARGUMENT1: 1, pickletools.TAKEN_FROM_ARGUMENT4: 4,
-                     pickletools.TAKEN_FROM_ARGUMENT4U: 4, pickletools.TAKEN_FROM_ARGUMENT8U: 8}[arg.n])
-        table[op.code.encode("latin-1")[0]] = kind
-    return table
+            fixed[code] = _PREFIXED
+            prefix[code] = ({pickletools.TAKEN_FROM_ARGUMENT1: 1, pickletools.TAKEN_FROM_ARGUMENT4: 4,
+                             pickletools.TAKEN_FROM_ARGUMENT4U: 4, pickletools.TAKEN_FROM_ARGUMENT8U: 8}[arg.n],
+                            arg.n == pickletools.TAKEN_FROM_ARGUMENT4)
+    return fixed, prefix
 
 
-_OPCODES = _opcode_table()
+_FIXED, _PREFIX = _opcode_tables()
 _PUT, _LONG_BINPUT = ord("p"), ord("r")
 _STOP = ord(".")
 
 
 def check_opcodes(data: bytes, source: str = "<pickle>") -> None:
-    """Walk the opcodes without running them: unknown opcodes, truncation and memo indices the pickle
-    could not have filled (which would make the C unpickler allocate a table that large) are refused."""
-    i, n, ops = 0, len(data), 0
-    table = _OPCODES
+    """Walk the opcodes without running them: unknown opcodes, truncation and memo indices beyond the byte
+    offset they appear at (no pickle can have memoised more objects than it has bytes; a larger index makes
+    the C unpickler allocate a table that large) are refused. One tight loop: it runs over every opcode
+    of a multi-MB file before the real load."""
+    n, i = len(data), 0
+    fixed, find = _FIXED, data.find
     while i < n:
         code = data[i]
-        kind = table.get(code)
-        if kind is None:
-            raise pickle.UnpicklingError(f"{source}: invalid pickle opcode {code:#04x} at byte {i}")
-        start = i + 1
-        ops += 1
-        what, size = kind
-        if what == "fixed":
-            i = start + size
-        elif what == "lines":
-            i = start
-            for _ in range(size):
-                j = data.find(b"\n", i)
-                if j < 0:
-                    raise pickle.UnpicklingError(f"{source}: pickle data was truncated at byte {i}")
-                i = j + 1
-        else:
-            if start + size > n:
-                raise pickle.UnpicklingError(f"{source}: pickle data was truncated at byte {start}")
-            length = int.from_bytes(data[start:start + size], "little", signed=what == "signed")
+        size = fixed[code]
+        if size >= 0:
+            if code == _LONG_BINPUT:
+                idx = int.from_bytes(data[i + 1:i + 5], "little")
+                if idx > i:
+                    _memo_error(source, idx, i)
+            elif code == _STOP:
+                return
+            i += 1 + size
+        elif size == _PREFIXED:
+            width, signed = _PREFIX[code]
+            start = i + 1 + width
+            if start > n:
+                break
+            length = int.from_bytes(data[i + 1:start], "little", signed=signed)
             if length < 0:
-                raise pickle.UnpicklingError(f"{source}: negative length {length} at byte {start}")
-            i = start + size + length
-        if i > n:
-            raise pickle.UnpicklingError(f"{source}: pickle data was truncated at byte {start}")
-        if code == _LONG_BINPUT or code == _PUT:
-            idx = int.from_bytes(data[start:start + 4], "little") if code == _LONG_BINPUT else _int_line(data, start)
-            if idx > ops:
-                raise PickleTooLargeError(f"{source}: memo index {idx} at byte {start - 1} is beyond the {ops} "
-                                          "objects built so far; refused (it would allocate a table that large)")
-        if code == _STOP:
-            return
-    raise pickle.UnpicklingError(f"{source}: pickle data was truncated (no STOP opcode)")
+                raise pickle.UnpicklingError(f"{source}: negative length {length} at byte {i + 1}")
+            i = start + length
+        elif size == _INVALID:
+            raise pickle.UnpicklingError(f"{source}: invalid pickle opcode {code:#04x} at byte {i}")
+        else:
+            j = find(b"\n", i + 1)
+            if size == _LINES2 and j >= 0:
+                j = find(b"\n", j + 1)
+            if j < 0:
+                break
+            if code == _PUT:
+                idx = _int_line(data[i + 1:j])
+                if idx > i:
+                    _memo_error(source, idx, i)
+            i = j + 1
+    raise pickle.UnpicklingError(f"{source}: pickle data was truncated (no STOP opcode before byte {n})")
 
 
-def _int_line(data: bytes, start: int) -> int:
-    line = data[start:data.find(b"\n", start)]
+def _memo_error(source: str, idx: int, at: int):
+    raise PickleTooLargeError(f"{source}: memo index {idx} at byte {at} is beyond what a pickle of that length "
+                              "can have stored; refused (it would allocate a table that large)")
+
+
+def _int_line(line: bytes) -> int:
     try:
         return int(line)
     except ValueError:
@@ -235,12 +246,14 @@ def _bounded(found, module: str, name: str, budget: _Budget):
         return found
     if module in ("numpy.core.multiarray", "numpy._core.multiarray") and name == "_reconstruct":
         def reconstruct(subtype, shape, dtype):
-            budget.array(shape, dtype, f"numpy array of shape {shape!r}")
+            if shape != (0,):  # ndarray.__reduce__ always writes (0,) and fills the array by BUILD from file bytes
+                budget.array(shape, dtype, f"numpy array of shape {shape!r}")
             return found(_unwrap(subtype), shape, dtype)
         return reconstruct
     if module in ("numpy.core.multiarray", "numpy._core.multiarray") and name == "scalar":
         def scalar(dtype, *args):
-            budget.array((), dtype, f"numpy scalar of dtype {dtype!r}")
+            if not (isinstance(dtype, np.dtype) and dtype.itemsize <= 64):  # the common case, checked cheaply
+                budget.array((), dtype, f"numpy scalar of dtype {dtype!r}")
             return found(dtype, *args)
         return scalar
     if module == "numpy" and name == "ndarray":
