@@ -59,3 +59,37 @@ def light_arrays(lane_ids, states, per_frame: bool) -> tuple[np.ndarray, np.ndar
     if np.any(bad):
         raise ValueError(f"traffic_lights.states: unknown light state {int(states[bad][0])}")
     return lane_ids, states
+
+
+# Vehicle fields that may be zero (a rear axle at the rear bumper); every other physical field is a size or
+# a limit and must be strictly positive. Fields are read by name so the check follows the dataclass, wherever
+# it lives.
+def check_vehicle(vehicle, name: str = "vehicle") -> None:
+    """Every physical field of a vehicle-parameters dataclass in range (`core.vehicle.check_vehicle_values`),
+    errors named after `name` (e.g. `scenario.vehicle.width`)."""
+    import dataclasses
+
+    from .core.vehicle import check_vehicle_values
+
+    if not dataclasses.is_dataclass(vehicle):
+        raise ValueError(f"{name}: expected vehicle parameters, got {type(vehicle).__name__}")
+    check_vehicle_values({f.name: getattr(vehicle, f.name) for f in dataclasses.fields(vehicle)}, name)
+
+
+def as_count(name: str, value) -> int:
+    """An integer field (frame index, iteration count): a Python or numpy integer, or a float holding an
+    integer; strings, booleans and fractions are refused rather than silently truncated."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name}: must be an integer (got {value!r})")  # noqa: TRY004 - the CLI reports ValueErrors as bad input
+    if isinstance(value, (float, np.floating)) and not (np.isfinite(value) and float(value).is_integer()):
+        raise ValueError(f"{name}: must be an integer (got {value!r})")
+    return int(value)
+
+
+def as_positive_number(name: str, value) -> float:
+    """A finite number > 0 (time steps, speeds)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name}: must be a number (got {value!r})")  # noqa: TRY004 - the CLI reports ValueErrors as bad input
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{name}: must be a finite number > 0 (got {value!r})")
+    return float(value)

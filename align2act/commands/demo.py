@@ -6,8 +6,12 @@ import argparse
 import json
 from pathlib import Path
 
+from ..atomic import write_atomic
+
 DEFAULT_SCENARIO = "handbuilt/straight_lead_car"
 DEFAULT_PLANNER = "align2act"  # the full pipeline: embedded LLM -> shield -> MPC
+
+from ._args import output_dir
 
 
 def register(subparsers) -> None:
@@ -17,7 +21,7 @@ def register(subparsers) -> None:
     p.add_argument("--planner", default=DEFAULT_PLANNER, help="planner name (see `align2act simulate --help`)")
     p.add_argument("--config", default="default", help="pipeline config for align2act: a name (default, no_llm, llm_only, no_mpc) or a YAML path")
     p.add_argument("--mode", default="nonreactive", choices=["nonreactive", "reactive", "open_loop"])
-    p.add_argument("--out", type=Path, default=Path("out/demo"))
+    p.add_argument("--out", type=output_dir, default=Path("out/demo"))
     p.set_defaults(func=run)
 
 
@@ -35,17 +39,17 @@ def run(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     result = {"scenario": args.scenario, "planner": args.planner, "mode": args.mode,
               "planner_failures": [vars(f) for f in history.failures], **metrics.to_dict()}
-    (args.out / "metrics.json").write_text(json.dumps(result, indent=2))
+    write_atomic(args.out / "metrics.json", json.dumps(result, indent=2))
     png = render_simulation(scenario, history, args.out / "simulation.png")
     chains = [f"step {i}: source {p.info.get('source', '?')}\n{p.info.get('chain', '')}\n"
               f"{p.info.get('shield_step', '')}"
               for i, p in enumerate(history.plans) if p is not None and p.info.get("chain")]
     if chains:  # what the LLM said, and what the shield made of it, at each replanning step
-        (args.out / "chains.txt").write_text("\n\n".join(chains) + "\n")
+        write_atomic(args.out / "chains.txt", "\n\n".join(chains) + "\n")
         print(chains[0])
     if hasattr(planner, "stats"):
         result["pipeline_stats"] = planner.stats
-        (args.out / "metrics.json").write_text(json.dumps(result, indent=2))
+        write_atomic(args.out / "metrics.json", json.dumps(result, indent=2))
     score = result.get("cls", result.get("ols"))
     print(f"{args.scenario} with {args.planner} ({args.mode}): score {score} -> {args.out / 'metrics.json'}, {png}")
     return 0

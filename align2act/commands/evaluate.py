@@ -11,9 +11,12 @@ import json
 import math
 from pathlib import Path
 
+from ..atomic import atomic_output, write_atomic
 from .simulate import add_step_time_limit
 
 MODES = ("nonreactive", "reactive", "open_loop")
+
+from ._args import output_dir, positive_int
 
 
 def register(subparsers) -> None:
@@ -21,10 +24,10 @@ def register(subparsers) -> None:
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--split", default="builtin-test14", help="scenario split (see `align2act scenarios list`)")
     p.add_argument("--scenarios", nargs="*", default=None, metavar="ID", help="explicit scenario ids instead")
-    p.add_argument("--limit", type=int, default=None, help="at most this many scenarios (every k-th, all types)")
+    p.add_argument("--limit", type=positive_int, default=None, help="at most this many scenarios (every k-th, all types)")
     p.add_argument("--planners", nargs="+", default=["log_replay", "constant_velocity", "idm", "rules"])
     p.add_argument("--modes", nargs="+", choices=MODES, default=["nonreactive"])
-    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--out", type=output_dir, required=True, metavar="DIR")
     add_step_time_limit(p)
     p.set_defaults(func=run)
 
@@ -73,10 +76,10 @@ def run(args: argparse.Namespace) -> int:
                 for k, v in history.planner_stats.items():
                     stats[k] = stats.get(k, 0) + v
             summary[f"{spec}|{mode}"] = {**aggregate(results), "planner_stats": stats, "step_timeouts": timeouts}
-    (args.out / "results.json").write_text(json.dumps(_clean({"scenarios": ids, "summary": summary, "rows": rows}),
+    write_atomic(args.out / "results.json", json.dumps(_clean({"scenarios": ids, "summary": summary, "rows": rows}),
                                                       indent=2))
     table = format_table(summary)
-    (args.out / "summary.md").write_text(table + "\n")
+    write_atomic(args.out / "summary.md", table + "\n")
     print(table)
     _plot(summary, args.out / "scores.png")
     print(f"wrote {args.out / 'results.json'}, {args.out / 'summary.md'}, {args.out / 'scores.png'}")
@@ -134,5 +137,6 @@ def _plot(summary: dict, path: Path) -> None:
     for i, s in enumerate(scores):
         ax.text(i, s + 1, f"{s:.1f}", ha="center", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)

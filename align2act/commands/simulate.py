@@ -9,7 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import write_atomic
+
 MODES = ("nonreactive", "reactive", "open_loop")
+
+from ._args import output_dir, positive_int
 
 
 def register(subparsers) -> None:
@@ -23,9 +27,9 @@ def register(subparsers) -> None:
                    help="planner name: log_replay, constant_velocity, idm, or one another package registers")
     p.add_argument("--mode", choices=MODES, default="nonreactive")
     p.add_argument("--controller", choices=("two_stage", "perfect"), default="two_stage")
-    p.add_argument("--out", required=True, type=Path, metavar="DIR")
+    p.add_argument("--out", required=True, type=output_dir, metavar="DIR")
     p.add_argument("--render", action="store_true", help="also write a PNG of the run")
-    p.add_argument("--max-agents", type=int, default=32)
+    p.add_argument("--max-agents", type=positive_int, default=32)
     p.add_argument("--progress", action="store_true", help="show a progress bar")
     add_step_time_limit(p)
     p.set_defaults(func=run)
@@ -134,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
             png = render_simulation(scenario, history, out / "simulation.png")
             report["render"] = str(png)
     path = out / "metrics.json"
-    path.write_text(json.dumps(_jsonable(report), indent=2) + "\n")
+    write_atomic(path, json.dumps(_jsonable(report), indent=2) + "\n")
     m = report.get("metrics") or {}
     score = next((f"{k}={m[k]:.3f}" for k in ("cls", "ols", "score") if isinstance(m.get(k), (int, float))), "")
     print(f"{scenario.token} [{history.mode}] planner={history.planner_name} failures={len(history.failures)} "

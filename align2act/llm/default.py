@@ -12,6 +12,7 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
+from ..atomic import write_atomic
 from ..core.config import ConfigError, from_mapping, overlay
 from .config import GenerationConfig
 from .prompt import PromptConfig
@@ -58,7 +59,7 @@ def load_prompt_config(model_dir: Path) -> PromptConfig:
 
 def save_prompt_config(model_dir: Path, config: PromptConfig) -> Path:
     path = Path(model_dir) / PROMPT_CONFIG_FILE
-    path.write_text(json.dumps({f.name: getattr(config, f.name) for f in fields(PromptConfig)}, indent=2))
+    write_atomic(path, json.dumps({f.name: getattr(config, f.name) for f in fields(PromptConfig)}, indent=2))
     return path
 
 

@@ -94,7 +94,7 @@ def test_cli_turns_a_config_error_into_one_line_and_exit_2(tmp_path, capsys):
     f.write_text('llm:\n  enabled: "no"\n')
     assert main(["demo", "--config", str(f), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
-    assert err == f"align2act demo: error: {f}: llm.enabled: must be true or false, got 'no'"
+    assert err == f"align2act: error: {f}: llm.enabled: must be true or false, got 'no'"
     assert main(["demo", "--config", "no_such_config", "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
     assert "no_such_config" in err and "no_llm" in err and len(err.splitlines()) == 1
@@ -102,7 +102,7 @@ def test_cli_turns_a_config_error_into_one_line_and_exit_2(tmp_path, capsys):
     t.write_text("lora: true\n")
     assert main(["train", "--config", str(t)]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith(f"align2act train: error: {t}: lora: must be a mapping of LoraSettings keys or null")
+    assert err.startswith(f"align2act: error: {t}: lora: must be a mapping of LoraSettings keys or null")
     assert main(["train", "--config", "paper_llama2_7b", "--set", "lora.rank=0"]) == 2  # nested --set keys
-    assert capsys.readouterr().err.strip() == "align2act train: error: lora.rank: must be at least 1, got 0"
+    assert capsys.readouterr().err.strip() == "align2act: error: lora.rank: must be at least 1, got 0"
     assert not (tmp_path / "out").exists()
