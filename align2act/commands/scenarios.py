@@ -89,19 +89,40 @@ def _export(args) -> int:
 
 def _import(args) -> int:
     try:
-        from ..importers import import_files  # another module's job; imported lazily
+        from .. import importers  # noqa: F401  (another module's job; imported lazily)
     except ImportError as exc:
         print(f"error: the importers are not available ({exc})", file=sys.stderr)
         return 2
+    if args.source != "nuplan":
+        return _import_batch(args)
     try:
-        if args.source == "nuplan":
-            from ..importers import import_nuplan
-            written = import_nuplan(args.paths, args.nuplan_map_root, Path(args.out), args.scenario_types, args.limit)
-        else:
-            written = import_files(args.source, [Path(p) for p in args.paths], Path(args.out))
+        from ..importers import import_nuplan
+        written = import_nuplan(args.paths, args.nuplan_map_root, Path(args.out), args.scenario_types, args.limit)
     except (ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     for p in written:
         print(p)
     return 0
+
+
+def _import_batch(args) -> int:
+    """Every file that imports is written; each failure is one line; the summary says how many of each."""
+    from ..importers import import_batch
+
+    def unexpected(path, text):
+        print(text.rstrip(), file=sys.stderr)
+
+    try:
+        report = import_batch(args.source, [Path(p) for p in args.paths], Path(args.out), on_unexpected=unexpected)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for w in report.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    for _, reason in report.failed:
+        print(f"error: {reason}", file=sys.stderr)
+    for p in report.written:
+        print(p)
+    print(f"import: {report.summary}", file=sys.stderr)
+    return 2 if report.failed else 0

@@ -4,11 +4,15 @@
 `import_files(source, paths, out_dir)` converts files to `.a2a.npz` (scenario_io); `load_scenarionet`
 and `load_commonroad` return Scenario objects, `nuplan_from_paths` yields nuPlan scenarios lazily. Bad input raises ScenarioImportError (a ValueError)
 naming the file and the field; one bad track in a good file is dropped with a warning.
+`import_batch` converts many files, going on past the ones that fail, and says which failed and why.
 """
 
 from __future__ import annotations
 
 import re
+import traceback
+import warnings
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..scenario import Scenario
@@ -18,7 +22,8 @@ from .safe_pickle import UnsafePickleError
 
 SOURCES = ("scenarionet", "commonroad")
 
-__all__ = ["SOURCES", "ScenarioImportError", "UnsafePickleError", "import_files", "load_commonroad",
+__all__ = ["SOURCES", "BatchReport", "ScenarioImportError", "UnsafePickleError", "import_batch", "import_files",
+           "load_commonroad",
            "load_scenarionet", "load_source", "import_nuplan", "nuplan_from_paths"]
 
 
@@ -81,6 +86,54 @@ def import_files(source: str, paths: list[Path], out_dir: Path) -> list[Path]:
         for scenario in load_source(source, Path(path)):
             written.append(save_scenario(scenario, out_dir / _safe_name(scenario.token)))
     return written
+
+
+@dataclass
+class BatchReport:
+    """What `import_batch` did: the files written, one line per failed input, every warning raised."""
+
+    written: list[Path] = field(default_factory=list)
+    ok: list[Path] = field(default_factory=list)  # inputs that imported
+    failed: list[tuple[Path, str]] = field(default_factory=list)  # (input, one-line reason)
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def summary(self) -> str:
+        return f"{len(self.ok)} ok, {len(self.failed)} failed"
+
+
+def import_batch(source: str, paths: list[Path], out_dir: Path, on_unexpected=None) -> BatchReport:
+    """`import_files`, going on past the files that fail: each failure is one line in `failed`.
+
+    Expected failures (ScenarioImportError and other ValueErrors, OSError) give their message; an
+    unexpected exception is a bug: it is reported the same way, and `on_unexpected(path, text)` gets its
+    traceback (the CLI prints it). Warnings (dropped tracks, defaults) are collected, once each."""
+    if source not in SOURCES:
+        raise ScenarioImportError(f"source: unknown format {source!r} (known: {', '.join(SOURCES)})")
+    out_dir = Path(out_dir)
+    report = BatchReport()
+    for path in map(Path, paths):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                written = [save_scenario(sc, out_dir / _safe_name(sc.token)) for sc in load_source(source, path)]
+            except (ValueError, OSError, MemoryError) as exc:
+                msg = str(exc) if str(path) in str(exc) else f"{path}: {exc}"
+                report.failed.append((path, " ".join(msg.split())))
+                written = None
+            except Exception as exc:  # a bug, not bad input: reported, and the batch goes on
+                report.failed.append((path, f"{path}: internal error ({type(exc).__name__}: {exc})"))
+                if on_unexpected is not None:
+                    on_unexpected(path, traceback.format_exc())
+                written = None
+        for w in caught:
+            text = " ".join(str(w.message).split())
+            if text not in report.warnings:
+                report.warnings.append(text)
+        if written is not None:
+            report.ok.append(path)
+            report.written.extend(written)
+    return report
 
 
 def import_nuplan(paths: list[str | Path], map_root: str | Path | None, out_dir: Path,

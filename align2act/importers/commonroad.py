@@ -14,7 +14,8 @@ Choices (documented):
   (position taken as the box centre and shifted back to the rear axle by 1.461 m). Where the
   recording has less than 2 s before the initial state, the ego's history is padded by extrapolating
   the initial state backwards at constant speed along its heading (agents are invalid in padded
-  frames). `ego_valid` is True for the history and the start frame only; later rows repeat the start
+  frames). An obstacle whose box overlaps the ego's initial box is dropped (see overlap), listed in
+  `metadata['start_overlaps_dropped']`. `ego_valid` is True for the history and the start frame only; later rows repeat the start
   state (finite, never used as an expert). `metadata['expert'] = False`.
 - Goal: the goal region goes to `metadata['goal']` as JSON (polygons as [[x, y], ...], centre, time
   interval in s from the start frame, velocity/orientation intervals where given, goal lanelets);
@@ -42,6 +43,7 @@ from ..scene import Route
 from ..types import AGENT_STATE_DIM, EGO_STATE_DIM, AgentType, BoundaryType, EgoIndex
 from ..vehicle import PACIFICA
 from .common import ScenarioImportError, chain_centerline, hole_free_parts, resample
+from .overlap import drop_start_overlaps
 
 MAX_ITERATIONS = 150
 VEHICLE_KINDS = {"car", "truck", "bus", "motorcycle", "taxi", "priorityvehicle", "parkedvehicle", "train", "unknown"}
@@ -330,6 +332,8 @@ def _scenarios(cr_scenario, problems, path: Path) -> list[Scenario]:
                              types=np.array([_agent_kind(ob.obstacle_type) for ob in kept], np.int64),
                              sizes=np.array([_size(ob.obstacle_shape) for ob in kept]).reshape(-1, 2),
                              states=agent_states, valid=agent_valid)
+        agents, meta["agent_source_ids"], meta["start_overlaps_dropped"] = drop_start_overlaps(
+            agents, meta["agent_source_ids"], rear, PACIFICA, start, where)
         lights = LightTimeline(np.zeros(0, np.int64), np.zeros((t_total, 0), np.int64))
         out.append(Scenario(token=f"{cr_scenario.scenario_id}-{pid}", scenario_type="unknown", map=map_data,
                             timestamps=DT * np.arange(t_total), ego_states=ego, agents=agents, traffic_lights=lights,

@@ -19,8 +19,13 @@ Choices (documented defaults):
   to its own polygon (nuScenes), accepted within 0.8-3.0 m; else the source's `width` column; else
   1.75 m (a 3.5 m lane). Drivable area: the union of lane surfaces closed by 0.3 m (fills slivers
   between adjacent lanes), plus nuScenes drivable-area faces that hold a lane.
-- Speed limits: `speed_limit_mph`/`speed_limit_kmh` when > 0; lanes without one inherit from their
-  neighbours in the lane graph; otherwise nan (MapData default, 13.41 m/s = 30 mph).
+- Speed limits: `speed_limit_mph`/`speed_limit_kmh` when > 0 and not a placeholder (nuScenes' 100 km/h on
+  every lane); lanes without one inherit from their neighbours in the lane graph; otherwise the default of
+  the road class (LANE_FREEWAY: motorway, else urban; see speed_limits). `metadata['speed_limits']` counts
+  which lanes got which.
+- Malformed elements: a track, lane, map area or light with a malformed field is dropped with a warning
+  naming file, element and field, and listed in `metadata` (`dropped_tracks`, `dropped_map_features`,
+  `dropped_lights`); a malformed ego, time stamps or top-level structure fails the file.
 - Light states: *STOP* -> RED, *CAUTION* -> YELLOW, *GO* -> GREEN, UNKNOWN/FLASHING/missing -> UNKNOWN.
   One stop line per controlled lane, across it at the stop point.
 - Time: a 10 Hz log (step within 2 % of 0.1 s) keeps its frames on the nominal 0.1 s grid; any other
@@ -28,6 +33,7 @@ Choices (documented defaults):
 - Frames: start_index = 20 (2 s of past) or the first frame with that much expert past;
   num_iterations = min(150, what the log holds after it). A 9.1 s Waymo scene simulates 7.1 s and has
   no log beyond its end: the open-loop metrics only see the horizons the log covers.
+- An agent whose box overlaps the ego's at the start frame is dropped (see overlap).
 - Stop signs are not mapped (no stop-sign rule downstream); they are counted in the metadata.
 """
 
@@ -36,6 +42,7 @@ from __future__ import annotations
 import ast
 import pickle
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -48,9 +55,10 @@ from ..types import AGENT_STATE_DIM, AgentType, BoundaryType, LightState
 from ..vehicle import PACIFICA
 from .common import (DEFAULT_LANE_HALF_WIDTH, MAX_HALF_WIDTH, MIN_HALF_WIDTH, ScenarioImportError, build_route,
                      dedupe_polyline, ego_states_from_rear_axle, fill_half_widths, hole_free_parts, nominal_grid,
-                     offset_polyline, propagate_speed_limits, ray_half_widths, remove_position_jumps, resample,
-                     turn_of)
+                     offset_polyline, ray_half_widths, remove_position_jumps, resample, turn_of)
+from .overlap import drop_start_overlaps
 from .safe_pickle import UnsafePickleError, safe_load
+from .speed_limits import assign_speed_limits, warn_text
 
 MAX_ITERATIONS = 150  # 15 s, nuPlan's scenario length
 LANE_TYPES = {"LANE_SURFACE_STREET", "LANE_FREEWAY", "LANE_SURFACE_UNSTRUCTURE", "LANE_UNKNOWN", "LANE_UNDEFINED"}
@@ -89,6 +97,35 @@ def _literal(value, where: str):
     return value
 
 
+def _as_list(value, where: str, field: str) -> list:
+    """A list-valued field (lane references, neighbours): None -> [], a str() -> parsed; anything that is
+    not a sequence is a ScenarioImportError naming the field."""
+    value = _literal(value, f"{where}: field '{field}'")
+    if value is None:
+        return []
+    if isinstance(value, np.ndarray):
+        return list(value.reshape(-1))
+    if isinstance(value, (list, tuple)):
+        return list(value)
+    raise ScenarioImportError(f"{where}: field '{field}' is {type(value).__name__} {str(value)[:40]!r}, expected a list")
+
+
+def _points(value, where: str, field: str, min_points: int = 2) -> np.ndarray:
+    """A finite `(P, 2)` point array from a `(P, 2|3)` field; ScenarioImportError otherwise."""
+    try:
+        pts = np.asarray(_literal(value, f"{where}: field '{field}'"), dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ScenarioImportError(f"{where}: field '{field}' is not a numeric array ({str(value)[:40]!r})") from None
+    if pts.ndim != 2 or pts.shape[1] < 2 or len(pts) < min_points or not np.all(np.isfinite(pts[:, :2])):
+        raise ScenarioImportError(f"{where}: field '{field}' has shape {pts.shape}, expected finite "
+                                  f"(P >= {min_points}, 2|3)")
+    return pts[:, :2]
+
+
+# What a malformed element raises before our own checks catch it; such an element is dropped, not the file.
+_BAD_ELEMENT = (ScenarioImportError, ValueError, TypeError, KeyError, IndexError, AttributeError)
+
+
 def _float(value, default=float("nan")) -> float:
     try:
         v = float(value)
@@ -121,12 +158,25 @@ def _read(path: Path) -> dict:
 def _timestamps(data: dict, path: Path, n: int) -> np.ndarray:
     md = data["metadata"]
     if "ts" in md:
-        ts = np.asarray(md["ts"], dtype=np.float64).reshape(-1)
+        try:
+            ts = np.asarray(md["ts"], dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            raise ScenarioImportError(f"{path}: field 'metadata.ts' is not a numeric array "
+                                      f"({str(md['ts'])[:40]!r})") from None
         if len(ts) != n:
             raise ScenarioImportError(f"{path}: field 'metadata.ts' has {len(ts)} stamps, tracks have {n} steps")
+        if not len(ts):
+            raise ScenarioImportError(f"{path}: field 'metadata.ts' is empty")
         return ts - ts[0]
     rate = _float(md.get("sample_rate"), DT)
     return rate * np.arange(n)
+
+
+def _numeric(value, where: str, field: str) -> np.ndarray:
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ScenarioImportError(f"{where}: field '{field}' is not numeric ({str(value)[:40]!r})") from None
 
 
 def _track_arrays(tid: str, track: dict, n: int, where: str):
@@ -134,18 +184,20 @@ def _track_arrays(tid: str, track: dict, n: int, where: str):
     if not isinstance(track, dict) or "state" not in track:
         raise ScenarioImportError(f"{where}: missing field 'state'")
     st = track["state"]
+    if not isinstance(st, dict):
+        raise ScenarioImportError(f"{where}: field 'state' is {type(st).__name__}, expected a dict")
     for key in ("position", "heading", "valid"):
         if key not in st:
             raise ScenarioImportError(f"{where}: missing field 'state.{key}'")
-    pos = np.asarray(st["position"], dtype=np.float64)
+    pos = _numeric(st["position"], where, "state.position")
     if pos.ndim != 2 or pos.shape[0] != n or pos.shape[1] < 2:
         raise ScenarioImportError(f"{where}: field 'state.position' has shape {pos.shape}, expected ({n}, 2|3)")
-    heading = np.asarray(st["heading"], dtype=np.float64).reshape(-1)
-    valid = np.asarray(st["valid"]).reshape(-1).astype(bool)
+    heading = _numeric(st["heading"], where, "state.heading").reshape(-1)
+    valid = _numeric(st["valid"], where, "state.valid").reshape(-1).astype(bool)
     if len(heading) != n or len(valid) != n:
         raise ScenarioImportError(f"{where}: fields 'state.heading'/'state.valid' must have {n} steps")
     if "velocity" in st:
-        vel = np.asarray(st["velocity"], dtype=np.float64)
+        vel = _numeric(st["velocity"], where, "state.velocity")
         if vel.shape != (n, 2):
             raise ScenarioImportError(f"{where}: field 'state.velocity' has shape {vel.shape}, expected ({n}, 2)")
     else:
@@ -159,7 +211,7 @@ def _track_arrays(tid: str, track: dict, n: int, where: str):
     kind = AGENT_TYPES.get(str(track.get("type", "UNSET")).upper(), AgentType.STATIC_OBJECT)
     size = []
     for key, default in zip(("length", "width"), DEFAULT_SIZES[kind]):
-        v = np.asarray(st.get(key, np.full(n, default)), dtype=np.float64).reshape(-1)
+        v = _numeric(st.get(key, np.full(n, default)), where, f"state.{key}").reshape(-1)
         v = v[valid[: len(v)]] if len(v) == n else v
         v = v[np.isfinite(v) & (v > 0)]
         size.append(float(np.median(v)) if len(v) else default)
@@ -190,11 +242,11 @@ def _boundary_type(feature_type: str) -> BoundaryType:
     return BoundaryType.DASHED
 
 
-def _lane_side(lane_pts: np.ndarray, refs, features: dict, side: float, where: str):
+def _lane_side(lane_pts: np.ndarray, refs, features: dict, side: float, where: str, field: str):
     """Half widths (P,) from referenced boundary features (nan where none) and the side's type."""
     w = np.full(len(lane_pts), np.nan)
     types: list[tuple[int, BoundaryType]] = []
-    for ref in _literal(refs, where) or []:
+    for ref in _as_list(refs, where, field):
         if not isinstance(ref, dict):
             continue
         fid = str(ref.get("boundary_feature_id", ""))
@@ -202,9 +254,7 @@ def _lane_side(lane_pts: np.ndarray, refs, features: dict, side: float, where: s
         poly = None if feat is None else feat.get("polyline")
         if poly is None:
             continue
-        poly = np.asarray(poly, dtype=np.float64)[:, :2]
-        if len(poly) < 2:
-            continue
+        poly = _points(poly, f"{path_of(where)}: boundary {fid}", "polyline")
         i0 = int(_float(ref.get("lane_start_index"), 0))
         i1 = int(_float(ref.get("lane_end_index"), len(lane_pts) - 1))
         i0, i1 = max(0, i0), min(len(lane_pts) - 1, i1)
@@ -216,6 +266,11 @@ def _lane_side(lane_pts: np.ndarray, refs, features: dict, side: float, where: s
         types.append((i1 - i0 + 1, _boundary_type(btype if "UNKNOWN" not in btype.upper() else str(feat.get("type", "")))))
     kind = max(types, key=lambda t: t[0])[1] if types else None
     return w, kind
+
+
+def path_of(where: str) -> str:
+    """The file part of a `"<file>: lane 7"` location."""
+    return where.split(": ")[0]
 
 
 def _infer_graph(raw: dict[int, np.ndarray], tol: float = 1.0, max_turn: float = 0.8) -> dict[int, tuple[list, list]]:
@@ -236,81 +291,136 @@ def _infer_graph(raw: dict[int, np.ndarray], tol: float = 1.0, max_turn: float =
     return graph
 
 
+def _lane(lid: int, pts: np.ndarray, f: dict, features: dict, ids: dict[str, int], raw: dict, inferred,
+          has_graph: bool, where: str) -> Lane:
+    """One lane from its feature dict (see the module doc); ScenarioImportError on a malformed field."""
+    wl, tl = _lane_side(pts, f.get("left_boundaries"), features, 1.0, where, "left_boundaries")
+    wr, tr = _lane_side(pts, f.get("right_boundaries"), features, -1.0, where, "right_boundaries")
+    polygon = f.get("polygon")
+    if polygon is not None and np.asarray(polygon).ndim == 2 and len(polygon) >= 3:
+        ring = shapely.LinearRing(_points(polygon, where, "polygon", 3))
+        wl = np.where(np.isfinite(wl), wl, ray_half_widths(pts, ring, 1.0))
+        wr = np.where(np.isfinite(wr), wr, ray_half_widths(pts, ring, -1.0))
+    fallback_l = fallback_r = DEFAULT_LANE_HALF_WIDTH
+    width = f.get("width")
+    if width is not None and np.asarray(width).ndim == 2 and np.asarray(width).shape[1] == 2 \
+            and len(width) == len(f["polyline"]):
+        wcol = _numeric(width, where, "width")
+        keep = np.concatenate([[True], np.linalg.norm(np.diff(np.asarray(f["polyline"], dtype=np.float64)[:, :2],
+                                                               axis=0), axis=1) > 0.01])
+        wcol = wcol[keep][: len(pts)]
+        ok = (wcol >= MIN_HALF_WIDTH) & (wcol <= MAX_HALF_WIDTH)
+        fallback_l = np.where(ok[:, 0], wcol[:, 0], DEFAULT_LANE_HALF_WIDTH)
+        fallback_r = np.where(ok[:, 1], wcol[:, 1], DEFAULT_LANE_HALF_WIDTH)
+    wl, wr = fill_half_widths(wl, fallback_l), fill_half_widths(wr, fallback_r)
+    if inferred is not None:
+        preds, succs = inferred[lid]
+    else:
+        preds = [ids.get(str(i)) for i in _as_list(f.get("entry_lanes"), where, "entry_lanes")]
+        succs = [ids.get(str(i)) for i in _as_list(f.get("exit_lanes"), where, "exit_lanes")]
+    preds = [i for i in preds if i in raw and i != lid]
+    succs = [i for i in succs if i in raw and i != lid]
+    neighbours = []
+    for side in ("left_neighbor", "right_neighbor"):
+        cand = None
+        for ref in _as_list(f.get(side), where, side):
+            nid = ids.get(str(ref.get("feature_id"))) if isinstance(ref, dict) else None
+            if nid in raw and nid != lid:
+                cand = nid
+                break
+        neighbours.append(cand)
+    no_marks = tl is None and tr is None
+    unmarked = BoundaryType.VIRTUAL if no_marks and has_graph else BoundaryType.DASHED
+    return Lane(
+        id=lid, centerline=pts, left_boundary=offset_polyline(pts, wl), right_boundary=offset_polyline(pts, -wr),
+        speed_limit=float("nan"), predecessors=tuple(preds), successors=tuple(succs),
+        left_neighbor=neighbours[0], right_neighbor=neighbours[1],
+        left_boundary_type=tl if tl is not None else unmarked, right_boundary_type=tr if tr is not None else unmarked,
+        is_intersection=bool(has_graph and no_marks and preds and succs), turn=turn_of(pts, u_turn=False))
+
+
+def _without_dropped(lanes: dict[int, Lane]) -> dict[int, Lane]:
+    """Lanes with references to dropped lanes removed (the map refuses unknown ids)."""
+    known = set(lanes)
+    return {lid: replace(ln, predecessors=tuple(i for i in ln.predecessors if i in known),
+                         successors=tuple(i for i in ln.successors if i in known),
+                         left_neighbor=ln.left_neighbor if ln.left_neighbor in known else None,
+                         right_neighbor=ln.right_neighbor if ln.right_neighbor in known else None)
+            for lid, ln in lanes.items()}
+
+
+def _speed_limits(lanes: dict[int, Lane], features: dict, key_of: dict[int, str], dataset: str, region: str,
+                  path: Path) -> dict:
+    """Lane limits from `speed_limit_mph` / `speed_limit_kmh`, else inherited, else per road class
+    (speed_limits module); LANE_FREEWAY lanes are motorway, the rest urban."""
+    file_limits, road_class = {}, {}
+    for lid in lanes:
+        f = features[key_of[lid]]
+        limit = _float(f.get("speed_limit_mph")) * 0.44704
+        if not limit > 0:
+            limit = _float(f.get("speed_limit_kmh")) / 3.6
+        if limit > 0:
+            file_limits[lid] = limit
+        road_class[lid] = "motorway" if "FREEWAY" in str(f.get("type", "")).upper() else "urban"
+    info = assign_speed_limits(lanes, file_limits, road_class, dataset, region)
+    text = warn_text(str(path), info)
+    if text:
+        warnings.warn(text)
+    return info
+
+
 def _build_map(data: dict, path: Path, dataset: str) -> tuple[MapData, dict[str, int], dict]:
     features = {str(k): v for k, v in data["map_features"].items() if isinstance(v, dict)}
     lane_keys = [k for k, v in features.items() if str(v.get("type", "")).upper() in LANE_TYPES]
     ids = _int_ids(lane_keys)
     raw: dict[int, np.ndarray] = {}
+    dropped: list[str] = []
+    degenerate = 0
+
+    def drop(key: str, exc: Exception) -> None:
+        reason = exc if isinstance(exc, ScenarioImportError) else f"{path}: map feature {key}: {type(exc).__name__}: {exc}"
+        warnings.warn(f"dropped map feature: {reason}")
+        dropped.append(key)
+
     for k in lane_keys:
-        poly = features[k].get("polyline")
-        if poly is None:
-            warnings.warn(f"{path}: lane {k} has no 'polyline'; dropped")
+        if features[k].get("polyline") is None:
+            drop(k, ScenarioImportError(f"{path}: lane {k}: missing field 'polyline'"))
             continue
-        pts = np.asarray(poly, dtype=np.float64)
-        if pts.ndim != 2 or pts.shape[1] < 2 or not np.all(np.isfinite(pts[:, :2])):
-            warnings.warn(f"{path}: lane {k} field 'polyline' is not a finite (P, 2|3) array; dropped")
+        try:
+            pts = dedupe_polyline(_points(features[k]["polyline"], f"{path}: lane {k}", "polyline", 1), 0.01)
+        except ScenarioImportError as exc:
+            drop(k, exc)
             continue
-        pts = dedupe_polyline(pts[:, :2], 0.01)
         if len(pts) >= 2:
             raw[ids[k]] = pts
+        else:
+            degenerate += 1  # a one-point lane (Waymo has a few): no direction, nothing to drive
+    if not raw:
+        raise ScenarioImportError(f"{path}: field 'map_features' holds no usable lanes")
     key_of = {v: k for k, v in ids.items()}
     has_graph = any("exit_lanes" in features[key_of[i]] for i in raw)
     inferred = None if has_graph else _infer_graph(raw)
-    edge_lines = [np.asarray(v["polyline"], dtype=np.float64)[:, :2] for k, v in features.items()
-                  if "polyline" in v and ("EDGE" in str(v.get("type", "")).upper()
-                                          or (dataset == "nuscenes" and k.startswith("boundary_")))]
+    edge_lines = []
+    for k, v in features.items():
+        if "polyline" in v and ("EDGE" in str(v.get("type", "")).upper()
+                                or (dataset == "nuscenes" and k.startswith("boundary_"))):
+            try:
+                edge_lines.append(_points(v["polyline"], f"{path}: road edge {k}", "polyline", 1))
+            except ScenarioImportError as exc:
+                drop(k, exc)
 
     lanes: dict[int, Lane] = {}
     for lid, pts in raw.items():
-        f = features[key_of[lid]]
         where = f"{path}: lane {key_of[lid]}"
-        wl, tl = _lane_side(pts, f.get("left_boundaries"), features, 1.0, where)
-        wr, tr = _lane_side(pts, f.get("right_boundaries"), features, -1.0, where)
-        if "polygon" in f and np.asarray(f["polygon"]).ndim == 2 and len(f["polygon"]) >= 3:
-            ring = shapely.LinearRing(np.asarray(f["polygon"], dtype=np.float64)[:, :2])
-            wl = np.where(np.isfinite(wl), wl, ray_half_widths(pts, ring, 1.0))
-            wr = np.where(np.isfinite(wr), wr, ray_half_widths(pts, ring, -1.0))
-        fallback_l = fallback_r = DEFAULT_LANE_HALF_WIDTH
-        width = f.get("width")
-        if width is not None and np.asarray(width).ndim == 2 and np.asarray(width).shape[1] == 2 \
-                and len(width) == len(features[key_of[lid]]["polyline"]):
-            wcol = np.asarray(width, dtype=np.float64)
-            keep = np.concatenate([[True], np.linalg.norm(np.diff(np.asarray(f["polyline"])[:, :2], axis=0), axis=1) > 0.01])
-            wcol = wcol[keep][: len(pts)]
-            ok = (wcol >= MIN_HALF_WIDTH) & (wcol <= MAX_HALF_WIDTH)
-            fallback_l = np.where(ok[:, 0], wcol[:, 0], DEFAULT_LANE_HALF_WIDTH)
-            fallback_r = np.where(ok[:, 1], wcol[:, 1], DEFAULT_LANE_HALF_WIDTH)
-        wl, wr = fill_half_widths(wl, fallback_l), fill_half_widths(wr, fallback_r)
-        if inferred is not None:
-            preds, succs = inferred[lid]
-        else:
-            preds = [ids.get(str(i)) for i in _literal(f.get("entry_lanes", []), where) or []]
-            succs = [ids.get(str(i)) for i in _literal(f.get("exit_lanes", []), where) or []]
-        preds = [i for i in preds if i in raw and i != lid]
-        succs = [i for i in succs if i in raw and i != lid]
-        neighbours = []
-        for side in ("left_neighbor", "right_neighbor"):
-            cand = None
-            for ref in _literal(f.get(side, []), where) or []:
-                nid = ids.get(str(ref.get("feature_id"))) if isinstance(ref, dict) else None
-                if nid in raw and nid != lid:
-                    cand = nid
-                    break
-            neighbours.append(cand)
-        limit = _float(f.get("speed_limit_mph")) * 0.44704
-        if not limit > 0:
-            limit = _float(f.get("speed_limit_kmh")) / 3.6
-        no_marks = tl is None and tr is None
-        lanes[lid] = Lane(
-            id=lid, centerline=pts, left_boundary=offset_polyline(pts, wl), right_boundary=offset_polyline(pts, -wr),
-            speed_limit=limit if limit > 0 else float("nan"), predecessors=tuple(preds), successors=tuple(succs),
-            left_neighbor=neighbours[0], right_neighbor=neighbours[1],
-            left_boundary_type=tl if tl is not None else (BoundaryType.VIRTUAL if no_marks and has_graph else BoundaryType.DASHED),
-            right_boundary_type=tr if tr is not None else (BoundaryType.VIRTUAL if no_marks and has_graph else BoundaryType.DASHED),
-            is_intersection=bool(has_graph and no_marks and preds and succs), turn=turn_of(pts, u_turn=False))
+        try:
+            lanes[lid] = _lane(lid, pts, features[key_of[lid]], features, ids, raw, inferred, has_graph, where)
+        except _BAD_ELEMENT as exc:
+            drop(key_of[lid], exc)
     if not lanes:
         raise ScenarioImportError(f"{path}: field 'map_features' holds no lanes")
-    propagate_speed_limits(lanes)
+    if len(lanes) < len(raw):
+        lanes = _without_dropped(lanes)
+    limit_info = _speed_limits(lanes, features, key_of, dataset, str(data["metadata"].get("map", "")), path)
 
     areas: list[MapArea] = []
     area_kinds = {"CROSSWALK": "crosswalk", "SPEED_BUMP": "speed_bump", "DRIVEWAY": "driveway",
@@ -320,10 +430,12 @@ def _build_map(data: dict, path: Path, dataset: str) -> tuple[MapData, dict[str,
         kind = area_kinds.get(str(v.get("type", "")).upper())
         if kind is None or "polygon" not in v:
             continue
-        poly = np.asarray(v["polygon"], dtype=np.float64)
-        if poly.ndim == 2 and len(poly) >= 3 and np.all(np.isfinite(poly[:, :2])):
-            areas.append(MapArea(id=next_id, kind=kind, polygon=poly[:, :2]))
-            next_id += 1
+        try:
+            areas.append(MapArea(id=next_id, kind=kind, polygon=_points(v["polygon"], f"{path}: {kind} {k}", "polygon", 3)))
+        except _BAD_ELEMENT as exc:
+            drop(k, exc)
+            continue
+        next_id += 1
 
     surface = shapely.union_all([ln.polygon for ln in lanes.values()]).buffer(0.3).buffer(-0.3)
     if dataset == "nuscenes" and edge_lines:  # drivable-area outline: keep its faces that hold a lane
@@ -335,46 +447,76 @@ def _build_map(data: dict, path: Path, dataset: str) -> tuple[MapData, dict[str,
     drivable = hole_free_parts(surface)
     num_stop_signs = sum(1 for v in features.values() if str(v.get("type", "")).upper() == "STOP_SIGN")
     info = {"num_lanes": len(lanes), "lane_graph": "file" if has_graph else "inferred_from_contact",
-            "num_stop_signs_unmapped": num_stop_signs, "num_road_edges": len(edge_lines)}
-    return MapData(lanes=lanes, areas=areas, drivable_area=drivable), ids, info
+            "num_stop_signs_unmapped": num_stop_signs, "num_road_edges": len(edge_lines),
+            "dropped_map_features": dropped,
+            "one_point_lanes_skipped": degenerate, "speed_limits": limit_info}
+    return (MapData(lanes=lanes, areas=areas, drivable_area=drivable, default_speed_limit=limit_info["map_default_m_s"]),
+            ids, info)
+
+
+def _light(light, where: str, lane: int, map_data: MapData, n_src: int, src_index: np.ndarray):
+    """(states on the 0.1 s grid (T,), its stop line) of one light; ScenarioImportError on a bad field."""
+    if not isinstance(light, dict):
+        raise ScenarioImportError(f"{where}: is {type(light).__name__}, expected a dict")
+    state = light.get("state")
+    seq = state.get("object_state") if isinstance(state, dict) else None
+    if seq is None:
+        raise ScenarioImportError(f"{where}: missing field 'state.object_state'")
+    if isinstance(seq, (str, bytes)) or not hasattr(seq, "__len__"):
+        raise ScenarioImportError(f"{where}: field 'state.object_state' is {type(seq).__name__}, expected a list")
+    seq = list(seq)
+    if len(seq) != n_src:
+        raise ScenarioImportError(f"{where}: field 'state.object_state' has {len(seq)} steps, tracks have {n_src}")
+    src = np.array([light_state(s) for s in seq], dtype=np.int64)
+    ln = map_data.lanes[lane]
+    stop = light.get("stop_point")
+    sp = ln.centerline[0]
+    if stop is not None:
+        p = _numeric(stop, where, "stop_point").reshape(-1)
+        if len(p) < 2:
+            raise ScenarioImportError(f"{where}: field 'stop_point' has {len(p)} values, expected 2 or 3")
+        if np.all(np.isfinite(p[:2])):
+            sp = p[:2]
+    j = int(np.argmin(np.linalg.norm(ln.centerline - sp, axis=1)))
+    h = polyline_headings(ln.centerline)[j]
+    normal = np.array([-np.sin(h), np.cos(h)])
+    half_l = float(np.linalg.norm(ln.left_boundary[j] - ln.centerline[j]))
+    half_r = float(np.linalg.norm(ln.right_boundary[j] - ln.centerline[j]))
+    return src[src_index], StopLine(id=lane, line=np.array([sp + half_l * normal, sp - half_r * normal]),
+                                    lane_ids=(lane,))
 
 
 def _lights(data: dict, path: Path, map_data: MapData, lane_ids: dict[str, int], n_src: int,
-            src_index: np.ndarray) -> tuple[LightTimeline, list[StopLine], int]:
+            src_index: np.ndarray) -> tuple[LightTimeline, list[StopLine], int, list[str]]:
+    """Light timelines, stop lines, how many lights are on unmapped lanes (or duplicates), and the keys of
+    malformed lights, dropped with a warning."""
     states_by_lane: dict[int, np.ndarray] = {}
     stop_lines: list[StopLine] = []
-    skipped = 0
-    for key, light in (data.get("dynamic_map_states") or {}).items():
+    skipped, dropped = 0, []
+    lights = data.get("dynamic_map_states")
+    if lights is not None and not isinstance(lights, dict):
+        warnings.warn(f"dropped lights: {path}: field 'dynamic_map_states' is {type(lights).__name__}, "
+                      "expected a dict; no traffic lights imported")
+        lights, dropped = {}, ["dynamic_map_states"]
+    for key, light in (lights or {}).items():
         where = f"{path}: dynamic_map_states[{key}]"
-        if not isinstance(light, dict):
-            raise ScenarioImportError(f"{where}: expected a dict")
-        lane = lane_ids.get(str(light.get("lane")))
-        if lane is None or lane not in map_data.lanes or lane in states_by_lane:
+        lane = lane_ids.get(str(light.get("lane"))) if isinstance(light, dict) else None
+        if isinstance(light, dict) and (lane is None or lane not in map_data.lanes or lane in states_by_lane):
             skipped += 1  # a light on a lane we do not map (bike lanes) or a duplicate
             continue
-        seq = (light.get("state") or {}).get("object_state")
-        if seq is None:
-            raise ScenarioImportError(f"{where}: missing field 'state.object_state'")
-        seq = list(seq)
-        if len(seq) != n_src:
-            raise ScenarioImportError(f"{where}: field 'state.object_state' has {len(seq)} steps, tracks have {n_src}")
-        src = np.array([light_state(s) for s in seq], dtype=np.int64)
-        states_by_lane[lane] = src[src_index]
-        ln = map_data.lanes[lane]
-        stop = light.get("stop_point")
-        sp = np.asarray(stop, dtype=np.float64).reshape(-1)[:2] if stop is not None else ln.centerline[0]
-        if not np.all(np.isfinite(sp)):
-            sp = ln.centerline[0]
-        j = int(np.argmin(np.linalg.norm(ln.centerline - sp, axis=1)))
-        h = polyline_headings(ln.centerline)[j]
-        normal = np.array([-np.sin(h), np.cos(h)])
-        half_l = float(np.linalg.norm(ln.left_boundary[j] - ln.centerline[j]))
-        half_r = float(np.linalg.norm(ln.right_boundary[j] - ln.centerline[j]))
-        stop_lines.append(StopLine(id=lane, line=np.array([sp + half_l * normal, sp - half_r * normal]), lane_ids=(lane,)))
+        try:
+            states_by_lane[lane], stop_line = _light(light, where, lane, map_data, n_src, src_index)
+        except _BAD_ELEMENT as exc:
+            reason = exc if isinstance(exc, ScenarioImportError) else f"{where}: {type(exc).__name__}: {exc}"
+            warnings.warn(f"dropped light: {reason}")
+            dropped.append(str(key))
+            states_by_lane.pop(lane, None)
+            continue
+        stop_lines.append(stop_line)
     ids = np.array(sorted(states_by_lane), dtype=np.int64)
     states = (np.stack([states_by_lane[i] for i in ids], axis=1) if len(ids)
               else np.zeros((len(src_index), 0), np.int64))
-    return LightTimeline(ids, states), stop_lines, skipped
+    return LightTimeline(ids, states), stop_lines, skipped, dropped
 
 
 def load_scenarionet(path: str | Path) -> Scenario:
@@ -389,7 +531,7 @@ def load_scenarionet(path: str | Path) -> Scenario:
         raise ScenarioImportError(f"{path}: field 'metadata.sdc_id' names track {sdc!r}, which is not in 'tracks'")
     try:
         n_src = len(np.asarray(tracks[sdc]["state"]["position"]))
-    except (KeyError, TypeError):
+    except (KeyError, TypeError, IndexError, ValueError):
         raise ScenarioImportError(f"{path}: track {sdc} (the ego): missing field 'state.position'") from None
     ts = _timestamps(data, path, n_src)
     t_grid, interpolate = nominal_grid(ts, f"{path}: field 'metadata.ts'")
@@ -402,8 +544,9 @@ def load_scenarionet(path: str | Path) -> Scenario:
             continue
         try:
             rows = _track_arrays(tid, tr, n_src, f"{path}: track {tid}")
-        except ScenarioImportError as exc:
-            warnings.warn(f"dropped track: {exc}")
+        except _BAD_ELEMENT as exc:
+            reason = exc if isinstance(exc, ScenarioImportError) else f"{path}: track {tid}: {type(exc).__name__}: {exc}"
+            warnings.warn(f"dropped track: {reason}")
             dropped.append(tid)
             continue
         if rows[1].any():
@@ -446,7 +589,7 @@ def load_scenarionet(path: str | Path) -> Scenario:
     num_iterations = min(MAX_ITERATIONS, last + 1 - start)
 
     map_data, lane_ids, map_info = _build_map(data, path, dataset)
-    lights, stop_lines, lights_skipped = _lights(data, path, map_data, lane_ids, n_src, src_index)
+    lights, stop_lines, lights_skipped, lights_dropped = _lights(data, path, map_data, lane_ids, n_src, src_index)
     map_data = MapData(lanes=map_data.lanes, stop_lines=stop_lines, areas=map_data.areas,
                        drivable_area=map_data.drivable_area)
     route, route_info = build_route(map_data, expert[span, :3])
@@ -457,6 +600,7 @@ def load_scenarionet(path: str | Path) -> Scenario:
                          types=np.array([r[4] for r in agent_rows], np.int64),
                          sizes=np.array([r[3] for r in agent_rows]).reshape(-1, 2),
                          states=states, valid=valid)
+    agents, agent_keys, overlaps = drop_start_overlaps(agents, agent_keys, expert[start, :3], PACIFICA, start, str(path))
     scenario_id = str(md.get("scenario_id", md.get("id", data.get("id", path.stem))))
     metadata = {
         "source": "scenarionet", "dataset": dataset, "file": path.name, "scenario_id": scenario_id,
@@ -464,7 +608,8 @@ def load_scenarionet(path: str | Path) -> Scenario:
         "ego_reference": "rear_axle (logged)" if rear_axle_logged else "box centre shifted back 1.461 m",
         "expert": True, "future_frames_after_end": int(last - (start + num_iterations - 1)),
         "ego_position_jumps_removed": jumps, "dropped_tracks": dropped, "lights_skipped": lights_skipped,
-        "agent_source_ids": agent_keys, **map_info, **route_info,
+        "dropped_lights": lights_dropped,
+        "agent_source_ids": agent_keys, "start_overlaps_dropped": overlaps, **map_info, **route_info,
     }
     return Scenario(token=f"{dataset}-{scenario_id}", scenario_type=str(md.get("scenario_type") or "unknown"),
                     map=map_data, timestamps=t_grid, ego_states=expert, agents=agents, traffic_lights=lights,
