@@ -1,5 +1,6 @@
 """Pictures of scenarios and simulations (matplotlib, Agg): map, lanes, lights by state, crosswalks,
-agents as oriented boxes with ids, the ego and its logged / driven path, plans at chosen steps."""
+agents as oriented boxes with ids, the ego and its logged / driven path, plans at chosen steps, the goal
+region where the scenario has one (CommonRoad). A scenario without a logged expert shows no "logged ego"."""
 
 from __future__ import annotations
 
@@ -48,6 +49,26 @@ def _draw_map(ax, scenario: Scenario, frame: int) -> None:
         ax.plot(*sl.line.T, "-", color=colour, lw=3, zorder=3)
 
 
+def _has_expert(scenario: Scenario) -> bool:
+    """Whether the scenario logs the ego over its simulated frames (CommonRoad planning problems do not)."""
+    lo, hi = scenario.start_index, scenario.end_index + 1
+    return scenario.metadata.get("expert", True) is not False and bool(np.all(scenario.ego_valid[lo:hi]))
+
+
+def _draw_goal(ax, scenario: Scenario) -> list[np.ndarray]:
+    """The goal region's polygons (metadata['goal']['polygons']), drawn; returns them for framing the view."""
+    goal = scenario.metadata.get("goal") if isinstance(scenario.metadata, dict) else None
+    out = []
+    for i, poly in enumerate((goal or {}).get("polygons") or []):
+        pts = np.asarray(poly, dtype=np.float64).reshape(-1, 2)
+        if len(pts) < 3 or not np.all(np.isfinite(pts)):
+            continue
+        ax.add_patch(MplPolygon(pts, closed=True, fc="#2ca02c", ec="#1a6b1a", alpha=0.25, lw=1.0, zorder=3,
+                                label="goal region" if not out else None))
+        out.append(pts)
+    return out
+
+
 def _draw_agents(ax, ids, types, sizes, states, valid, label: bool = True) -> None:
     for i in np.nonzero(valid)[0]:
         corners = box_corners(states[i, :3], sizes[i, 0], sizes[i, 1])
@@ -86,13 +107,16 @@ def render_scenario(scenario: Scenario, frame: int | None = None, path: str | Fs
     fig, ax = plt.subplots(figsize=(6, 6))
     _draw_map(ax, scenario, frame)
     ego = scenario.ego_states
-    ax.plot(ego[scenario.start_index: scenario.end_index + 1, 0], ego[scenario.start_index: scenario.end_index + 1, 1],
-            "-", color="#e377c2", lw=1.2, zorder=4, label="logged ego")
+    goal = _draw_goal(ax, scenario)
+    if _has_expert(scenario):
+        logged = ego[scenario.start_index: scenario.end_index + 1, :2]
+        ax.plot(logged[:, 0], logged[:, 1], "-", color="#e377c2", lw=1.2, zorder=4, label="logged ego")
+    else:  # no log to show: frame the start and the goal region
+        logged = np.concatenate([ego[scenario.start_index: scenario.start_index + 1, :2], *goal])
     a = scenario.agents
     _draw_agents(ax, a.ids, a.types, a.sizes, a.states[frame], a.valid[frame])
     _draw_ego(ax, scenario, ego[frame])
     # centre the view on the logged path over the window, so the whole manoeuvre is in the picture
-    logged = ego[scenario.start_index: scenario.end_index + 1, :2]
     lo, hi = logged.min(axis=0), logged.max(axis=0)
     _frame_view(ax, 0.5 * (lo + hi), max(radius * 0.6, 0.5 * float(np.max(hi - lo)) + 15.0))
     t = (frame - scenario.start_index) * scenario.dt
@@ -101,7 +125,8 @@ def render_scenario(scenario: Scenario, frame: int | None = None, path: str | Fs
 
 
 def _save(fig, ax, path: str | FsPath, dpi: int) -> FsPath:
-    ax.legend(fontsize=6, loc="upper right")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=6, loc="upper right")
     out = FsPath(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=dpi, bbox_inches="tight")
@@ -117,8 +142,10 @@ def render_simulation(scenario: Scenario, history, path: str | FsPath, steps: li
     frame = scenario.start_index + last
     fig, ax = plt.subplots(figsize=(6, 6))
     _draw_map(ax, scenario, min(frame, scenario.num_frames - 1))
-    exp = scenario.expert_states()
-    ax.plot(exp[:, 0], exp[:, 1], "--", color="#888888", lw=1.0, zorder=4, label="logged ego")
+    _draw_goal(ax, scenario)
+    if _has_expert(scenario):
+        exp = scenario.expert_states()
+        ax.plot(exp[:, 0], exp[:, 1], "--", color="#888888", lw=1.0, zorder=4, label="logged ego")
     ax.plot(history.ego_states[:, 0], history.ego_states[:, 1], "-", color="#e377c2", lw=1.4, zorder=4, label="driven ego")
     steps = list(range(0, last, 30)) if steps is None else steps
     for k in steps:
@@ -143,6 +170,7 @@ def render_gif(scenario: Scenario, path: str | FsPath, every: int = 5, radius: f
     def draw(frame: int):
         ax.clear()
         _draw_map(ax, scenario, frame)
+        _draw_goal(ax, scenario)
         a = scenario.agents
         _draw_agents(ax, a.ids, a.types, a.sizes, a.states[frame], a.valid[frame])
         _draw_ego(ax, scenario, scenario.ego_states[frame])

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from pathlib import Path
 
 MODES = ("nonreactive", "reactive", "open_loop")
@@ -33,6 +34,16 @@ def _select(ids: list[str], limit: int | None) -> list[str]:
     return [ids[int(i * step)] for i in range(limit)]
 
 
+def needs_expert(spec: str, mode: str, scenario) -> str | None:
+    """Why `spec` in `mode` cannot be scored on `scenario` (log replay and OLS need a logged expert), else None."""
+    from ..sim.planners import LogReplayPlanner
+
+    reason = LogReplayPlanner.unavailable(scenario)
+    if reason and (mode == "open_loop" or spec.partition(":")[0] == "log_replay"):
+        return reason
+    return None
+
+
 def make_planner(spec: str, scenario):
     from ..sim.planners import get_planner
 
@@ -52,20 +63,31 @@ def run(args: argparse.Namespace) -> int:
 
     ids = args.scenarios or _select(list_scenarios(args.split), args.limit)
     args.out.mkdir(parents=True, exist_ok=True)
-    rows, summary = [], {}
+    rows, summary, skipped = [], {}, {}
     for spec in args.planners:
         for mode in args.modes:
             results = []
             for sid in tqdm(ids, desc=f"{spec} [{mode}]", unit="scn"):
                 sc = get_scenario(sid)
+                reason = needs_expert(spec, mode, sc)
+                if reason:  # not a planner failure: the score is undefined here
+                    skipped.setdefault(f"{spec}|{mode}", []).append(sid)
+                    rows.append({"planner": spec, "mode": mode, "scenario": sid, "type": sc.scenario_type,
+                                 "skipped": reason})
+                    continue
                 history = simulate(sc, make_planner(spec, sc), mode=mode)
                 m = evaluate(history, sc)
                 results.append(m)
                 rows.append({"planner": spec, "mode": mode, "scenario": sid, "type": sc.scenario_type,
                              "score": m.score, "failures": len(history.failures), "terms": m.terms})
             summary[f"{spec}|{mode}"] = aggregate(results)
-    (args.out / "results.json").write_text(json.dumps(_clean({"scenarios": ids, "summary": summary, "rows": rows}),
-                                                      indent=2))
+    for key, sids in skipped.items():  # said once per planner and mode, not per step
+        spec, mode = key.split("|")
+        what = "log replay" if mode != "open_loop" else f"{spec} open-loop (OLS)"
+        print(f"note: {what} skipped on {len(sids)} scenario(s) without a logged expert: {', '.join(sids)}",
+              file=sys.stderr)
+    (args.out / "results.json").write_text(json.dumps(_clean({"scenarios": ids, "summary": summary, "rows": rows,
+                                                              "skipped": skipped}), indent=2))
     table = format_table(summary)
     (args.out / "summary.md").write_text(table + "\n")
     print(table)
@@ -91,7 +113,10 @@ def format_table(summary: dict) -> str:
     lines = ["| planner | mode | score | scenarios | planner failures |", "|---|---|---|---|---|"]
     for key, agg in summary.items():
         spec, mode = key.split("|")
-        m = agg["modes"][mode]
+        m = agg["modes"].get(mode)
+        if m is None:  # every scenario skipped (no logged expert)
+            lines.append(f"| {spec} | {mode} | n/a | 0 | 0 |")
+            continue
         lines.append(f"| {spec} | {mode} | {m['score']:.2f} ({m['score_name']}) | {m['num_scenarios']} | "
                      f"{m['planner_failures']} |")
     return "\n".join(lines)
@@ -103,7 +128,7 @@ def _plot(summary: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    labels = list(summary)
+    labels = [k for k in summary if k.split("|")[1] in summary[k]["modes"]]
     scores = [summary[k]["modes"][k.split("|")[1]]["score"] for k in labels]
     fig, ax = plt.subplots(figsize=(max(4, 1.4 * len(labels)), 3.2))
     ax.bar(range(len(labels)), scores, color="#4c72b0")

@@ -98,7 +98,12 @@ def metrics_report(scenario, history, controller: str) -> dict:
 def run(args: argparse.Namespace) -> int:
     from ..sim import get_planner, simulate
 
+    from .evaluate import needs_expert
+
     scenario = load_scenario_arg(args.scenario)
+    reason = needs_expert(args.planner, args.mode, scenario)
+    if reason:
+        raise ValueError(f"--planner {args.planner} --mode {args.mode}: {reason}; this score is undefined here")
     planner = get_planner(args.planner, scenario=scenario)
     history = simulate(scenario, planner, mode=args.mode, controller=args.controller, max_agents=args.max_agents,
                        progress=args.progress)

@@ -121,7 +121,7 @@ def import_batch(source: str, paths: list[Path], out_dir: Path, on_unexpected=No
                 msg = str(exc) if str(path) in str(exc) else f"{path}: {exc}"
                 report.failed.append((path, " ".join(msg.split())))
                 written = None
-            except Exception as exc:  # a bug, not bad input: reported, and the batch goes on
+            except Exception as exc:  # noqa: BLE001  (a bug, not bad input: reported, and the batch goes on)
                 report.failed.append((path, f"{path}: internal error ({type(exc).__name__}: {exc})"))
                 if on_unexpected is not None:
                     on_unexpected(path, traceback.format_exc())

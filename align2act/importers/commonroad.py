@@ -4,9 +4,14 @@ Choices (documented):
 - Lanes: one per lanelet; left/right bounds as given, centerline = their mean (resampled so both bounds
   have the same count), successors/predecessors as given, neighbours only where the adjacent lanelet
   runs in the same direction. Speed limit: the lanelet's MAX_SPEED traffic sign (CommonRoad stores
-  m/s) where present, else nan (MapData default 13.41 m/s). Boundary types: the line marking where it
+  m/s) where present, else inherited along successors/predecessors, else the default of the lanelet's road
+  class (its lanelet types, else the scenario's tags: interstate/highway -> motorway; see speed_limits),
+  recorded in `metadata['speed_limits']`. Boundary types: the line marking where it
   is solid/dashed; unknown markings are DASHED towards a same-direction neighbour and ROAD_EDGE where
-  there is none. Drivable area: the union of the lanelet surfaces. Traffic lights are not imported.
+  there is none. Drivable area: the union of the lanelet surfaces.
+- Traffic lights (see commonroad_lights): each active light with its cycle, on the lanelets that reference
+  it (a turn-specific light on the referencing lanelet's successors that turn that way), with the lanelet's
+  stop line (else its end); `metadata['traffic_lights']` lists what was imported and what was not, and why.
 - Obstacles -> AgentTracks: positions are the shape centre (shifted by `origin_x_shift` where the
   shape has one), velocity = speed along the orientation; sampled at the file's dt (0.2 s highD,
   0.1 s NGSIM) and linearly interpolated to 0.1 s. Static obstacles are valid in every frame.
@@ -38,12 +43,14 @@ import shapely
 
 from ..frames import center_to_rear_axle, wrap_angle
 from ..map import Lane, MapData, polyline_arclength, polyline_headings
-from ..scenario import DT, HISTORY_S, AgentTracks, LightTimeline, Scenario
+from ..scenario import DT, HISTORY_S, AgentTracks, Scenario
 from ..scene import Route
 from ..types import AGENT_STATE_DIM, EGO_STATE_DIM, AgentType, BoundaryType, EgoIndex
 from ..vehicle import PACIFICA
+from .commonroad_lights import light_timeline, traffic_lights
 from .common import ScenarioImportError, chain_centerline, hole_free_parts, resample
 from .overlap import drop_start_overlaps
+from .speed_limits import assign_speed_limits, warn_text
 
 MAX_ITERATIONS = 150
 VEHICLE_KINDS = {"car", "truck", "bus", "motorcycle", "taxi", "priorityvehicle", "parkedvehicle", "train", "unknown"}
@@ -139,7 +146,22 @@ def _marking(marking, has_neighbor: bool) -> BoundaryType:
     return BoundaryType.DASHED if has_neighbor else BoundaryType.ROAD_EDGE
 
 
-def _build_map(network, path: Path) -> MapData:
+MOTORWAY_TYPES = {"interstate", "highway", "mainCarriageWay", "accessRamp", "exitRamp", "shoulder"}
+MOTORWAY_TAGS = {"interstate", "highway"}
+
+
+def _road_classes(network, tags: set[str]) -> dict[int, str]:
+    """Lanelet id -> road class (speed_limits.ROAD_CLASSES) from its lanelet types, else the scenario's tags."""
+    by_tag = "motorway" if tags & MOTORWAY_TAGS else "rural" if "rural" in tags else "urban"
+    out = {}
+    for ll in network.lanelets:
+        types = {str(getattr(t, "value", t)) for t in (getattr(ll, "lanelet_type", None) or set())}
+        out[ll.lanelet_id] = ("motorway" if types & MOTORWAY_TYPES else "rural" if "country" in types
+                              else "urban" if types & {"urban", "intersection"} else by_tag)
+    return out
+
+
+def _build_map(network, path: Path, tags: set[str] = frozenset(), region: str = "") -> tuple[MapData, dict]:
     limits = _speed_limits(network)
     lanes: dict[int, Lane] = {}
     known = {ll.lanelet_id for ll in network.lanelets}
@@ -156,7 +178,7 @@ def _build_map(network, path: Path) -> MapData:
         right_n = ll.adj_right if ll.adj_right is not None and ll.adj_right_same_direction and ll.adj_right in known else None
         lanes[ll.lanelet_id] = Lane(
             id=ll.lanelet_id, centerline=(left + right) / 2.0, left_boundary=left, right_boundary=right,
-            speed_limit=limits.get(ll.lanelet_id, float("nan")),
+            speed_limit=float("nan"),
             predecessors=tuple(i for i in ll.predecessor if i in known),
             successors=tuple(i for i in ll.successor if i in known),
             left_neighbor=left_n, right_neighbor=right_n,
@@ -164,8 +186,12 @@ def _build_map(network, path: Path) -> MapData:
             right_boundary_type=_marking(ll.line_marking_right_vertices, right_n is not None))
     if not lanes:
         raise ScenarioImportError(f"{path}: field 'lanelet_network' holds no lanelets")
+    info = assign_speed_limits(lanes, limits, _road_classes(network, tags), "commonroad", region)
+    text = warn_text(str(path), info)
+    if text:
+        warnings.warn(text)
     surface = shapely.union_all([ln.polygon for ln in lanes.values()]).buffer(0.05).buffer(-0.05)
-    return MapData(lanes=lanes, drivable_area=hole_free_parts(surface))
+    return MapData(lanes=lanes, drivable_area=hole_free_parts(surface), default_speed_limit=info["map_default_m_s"]), info
 
 
 def _resample_line(points: np.ndarray, n: int) -> np.ndarray:
@@ -242,7 +268,13 @@ def _scenarios(cr_scenario, problems, path: Path) -> list[Scenario]:
     dt_src = float(cr_scenario.dt)
     if not dt_src > 0:
         raise ScenarioImportError(f"{path}: field 'dt' must be > 0, got {dt_src!r}")
-    map_data = _build_map(cr_scenario.lanelet_network, path)
+    tags = {str(getattr(t, "value", t)) for t in (getattr(cr_scenario, "tags", None) or [])}
+    region = str(getattr(getattr(cr_scenario, "scenario_id", None), "country_id", "") or "")
+    map_data, limit_info = _build_map(cr_scenario.lanelet_network, path, tags, region)
+    light_sources, light_info = traffic_lights(cr_scenario.lanelet_network, map_data, path)
+    if light_sources:
+        map_data = MapData(lanes=map_data.lanes, stop_lines=[ls.stop_line for ls in light_sources],
+                           drivable_area=map_data.drivable_area, default_speed_limit=map_data.default_speed_limit)
     obstacles = list(cr_scenario.dynamic_obstacles) + list(cr_scenario.static_obstacles)
     last_step = 0
     for ob in cr_scenario.dynamic_obstacles:
@@ -325,6 +357,7 @@ def _scenarios(cr_scenario, problems, path: Path) -> list[Scenario]:
             "history_padded_frames": pad, "ego_reference": "initial state as box centre, shifted back 1.461 m",
             "goal": goal_info, "tags": sorted(str(getattr(t, "value", t)) for t in (getattr(cr_scenario, "tags", None) or [])),
             "agent_source_ids": [int(ob.obstacle_id) for ob in kept],
+            "speed_limits": limit_info, "traffic_lights": light_info,
             "num_iterations_limited_by": ("map" if num_iterations == frames_on_map else
                                           "recording" if num_iterations == t_total - start else "max_iterations"),
         }
@@ -334,7 +367,7 @@ def _scenarios(cr_scenario, problems, path: Path) -> list[Scenario]:
                              states=agent_states, valid=agent_valid)
         agents, meta["agent_source_ids"], meta["start_overlaps_dropped"] = drop_start_overlaps(
             agents, meta["agent_source_ids"], rear, PACIFICA, start, where)
-        lights = LightTimeline(np.zeros(0, np.int64), np.zeros((t_total, 0), np.int64))
+        lights = light_timeline(light_sources, t_total, pad, dt_src)
         out.append(Scenario(token=f"{cr_scenario.scenario_id}-{pid}", scenario_type="unknown", map=map_data,
                             timestamps=DT * np.arange(t_total), ego_states=ego, agents=agents, traffic_lights=lights,
                             route=route, start_index=start, num_iterations=num_iterations, ego_valid=ego_valid,

@@ -7,7 +7,9 @@ neighbours: per step, the centre is projected onto the centerline (extended beyo
 the previous projection so a route passing near itself cannot jump); steps outside the route's lanes add
 nothing and the next step on the route picks up from the last one on it.
 ratio = min(1, max(ego, 2) / max(expert, 2)), and 0 when the ego's progress is below −2 m;
-without a logged expert (CommonRoad) the expert's progress is replaced by the route distance to the goal;
+without a logged expert (CommonRoad) the expert's progress is replaced by the route distance from the
+ego's start to where the route first enters the goal region (its polygons; where the route never enters it,
+the route point nearest to it; with no polygon, the goal pose's projection);
 making progress: ratio >= 0.2.
 """
 
@@ -16,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 
 from ..map import MapData, polyline_arclength
 from ..scene import Route
@@ -103,22 +106,48 @@ def _on_route(map_data: MapData, route: Route, centers: np.ndarray, lookup: Lane
     return np.array([bool(set(c) & lanes) for c in lookup.containing(centers[:, :2])], dtype=bool)
 
 
+GOAL_SAMPLE_M = 0.25  # spacing of the route samples tested against the goal region
+
+
+def goal_entry_s(route: Route, polygons: list) -> float | None:
+    """Arc length (m) along the route centerline where it first enters the goal region `polygons`
+    (each `(P, 2)`), or the route point nearest to the region when it never enters; None without polygons."""
+    rings = [np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in polygons or []]
+    rings = [r for r in rings if len(r) >= 3 and np.all(np.isfinite(r))]
+    if not rings:
+        return None
+    region = shapely.union_all([shapely.Polygon(r).buffer(0) for r in rings])
+    line = route.centerline[:, :2]
+    s = polyline_arclength(line)
+    q = np.arange(0.0, s[-1] + GOAL_SAMPLE_M, GOAL_SAMPLE_M)
+    pts = np.column_stack([np.interp(q, s, line[:, 0]), np.interp(q, s, line[:, 1])])
+    inside = shapely.contains_xy(region, pts[:, 0], pts[:, 1])
+    if np.any(inside):
+        return float(q[int(np.argmax(inside))])
+    return float(q[int(np.argmin(shapely.distance(region, shapely.points(pts))))])
+
+
 def progress_from_states(map_data: MapData, route: Route, ego_states: np.ndarray, expert_states: np.ndarray,
                          vehicle: VehicleParameters = PACIFICA, expert_valid: np.ndarray | None = None,
-                         min_ratio: float = MIN_PROGRESS_RATIO) -> ProgressResult:
-    """Progress of ego states `(S, 11)` against the expert `(T, 11)` (its valid rows) along the route."""
+                         min_ratio: float = MIN_PROGRESS_RATIO, goal_polygons: list | None = None) -> ProgressResult:
+    """Progress of ego states `(S, 11)` against the expert `(T, 11)` (its valid rows) along the route;
+    without an expert, against the route distance to the goal region `goal_polygons` (see the module doc)."""
     lookup = LaneLookup(map_data)
     ego_c = ego_centers(ego_states, vehicle)
     if expert_valid is not None:
         expert_states = expert_states[np.asarray(expert_valid, bool)]
     if len(expert_states) < 2:
         # No expert to compare with (CommonRoad: a planning problem, no logged ego). With a goal, the
-        # reference progress is the route distance from the start to the goal's centre: reaching the goal
-        # region scores 1. With neither (nuPlan: no expert route) the ego gets the score.
+        # reference progress is the route distance from the start to where the route enters the goal
+        # region: reaching the region scores 1 (its centroid may lie far inside it, or beside the route).
+        # With neither (nuPlan: no expert route) the ego gets the score.
         ego_p = progress_along_route(ego_c, route, _on_route(map_data, route, ego_c, lookup))
-        if route.goal is None:
+        entry = goal_entry_s(route, goal_polygons)
+        if entry is None and route.goal is None:
             return ProgressResult(1.0, ego_p, 0.0, 1.0)
-        goal_p = route.project(route.goal[:2])[0] - route.project(ego_c[0, :2])[0]
+        if entry is None:
+            entry = route.project(route.goal[:2])[0]
+        goal_p = entry - route.project(ego_c[0, :2])[0]
         ratio = progress_ratio(ego_p, goal_p)
         return ProgressResult(ratio, ego_p, goal_p, float(ratio >= min_ratio))
     exp_c = ego_centers(expert_states, vehicle)
@@ -135,5 +164,7 @@ def progress_from_states(map_data: MapData, route: Route, ego_states: np.ndarray
 def ego_progress_along_expert_route(history, scenario) -> ProgressResult:
     """Progress metrics of a SimulationHistory against its scenario's expert over the simulated frames."""
     lo, hi = scenario.start_index, scenario.start_index + len(history.times)
+    goal = scenario.metadata.get("goal") if isinstance(scenario.metadata, dict) else None
+    polygons = goal.get("polygons") if isinstance(goal, dict) else None
     return progress_from_states(scenario.map, scenario.route, history.ego_states, scenario.ego_states[lo:hi],
-                                scenario.vehicle, scenario.ego_valid[lo:hi])
+                                scenario.vehicle, scenario.ego_valid[lo:hi], goal_polygons=polygons)

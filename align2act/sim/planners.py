@@ -32,12 +32,22 @@ PLAN_TIMES = PLAN_DT * np.arange(NUM_POSES)
 
 class LogReplayPlanner(Planner):
     """The expert: the log's current state followed by its next 8 s (extrapolated at constant velocity
-    where the log ends). Needs the scenario: pass it to the constructor, or the simulator binds it."""
+    where the log ends). Needs the scenario: pass it to the constructor, or the simulator binds it.
+    A scenario without a logged expert (CommonRoad: a planning problem) has no log to replay:
+    `unavailable(scenario)` says why, and evaluate skips such scenarios instead of scoring failures."""
 
     name = "log_replay"
 
     def __init__(self, scenario: Scenario | None = None):
         self.scenario = scenario
+
+    @staticmethod
+    def unavailable(scenario: Scenario) -> str | None:
+        """Why log replay is undefined on this scenario (no logged expert over its simulated frames), else None."""
+        lo, hi = scenario.start_index, scenario.start_index + scenario.num_iterations
+        if scenario.metadata.get("expert", True) is False or not np.all(scenario.ego_valid[lo:hi]):
+            return f"scenario {scenario.token} has no logged expert ego to replay"
+        return None
 
     def bind_scenario(self, scenario: Scenario) -> None:
         """Oracle hook the simulator calls before the first step."""
