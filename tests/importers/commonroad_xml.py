@@ -15,10 +15,11 @@ def _points(xy) -> str:
     return "".join(f"<point><x>{x:.4f}</x><y>{y:.4f}</y></point>" for x, y in xy)
 
 
-def _lanelet(lid, left, right, successors=(), adj_left=None, adj_right=None, lights=(), stop_line=None,
+def _lanelet(lid, left, right, successors=(), predecessors=(), adj_left=None, adj_right=None, lights=(), stop_line=None,
              types=("urban",), speed_sign=None) -> str:
     parts = [f'<lanelet id="{lid}">', f"<leftBound>{_points(left)}<lineMarking>dashed</lineMarking></leftBound>",
              f"<rightBound>{_points(right)}<lineMarking>solid</lineMarking></rightBound>"]
+    parts += [f'<predecessor ref="{s}"/>' for s in predecessors]
     parts += [f'<successor ref="{s}"/>' for s in successors]
     if adj_left is not None:
         parts.append(f'<adjacentLeft ref="{adj_left}" drivingDir="same"/>')
@@ -70,8 +71,11 @@ def _obstacle(oid, x0, y, v, steps, kind="car", length=4.5, width=2.0) -> str:
             f"<trajectory>{traj}</trajectory></dynamicObstacle>")
 
 
+CYCLE = (("red", 30), ("redYellow", 5), ("green", 40), ("yellow", 10))  # light 50's cycle, offset 5 steps
+
+
 def junction_xml(steps: int = 120, overlap_obstacle: bool = False, lights: bool = True, tags: str = "urban",
-                 lanelet_types=("urban",), speed_limit: float | None = None) -> str:
+                 lanelet_types=("urban",), speed_limit: float | None = None, cycle_50=CYCLE) -> str:
     """The scenario as CommonRoad 2020a XML text (see the module doc)."""
     l1, r1 = _straight(-80, 0, -1.75)
     l4, r4 = _straight(-80, 0, 1.75)
@@ -83,9 +87,9 @@ def junction_xml(steps: int = 120, overlap_obstacle: bool = False, lights: bool 
         _lanelet(1, l1, r1, (2,), adj_left=4, lights=(50,) if lights else (), types=lanelet_types, speed_sign=sign,
                  stop_line=[(-1.0, 1.75), (-1.0, -1.75)] if lights else None),
         _lanelet(4, l4, r4, (6, 5), adj_right=1, lights=(51,) if lights else (), types=lanelet_types, speed_sign=sign),
-        _lanelet(2, l2, r2, adj_left=6, types=lanelet_types),
-        _lanelet(6, l6, r6, adj_right=2, types=lanelet_types),
-        _lanelet(5, l5, r5, types=lanelet_types),
+        _lanelet(2, l2, r2, predecessors=(1,), adj_left=6, types=lanelet_types),
+        _lanelet(6, l6, r6, predecessors=(4,), adj_right=2, types=lanelet_types),
+        _lanelet(5, l5, r5, predecessors=(4,), types=lanelet_types),
     ]
     signs = ""
     if speed_limit is not None:
@@ -94,7 +98,7 @@ def junction_xml(steps: int = 120, overlap_obstacle: bool = False, lights: bool 
                  "</position><virtual>false</virtual></trafficSign>")
     light_xml = ""
     if lights:
-        light_xml = _light(50) + _light(51, "left", offset=0) + _light(52) + _light(53, active=False)
+        light_xml = _light(50, cycle=cycle_50) + _light(51, "left", offset=0) + _light(52) + _light(53, active=False)
     obstacles = _obstacle(100, -30.0, 0.0, 6.0, steps) + _obstacle(101, -50.0, 3.5, 9.0, steps)
     if overlap_obstacle:  # a parked car the ego starts inside of
         obstacles += _obstacle(102, -57.5, 0.3, 0.0, steps)
