@@ -359,9 +359,11 @@ def remove_position_jumps(xy: np.ndarray, dt: float = DT, threshold: float = 1.0
     """Positions `(T, 2)` with step-length outliers removed, and how many steps were corrected.
 
     Logged ego poses sometimes jump (nuScenes' CAN-bus pose: +0.27 m in one 0.1 s step, then on as
-    before). A step whose speed differs from the running median (9 steps) by more than `threshold`
-    m/s is rescaled to that median along its own direction; later positions shift with it."""
-    from scipy.ndimage import median_filter
+    before; scene-0103 steps 0.3 m backwards at 8 m/s near its end). A step whose speed differs from
+    the running median (9 steps) by more than `threshold` m/s, or that points against the direction of
+    travel around it while moving, is replaced by the median length along that direction; later
+    positions shift with it."""
+    from scipy.ndimage import median_filter, uniform_filter1d
 
     xy = np.asarray(xy, dtype=np.float64)
     if len(xy) < 5:
@@ -369,6 +371,12 @@ def remove_position_jumps(xy: np.ndarray, dt: float = DT, threshold: float = 1.0
     d = np.diff(xy, axis=0)
     length = np.linalg.norm(d, axis=1)
     med = median_filter(length, size=9, mode="nearest")
-    bad = (np.abs(length - med) > threshold * dt) & (length > 1e-6)
-    d[bad] *= (med[bad] / length[bad])[:, None]
+    travel = uniform_filter1d(d, size=9, axis=0, mode="nearest")  # mean step around: where the car is going
+    travel_len = np.linalg.norm(travel, axis=1)
+    moving = travel_len > threshold * dt
+    backwards = moving & (np.sum(d * travel, axis=1) < 0)
+    bad = ((np.abs(length - med) > threshold * dt) & (length > 1e-6)) | backwards
+    along = np.where(moving[:, None], travel / np.maximum(travel_len, 1e-12)[:, None],
+                     d / np.maximum(length, 1e-12)[:, None])
+    d[bad] = along[bad] * med[bad][:, None]
     return np.concatenate([xy[:1], xy[0] + np.cumsum(d, axis=0)]), int(bad.sum())

@@ -95,24 +95,25 @@ def traffic_lights(network, map_data: MapData, path: Path) -> tuple[list[Control
     out: list[ControlledLane] = []
     imported, not_imported = [], []
     taken: set[int] = set()
+
+    def skip(lid: int, reason: str) -> None:
+        not_imported.append({"id": lid, "reason": reason})
+        warnings.warn(f"{path}: traffic light {lid} not imported: {reason}")
+
     for light in getattr(network, "traffic_lights", None) or []:
         lid = int(light.traffic_light_id)
         direction = str(getattr(light.direction, "value", light.direction))
 
-        def skip(reason: str) -> None:
-            not_imported.append({"id": lid, "reason": reason})
-            warnings.warn(f"{path}: traffic light {lid} not imported: {reason}")
-
         if getattr(light, "active", True) is False:
-            skip("inactive")
+            skip(lid, "inactive")
             continue
         try:
             durations, states, offset, colours = _cycle(light)
         except ValueError as exc:
-            skip(str(exc))
+            skip(lid, str(exc))
             continue
         if not refs.get(lid):
-            skip("no lanelet references it")
+            skip(lid, "no lanelet references it")
             continue
         turns = DIRECTION_TURNS.get(direction, None)
         lanes: list[int] = []
@@ -125,7 +126,7 @@ def traffic_lights(network, map_data: MapData, path: Path) -> tuple[list[Control
             line, source = _stop_line(ll, controlled)
             for lane in controlled:
                 if lane in taken:
-                    skip(f"lane {lane} already has a light")
+                    skip(lid, f"lane {lane} already has a light")
                     continue
                 taken.add(lane)
                 lanes.append(lane)
@@ -133,7 +134,7 @@ def traffic_lights(network, map_data: MapData, path: Path) -> tuple[list[Control
                                           states, offset))
         if not lanes:
             if not any(r["id"] == lid for r in not_imported):
-                skip(f"direction {direction!r} matches no lane it could control")
+                skip(lid, f"direction {direction!r} matches no lane it could control")
             continue
         imported.append({"id": lid, "lanes": lanes, "direction": direction, "stop_line": source,
                          "cycle": [[c, int(d)] for c, d in zip(colours, durations)], "time_offset_steps": offset})

@@ -19,7 +19,9 @@ from align2act.scenario_io import load_scenario, save_scenario
 from align2act.types import EgoIndex, LightState
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared"
-SN_FILES = sorted((SHARED / "data" / "scenarionet").glob("*/*.pkl"))
+# every shared ScenarioNet file: scenarionet/ (2 Waymo, 1 nuScenes) and scenarionet-extra/ (3 nuScenes)
+SN_FILES = sorted((SHARED / "data" / "scenarionet").glob("*/*.pkl")) + sorted(
+    (SHARED / "data" / "scenarionet-extra").glob("*/*.pkl"))
 CR_FILES = sorted((SHARED / "data" / "commonroad").glob("*.xml"))
 needs_data = pytest.mark.skipif(len(SN_FILES) < 3 or len(CR_FILES) < 2, reason="../shared data not present")
 
@@ -46,7 +48,7 @@ def expert_inside_fraction(sc: Scenario, tolerance: float = 0.3) -> float:
 
 @needs_data
 def test_all_shared_files_import(sn_scenarios, cr_scenarios):
-    assert len(sn_scenarios) == 3 and len(cr_scenarios) == 2
+    assert len(sn_scenarios) == len(SN_FILES) >= 3 and len(cr_scenarios) == 2
     for name, sc in {**sn_scenarios, **cr_scenarios}.items():
         assert sc.start_index >= 20 and sc.num_iterations >= 30, name
         assert sc.ego_valid[sc.start_index - 20: sc.start_index + 1].all(), name
@@ -65,7 +67,12 @@ def test_scenarionet_frames_and_route(sn_scenarios):
         assert sc.metadata["route_source"] == "lanes", name  # the expert follows the matched lane chain
         s_start, lat_start = sc.route.project(sc.ego_states[sc.start_index, :2])
         s_end, _ = sc.route.project(sc.ego_states[sc.end_index, :2])
-        assert abs(lat_start) < 1.5 and s_end > s_start + 10.0, name
+        assert abs(lat_start) < 1.5, name
+        driven = np.sum(np.linalg.norm(np.diff(sc.expert_states()[:, :2], axis=0), axis=1))
+        if driven < 1.0:  # a standing ego (nuScenes scene-0553): the route still starts where it stands
+            assert abs(s_end - s_start) < 1.0, name
+        else:
+            assert s_end > s_start + 10.0, name
 
 
 @needs_data
@@ -84,6 +91,30 @@ def test_expert_states_smooth_and_consistent(sn_scenarios):
         motion = np.arctan2(np.diff(e[:, 1]), np.diff(e[:, 0]))
         dh = np.angle(np.exp(1j * (motion - e[:-1, 2])))
         assert np.max(np.abs(dh[moving])) < 0.1, name
+
+
+@needs_data
+def test_real_log_quirks_of_the_extra_nuscenes_files(sn_scenarios):
+    """scene-0553: the ego never moves; scene-0103: its logged positions, differenced, reach > 8 m/s² (the
+    log's last frames jump). The imported expert is standing / smooth all the same."""
+    from align2act.importers.safe_pickle import safe_load
+
+    by_id = {sc.metadata["scenario_id"]: sc for sc in sn_scenarios.values()}
+    if "scene-0553" not in by_id or "scene-0103" not in by_id:
+        pytest.skip("scenarionet-extra not present")
+    standing = by_id["scene-0553"]
+    assert np.max(np.abs(standing.ego_states[standing.ego_valid, EgoIndex.VELOCITY_X])) < 0.1
+    assert standing.num_iterations == 150 and standing.metadata["route_source"] in ("lanes", "expert_path")
+    raw = safe_load(next(p for p in SN_FILES if "scene-0103" in p.name))["tracks"]["ego"]["state"]["position"]
+    acc = np.gradient(np.gradient(np.asarray(raw, float)[:, :2], 0.1, axis=0), 0.1, axis=0)
+    assert np.max(np.linalg.norm(acc, axis=1)) > 8.0
+    jumpy = by_id["scene-0103"]
+    assert np.max(np.abs(jumpy.ego_states[jumpy.ego_valid, EgoIndex.ACCELERATION_X])) < 4.0
+    for sc in by_id.values():  # nuScenes' 100 km/h everywhere is a placeholder: city defaults instead
+        if sc.metadata["dataset"] == "nuscenes":
+            info = sc.metadata["speed_limits"]
+            assert info["placeholders_ignored"] > 0 and info["from_map"] == 0
+            assert all(ln.speed_limit < 14.0 for ln in sc.map.lanes.values())
 
 
 @needs_data

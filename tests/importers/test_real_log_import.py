@@ -11,16 +11,23 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from commonroad_xml import (  # tests/importers/ is on sys.path (pytest rootdir import)
+    CYCLE,
+    junction_xml,
+)
+from test_importers import synthetic_scenarionet, write
 
-from align2act.importers import ScenarioImportError, import_batch, load_commonroad, load_scenarionet
+from align2act.importers import (
+    ScenarioImportError,
+    import_batch,
+    load_commonroad,
+    load_scenarionet,
+)
 from align2act.importers.commonroad_lights import cycle_states
 from align2act.importers.speed_limits import DEFAULT_LIMITS
 from align2act.scenario import Scenario
 from align2act.scenario_io import load_scenario, save_scenario
 from align2act.types import LightState
-
-from commonroad_xml import CYCLE, junction_xml  # tests/importers/ is on sys.path (pytest rootdir import)
-from test_importers import synthetic_scenarionet, write
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
 
@@ -78,7 +85,7 @@ def test_batch_import_cli_reports_each_failure_and_exits_nonzero(tmp_path, capsy
 
 
 def test_batch_import_reports_an_unexpected_error_and_goes_on(tmp_path, monkeypatch):
-    import align2act.importers as importers
+    from align2act import importers
 
     real = importers.load_source
     good = write(tmp_path, synthetic_scenarionet(), "good.pkl")
@@ -239,8 +246,11 @@ def test_commonroad_lights_cycles_lanes_and_stop_lines(tmp_path):
 
 
 def test_cycle_states_match_commonroad_io():
-    from commonroad.scenario.traffic_light import (TrafficLightCycle, TrafficLightCycleElement,
-                                                   TrafficLightState)
+    from commonroad.scenario.traffic_light import (
+        TrafficLightCycle,
+        TrafficLightCycleElement,
+        TrafficLightState,
+    )
 
     cycle = TrafficLightCycle([TrafficLightCycleElement(TrafficLightState(c), d) for c, d in CYCLE], time_offset=7)
     order = {c: i for i, (c, _) in enumerate(CYCLE)}
@@ -391,7 +401,7 @@ def test_progress_without_expert_counts_to_the_goal_entry_not_its_centroid():
 # ---- item 17: render ------------------------------------------------------------------------------
 
 def _legend_labels(monkeypatch, render_call) -> list[str]:
-    import align2act.render as render
+    from align2act import render
 
     seen = []
     real = render._save
