@@ -90,7 +90,7 @@ def test_expert_states_smooth_and_consistent(sn_scenarios):
         moving = step > 2.0  # heading agrees with the direction of motion
         motion = np.arctan2(np.diff(e[:, 1]), np.diff(e[:, 0]))
         dh = np.angle(np.exp(1j * (motion - e[:-1, 2])))
-        assert np.max(np.abs(dh[moving])) < 0.1, name
+        assert not moving.any() or np.max(np.abs(dh[moving])) < 0.1, name  # scene-0553 never moves
 
 
 @needs_data
