@@ -46,7 +46,7 @@ class Plan:
     def horizon_s(self) -> float:
         return float(self.times[-1] - self.times[0]) if len(self.times) else 0.0
 
-    def validate(self, min_horizon_s: float = PLAN_HORIZON_S) -> "Plan":
+    def validate(self, min_horizon_s: float = PLAN_HORIZON_S) -> Plan:
         """Raise PlanError naming what is wrong; return self when executable."""
         try:
             self.times = as_array("plan.times", self.times, (None,))

@@ -55,7 +55,7 @@ class AgentTracks:
         finite_mask_error("agents.states", self.states, self.valid)
 
     @classmethod
-    def empty(cls, num_frames: int) -> "AgentTracks":
+    def empty(cls, num_frames: int) -> AgentTracks:
         return cls(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)),
                    np.zeros((num_frames, 0, AGENT_STATE_DIM)), np.zeros((num_frames, 0), bool))
 

@@ -35,7 +35,7 @@ class EgoState:
 
     @classmethod
     def from_values(cls, x: float, y: float, heading: float, speed: float = 0.0, acceleration: float = 0.0,
-                    steering: float = 0.0, yaw_rate: float = 0.0, time: float = 0.0) -> "EgoState":
+                    steering: float = 0.0, yaw_rate: float = 0.0, time: float = 0.0) -> EgoState:
         s = np.zeros(EGO_STATE_DIM)
         s[[EgoIndex.X, EgoIndex.Y, EgoIndex.HEADING]] = x, y, heading
         s[EgoIndex.VELOCITY_X] = speed
@@ -114,14 +114,14 @@ class Agents:
         return len(self.ids)
 
     @classmethod
-    def empty(cls) -> "Agents":
+    def empty(cls) -> Agents:
         return cls(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros((0, AGENT_STATE_DIM)))
 
     @property
     def speeds(self) -> np.ndarray:
         return np.hypot(self.states[:, AgentIndex.VELOCITY_X], self.states[:, AgentIndex.VELOCITY_Y])
 
-    def select(self, index: np.ndarray) -> "Agents":
+    def select(self, index: np.ndarray) -> Agents:
         """A subset (e.g. the k nearest) keeping every per-agent array aligned."""
         def take(a):
             return None if a is None else a[index]
@@ -180,7 +180,7 @@ class TrafficLights:
         return LightState(int(self.states[hit[0]])) if len(hit) else None
 
     @classmethod
-    def empty(cls) -> "TrafficLights":
+    def empty(cls) -> TrafficLights:
         return cls(np.zeros(0, np.int64), np.zeros(0, np.int64))
 
 

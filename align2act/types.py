@@ -2,5 +2,4 @@
 
 from __future__ import annotations
 
-from .core.types import (AGENT_STATE_DIM, EGO_STATE_DIM, AgentIndex, AgentType, BoundaryType, EgoIndex,  # noqa: F401
-                         LightState)
+from .core.types import AGENT_STATE_DIM, EGO_STATE_DIM, AgentIndex, AgentType, BoundaryType, EgoIndex, LightState  # noqa: F401

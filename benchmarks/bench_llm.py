@@ -25,8 +25,8 @@ sys.path.insert(0, str(ROOT))
 def scenes_and_answers(n: int, prompt_config=None):
     """(scene, labelled sample) pairs, prompted with `prompt_config` (a model is prompted as it was trained)."""
     from align2act.llm.data import candidate_frames
-    from align2act.llm.prompt import PromptConfig
     from align2act.llm.labels import sample_from_scenario
+    from align2act.llm.prompt import PromptConfig
     from align2act.scenarios.generator import _builders, generate
 
     out = []

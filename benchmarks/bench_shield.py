@@ -11,8 +11,18 @@ import time
 import numpy as np
 import shapely
 
-from shield import (Agents, EgoSpec, LaneBoundary, LightState, Map, Proposal, Route, Shield, TrafficLights,
-                    plan_with_rules)
+from shield import (
+    Agents,
+    EgoSpec,
+    LaneBoundary,
+    LightState,
+    Map,
+    Proposal,
+    Route,
+    Shield,
+    TrafficLights,
+    plan_with_rules,
+)
 from shield.check import PreparedScene, check_trajectory
 from shield.geometry import box_corners, rear_axle_to_center
 

@@ -6,14 +6,14 @@ differs from these defaults.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
-from align2act.core.vehicle import VehicleParameters  # the one vehicle (nuPlan Pacifica); the state is at the rear axle
 from align2act.core.config import ConfigError, from_mapping, load, setting, validate
+from align2act.core.vehicle import VehicleParameters  # the one vehicle (nuPlan Pacifica); the state is at the rear axle
 
 BACKENDS = ("osqp", "ipopt", "fatrop")
 
@@ -94,12 +94,12 @@ class MPCConfig:
         return int(round(self.horizon_s / self.dt))
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "MPCConfig":
+    def from_dict(cls, d: Mapping[str, Any]) -> MPCConfig:
         """Build from a (partial) mapping over the defaults; unknown keys (also inside `vehicle`) raise a
         ConfigError naming the key."""
         return from_mapping(cls, d)
 
     @classmethod
-    def from_yaml(cls, path: str | Path) -> "MPCConfig":
+    def from_yaml(cls, path: str | Path) -> MPCConfig:
         """A YAML file (or a name under align2act/configs/mpc/) over the defaults."""
         return load(cls, path)

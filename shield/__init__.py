@@ -4,11 +4,36 @@ from .check import CheckResult, PreparedScene, check_trajectory
 from .config import ConfigError, ShieldConfig, config_from_dict, load_config
 from .proposals import ProposalSet, RulePlan, Scores, generate_rule_proposals, plan_with_rules, score_proposals
 from .shield import Shield
-from .types import (AgentType, Agents, CollisionReport, EgoSpec, InterventionLevel, LaneBoundary, Level,
-                    LightState, Maneuver, Map, Proposal, Route, ShieldResult, Side, TrafficLights, Violation)
-from .validate import (InvalidAgentsError, InvalidEgoError, InvalidLightsError, InvalidProposalError,
-                       ShieldInputError, validate_agents, validate_ego, validate_inputs, validate_lights,
-                       validate_proposal)
+from .types import (
+                    Agents,
+                    AgentType,
+                    CollisionReport,
+                    EgoSpec,
+                    InterventionLevel,
+                    LaneBoundary,
+                    Level,
+                    LightState,
+                    Maneuver,
+                    Map,
+                    Proposal,
+                    Route,
+                    ShieldResult,
+                    Side,
+                    TrafficLights,
+                    Violation,
+)
+from .validate import (
+                    InvalidAgentsError,
+                    InvalidEgoError,
+                    InvalidLightsError,
+                    InvalidProposalError,
+                    ShieldInputError,
+                    validate_agents,
+                    validate_ego,
+                    validate_inputs,
+                    validate_lights,
+                    validate_proposal,
+)
 
 __all__ = [
     "AgentType", "Agents", "CheckResult", "CollisionReport", "ConfigError", "EgoSpec", "InterventionLevel",

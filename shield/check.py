@@ -3,18 +3,25 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
 from .config import ShieldConfig
 from .geometry import box_corners, polyline_arclength, rear_axle_to_center
 from .motion import Motion, interp_predictions
-from .rules import (ParallelTraffic, collision_rule, drivable_area_rule, kinematics_rule, lane_boundary_rule, limits_at,
-                    prepare_boundaries, prepare_drivable_area, speed_limit_rule, traffic_light_rule)
-from .types import (Agents, CollisionReport, EgoSpec, Level, LightState, Map, Maneuver, TrafficLights,
-                    Violation)
-
+from .rules import (
+    ParallelTraffic,
+    collision_rule,
+    drivable_area_rule,
+    kinematics_rule,
+    lane_boundary_rule,
+    limits_at,
+    prepare_boundaries,
+    prepare_drivable_area,
+    speed_limit_rule,
+    traffic_light_rule,
+)
+from .types import Agents, CollisionReport, EgoSpec, Level, LightState, Maneuver, Map, TrafficLights, Violation
 
 _DEFAULT_TIMES = 0.1 * np.arange(1, 81)
 _EMPTY_MAP = Map()
@@ -24,8 +31,8 @@ class PreparedScene:
     """The scene in array form, with per-call caches (interpolated predictions, prepared geometry).
     Build one per planning step; it is cheap to build and reused by every rule and correction."""
 
-    def __init__(self, ego: EgoSpec, agents: Optional[Agents], lights: Optional[TrafficLights],
-                 map_: Optional[Map]):
+    def __init__(self, ego: EgoSpec, agents: Agents | None, lights: TrafficLights | None,
+                 map_: Map | None):
         self.ego = ego
         self.pose0 = np.asarray(ego.pose, float).reshape(3)
         self.v0 = float(ego.speed)
@@ -122,8 +129,8 @@ def is_advisory(v: Violation) -> bool:
 @dataclass
 class CheckResult:
     violations: list                         # list[Violation]
-    motion: Optional[Motion]                 # None when the trajectory is structurally unusable
-    collision: Optional[CollisionReport]
+    motion: Motion | None                 # None when the trajectory is structurally unusable
+    collision: CollisionReport | None
     skipped: list                            # rules that could not run (missing context)
 
     @property
@@ -154,7 +161,7 @@ class CheckResult:
 
 
 def check_trajectory(prep: PreparedScene, times, poses, maneuver=Maneuver.FOLLOW_LANE,
-                     cfg: Optional[ShieldConfig] = None) -> CheckResult:
+                     cfg: ShieldConfig | None = None) -> CheckResult:
     """All enabled rules on (times (T,), poses (T, 3) rear axle). Never raises on malformed trajectories:
     those give a CRITICAL kinematics violation and stop the other rules."""
     cfg = cfg or ShieldConfig()

@@ -3,8 +3,6 @@
 
 from __future__ import annotations
 
-from typing import Optional
-
 import numpy as np
 
 from .check import PreparedScene
@@ -45,7 +43,7 @@ def retime(prep: PreparedScene, times: np.ndarray, poses: np.ndarray, motion: Mo
     return [(float(f), path.at(s_t[j])) for j, f in enumerate(factors)]
 
 
-def pull_back(prep: PreparedScene, times: np.ndarray, motion: Optional[Motion], blend_time: float = 3.0):
+def pull_back(prep: PreparedScene, times: np.ndarray, motion: Motion | None, blend_time: float = 3.0):
     """(b) The proposal's progress along the route centerline, with the ego's current lateral offset
     blended to zero over `blend_time` s. Returns poses (T, 3) or None without a route."""
     if prep.route_xy is None:
@@ -64,7 +62,7 @@ def pull_back(prep: PreparedScene, times: np.ndarray, motion: Optional[Motion], 
     return np.column_stack([pts, wrap_angle(head)])
 
 
-def emergency_stop(prep: PreparedScene, times: np.ndarray, poses: Optional[np.ndarray], cfg: ShieldConfig,
+def emergency_stop(prep: PreparedScene, times: np.ndarray, poses: np.ndarray | None, cfg: ShieldConfig,
                    hard: bool = False) -> np.ndarray:
     """(d) Decelerate to a standstill along the proposal's path (if usable), else along the route
     centerline when the ego is on it, else straight ahead: a deceleration profile, never "stop here now".

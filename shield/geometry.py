@@ -7,8 +7,7 @@ import numpy as np
 
 from align2act.core.frames import wrap_angle  # noqa: F401
 from align2act.core.geometry import box_corners, rear_axle_to_center  # noqa: F401
-from align2act.core.polyline import (interpolate_polyline, polyline_arclength, polyline_headings,  # noqa: F401
-                                     project_to_polyline)
+from align2act.core.polyline import interpolate_polyline, polyline_arclength, polyline_headings, project_to_polyline  # noqa: F401
 
 # Candidate (point, segment) pairs above which the shield's projections search coarse-to-fine (see
 # project_to_polyline's `budget`): many agent samples against a long route.

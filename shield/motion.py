@@ -104,7 +104,7 @@ class PathFrame:
     cum_s: np.ndarray
 
     @classmethod
-    def from_poses(cls, poses: np.ndarray, extend: float = 0.0) -> "PathFrame":
+    def from_poses(cls, poses: np.ndarray, extend: float = 0.0) -> PathFrame:
         """Poses (S, 3) -> path, dropping repeated points; `extend` m appended along the final heading."""
         p = np.asarray(poses, float)
         keep = np.concatenate([[True], np.hypot(*np.diff(p[:, :2], axis=0).T) > 1e-6])

@@ -7,20 +7,25 @@ no LLM this is the `rules` planner; the shield uses it as correction (c)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
 from .check import PreparedScene
 from .config import ShieldConfig
-from .geometry import (FAST_PROJECTION_BUDGET, box_corners, interpolate_polyline, project_to_polyline,
-                       rear_axle_to_center, wrap_angle)
+from .geometry import (
+    FAST_PROJECTION_BUDGET,
+    box_corners,
+    interpolate_polyline,
+    project_to_polyline,
+    rear_axle_to_center,
+    wrap_angle,
+)
 from .longitudinal import rollout_along, sample_rollout
 from .motion import PathFrame, derive_motion_batch
 from .rules import pair_distances, traffic_light_rule
 from .rules.drivable_area import outside_distances
 from .rules.traffic_light import red_crossings
-from .types import AgentType, EgoSpec, Level, LightState, Map, TrafficLights, Agents
+from .types import Agents, AgentType, EgoSpec, Level, LightState, Map, TrafficLights
 
 
 @dataclass
@@ -34,8 +39,8 @@ class ProposalSet:
     accels: np.ndarray
     lateral_offsets: np.ndarray
     speed_fractions: np.ndarray
-    limits: Optional[np.ndarray] = None   # (K, T) speed limit at each pose, when known
-    route_s: Optional[np.ndarray] = None  # (K, T) arc length along the route centerline from the ego's projection
+    limits: np.ndarray | None = None   # (K, T) speed limit at each pose, when known
+    route_s: np.ndarray | None = None  # (K, T) arc length along the route centerline from the ego's projection
 
 
 @dataclass
@@ -139,8 +144,8 @@ def curve_speed_cap(s: np.ndarray, heading: np.ndarray, lat_accel: float, yaw_ra
     return np.sqrt(np.maximum(env, 0.0))
 
 
-def generate_rule_proposals(prep: PreparedScene, cfg: Optional[ShieldConfig] = None,
-                            times: Optional[np.ndarray] = None) -> ProposalSet:
+def generate_rule_proposals(prep: PreparedScene, cfg: ShieldConfig | None = None,
+                            times: np.ndarray | None = None) -> ProposalSet:
     """Candidates along the route centerline at lateral offsets x IDM target speeds (fractions of the limit),
     each rolled out with the lead-agent- and red-light-aware IDM (motion at dt over the horizon, all
     candidates at once), then sampled at `times` (default dt * 1..horizon/dt)."""
@@ -192,8 +197,8 @@ def _drivable_gate(prep: PreparedScene, corners: np.ndarray, tol: float) -> np.n
 
 
 def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
-                    cfg: Optional[ShieldConfig] = None, reference_progress: Optional[float] = None,
-                    limits: Optional[np.ndarray] = None, progress: Optional[np.ndarray] = None) -> Scores:
+                    cfg: ShieldConfig | None = None, reference_progress: float | None = None,
+                    limits: np.ndarray | None = None, progress: np.ndarray | None = None) -> Scores:
     """Score K trajectories (poses (K, T, 3) at times (T,)) with the shield's rules, nuPlan-style, all at once:
     gates (an at-fault collision — the agent not behind the ego — with a vehicle/VRU -> 0, with a static object
     -> 0.5; closer than the critical distance to an agent ahead in the ego's path, or to a pedestrian or cyclist
@@ -293,9 +298,9 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
     return Scores(total, gate, progress, ttc, speed_score, comfort, distance)
 
 
-def plan_with_rules(ego: EgoSpec, map_: Optional[Map] = None, agents: Optional[Agents] = None,
-                    lights: Optional[TrafficLights] = None, cfg: Optional[ShieldConfig] = None,
-                    times: Optional[np.ndarray] = None, prep: Optional[PreparedScene] = None) -> RulePlan:
+def plan_with_rules(ego: EgoSpec, map_: Map | None = None, agents: Agents | None = None,
+                    lights: TrafficLights | None = None, cfg: ShieldConfig | None = None,
+                    times: np.ndarray | None = None, prep: PreparedScene | None = None) -> RulePlan:
     """The `rules` planner: best rule-based candidate (8 s at 0.1 s unless `times` is given) and its score."""
     cfg = cfg or ShieldConfig()
     prep = prep or PreparedScene(ego, agents, lights, map_)

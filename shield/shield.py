@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Optional
-
 import numpy as np
 
 from .check import CheckResult, PreparedScene, check_trajectory
@@ -13,8 +11,7 @@ from .geometry import FAST_PROJECTION_BUDGET, project_to_polyline
 from .motion import derive_motion
 from .proposals import plan_with_rules, score_proposals
 from .rules.kinematics import reach_violation, structure_violations
-from .types import (Agents, EgoSpec, InterventionLevel, Level, Map, Maneuver, Proposal, ShieldResult,
-                    TrafficLights)
+from .types import Agents, EgoSpec, InterventionLevel, Level, Maneuver, Map, Proposal, ShieldResult, TrafficLights
 
 _DEFAULT_TIMES = 0.1 * np.arange(1, 81)
 
@@ -45,17 +42,17 @@ def _reachable(prep: PreparedScene, times: np.ndarray, poses, cfg: ShieldConfig)
 class Shield:
     """Shield(config).check_and_correct(ego, proposal, agents, lights, map_) -> ShieldResult."""
 
-    def __init__(self, config: Optional[ShieldConfig] = None):
+    def __init__(self, config: ShieldConfig | None = None):
         self.cfg = config if config is not None else load_config()
 
-    def check(self, ego: EgoSpec, proposal: Proposal, agents: Optional[Agents] = None,
-              lights: Optional[TrafficLights] = None, map_: Optional[Map] = None) -> CheckResult:
+    def check(self, ego: EgoSpec, proposal: Proposal, agents: Agents | None = None,
+              lights: TrafficLights | None = None, map_: Map | None = None) -> CheckResult:
         """Rules only (no correction). Raises only on an unusable scene; see check_and_correct."""
         prep = PreparedScene(ego, agents, lights, map_)
         return check_trajectory(prep, proposal.times, proposal.poses, proposal.maneuver, self.cfg)
 
-    def check_and_correct(self, ego: EgoSpec, proposal: Proposal, agents: Optional[Agents] = None,
-                          lights: Optional[TrafficLights] = None, map_: Optional[Map] = None) -> ShieldResult:
+    def check_and_correct(self, ego: EgoSpec, proposal: Proposal, agents: Agents | None = None,
+                          lights: TrafficLights | None = None, map_: Map | None = None) -> ShieldResult:
         try:
             return self._run(ego, proposal, agents, lights, map_)
         except Exception as exc:  # the planner must always get a trajectory: last-resort stop, say why
@@ -199,7 +196,7 @@ class Shield:
         return ShieldResult(times, poses, m.speed, level, before.violations, after.violations, interventions,
                             chain, reason, score, errors)
 
-    def _last_resort(self, ego, proposal, reason: str, prep: Optional[PreparedScene] = None) -> ShieldResult:
+    def _last_resort(self, ego, proposal, reason: str, prep: PreparedScene | None = None) -> ShieldResult:
         """Stop along the current heading from whatever state is finite; used when nothing else can run."""
         pose0 = np.asarray(getattr(ego, "pose", np.zeros(3)), float).reshape(-1)
         if pose0.shape != (3,) or not np.isfinite(pose0).all():

@@ -7,9 +7,10 @@ Constructors do not validate (the shield must never raise on garbage); use `shie
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import Optional, Sequence, Union
+from typing import Union
 
 import numpy as np
 
@@ -40,7 +41,7 @@ class Maneuver(IntEnum):
     START = 6
 
     @classmethod
-    def parse(cls, value: Union["Maneuver", str, int, None]) -> "Maneuver":
+    def parse(cls, value: Maneuver | str | int | None) -> Maneuver:
         """Accept the enum, its int, or a name such as 'change_lane_left'; unknown -> FOLLOW_LANE."""
         if isinstance(value, Maneuver):
             return value
@@ -95,7 +96,7 @@ class Proposal:
 
     times: np.ndarray
     poses: np.ndarray
-    maneuver: Union[Maneuver, str, int] = Maneuver.FOLLOW_LANE
+    maneuver: Maneuver | str | int = Maneuver.FOLLOW_LANE
 
 
 @dataclass
@@ -109,10 +110,10 @@ class Agents:
     sizes: np.ndarray
     boxes: np.ndarray
     times: np.ndarray
-    valid: Optional[np.ndarray] = None
+    valid: np.ndarray | None = None
 
     @classmethod
-    def empty(cls, times: Optional[np.ndarray] = None) -> "Agents":
+    def empty(cls, times: np.ndarray | None = None) -> Agents:
         t = np.arange(1, 81) * 0.1 if times is None else np.asarray(times, float)
         return cls(np.zeros(0, int), np.zeros(0, int), np.zeros((0, 2)), np.zeros((0, t.size, 3)), t,
                    np.zeros((0, t.size), bool))
@@ -129,10 +130,10 @@ class TrafficLights:
     stop_lines: np.ndarray
     states: np.ndarray
     times: np.ndarray
-    on_route: Optional[np.ndarray] = None
+    on_route: np.ndarray | None = None
 
     @classmethod
-    def empty(cls) -> "TrafficLights":
+    def empty(cls) -> TrafficLights:
         t = np.arange(1, 81) * 0.1
         return cls(np.zeros((0, 2, 2)), np.zeros((0, t.size), int), t, np.zeros(0, bool))
 
@@ -147,7 +148,7 @@ class Route:
 
     centerline: np.ndarray
     speed_limits: np.ndarray
-    headings: Optional[np.ndarray] = None
+    headings: np.ndarray | None = None
 
 
 @dataclass
@@ -166,9 +167,9 @@ class Map:
     """Static context: route (with limits), lane boundaries, drivable area (shapely (Multi)Polygon or a list
     of (P, 2) exterior rings, unioned). Any part may be None: that rule is then skipped and reported."""
 
-    route: Optional[Route] = None
+    route: Route | None = None
     boundaries: Sequence[LaneBoundary] = field(default_factory=list)
-    drivable_area: Optional[DrivableArea] = None
+    drivable_area: DrivableArea | None = None
 
 
 # ------------------------------------------------------------------------------------------ outputs

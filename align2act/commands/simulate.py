@@ -121,7 +121,6 @@ def metrics_report(scenario, history, controller: str) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     from ..sim import get_planner, simulate
-
     from .evaluate import needs_expert
 
     scenario = load_scenario_arg(args.scenario)

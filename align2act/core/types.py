@@ -45,7 +45,7 @@ class AgentType(IntEnum):
     STATIC_OBJECT = 3
 
     @classmethod
-    def parse(cls, value: "int | str | AgentType", where: str = "agent type") -> "AgentType":
+    def parse(cls, value: int | str | AgentType, where: str = "agent type") -> AgentType:
         """Accept an enum, its integer value or its (case-insensitive) name; else a clear ValueError."""
         if isinstance(value, AgentType):
             return value

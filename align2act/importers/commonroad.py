@@ -47,8 +47,8 @@ from ..scenario import DT, HISTORY_S, AgentTracks, Scenario
 from ..scene import Route
 from ..types import AGENT_STATE_DIM, EGO_STATE_DIM, AgentType, BoundaryType, EgoIndex
 from ..vehicle import PACIFICA
-from .commonroad_lights import light_timeline, traffic_lights
 from .common import ScenarioImportError, chain_centerline, hole_free_parts, resample
+from .commonroad_lights import light_timeline, traffic_lights
 from .overlap import drop_start_overlaps
 from .speed_limits import assign_speed_limits, warn_text
 

@@ -53,9 +53,23 @@ from ..map import Lane, MapArea, MapData, StopLine, polyline_headings
 from ..scenario import DT, HISTORY_S, AgentTracks, LightTimeline, Scenario
 from ..types import AGENT_STATE_DIM, AgentType, BoundaryType, LightState
 from ..vehicle import PACIFICA
-from .common import (DEFAULT_LANE_HALF_WIDTH, MAX_HALF_WIDTH, MIN_HALF_WIDTH, ScenarioImportError, build_route,
-                     dedupe_polyline, ego_states_from_rear_axle, fill_half_widths, hole_free_parts, nominal_grid,
-                     offset_polyline, ray_half_widths, remove_position_jumps, resample, turn_of)
+from .common import (
+    DEFAULT_LANE_HALF_WIDTH,
+    MAX_HALF_WIDTH,
+    MIN_HALF_WIDTH,
+    ScenarioImportError,
+    build_route,
+    dedupe_polyline,
+    ego_states_from_rear_axle,
+    fill_half_widths,
+    hole_free_parts,
+    nominal_grid,
+    offset_polyline,
+    ray_half_widths,
+    remove_position_jumps,
+    resample,
+    turn_of,
+)
 from .overlap import drop_start_overlaps
 from .safe_pickle import UnsafePickleError, safe_load
 from .speed_limits import assign_speed_limits, warn_text

@@ -16,8 +16,8 @@ import numpy as np
 
 from shield.types import Maneuver
 
-from ..core.polyline import polyline_arclength, project_to_polyline
 from ..core.config import setting, validate
+from ..core.polyline import polyline_arclength, project_to_polyline
 from ..frames import points_to_frame, poses_to_frame, vectors_to_frame
 from ..route_maneuver import RouteManeuver, ego_lane
 from ..scene import Scene

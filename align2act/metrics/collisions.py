@@ -23,8 +23,16 @@ import numpy as np
 
 from ..types import AgentIndex, AgentType, EgoIndex
 from ..vehicle import PACIFICA, VehicleParameters
-from .geometry import (agent_corners, agent_speeds, convex_overlap, ego_centers, ego_corners, ego_speeds,
-                       rect_overlap, relative_angle)
+from .geometry import (
+    agent_corners,
+    agent_speeds,
+    convex_overlap,
+    ego_centers,
+    ego_corners,
+    ego_speeds,
+    rect_overlap,
+    relative_angle,
+)
 
 STOPPED_SPEED = 5e-2  # m/s, nuPlan's threshold for "stopped" (noise)
 REAR_ANGLE_DEG = 150.0

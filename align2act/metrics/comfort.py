@@ -8,9 +8,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.comfort import (COMFORT_BOUNDS, ComfortResult, acceleration, comfort_from_states,  # noqa: F401
-                            comfort_signals, jerk, percentile_closest_observation, phase_unwrap, raw_acceleration,
-                            signal_statistics, within_bounds, yaw_derivative)
+from ..core.comfort import (  # noqa: F401
+    COMFORT_BOUNDS,
+    ComfortResult,
+    acceleration,
+    comfort_from_states,
+    comfort_signals,
+    jerk,
+    percentile_closest_observation,
+    phase_unwrap,
+    raw_acceleration,
+    signal_statistics,
+    within_bounds,
+    yaw_derivative,
+)
 from ..types import EgoIndex
 
 

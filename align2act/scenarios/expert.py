@@ -21,7 +21,6 @@ import scipy.sparse as sp
 from ..types import EGO_STATE_DIM, EgoIndex
 from .paths import ArcPath
 
-
 OSQP_SETTINGS = dict(verbose=False, eps_abs=1e-5, eps_rel=1e-5, max_iter=20000, polishing=True)
 
 
@@ -50,7 +49,7 @@ class Driver:
     wobble_phase: float = 0.0
 
     @classmethod
-    def sample(cls, rng: np.random.Generator, **overrides) -> "Driver":
+    def sample(cls, rng: np.random.Generator, **overrides) -> Driver:
         d = dict(desired_factor=rng.uniform(0.88, 0.99), accel_max=rng.uniform(1.2, 1.9),
                  decel_max=rng.uniform(2.4, 3.2), jerk_max=rng.uniform(1.6, 2.6), lat_accel_max=rng.uniform(2.0, 2.8),
                  headway=rng.uniform(1.3, 2.2), min_gap=rng.uniform(2.5, 4.0), stop_margin=rng.uniform(1.0, 2.5),

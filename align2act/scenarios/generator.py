@@ -9,8 +9,8 @@ attempt's random stream; all randomness comes from `numpy.random.default_rng([ty
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 import shapely

@@ -5,8 +5,14 @@
 """
 
 from .history import PlannerFailure, SimulationHistory
-from .planners import (ConstantVelocityPlanner, IDMPlanner, LogReplayPlanner, get_planner, planner_names,
-                       register_planner)
+from .planners import (
+                       ConstantVelocityPlanner,
+                       IDMPlanner,
+                       LogReplayPlanner,
+                       get_planner,
+                       planner_names,
+                       register_planner,
+)
 from .simulator import MODES, braking_plan, simulate
 
 __all__ = [

@@ -19,8 +19,8 @@ import numpy as np
 import shapely
 
 from ..core.frames import wrap_angle
-from ..core.polyline import project_to_samples
 from ..core.idm import IDMParams, idm_accel
+from ..core.polyline import project_to_samples
 from ..frames import box_corners, rear_axle_to_center
 from ..map import MapData, polyline_arclength, polyline_headings
 from ..scenario import Scenario

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
 import numpy as np
 from scipy.linalg import solveh_banded
 
@@ -21,6 +22,7 @@ from ..planning import Plan
 from ..scene import ego_state_array_from_poses
 from ..types import EGO_STATE_DIM, EgoIndex
 from ..vehicle import PACIFICA, VehicleParameters
+
 
 @dataclass(frozen=True)
 class LQRParameters:

@@ -16,17 +16,17 @@ from __future__ import annotations
 import importlib
 import inspect
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
 from ..core.frames import wrap_angle
-from ..core.polyline import project_to_samples
 from ..core.idm import IDMParams, idm_rollout
+from ..core.polyline import project_to_samples
 from ..frames import box_corners
 from ..map import polyline_arclength
-from ..planning import PLAN_DT, PLAN_HORIZON_S, Plan, Planner, PlanError, PlannerInitialization
+from ..planning import PLAN_DT, PLAN_HORIZON_S, Plan, PlanError, Planner, PlannerInitialization
 from ..scenario import Scenario
 from ..scene import Scene
 from ..types import EgoIndex, LightState

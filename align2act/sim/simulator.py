@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from ..planning import PLAN_DT, PLAN_HORIZON_S, Plan, Planner, PlanError, PlannerInitialization
+from ..planning import PLAN_DT, PLAN_HORIZON_S, Plan, PlanError, Planner, PlannerInitialization
 from ..scenario import Scenario
 from ..scene import Predictor
 from ..types import EGO_STATE_DIM, EgoIndex
@@ -96,7 +96,7 @@ class _StepTimer:
         self._armed = False
         self._previous = None
 
-    def __enter__(self) -> "_StepTimer":
+    def __enter__(self) -> _StepTimer:
         if self.interrupts:
             self._previous = signal.signal(signal.SIGALRM, self._fire)
         return self

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import shapely
@@ -14,7 +14,7 @@ RULE = "drivable_area"
 LANE_RULE = "lane_boundary"
 
 
-def prepare_drivable_area(area) -> "shapely.Geometry | None":
+def prepare_drivable_area(area) -> shapely.Geometry | None:
     """shapely (Multi)Polygon, or a list of (P, 2) exterior rings (unioned) -> a prepared shapely geometry."""
     if area is None:
         return None

@@ -18,8 +18,19 @@ from hypothesis import strategies as st
 
 import mpc
 import shield
-from align2act.core.config import (ConfigError, dotted, from_mapping, load, named_configs, overlay, read_yaml,
-                                   resolve, setting, validate, yaml_value)
+from align2act.core.config import (
+    ConfigError,
+    dotted,
+    from_mapping,
+    load,
+    named_configs,
+    overlay,
+    read_yaml,
+    resolve,
+    setting,
+    validate,
+    yaml_value,
+)
 from align2act.llm.config import GenerationConfig, LoraSettings, TrainConfig
 from align2act.llm.prompt import PromptConfig
 from align2act.pipeline.config import PipelineConfig

@@ -9,8 +9,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from align2act.core.polyline import (interpolate_polyline, polyline_arclength, polyline_headings,
-                                     project_to_polyline, project_to_samples, project_to_segments)
+from align2act.core.polyline import (
+    interpolate_polyline,
+    polyline_arclength,
+    polyline_headings,
+    project_to_polyline,
+    project_to_samples,
+    project_to_segments,
+)
 
 
 def brute_force(q, line, ends, lateral):

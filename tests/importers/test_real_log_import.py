@@ -11,11 +11,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tests.importers.commonroad_xml import (
-    CYCLE,
-    junction_xml,
-)
-from tests.importers.test_importers import synthetic_scenarionet, write
 
 from align2act.importers import (
     ScenarioImportError,
@@ -28,6 +23,11 @@ from align2act.importers.speed_limits import DEFAULT_LIMITS
 from align2act.scenario import Scenario
 from align2act.scenario_io import load_scenario, save_scenario
 from align2act.types import LightState
+from tests.importers.commonroad_xml import (
+    CYCLE,
+    junction_xml,
+)
+from tests.importers.test_importers import synthetic_scenarionet, write
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
 

@@ -4,17 +4,31 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import regex
 from hypothesis import given
 from hypothesis import strategies as st
 
-from align2act.llm.chain import (ACTIONS, LEVELS, LIGHTS, MANEUVERS, NUM_POSES, SIDES, SPEED_INTENTS, Chain,
-                                 Hazard, ParseFailure, Proposal, ego_to_route, grammar_regex, parse, render,
-                                 route_to_ego)
-from align2act.llm.labels import sample_from_scenario
+from align2act.llm.chain import (
+    ACTIONS,
+    LEVELS,
+    LIGHTS,
+    MANEUVERS,
+    NUM_POSES,
+    SIDES,
+    SPEED_INTENTS,
+    Chain,
+    Hazard,
+    ParseFailure,
+    Proposal,
+    ego_to_route,
+    grammar_regex,
+    parse,
+    render,
+    route_to_ego,
+)
 from align2act.llm.data import candidate_frames
+from align2act.llm.labels import sample_from_scenario
 from align2act.llm.prompt import PromptConfig
-
-import regex
 
 
 def _all_samples(scenarios, mode):

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from mpc import InitialState, MPCConfig, VehicleParameters, rollout
-from mpc.model import chain, discrete, linearize, linearize_complex_step
 from mpc.common import _jerk_floor, project_inputs, stoppable
+from mpc.model import chain, discrete, linearize, linearize_complex_step
 from mpc.osqp_smoother import _shift_map
 
 

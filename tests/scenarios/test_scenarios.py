@@ -7,11 +7,9 @@ import hashlib
 import numpy as np
 import pytest
 
-from align2act.map import polyline_headings
-from align2act.scenario_io import load_scenario, save_scenario
+from align2act.scenario_io import save_scenario
 from align2act.scenarios.checks import check_scenario
 from align2act.scenarios.generator import SCENARIO_TYPES, generate
-from align2act.scenarios.paths import ArcPath
 from align2act.scenarios.registry import get_scenario, list_scenarios
 from align2act.scenarios.roads import MapBuilder
 from align2act.types import AgentType, EgoIndex, LightState
@@ -60,6 +58,7 @@ def _assert_full_stop_for_pedestrian(s):
     """The ego is at rest, its front before the crosswalk, while a pedestrian is in the ego's lane; it
     never has its front on the crosswalk while a pedestrian is on it."""
     import shapely
+
     from align2act.frames import rear_axle_to_center
     cw = shapely.Polygon(s.map.crosswalks[0].polygon)
     v = s.ego_states[:, EgoIndex.VELOCITY_X]
@@ -239,6 +238,7 @@ def test_render_writes_png(tmp_path, samples):
 
 def test_cli_list(capsys):
     import argparse
+
     from align2act.commands import scenarios as cmd
     parser = argparse.ArgumentParser()
     cmd.register(parser.add_subparsers())

@@ -11,7 +11,6 @@ from shield import (
     InvalidAgentsError,
     InvalidProposalError,
     Level,
-    LightState,
     Proposal,
     Shield,
     ShieldConfig,

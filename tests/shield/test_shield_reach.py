@@ -3,12 +3,12 @@
 import dataclasses
 
 import numpy as np
-from hypothesis import assume, given, settings, strategies as st
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from shield import Agents, EgoSpec, InterventionLevel, Proposal, Shield, ShieldConfig
 from shield.config import CorrectionSwitches, RuleSwitches
 from shield.rules.kinematics import reach_violation
-
 from tests.builders import H, road_map, straight
 
 

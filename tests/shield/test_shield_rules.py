@@ -4,7 +4,7 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shield import ConfigError, Level, LightState, Maneuver, ShieldConfig, config_from_dict, load_config
+from shield import ConfigError, Level, LightState, Maneuver, config_from_dict, load_config
 from shield.check import PreparedScene, check_trajectory
 from shield.geometry import box_corners, box_distance
 from shield.rules import (
@@ -16,7 +16,7 @@ from shield.rules import (
     speed_limit_rule,
     traffic_light_rule,
 )
-from shield.types import EgoSpec, LaneBoundary
+from shield.types import LaneBoundary
 from tests.builders import H, red_light, road_map, straight
 
 box = st.tuples(st.floats(-20, 20), st.floats(-20, 20), st.floats(-np.pi, np.pi), st.floats(0.1, 8),

@@ -4,9 +4,17 @@ import numpy as np
 import pytest
 
 from align2act.planning import Plan
-from align2act.sim.controller import (BicycleParameters, KinematicBicycle, LQRParameters, LQRTracker,
-                                      PerfectTrackingController, TwoStageController, fit_curvature_profile,
-                                      fit_velocity_profile, make_controller)
+from align2act.sim.controller import (
+    BicycleParameters,
+    KinematicBicycle,
+    LQRParameters,
+    LQRTracker,
+    PerfectTrackingController,
+    TwoStageController,
+    fit_curvature_profile,
+    fit_velocity_profile,
+    make_controller,
+)
 from align2act.sim.simulator import retime_plan
 from align2act.types import EgoIndex
 

@@ -10,7 +10,6 @@ import pytest
 from align2act.cli import build_parser
 from align2act.sim import simulate
 from align2act.sim.planners import ConstantVelocityPlanner
-
 from tests.builders import straight_lead_scenario
 
 LIMIT = 0.2

@@ -8,8 +8,16 @@ from ...types import LightState
 from ..agents import parked, vehicle_on_path, walker
 from ..generator import DT, N_FRAMES, Draft, signal_states
 from ..paths import ArcPath
-from ..roads import (LANE_WIDTH, Intersection, Road, curve_profile, join_paths, offset_path, path_from_curvature,
-                     straight_path)
+from ..roads import (
+    LANE_WIDTH,
+    Intersection,
+    Road,
+    curve_profile,
+    join_paths,
+    offset_path,
+    path_from_curvature,
+    straight_path,
+)
 
 T_ALL = N_FRAMES * DT
 
