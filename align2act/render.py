@@ -62,7 +62,7 @@ def _draw_goal(ax, scenario: Scenario) -> list[np.ndarray]:
     """The goal region's polygons (metadata['goal']['polygons']), drawn; returns them for framing the view."""
     goal = scenario.metadata.get("goal") if isinstance(scenario.metadata, dict) else None
     out = []
-    for i, poly in enumerate((goal or {}).get("polygons") or []):
+    for poly in (goal or {}).get("polygons") or []:
         pts = np.asarray(poly, dtype=np.float64).reshape(-1, 2)
         if len(pts) < 3 or not np.all(np.isfinite(pts)):
             continue
@@ -150,7 +150,8 @@ def render_simulation(scenario: Scenario, history, path: str | FsPath, steps: li
     if _has_expert(scenario):
         exp = scenario.expert_states()
         ax.plot(exp[:, 0], exp[:, 1], "--", color="#888888", lw=1.0, zorder=4, label="logged ego")
-    ax.plot(history.ego_states[:, 0], history.ego_states[:, 1], "-", color="#e377c2", lw=1.4, zorder=4, label="driven ego")
+    ax.plot(history.ego_states[:, 0], history.ego_states[:, 1], "-", color="#e377c2", lw=1.4, zorder=4,
+            label="driven ego")
     steps = list(range(0, last, 30)) if steps is None else steps
     for k in steps:
         if 0 <= k < len(history.plans) and history.plans[k] is not None:

@@ -207,7 +207,8 @@ def _read_members(path: Path, zf: zipfile.ZipFile) -> tuple[dict, dict[str, np.n
             "lane_center_offsets": ("M_lane",), "lane_left_offsets": ("M_lane",), "lane_right_offsets": ("M_lane",),
             "stop_line_offsets": ("M_stop",), "area_offsets": ("M_area",), "drivable_offsets": ("M_drivable",),
             **{f"{n}_points": (f"K_{n}", 2) for n in _POLYLINES}}
-    order = ["timestamps", "agent_ids", "light_lane_ids"] + sorted(set(spec) - {"timestamps", "agent_ids", "light_lane_ids"})
+    order = (["timestamps", "agent_ids", "light_lane_ids"]
+             + sorted(set(spec) - {"timestamps", "agent_ids", "light_lane_ids"}))
     data: dict[str, np.ndarray] = {}
     for name in order:
         if name not in members:
@@ -290,8 +291,9 @@ def _read_array(path: Path, zf: zipfile.ZipFile, info: zipfile.ZipInfo, name: st
             raise ScenarioFormatError(f"{path}: member {name!r}: not a .npy array ({exc})") from None
         kinds = _KINDS.get(name, "f")
         if dtype.kind not in kinds or dtype.hasobject or dtype.fields is not None or dtype.subdtype is not None:
+            expected = "/".join({"b": "bool", "i": "int", "u": "uint", "f": "float"}[k] for k in kinds)
             raise ScenarioFormatError(f"{path}: member {name!r}: unexpected dtype {dtype.str!r} "
-                                      f"(expected {'/'.join({'b': 'bool', 'i': 'int', 'u': 'uint', 'f': 'float'}[k] for k in kinds)})")
+                                      f"(expected {expected})")
         if not fits(tuple(shape)):
             raise ScenarioFormatError(f"{path}: member {name!r}: declared shape {tuple(shape)} does not fit the "
                                       f"header (expected {want})")
@@ -319,7 +321,8 @@ def _read_array(path: Path, zf: zipfile.ZipFile, info: zipfile.ZipInfo, name: st
 def _check_offsets(path: Path, name: str, offsets: np.ndarray, num_points: int) -> None:
     """Offsets into a ragged polyline array: start at 0, never decrease, end at the number of points."""
     field = f"{name}_offsets"
-    if len(offsets) == 0 or offsets[0] != 0 or np.any(np.diff(offsets.astype(np.int64)) < 0) or offsets[-1] != num_points:
+    if (len(offsets) == 0 or offsets[0] != 0 or np.any(np.diff(offsets.astype(np.int64)) < 0)
+            or offsets[-1] != num_points):
         raise ScenarioFormatError(f"{path}: member {field!r}: must run from 0 up to {num_points} without decreasing "
                                   f"(got {_short(offsets.tolist())})")
 
@@ -390,7 +393,8 @@ def _build(header: dict, data: dict) -> Scenario:
                            lane_ids=tuple(_field(m, "lane_ids", f"header.stop_lines[{i}]", "ints")))
                   for i, (m, p) in enumerate(zip(header["stop_lines"], stop_polys))]
     area_polys = _unpack(data["area_points"], data["area_offsets"])
-    areas = [MapArea(id=_field(m, "id", f"header.areas[{i}]", "int"), kind=_field(m, "kind", f"header.areas[{i}]", "str"),
+    areas = [MapArea(id=_field(m, "id", f"header.areas[{i}]", "int"),
+                     kind=_field(m, "kind", f"header.areas[{i}]", "str"),
                      polygon=p) for i, (m, p) in enumerate(zip(header["areas"], area_polys))]
     drivable = _unpack(data["drivable_points"], data["drivable_offsets"])
     map_meta = _field(header, "map", "header", "dict")
@@ -400,7 +404,8 @@ def _build(header: dict, data: dict) -> Scenario:
     route = Route(lane_ids=tuple(_field(route_meta, "lane_ids", "header.route", "ints")),
                   centerline=data["route_centerline"],
                   instruction=_field(route_meta, "instruction", "header.route", "str"), goal=data.get("route_goal"))
-    agents = AgentTracks(data["agent_ids"], data["agent_types"], data["agent_sizes"], data["agent_states"], data["agent_valid"])
+    agents = AgentTracks(data["agent_ids"], data["agent_types"], data["agent_sizes"], data["agent_states"],
+                         data["agent_valid"])
     lights = LightTimeline(data["light_lane_ids"], data["light_states"])
     metadata = _field(header, "metadata", "header", "dict", optional=True)
     return Scenario(token=_field(header, "token", "header", "str"),

@@ -112,7 +112,8 @@ def main() -> None:
                 res[name]["_scenarios"] = m["scenarios"]
     finally:
         if tmp is not None:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tmp)], capture_output=True, check=False)
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tmp)],
+                           capture_output=True, check=False)
     load1 = os.getloadavg()
     for name, r in res.items():
         print(f"\n{name}: {r['_scenarios']} scenarios x {args.rounds} round(s), {len(r['psm'])} planner calls")

@@ -35,7 +35,8 @@ for p in sorted(Path(sys.argv[1]).glob("*.a2a.npz")):
     rows.append((sc.token, m.get("dataset", m.get("source")), f"{sc.num_iterations} it ({sc.num_iterations/10:.1f} s)",
                  len(sc.agents.ids), len(sc.map.lanes), n_lights, "yes" if m.get("expert") else "no",
                  "; ".join(dropped) or "none", limits))
-print("| scenario | source | simulated | agents | lanes | light lanes | expert | dropped / not imported | speed limits (lanes) |")
+print("| scenario | source | simulated | agents | lanes | light lanes | expert | dropped / not imported "
+      "| speed limits (lanes) |")
 print("|---|---|---|---|---|---|---|---|---|")
 for r in rows:
     print("| " + " | ".join(map(str, r)) + " |")

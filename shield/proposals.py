@@ -262,7 +262,8 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
         distance = np.asarray(progress, float).reshape(k)
     elif prep.route_xy is not None:
         s_end, _, _ = project_to_polyline(poses[:, -1, :2], prep.route_xy, prep.route_s, budget=FAST_PROJECTION_BUDGET)
-        s_now, _, _ = project_to_polyline(prep.pose0[None, :2], prep.route_xy, prep.route_s, budget=FAST_PROJECTION_BUDGET)
+        s_now, _, _ = project_to_polyline(prep.pose0[None, :2], prep.route_xy, prep.route_s,
+                                          budget=FAST_PROJECTION_BUDGET)
         distance = s_end - s_now[0]
     else:
         distance = m.s[:, -1].copy()

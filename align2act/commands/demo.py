@@ -7,11 +7,10 @@ import json
 from pathlib import Path
 
 from ..atomic import write_atomic
+from ._args import output_dir
 
 DEFAULT_SCENARIO = "handbuilt/straight_lead_car"
 DEFAULT_PLANNER = "align2act"  # the full pipeline: embedded LLM -> shield -> MPC
-
-from ._args import output_dir
 
 
 def register(subparsers) -> None:
@@ -19,7 +18,8 @@ def register(subparsers) -> None:
                               formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--scenario", default=DEFAULT_SCENARIO, help="scenario id or .a2a.npz path")
     p.add_argument("--planner", default=DEFAULT_PLANNER, help="planner name (see `align2act simulate --help`)")
-    p.add_argument("--config", default="default", help="pipeline config for align2act: a name (default, no_llm, llm_only, no_mpc) or a YAML path")
+    p.add_argument("--config", default="default",
+                   help="pipeline config for align2act: a name (default, no_llm, llm_only, no_mpc) or a YAML path")
     p.add_argument("--mode", default="nonreactive", choices=["nonreactive", "reactive", "open_loop"])
     p.add_argument("--out", type=output_dir, default=Path("out/demo"))
     p.set_defaults(func=run)

@@ -13,11 +13,10 @@ import sys
 from pathlib import Path
 
 from ..atomic import atomic_output, write_atomic
+from ._args import output_dir, positive_int
 from .simulate import add_step_time_limit
 
 MODES = ("nonreactive", "reactive", "open_loop")
-
-from ._args import output_dir, positive_int
 
 
 def register(subparsers) -> None:
@@ -25,7 +24,8 @@ def register(subparsers) -> None:
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--split", default="builtin-test14", help="scenario split (see `align2act scenarios list`)")
     p.add_argument("--scenarios", nargs="*", default=None, metavar="ID", help="explicit scenario ids instead")
-    p.add_argument("--limit", type=positive_int, default=None, help="at most this many scenarios (every k-th, all types)")
+    p.add_argument("--limit", type=positive_int, default=None,
+                   help="at most this many scenarios (every k-th, all types)")
     p.add_argument("--planners", nargs="+", default=["log_replay", "constant_velocity", "idm", "rules"])
     p.add_argument("--modes", nargs="+", choices=MODES, default=["nonreactive"])
     p.add_argument("--out", type=output_dir, required=True, metavar="DIR")

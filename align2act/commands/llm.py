@@ -22,7 +22,8 @@ def register(subparsers) -> None:
     b.add_argument("--nuplan-map-root", default=os.environ.get("NUPLAN_MAPS_ROOT"),
                    help="the nuPlan maps folder (default $NUPLAN_MAPS_ROOT)")
     b.add_argument("--n", type=positive_int, default=1000, help="number of samples")
-    b.add_argument("--out", required=True, type=output_file, help="output .jsonl (a .card.md/.card.json is written beside it)")
+    b.add_argument("--out", required=True, type=output_file,
+                   help="output .jsonl (a .card.md/.card.json is written beside it)")
     b.add_argument("--frames-per-scenario", type=positive_int, default=4)
     b.add_argument("--max-tokens", type=positive_int, default=2048)
     b.add_argument("--tokenizer", default="smollm2",

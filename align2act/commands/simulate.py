@@ -10,10 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import write_atomic
+from ._args import output_dir, positive_int
 
 MODES = ("nonreactive", "reactive", "open_loop")
-
-from ._args import output_dir, positive_int
 
 
 def register(subparsers) -> None:

@@ -2,7 +2,8 @@
 (with nuplan-devkit installed) -> Scenario.
 
 `import_files(source, paths, out_dir)` converts files to `.a2a.npz` (scenario_io); `load_scenarionet`
-and `load_commonroad` return Scenario objects, `nuplan_from_paths` yields nuPlan scenarios lazily. Bad input raises ScenarioImportError (a ValueError)
+and `load_commonroad` return Scenario objects, `nuplan_from_paths` yields nuPlan scenarios lazily. Bad input raises
+ScenarioImportError (a ValueError)
 naming the file and the field; one bad track in a good file is dropped with a warning.
 `import_batch` converts many files, going on past the ones that fail, and says which failed and why.
 """

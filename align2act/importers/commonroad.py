@@ -20,7 +20,8 @@ Choices (documented):
   recording has less than 2 s before the initial state, the ego's history is padded by extrapolating
   the initial state backwards at constant speed along its heading (agents are invalid in padded
   frames). An obstacle whose box overlaps the ego's initial box is dropped (see overlap), listed in
-  `metadata['start_overlaps_dropped']`. `ego_valid` is True for the history and the start frame only; later rows repeat the start
+  `metadata['start_overlaps_dropped']`. `ego_valid` is True for the history and the start frame only; later rows
+  repeat the start
   state (finite, never used as an expert). `metadata['expert'] = False`.
 - Goal: the goal region goes to `metadata['goal']` as JSON (polygons as [[x, y], ...], centre, time
   interval in s from the start frame, velocity/orientation intervals where given, goal lanelets);
@@ -191,9 +192,10 @@ def _build_map(network, path: Path, tags: set[str] = frozenset(), region: str = 
     info = assign_speed_limits(lanes, limits, _road_classes(network, tags), "commonroad", region)
     text = warn_text(str(path), info)
     if text:
-        warnings.warn(text)
+        warnings.warn(text, stacklevel=2)
     surface = shapely.union_all([ln.polygon for ln in lanes.values()]).buffer(0.05).buffer(-0.05)
-    return MapData(lanes=lanes, drivable_area=hole_free_parts(surface), default_speed_limit=info["map_default_m_s"]), info
+    return (MapData(lanes=lanes, drivable_area=hole_free_parts(surface), default_speed_limit=info["map_default_m_s"]),
+            info)
 
 
 def _resample_line(points: np.ndarray, n: int) -> np.ndarray:

@@ -98,7 +98,7 @@ def traffic_lights(network, map_data: MapData, path: Path) -> tuple[list[Control
 
     def skip(lid: int, reason: str) -> None:
         not_imported.append({"id": lid, "reason": reason})
-        warnings.warn(f"{path}: traffic light {lid} not imported: {reason}")
+        warnings.warn(f"{path}: traffic light {lid} not imported: {reason}", stacklevel=2)
 
     for light in getattr(network, "traffic_lights", None) or []:
         lid = int(light.traffic_light_id)

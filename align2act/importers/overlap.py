@@ -49,7 +49,7 @@ def drop_start_overlaps(agents: AgentTracks, source_ids: list, ego_pose: np.ndar
         kind = AgentType(int(agents.types[i])).name.lower()
         record.append({"agent": source_ids[i], "type": kind, "overlap_m2": round(area, 3)})
         warnings.warn(f"{where}: the ego starts inside {kind} {source_ids[i]} (overlap {area:.2f} m² at the "
-                      "start frame); that agent is dropped")
+                      "start frame); that agent is dropped", stacklevel=2)
     keep = np.setdiff1d(np.arange(len(agents.ids)), [i for i, _ in hits])
     kept = AgentTracks(ids=agents.ids[keep], types=agents.types[keep], sizes=agents.sizes[keep],
                        states=agents.states[:, keep], valid=agents.valid[:, keep])

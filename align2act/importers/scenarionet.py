@@ -121,7 +121,8 @@ def _as_list(value, where: str, field: str) -> list:
         return list(value.reshape(-1))
     if isinstance(value, (list, tuple)):
         return list(value)
-    raise ScenarioImportError(f"{where}: field '{field}' is {type(value).__name__} {str(value)[:40]!r}, expected a list")
+    raise ScenarioImportError(f"{where}: field '{field}' is {type(value).__name__} {str(value)[:40]!r}, "
+                              "expected a list")
 
 
 def _points(value, where: str, field: str, min_points: int = 2) -> np.ndarray:
@@ -381,7 +382,7 @@ def _speed_limits(lanes: dict[int, Lane], features: dict, key_of: dict[int, str]
     info = assign_speed_limits(lanes, file_limits, road_class, dataset, region)
     text = warn_text(str(path), info)
     if text:
-        warnings.warn(text)
+        warnings.warn(text, stacklevel=2)
     return info
 
 
@@ -394,8 +395,9 @@ def _build_map(data: dict, path: Path, dataset: str) -> tuple[MapData, dict[str,
     degenerate = 0
 
     def drop(key: str, exc: Exception) -> None:
-        reason = exc if isinstance(exc, ScenarioImportError) else f"{path}: map feature {key}: {type(exc).__name__}: {exc}"
-        warnings.warn(f"dropped map feature: {reason}")
+        reason = (exc if isinstance(exc, ScenarioImportError)
+                  else f"{path}: map feature {key}: {type(exc).__name__}: {exc}")
+        warnings.warn(f"dropped map feature: {reason}", stacklevel=2)
         dropped.append(key)
 
     for k in lane_keys:
@@ -447,7 +449,8 @@ def _build_map(data: dict, path: Path, dataset: str) -> tuple[MapData, dict[str,
         if kind is None or "polygon" not in v:
             continue
         try:
-            areas.append(MapArea(id=next_id, kind=kind, polygon=_points(v["polygon"], f"{path}: {kind} {k}", "polygon", 3)))
+            areas.append(MapArea(id=next_id, kind=kind,
+                                 polygon=_points(v["polygon"], f"{path}: {kind} {k}", "polygon", 3)))
         except _BAD_ELEMENT as exc:
             drop(k, exc)
             continue
@@ -466,7 +469,8 @@ def _build_map(data: dict, path: Path, dataset: str) -> tuple[MapData, dict[str,
             "num_stop_signs_unmapped": num_stop_signs, "num_road_edges": len(edge_lines),
             "dropped_map_features": dropped,
             "one_point_lanes_skipped": degenerate, "speed_limits": limit_info}
-    return (MapData(lanes=lanes, areas=areas, drivable_area=drivable, default_speed_limit=limit_info["map_default_m_s"]),
+    return (MapData(lanes=lanes, areas=areas, drivable_area=drivable,
+                    default_speed_limit=limit_info["map_default_m_s"]),
             ids, info)
 
 
@@ -512,7 +516,7 @@ def _lights(data: dict, path: Path, map_data: MapData, lane_ids: dict[str, int],
     lights = data.get("dynamic_map_states")
     if lights is not None and not isinstance(lights, dict):
         warnings.warn(f"dropped lights: {path}: field 'dynamic_map_states' is {type(lights).__name__}, "
-                      "expected a dict; no traffic lights imported")
+                      "expected a dict; no traffic lights imported", stacklevel=2)
         lights, dropped = {}, ["dynamic_map_states"]
     for key, light in (lights or {}).items():
         where = f"{path}: dynamic_map_states[{key}]"
@@ -524,7 +528,7 @@ def _lights(data: dict, path: Path, map_data: MapData, lane_ids: dict[str, int],
             states_by_lane[lane], stop_line = _light(light, where, lane, map_data, n_src, src_index)
         except _BAD_ELEMENT as exc:
             reason = exc if isinstance(exc, ScenarioImportError) else f"{where}: {type(exc).__name__}: {exc}"
-            warnings.warn(f"dropped light: {reason}")
+            warnings.warn(f"dropped light: {reason}", stacklevel=2)
             dropped.append(str(key))
             states_by_lane.pop(lane, None)
             continue
@@ -561,8 +565,9 @@ def load_scenarionet(path: str | Path) -> Scenario:
         try:
             rows = _track_arrays(tid, tr, n_src, f"{path}: track {tid}")
         except _BAD_ELEMENT as exc:
-            reason = exc if isinstance(exc, ScenarioImportError) else f"{path}: track {tid}: {type(exc).__name__}: {exc}"
-            warnings.warn(f"dropped track: {reason}")
+            reason = (exc if isinstance(exc, ScenarioImportError)
+                      else f"{path}: track {tid}: {type(exc).__name__}: {exc}")
+            warnings.warn(f"dropped track: {reason}", stacklevel=2)
             dropped.append(tid)
             continue
         if rows[1].any():
@@ -616,7 +621,8 @@ def load_scenarionet(path: str | Path) -> Scenario:
                          types=np.array([r[4] for r in agent_rows], np.int64),
                          sizes=np.array([r[3] for r in agent_rows]).reshape(-1, 2),
                          states=states, valid=valid)
-    agents, agent_keys, overlaps = drop_start_overlaps(agents, agent_keys, expert[start, :3], PACIFICA, start, str(path))
+    agents, agent_keys, overlaps = drop_start_overlaps(agents, agent_keys, expert[start, :3], PACIFICA, start,
+                                                       str(path))
     scenario_id = str(md.get("scenario_id", md.get("id", data.get("id", path.stem))))
     metadata = {
         "source": "scenarionet", "dataset": dataset, "file": path.name, "scenario_id": scenario_id,

@@ -73,7 +73,8 @@ def assign_speed_limits(lanes: dict[int, Lane], file_limits: dict[int, float], r
             "defaults_m_s": {c: default_limit(c, region) for c in sorted(set(defaulted) | {main_class})},
             "map_default_m_s": default_limit(main_class, region)}
     if placeholders:
-        info["placeholder_note"] = (f"{placeholders} lanes gave {PLACEHOLDER_LIMITS[dataset.lower()][0] * 3.6:.0f} km/h, "
+        info["placeholder_note"] = (f"{placeholders} lanes gave "
+                                    f"{PLACEHOLDER_LIMITS[dataset.lower()][0] * 3.6:.0f} km/h, "
                                     f"a placeholder of {dataset} files, not a limit")
     return info
 

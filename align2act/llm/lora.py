@@ -85,7 +85,8 @@ def load_adapter(model, path: str | Path, trainable: bool = False):
         raise ValueError(f"adapter path: {str(path)!r} is not a folder")
     weights = path / "adapter_model.safetensors"
     if not weights.exists():
-        pickled = " (adapter_model.bin is refused: pickled weights can run code)" if (path / "adapter_model.bin").exists() else ""
+        pickled = (" (adapter_model.bin is refused: pickled weights can run code)"
+                   if (path / "adapter_model.bin").exists() else "")
         raise ValueError(f"adapter path: {str(path)!r} has no adapter_model.safetensors{pickled}")
     if not (path / "adapter_config.json").is_file():
         raise ValueError(f"adapter path: {str(path)!r} has no adapter_config.json")

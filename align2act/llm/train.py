@@ -125,7 +125,8 @@ def save_checkpoint(model, opt, step: int, losses: list[float], path: Path) -> N
     _save_optimizer(opt, path)
     with atomic_output(path / "rng.safetensors") as tmp:
         save_file({"cpu": torch.get_rng_state()}, str(tmp))
-    write_atomic(path / "state.json", json.dumps({"step": step, "losses": losses}))  # last: marks the checkpoint complete
+    # last: marks the checkpoint complete
+    write_atomic(path / "state.json", json.dumps({"step": step, "losses": losses}))
 
 
 def load_checkpoint(model, opt, path: Path) -> tuple[int, list[float]]:

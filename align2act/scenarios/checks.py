@@ -73,7 +73,8 @@ def check_scenario(scenario: Scenario, path: ArcPath | None = None, limits: np.n
             apos = np.stack([st[:, None, 0] + st[:, None, 3] * taus, st[:, None, 1] + st[:, None, 4] * taus,
                              np.broadcast_to(st[:, None, 2], (len(kk), len(taus)))], -1)
             sizes = ag.sizes[fi]
-            hit = boxes_overlap(ego_corners(ep, scenario.vehicle), box_corners(apos, sizes[:, None, 0], sizes[:, None, 1]))
+            hit = boxes_overlap(ego_corners(ep, scenario.vehicle),
+                                box_corners(apos, sizes[:, None, 0], sizes[:, None, 1]))
             if np.any(hit):
                 p_, j = np.argwhere(hit)[0]
                 fails.append(f"ttc: expert would hit agent {int(ag.ids[fi[p_]])} within {taus[j]:.1f} s at frame "

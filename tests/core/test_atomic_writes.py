@@ -90,7 +90,8 @@ def test_savefig_through_the_helper_keeps_the_png_suffix(tmp_path):
 
 # Direct writes that would bypass the helper. save_pretrained writes a folder of files (the model's own
 # format) and is not covered.
-_DIRECT = re.compile(r"\.write_text\(|\.write_bytes\(|\.savefig\(|np\.savez\w*\(|ZipFile\([^)]*['\"]w['\"]|json\.dump\(|open\([^)]*['\"][wax]b?['\"]|"
+_DIRECT = re.compile(r"\.write_text\(|\.write_bytes\(|\.savefig\(|np\.savez\w*\(|ZipFile\([^)]*['\"]w['\"]|"
+                     r"json\.dump\(|open\([^)]*['\"][wax]b?['\"]|"
                      r"save_file\([^)]*['\"]\w+\.safetensors|anim\.save\(")
 
 

@@ -108,7 +108,8 @@ def test_one_definition_of_types_vehicle_and_wrap_across_packages():
 
     assert shield.types.AgentType is align2act.types.AgentType is core_types.AgentType
     assert shield.types.LightState is align2act.types.LightState is core_types.LightState
-    assert mpc.VehicleParameters is mpc.config.VehicleParameters is align2act.vehicle.VehicleParameters is VehicleParameters
+    assert (mpc.VehicleParameters is mpc.config.VehicleParameters is align2act.vehicle.VehicleParameters
+            is VehicleParameters)
     assert shield.geometry.wrap_angle is align2act.frames.wrap_angle is wrap_angle
     assert shield.geometry.box_corners is align2act.frames.box_corners is box_corners
     ego = shield.EgoSpec(np.zeros(3), 0.0)

@@ -167,7 +167,8 @@ def test_member_data_shorter_than_declared_is_refused(valid, tmp_path):
     members = _members(valid)
     ts = np.load(io.BytesIO(members["timestamps.npy"]))
     members["timestamps.npy"] = _npy(ts)[:-8]
-    with pytest.raises(ScenarioFormatError, match=r"member 'timestamps': declares \d+ bytes of data but the archive holds"):
+    with pytest.raises(ScenarioFormatError,
+                       match=r"member 'timestamps': declares \d+ bytes of data but the archive holds"):
         load_scenario(_write(tmp_path / "short.a2a.npz", members))
 
 
@@ -224,7 +225,8 @@ print(json.dumps({"outcome": outcome, "peak_kb": resource.getrusage(resource.RUS
 
 
 def _peak(path: Path) -> dict:
-    out = subprocess.run([sys.executable, "-c", _PEAK, str(path)], cwd=REPO, capture_output=True, text=True, check=False,
+    out = subprocess.run([sys.executable, "-c", _PEAK, str(path)], cwd=REPO, capture_output=True, text=True,
+                         check=False,
                          timeout=300)
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -243,7 +245,8 @@ def test_zip_bomb_members_cost_no_memory(valid, tmp_path):
     del zeros
     base = _peak(valid)
     assert base["outcome"] == "loaded", base
-    for path, expected in ((bomb, "unknown archive member 'padding.npy'"), (shaped, "member 'ego_states': declared shape")):
+    for path, expected in ((bomb, "unknown archive member 'padding.npy'"),
+                           (shaped, "member 'ego_states': declared shape")):
         got = _peak(path)
         assert "ScenarioFormatError" in got["outcome"] and expected in got["outcome"], got
         grew_mb = (got["peak_kb"] - base["peak_kb"]) / 1024

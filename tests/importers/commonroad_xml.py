@@ -106,7 +106,8 @@ def junction_xml(steps: int = 120, overlap_obstacle: bool = False, lights: bool 
     problem = (f'<planningProblem id="900">{_state(-60.0 - 1.461, 0.0, 0.0, 8.0, 0, "initialState")}'
                f"<goalState><time><intervalStart>0</intervalStart><intervalEnd>{steps}</intervalEnd></time>"
                f"<position><polygon>{goal}</polygon></position></goalState></planningProblem>")
-    problem = problem.replace("<position><point><x>-61.4610", "<position><point><x>-58.5390")  # box centre at x = -58.539
+    # box centre at x = -58.539
+    problem = problem.replace("<position><point><x>-61.4610", "<position><point><x>-58.5390")
     tag_xml = "".join(f"<{t}/>" for t in tags.split())
     return ("<?xml version='1.0' encoding='UTF-8'?>"
             '<commonRoad timeStepSize="0.1" commonRoadVersion="2020a" author="test" affiliation="test" '

@@ -190,7 +190,8 @@ def test_every_field_mutation_gives_a_clear_error_or_a_scenario(tmp_path):
 
 def test_commonroad_start_overlap_is_dropped_and_recorded(tmp_path):
     (sc,), msgs = load_quiet(load_commonroad, cr_file(tmp_path, overlap_obstacle=True))
-    assert sc.metadata["start_overlaps_dropped"] == [{"agent": 102, "type": "vehicle", "overlap_m2": pytest.approx(7.022, abs=0.05)}]
+    assert sc.metadata["start_overlaps_dropped"] == [
+        {"agent": 102, "type": "vehicle", "overlap_m2": pytest.approx(7.022, abs=0.05)}]
     assert 102 not in sc.agents.ids and 102 not in sc.metadata["agent_source_ids"]
     assert sorted(sc.agents.ids) == [100, 101]
     assert any("starts inside vehicle 102" in m for m in msgs)
@@ -226,14 +227,17 @@ def test_commonroad_lights_cycles_lanes_and_stop_lines(tmp_path):
     lights = sc.metadata["traffic_lights"]
     assert [(d["id"], d["lanes"], d["direction"], d["stop_line"]) for d in lights["imported"]] == [
         (50, [1], "all", "stop line"), (51, [5], "left", "lanelet end")]
-    assert lights["imported"][0]["cycle"] == [list(c) for c in CYCLE] and lights["imported"][0]["time_offset_steps"] == 5
-    assert lights["not_imported"] == [{"id": 52, "reason": "no lanelet references it"}, {"id": 53, "reason": "inactive"}]
+    assert (lights["imported"][0]["cycle"] == [list(c) for c in CYCLE]
+            and lights["imported"][0]["time_offset_steps"] == 5)
+    assert lights["not_imported"] == [{"id": 52, "reason": "no lanelet references it"},
+                                      {"id": 53, "reason": "inactive"}]
     assert sum("traffic light 52 not imported" in m or "traffic light 53 not imported" in m for m in msgs) == 2
     assert list(sc.traffic_lights.lane_ids) == [1, 5]
     # frame g is source step g - 20 (2 s of padded history at 0.1 s); light 50's cycle starts at step 5
     expect = {-20: "green", 0: "yellow", 5: "red", 34: "red", 35: "redYellow", 40: "green", 79: "green",
               80: "yellow", 90: "red"}
-    colour = {"red": LightState.RED, "redYellow": LightState.RED, "green": LightState.GREEN, "yellow": LightState.YELLOW}
+    colour = {"red": LightState.RED, "redYellow": LightState.RED, "green": LightState.GREEN,
+              "yellow": LightState.YELLOW}
     for step, c in expect.items():
         assert sc.traffic_lights.states[step + 20, 0] == colour[c], (step, c)
     stops = {s.id: s for s in sc.map.stop_lines}
@@ -320,7 +324,8 @@ def test_commonroad_limits_sign_inherited_and_road_class(tmp_path):
     assert info["from_map"] == 2 and info["inherited_from_connected_lanes"] == 3 and info["defaulted"] == {}
     (sc,), msgs = load_quiet(load_commonroad, cr_file(tmp_path, "m.xml", tags="interstate", lanelet_types=()))
     assert all(ln.speed_limit == pytest.approx(29.06) for ln in sc.map.lanes.values())
-    assert sc.metadata["speed_limits"]["defaulted"] == {"motorway": 5} and sc.map.default_speed_limit == pytest.approx(29.06)
+    assert (sc.metadata["speed_limits"]["defaulted"] == {"motorway": 5}
+            and sc.map.default_speed_limit == pytest.approx(29.06))
     assert any("motorway limit 29.06" in m for m in msgs)
 
 
@@ -338,7 +343,8 @@ def test_evaluate_skips_log_replay_and_ols_without_an_expert_said_once(tmp_path,
 
     (sc,), _ = load_quiet(load_commonroad, cr_file(tmp_path))
     path = str(save_scenario(sc, tmp_path / "junction"))
-    good = str(save_scenario(load_quiet(load_scenarionet, write(tmp_path, synthetic_scenarionet()))[0], tmp_path / "sn"))
+    good = str(save_scenario(load_quiet(load_scenarionet, write(tmp_path, synthetic_scenarionet()))[0],
+                             tmp_path / "sn"))
     out = tmp_path / "eval"
     rc = main(["evaluate", "--scenarios", path, good, "--planners", "log_replay", "idm",
                "--modes", "nonreactive", "open_loop", "--out", str(out)])

@@ -28,11 +28,13 @@ HOSTILE = {
     "set_of_range": b"\x80\x04cbuiltins\nset\ncbuiltins\nrange\nJ\x00\x00\x00\x04\x85R\x85R.",  # 2**26 ints
     "memo_index": b"\x80\x02Nr\x00\x00\x00\x10.",  # LONG_BINPUT 2**28: the C memo table grows to 2**29 slots
     "memo_index_text": b"(Np268435456\n.",  # protocol 0 PUT
-    "ndarray_shape": (b"\x80\x04cnumpy\nndarray\n(J\x00\x00\x00\x40J\x00\x00\x00\x01tcnumpy\ndtype\n(X\x02\x00\x00\x00f8"
+    "ndarray_shape": (b"\x80\x04cnumpy\nndarray\n(J\x00\x00\x00\x40J\x00\x00\x00\x01tcnumpy\ndtype\n"
+                      b"(X\x02\x00\x00\x00f8"
                       b"tR\x86R."),  # ndarray((2**30, 2**24), float64)
     "reconstruct_shape": (b"\x80\x04cnumpy.core.multiarray\n_reconstruct\ncnumpy\nndarray\nJ\x00\x00\x00\x40\x85"
                           b"X\x01\x00\x00\x00b\x87R."),  # _reconstruct(ndarray, (2**30,), 'b')
-    "reconstructor": b"\x80\x02ccopyreg\n_reconstructor\ncbuiltins\nbytearray\ncbuiltins\nbytearray\nJ\xff\xff\xff\x7f\x87R.",
+    "reconstructor": (b"\x80\x02ccopyreg\n_reconstructor\ncbuiltins\nbytearray\ncbuiltins\nbytearray\n"
+                      b"J\xff\xff\xff\x7f\x87R."),
 }
 
 
@@ -98,7 +100,8 @@ print(json.dumps({"outcome": outcome, "peak_kb": resource.getrusage(resource.RUS
 
 
 def _peak(data: bytes) -> dict:
-    out = subprocess.run([sys.executable, "-c", _PEAK, data.hex()], cwd=REPO, capture_output=True, text=True, check=False,
+    out = subprocess.run([sys.executable, "-c", _PEAK, data.hex()], cwd=REPO, capture_output=True, text=True,
+                         check=False,
                          timeout=120)
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout.strip().splitlines()[-1])

@@ -30,7 +30,8 @@ def test_the_embedded_model_passes(folder):
 def test_truncated_weights_are_named(folder):
     w = folder / "model.safetensors"
     os.truncate(w, w.stat().st_size // 2)
-    with pytest.raises(ValueError, match=r"model\.safetensors: truncated: its tensors need \d+ bytes, the file has \d+"):
+    with pytest.raises(ValueError,
+                       match=r"model\.safetensors: truncated: its tensors need \d+ bytes, the file has \d+"):
         load_model(folder)
 
 

@@ -9,11 +9,15 @@ from tests.builders import straight_lead_scenario
 
 
 def test_idm_planner_follows_a_lead_as_recorded():
-    h = simulate(straight_lead_scenario(ego_speed=12.0, lead_gap=20.0, lead_speed=6.0), IDMPlanner(), mode="nonreactive")
-    np.testing.assert_allclose(h.ego_states[::30, 0], [-0.000000000, 26.194228724, 41.625538007, 57.696830843, 75.154499143], atol=1e-6)
+    h = simulate(straight_lead_scenario(ego_speed=12.0, lead_gap=20.0, lead_speed=6.0), IDMPlanner(),
+                 mode="nonreactive")
+    np.testing.assert_allclose(h.ego_states[::30, 0],
+                               [-0.000000000, 26.194228724, 41.625538007, 57.696830843, 75.154499143], atol=1e-6)
 
 
 def test_reactive_idm_agent_as_recorded():
     h = simulate(straight_lead_scenario(ego_speed=10.0, lead_gap=30.0, lead_speed=8.0), IDMPlanner(), mode="reactive")
-    np.testing.assert_allclose(h.ego_states[::30, 0], [0.000000000, 30.025639466, 61.687455688, 96.263756817, 133.576928047], atol=1e-6)
-    np.testing.assert_allclose(h.agent_states[::30, 0, 0], [30.000000000, 57.789040936, 92.304862967, 131.473980846, 173.336032740], atol=1e-6)
+    np.testing.assert_allclose(h.ego_states[::30, 0],
+                               [0.000000000, 30.025639466, 61.687455688, 96.263756817, 133.576928047], atol=1e-6)
+    np.testing.assert_allclose(h.agent_states[::30, 0, 0],
+                               [30.000000000, 57.789040936, 92.304862967, 131.473980846, 173.336032740], atol=1e-6)
