@@ -311,3 +311,23 @@ def road_map(limit=13.0):
 def red_light(x=60.0, states=None):
     st = np.full((1, H.size), ShieldLightState.RED) if states is None else np.asarray(states)[None]
     return ShieldTrafficLights(np.array([[[x, -1.75], [x, 1.75]]]), st, H, np.array([True]))
+
+
+# -- scenario archives (.a2a.npz) taken apart, for tests that hand-edit them ------------------------------
+
+
+def archive_members(path) -> dict[str, bytes]:
+    """Every member of a zip archive by name."""
+    import zipfile
+
+    with zipfile.ZipFile(path) as z:
+        return {n: z.read(n) for n in z.namelist()}
+
+
+def npy_bytes(arr: np.ndarray) -> bytes:
+    """`arr` as the bytes of a .npy member (no pickles)."""
+    import io
+
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, arr, allow_pickle=False)
+    return buf.getvalue()

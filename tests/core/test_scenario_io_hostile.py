@@ -15,6 +15,8 @@ import pytest
 from align2act.scenario_io import ScenarioFormatError, load_scenario, save_scenario
 from align2act.scenarios.registry import get_scenario
 from align2act.vehicle import PACIFICA
+from tests.builders import archive_members as _members
+from tests.builders import npy_bytes as _npy
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIO = "handbuilt/straight_lead_car"
@@ -25,15 +27,6 @@ def valid(tmp_path_factory) -> Path:
     return save_scenario(get_scenario(SCENARIO), tmp_path_factory.mktemp("valid") / "s")
 
 
-def _members(path: Path) -> dict[str, bytes]:
-    with zipfile.ZipFile(path) as z:
-        return {n: z.read(n) for n in z.namelist()}
-
-
-def _npy(arr: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    np.lib.format.write_array(buf, arr, allow_pickle=False)
-    return buf.getvalue()
 
 
 def _write(path: Path, members: dict[str, bytes]) -> Path:
