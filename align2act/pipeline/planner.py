@@ -61,6 +61,7 @@ class Align2ActPlanner(Planner):
         self._last: _Anchored | None = None
         self._last_llm_iteration: int | None = None
         self._selected: str | None = None  # the candidate executed at the last step
+        self._prep: tuple | None = None  # (the step's shield inputs, their PreparedScene)
         # counters over the planner's life; FALLBACK_COUNTERS are its last-resort paths (each step's own are
         # also listed in Plan.info["fallbacks"])
         self.stats = {"steps": 0, "llm_calls": 0, "shield_interventions": 0, "llm_selected": 0,
@@ -89,7 +90,8 @@ class Align2ActPlanner(Planner):
         return self._proposer
 
     def _rules_proposal(self, scene: Scene, inputs) -> _Anchored:
-        best = shield.plan_with_rules(inputs.ego, inputs.map, inputs.agents, inputs.lights, self.rules_config)
+        best = shield.plan_with_rules(inputs.ego, inputs.map, inputs.agents, inputs.lights, self.rules_config,
+                                      prep=self._prepared(inputs))
         return _Anchored(scene.time_s + best.times, best.poses, scene.route_maneuver.maneuver, "", "rules")
 
     def _llm_proposal(self, scene: Scene) -> _Anchored | None:
@@ -130,6 +132,13 @@ class Align2ActPlanner(Planner):
             self._count("rule_fallbacks")
         return self._rules_proposal(scene, inputs)
 
+    def _prepared(self, inputs) -> shield.PreparedScene:
+        """The step's scene in the shield's array form, built once and shared by the rule proposals and the
+        selection's scorer (its caches are per scene, not per trajectory)."""
+        if self._prep is None or self._prep[0] is not inputs:
+            self._prep = (inputs, shield.PreparedScene(inputs.ego, inputs.agents, inputs.lights, inputs.map))
+        return self._prep[1]
+
     def _count(self, counter: str) -> None:
         self.stats[counter] += 1
         self._step_fallbacks.append(counter)
@@ -160,10 +169,11 @@ class Align2ActPlanner(Planner):
                     candidates = []
                     info["chain_check"] += " -> not executed"
                 candidates += self._execute(scene, inputs, self._rules_proposal(scene, inputs), {}, stage)
-            best = shield.plan_with_rules(inputs.ego, inputs.map, inputs.agents, inputs.lights, self.base_rules_config)
+            prep = self._prepared(inputs)
+            best = shield.plan_with_rules(inputs.ego, inputs.map, inputs.agents, inputs.lights, self.base_rules_config,
+                                          prep=prep)
             candidates.append(Candidate("rules", "rules", np.concatenate([scene.ego.pose[None], best.poses]),
                                         np.concatenate([[scene.ego.speed], best.speeds])))
-            prep = shield.PreparedScene(inputs.ego, inputs.agents, inputs.lights, inputs.map)
             sel = select_candidate(prep, PLAN_TIMES, candidates, self.base_rules_config, sel_cfg, self._selected)
             self._selected = sel.name
             chosen = candidates[sel.index]
