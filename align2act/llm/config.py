@@ -23,6 +23,8 @@ class GenerationConfig:
     constrained: bool = True  # the Align2ActChain grammar is enforced while decoding
     prefix_cache: bool = True  # the fixed instruction's KV cache is computed once and reused
     seed: int = 0
+    # fast: our LLaMA decode path (align2act.llm.fast); transformers: the reference; auto: fast where it applies
+    backend: str = setting("auto", choices=("auto", "fast", "transformers"))
 
     def __post_init__(self) -> None:
         validate(self)

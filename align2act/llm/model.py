@@ -32,6 +32,7 @@ class GenerationResult:
     prefix_cached: bool
     stopped: str  # "eos" | "max_new_tokens" | "grammar_complete"
     token_ids: list[int] = field(default_factory=list)
+    backend: str = "transformers"  # "fast" | "transformers": the decode path that wrote it
 
 
 def resolve_dtype(dtype: str | torch.dtype) -> torch.dtype:
@@ -176,12 +177,15 @@ class Generator:
     """Decodes answers for prompts with one model; keeps the KV cache of the last instruction prefix."""
 
     def __init__(self, model, tokenizer, config: GenerationConfig = GenerationConfig(), frame_mode: str = "ego"):
+        """The fast path (`fast.FastLlama`) is built on first use over the model's own weights; a LoRA model
+        is merged into a copy for it. Rebuild the Generator after replacing the model's parameters."""
         self.model, self.tokenizer, self.config = model.eval(), tokenizer, config
         self.frame_mode = frame_mode
         self._prefix_key: tuple[int, ...] | None = None
         self._prefix_cache = None
         self._processor = None
         self._processor_mode: str | None = None
+        self._fast = None  # FastLlama, or False when this model needs transformers
 
     @property
     def device(self) -> torch.device:
@@ -204,35 +208,60 @@ class Generator:
             self._cache_name = "cache" if "cache" in params else "past_key_values"
         return self._cache_name
 
+    def backend(self, config: GenerationConfig | None = None) -> str:
+        """The decode path a call with `config` takes: "fast" (`fast.FastLlama`) or "transformers"."""
+        want = (config or self.config).backend
+        if want == "transformers":
+            return "transformers"
+        if self._fast is None:
+            from .fast import FastLlama, unsupported
+
+            why = unsupported(self.model)
+            if why is not None:
+                if want == "fast":
+                    raise ValueError(f"generation.backend 'fast': {why}")
+                self._fast = False  # auto: transformers decodes this model
+            else:
+                self._fast = FastLlama(self.model)
+        return "fast" if self._fast is not False else "transformers"
+
     @torch.no_grad()
     def _forward(self, ids: list[int], cache):
+        """Next-token logits (1, V) in float32 after `ids`; `cache` is extended by them."""
+        if not isinstance(cache, _HFCache):
+            return self._fast.forward(ids, cache).float()
         x = torch.tensor([ids], device=self.device)
-        return self.model(input_ids=x, use_cache=True, **{self._cache_kw(): cache})
+        return self.model(input_ids=x, use_cache=True, **{self._cache_kw(): cache.cache}).logits[:, -1, :].float()
 
-    _prefill = _forward
+    def _new_cache(self, backend: str, positions: int):
+        if backend == "fast":
+            return self._fast.new_cache(positions)
+        from transformers import DynamicCache
+
+        return _HFCache(DynamicCache())
 
     @torch.no_grad()
     def generate(self, instruction: str, inp: str, config: GenerationConfig | None = None) -> GenerationResult:
-        from transformers import DynamicCache
-
         cfg = config or self.config
         t0 = time.perf_counter()
+        backend = self.backend(cfg)
         prefix, suffix, _ = encode_pieces(self.tokenizer, instruction, inp)
-        key = tuple(prefix)
+        need = len(prefix) + len(suffix) + cfg.max_new_tokens
+        key = (backend, tuple(prefix))
         cached = False
         if cfg.prefix_cache and self._prefix_key == key and self._prefix_cache is not None:
             cache = self._prefix_cache
-            _crop_to(cache, len(prefix))
+            cache.crop_to(len(prefix))
             cached = True
-            out = self._prefill(suffix, cache)
+            logits = self._forward(suffix, cache)
         elif cfg.prefix_cache:
-            cache = DynamicCache()
-            self._prefill(prefix, cache)
+            cache = self._new_cache(backend, need)
+            self._forward(prefix, cache)
             self._prefix_key, self._prefix_cache = key, cache
-            out = self._prefill(suffix, cache)
+            logits = self._forward(suffix, cache)
         else:
-            cache = DynamicCache()
-            out = self._prefill(prefix + suffix, cache)
+            cache = self._new_cache(backend, need)
+            logits = self._forward(prefix + suffix, cache)
         t_prefill = time.perf_counter() - t0
         processor = self._grammar() if cfg.constrained else None
         if processor is not None:
@@ -241,7 +270,6 @@ class Generator:
         eos = self.tokenizer.eos_token_id
         new: list[int] = []
         stopped = "max_new_tokens"
-        logits = out.logits[:, -1, :].float()
         for _ in range(cfg.max_new_tokens):
             if processor is not None:
                 logits = processor.mask(new, logits, keep=1 if cfg.temperature == 0 else 32)
@@ -253,20 +281,28 @@ class Generator:
             if processor is not None and processor.is_complete(new) and not processor.can_continue(new):
                 stopped = "grammar_complete"
                 break
-            out = self._forward([tok], cache)
-            logits = out.logits[:, -1, :].float()
+            logits = self._forward([tok], cache)
         if cfg.prefix_cache:
-            _crop_to(cache, len(prefix))
+            cache.crop_to(len(prefix))
         text = self.tokenizer.decode(new, skip_special_tokens=True, clean_up_tokenization_spaces=False)
         return GenerationResult(text, len(prefix) + len(suffix), len(new), time.perf_counter() - t0, t_prefill,
-                                cached, stopped, new)
+                                cached, stopped, new, backend)
 
 
-def _crop_to(cache, length: int) -> None:
-    """Drop cached positions past `length` (transformers 5 `crop` takes a negative count to remove)."""
-    extra = cache.get_seq_length() - length
-    if extra > 0:
-        cache.crop(-extra)
+class _HFCache:
+    """A transformers DynamicCache with the fast cache's two methods."""
+
+    def __init__(self, cache):
+        self.cache = cache
+
+    def get_seq_length(self) -> int:
+        return self.cache.get_seq_length()
+
+    def crop_to(self, length: int) -> None:
+        # transformers 5 `crop` takes a negative count to remove
+        extra = self.cache.get_seq_length() - length
+        if extra > 0:
+            self.cache.crop(-extra)
 
 
 def _choose(logits: torch.Tensor, cfg: GenerationConfig, gen: torch.Generator) -> int:
