@@ -56,39 +56,78 @@ class GrammarLogitsProcessor(LogitsProcessor):
         self.by_first: dict[str, np.ndarray] = {}
         for c in _CHARSET:
             self.by_first[c] = np.array([i for i, s in enumerate(strings) if usable[i] and s[0] == c], dtype=np.int64)
+        self.usable_ids = np.flatnonzero(usable)
+        self.first = [s[0] if s else "" for s in strings]
         self.prompt_length = prompt_length
         self.vocab = len(strings)
+        self._partial: dict[str, bool] = {}
+        self._full: dict[str, bool] = {}
 
     def reset(self) -> None:
-        pass  # stateless: the text is rebuilt from the ids
+        # the answers depend only on the text; the memo is dropped per answer to stay small
+        self._partial.clear()
+        self._full.clear()
 
     def text_of(self, new_ids) -> str:
         return "".join(self.strings[int(i)] for i in new_ids)
 
     def _ok(self, text: str) -> bool:
-        return self.pattern.fullmatch(text, partial=True) is not None
+        # memoised: the next step asks again about the text this step accepted (and its first characters)
+        ok = self._partial.get(text)
+        if ok is None:
+            if len(self._partial) > 100_000:  # used through __call__ (no reset between answers)
+                self._partial.clear()
+            ok = self._partial[text] = self.pattern.fullmatch(text, partial=True) is not None
+        return ok
+
+    def _complete(self, text: str) -> bool:
+        done = self._full.get(text)
+        if done is None:
+            if len(self._full) > 100_000:
+                self._full.clear()
+            done = self._full[text] = self.pattern.fullmatch(text) is not None
+        return done
 
     def is_complete(self, new_ids) -> bool:
-        return self.pattern.fullmatch(self.text_of(new_ids)) is not None
+        return self._complete(self.text_of(new_ids))
 
     def can_continue(self, new_ids) -> bool:
         text = self.text_of(new_ids)
         return any(self._ok(text + c) for c in _CHARSET)
 
+    _TOP = 64  # tokens looked at before falling back to every token the grammar's next character allows
+
     def allowed(self, text: str, scores: np.ndarray, keep: int) -> list[int]:
-        """Up to `keep` allowed token ids, the highest-scoring first (EOS included when complete)."""
-        firsts = [c for c in _CHARSET if self._ok(text + c)]
-        out: list[int] = []
-        if self.pattern.fullmatch(text) is not None and self.eos is not None:
-            out.append(self.eos)
-        cand = np.concatenate([self.by_first[c] for c in firsts]) if firsts else np.zeros(0, np.int64)
-        cand = cand[cand < len(scores)]
-        if len(cand):
-            order = cand[np.argsort(-scores[cand], kind="stable")]
-            for i in order:
+        """Up to `keep` allowed token ids, the highest-scoring first (EOS included when complete); ties in
+        score go to the lower token id.
+
+        The `_TOP` best-scoring usable tokens are checked first (the model's own choice is nearly always
+        allowed, so a step costs a few regex checks); only when fewer than `keep` of them pass is every
+        candidate checked. Both give the same list: the first `keep` passing tokens in score order."""
+        out: list[int] = [self.eos] if self.eos is not None and self._complete(text) else []
+        want = keep + len(out)
+        usable = self.usable_ids[self.usable_ids < len(scores)]
+        top = usable
+        if len(usable) > self._TOP:
+            top = usable[np.argpartition(-scores[usable], self._TOP - 1)[: self._TOP]]
+        first_ok: dict[str, bool] = {}
+        for i in top[np.lexsort((top, -scores[top]))]:
+            c = self.first[i]
+            if c not in first_ok:
+                first_ok[c] = self._ok(text + c)
+            if first_ok[c] and self._ok(text + self.strings[i]):
+                out.append(int(i))
+                if len(out) >= want:
+                    return out
+        if len(top) < len(usable):  # the best-scoring tokens were not enough: all the candidates, in order
+            out = out[: want - keep]
+            firsts = [c for c in sorted(_CHARSET) if self._ok(text + c)]
+            cand = np.concatenate([self.by_first[c] for c in firsts]) if firsts else np.zeros(0, np.int64)
+            cand = cand[cand < len(scores)]
+            for i in cand[np.lexsort((cand, -scores[cand]))]:
                 if self._ok(text + self.strings[i]):
                     out.append(int(i))
-                    if len(out) >= keep + (1 if out[0] == self.eos else 0):
+                    if len(out) >= want:
                         break
         if not out and self.eos is not None:
             out.append(self.eos)  # grammar dead end (cannot happen for a well-formed pattern): stop

@@ -138,6 +138,14 @@ class FastLlama:
         self.norm = inner.norm.weight.detach()
         self.head = _Linear(base.lm_head)
         self.dtype, self.device = self.embed.dtype, self.embed.device
+        self._shape = (cfg.hidden_size,)
+        self.scale = self.head_dim ** -0.5
+        half = self.head_dim // 2
+        # rotate_half(x) = x @ R: a signed permutation, so the product is exact
+        eye = torch.eye(half, dtype=self.dtype, device=self.device)
+        self.rotate_half = torch.zeros(self.head_dim, self.head_dim, dtype=self.dtype, device=self.device)
+        self.rotate_half[half:, :half] = -eye
+        self.rotate_half[:half, half:] = eye
         rope = inner.rotary_emb
         self.inv_freq = rope.inv_freq.detach().float().to(self.device)
         self.rope_scale = float(getattr(rope, "attention_scaling", 1.0))
@@ -163,7 +171,7 @@ class FastLlama:
         if x.dtype != torch.float32:
             h = x.float()
             return weight * (h * torch.rsqrt(h.pow(2).mean(-1, keepdim=True) + self.eps)).to(x.dtype)
-        return weight * (x * torch.rsqrt(x.pow(2).mean(-1, keepdim=True) + self.eps))
+        return weight * F.rms_norm(x, self._shape, eps=self.eps)
 
     @torch.inference_mode()
     def forward(self, ids: list[int], cache: KVCache) -> torch.Tensor:
@@ -173,23 +181,27 @@ class FastLlama:
         self._rope_table(end)
         x = self.embed[torch.tensor(ids, device=self.device)]  # (n, hidden)
         cos, sin = self.cos[start:end], self.sin[start:end]  # (n, head_dim)
-        half = self.head_dim // 2
-        # a causal mask is only needed when several new positions attend to each other
-        mask = None
-        if n > 1:
-            mask = torch.ones(n, end, dtype=torch.bool, device=self.device).tril(diagonal=start)
         hd, H, KV = self.head_dim, self.heads, self.kv_heads
         qk = H + KV
+        mask = None  # a causal mask is only needed when several new positions attend to each other
+        if n > 1:
+            mask = torch.ones(n, end, dtype=torch.bool, device=self.device).tril(diagonal=start)
         for li, L in enumerate(self.layers):
             qkv = L.qkv(self._rms(x, L.ln1)).view(n, qk + KV, hd).transpose(0, 1)  # (heads, n, hd)
-            qk_, v = qkv[:qk], qkv[qk:]
             # rotary embedding of queries and keys together: x * cos + rotate_half(x) * sin
-            qk_ = qk_ * cos + torch.cat((-qk_[..., half:], qk_[..., :half]), dim=-1) * sin
-            cache.k[li, :, start:end] = qk_[H:]
-            cache.v[li, :, start:end] = v
-            att = F.scaled_dot_product_attention(qk_[None, :H], cache.k[None, li, :, :end], cache.v[None, li, :, :end],
-                                                 attn_mask=mask, enable_gqa=H != KV)  # (1, H, n, hd)
-            x = x + L.o(att[0].transpose(0, 1).reshape(n, H * hd))
+            rot = torch.addcmul(qkv[:qk] * cos, qkv[:qk] @ self.rotate_half, sin)
+            keys, values = cache.k[li], cache.v[li]
+            keys[:, start:end] = rot[H:]
+            values[:, start:end] = qkv[qk:]
+            keys, values = keys[:, :end], values[:, :end]
+            if n == 1:  # one query: three small products beat scaled_dot_product_attention's dispatch
+                q = rot[:H].view(KV, H // KV, hd)  # query head h reads key/value head h // (H / KV)
+                w = torch.softmax(torch.bmm(q, keys.transpose(1, 2)) * self.scale, dim=-1)
+                att = torch.bmm(w, values).view(1, H * hd)
+            else:
+                att = F.scaled_dot_product_attention(rot[None, :H], keys[None], values[None], attn_mask=mask,
+                                                     enable_gqa=H != KV)[0].transpose(0, 1).reshape(n, H * hd)
+            x = x + L.o(att)
             gate, up = L.gate_up(self._rms(x, L.ln2)).chunk(2, dim=-1)
             x = x + L.down(F.silu(gate) * up)
         cache.length = end
