@@ -25,6 +25,9 @@ class GenerationConfig:
     seed: int = 0
     # fast: our LLaMA decode path (align2act.llm.fast); transformers: the reference; auto: fast where it applies
     backend: str = setting("auto", choices=("auto", "fast", "transformers"))
+    # torch intra-op threads while decoding (restored after each call); one suits a small model's tiny
+    # matrix products and a shared machine, where extra threads mostly wait for each other. None: torch's own
+    num_threads: int | None = setting(1, ge=1)
 
     def __post_init__(self) -> None:
         validate(self)

@@ -240,9 +240,19 @@ class Generator:
 
         return _HFCache(DynamicCache())
 
-    @torch.no_grad()
     def generate(self, instruction: str, inp: str, config: GenerationConfig | None = None) -> GenerationResult:
         cfg = config or self.config
+        threads = torch.get_num_threads()
+        if cfg.num_threads is None or cfg.num_threads == threads:
+            return self._generate(instruction, inp, cfg)
+        torch.set_num_threads(cfg.num_threads)
+        try:
+            return self._generate(instruction, inp, cfg)
+        finally:
+            torch.set_num_threads(threads)
+
+    @torch.no_grad()
+    def _generate(self, instruction: str, inp: str, cfg: GenerationConfig) -> GenerationResult:
         t0 = time.perf_counter()
         backend = self.backend(cfg)
         prefix, suffix, _ = encode_pieces(self.tokenizer, instruction, inp)
