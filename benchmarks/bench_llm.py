@@ -3,6 +3,7 @@ constrained decoding and prefix caching, for every model available, in one run; 
 candidate pose formats.
 
     .venv/bin/python benchmarks/bench_llm.py [--models tiny,embedded,smollm2] [--plans 4] [--threads 2]
+    .venv/bin/python benchmarks/bench_llm.py --backends [--plans 20]   # old vs new decode path only
 
 Models: `tiny` (random LLaMA, corpus tokenizer: the decode-loop overhead), `embedded` (the committed embedded
 default, or --embedded PATH), `smollm2` (the converted SmolLM2-135M-Instruct, when converted). The
@@ -88,6 +89,53 @@ def bench_model(name, model, tok, samples, plans: int, max_new: int, frame_mode:
               f"{np.median(per_tok):8.2f} | {np.mean(new):7.0f} | {np.median(prefill):10.0f} | {ok}/{plans}")
 
 
+def bench_backends(name, model, tok, samples, plans: int, frame_mode: str = "ego") -> None:
+    """The decode paths side by side on the same prompts, interleaved prompt by prompt (a shared machine's
+    load then hits all of them alike): transformers with torch's default threads (the path before the fast
+    one), transformers on one thread, and the fast path on one thread (the default). Constrained greedy
+    decoding with the prefix cache, as the planner runs it; the answers must be token-identical."""
+    import torch
+
+    from align2act.llm.model import GenerationConfig, Generator
+
+    paths = {"transformers, torch threads": GenerationConfig(backend="transformers", num_threads=None),
+             "transformers, 1 thread": GenerationConfig(backend="transformers", num_threads=1),
+             "fast, 1 thread (default)": GenerationConfig(backend="fast", num_threads=1)}
+    gens = {k: Generator(model, tok, c, frame_mode=frame_mode) for k, c in paths.items()}
+    for g in gens.values():  # warm-up (and prefix cache fill)
+        g.generate(samples[0][1].prompt.instruction, samples[0][1].prompt.input)
+    plan_ms = {k: [] for k in gens}
+    tok_ms = {k: [] for k in gens}
+    same = 0
+    for k in range(plans):
+        s = samples[k % len(samples)][1]
+        ids = []
+        for key, g in gens.items():
+            r = g.generate(s.prompt.instruction, s.prompt.input)
+            plan_ms[key].append(r.seconds * 1000)
+            tok_ms[key].append((r.seconds - r.prefill_seconds) * 1000 / max(1, r.new_tokens))
+            ids.append(r.token_ids)
+        same += all(i == ids[0] for i in ids)
+    print(f"\n== {name}: decode paths, {plans} plans, torch default threads {torch.get_num_threads()}; "
+          f"token-identical answers {same}/{plans}")
+    base = "transformers, torch threads"
+    print(f"{'path':>28} | {'ms/token p50':>12} {'p95':>7} | {'ms/plan p50':>11} {'p95':>7} | x faster (plan p50)")
+    for key in gens:
+        t, p = np.array(tok_ms[key]), np.array(plan_ms[key])
+        print(f"{key:>28} | {np.median(t):12.2f} {np.percentile(t, 95):7.2f} | {np.median(p):11.0f} "
+              f"{np.percentile(p, 95):7.0f} | {np.median(plan_ms[base]) / np.median(p):.2f}")
+
+
+def load_seconds() -> dict[str, float]:
+    """Seconds to import transformers and load the embedded model, in a fresh interpreter each."""
+    import subprocess
+
+    code = ("import time; t0 = time.perf_counter(); from align2act.llm.default import load_default_proposer; "
+            "p = load_default_proposer(); print(time.perf_counter() - t0)")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    return {"load_default_proposer (fresh process)": float(out.stdout.split()[-1])}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--models", default="tiny,embedded,smollm2")
@@ -95,8 +143,21 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--max-new-tokens", type=int, default=400)
     ap.add_argument("--embedded", default=None, help="model folder (default: the embedded default)")
+    ap.add_argument("--backends", action="store_true",
+                    help="only the embedded model's decode paths side by side (old vs new) and its load time")
     args = ap.parse_args()
     import torch
+
+    if args.backends:
+        from align2act.llm.default import EMBEDDED_DIR, load_prompt_config
+        from align2act.llm.model import load_model
+
+        path = Path(args.embedded) if args.embedded else EMBEDDED_DIR
+        print(load_seconds())
+        model, tok = load_model(path)
+        pc = load_prompt_config(path)
+        bench_backends("embedded", model, tok, scenes_and_answers(max(args.plans, 4), pc), args.plans, pc.frame_mode)
+        return
 
     torch.set_num_threads(args.threads)
     samples = scenes_and_answers(max(args.plans, 4))

@@ -78,7 +78,10 @@ class TrainConfig:
     grad_clip: float = setting(2.0, gt=0)
     warmup_epochs: float = setting(1.0, ge=0)
     warmup_steps: int | None = setting(None, ge=0)  # overrides warmup_epochs
-    dtype: str = setting("fp32", choices=DTYPE_NAMES)
+    dtype: str = setting("fp32", choices=DTYPE_NAMES)  # weights as loaded (bf16: a large model's memory halved)
+    # auto: bf16 autocast on a GPU with bf16, none on the CPU (accelerate's mixed_precision)
+    mixed_precision: str = setting("auto", choices=("auto", "no", "bf16", "fp16"))
+    device: str = setting("auto", choices=("auto", "cpu"))  # auto: accelerate's device (a GPU when present)
     seed: int = 0
     save_every: int = setting(200, ge=0)  # optimizer steps between checkpoints (0: only at the end)
     log_every: int = setting(10, ge=1)

@@ -123,17 +123,18 @@ def check_safetensors(file: Path) -> None:
 
 
 def load_model(path: str | Path, dtype: str = "fp32", adapter: str | Path | None = None,
-               add_biases: bool = False):
+               add_biases: bool = False, device_map=None):
     """Any HF causal LM folder (config + safetensors) and its tokenizer. `add_biases` loads a LLaMA with
     `attention_bias=True, mlp_bias=True` and zero biases (the analogue of LLaMA-Accessory's bias tuning);
     `adapter` is a peft LoRA folder (safetensors). Weights load only from safetensors (never a pickle);
-    a missing, truncated or inconsistent folder is a ValueError naming it."""
+    a missing, truncated or inconsistent folder is a ValueError naming it. The weights load in `dtype`
+    (never a full fp32 copy first), onto `device_map`'s devices when given (e.g. {"": "cuda:0"})."""
     from transformers import AutoConfig, AutoModelForCausalLM, AutoTokenizer
 
     path = check_model_folder(path)
     try:
         tokenizer = AutoTokenizer.from_pretrained(path)
-        kwargs = {}
+        kwargs = {} if device_map is None else {"device_map": device_map}
         if add_biases:
             cfg = AutoConfig.from_pretrained(path)
             cfg.attention_bias, cfg.mlp_bias = True, True

@@ -2,6 +2,12 @@
 `min_lr`, gradient accumulation and clipping, a progress bar, resumable checkpoints (safetensors + JSON,
 no pickles) and a seed.
 
+Devices: the loop runs through Hugging Face `accelerate` (its `Accelerator`): on the CPU as one process; on a
+GPU with the model and batches there and bf16 autocast (`mixed_precision: auto`); on several GPUs as data
+parallel processes with `accelerate launch -m align2act train --config ...` (each process takes every
+P-th micro-batch; gradient accumulation and clipping are accelerate's). Only the main process writes files.
+A model folder loads in `dtype` straight onto the process's device (no fp32 copy in host memory).
+
 Three kinds of model (`model:` in the YAML):
 - `embedded`: a new LLaMA from `model_config` with a tokenizer trained on the corpus (full training);
 - `tiny`: the test-sized LLaMA (same, smaller);
@@ -58,7 +64,7 @@ def tokenize_records(records: list[dict], tokenizer, max_tokens: int) -> list[tu
     return out
 
 
-def _build_model(cfg: TrainConfig, records: list[dict]):
+def _build_model(cfg: TrainConfig, records: list[dict], device=None):
     from transformers import AutoTokenizer, LlamaConfig, LlamaForCausalLM
 
     if cfg.model in ("embedded", "tiny"):
@@ -79,7 +85,9 @@ def _build_model(cfg: TrainConfig, records: list[dict]):
             model = LlamaForCausalLM(lcfg)
         return model.to(resolve_dtype(cfg.dtype)), tok
     from .model import load_model
-    model, tok = load_model(cfg.model, cfg.dtype, add_biases=cfg.add_biases)
+    # straight onto the GPU in `dtype` when there is one (a 7B model never sits in host memory in fp32)
+    device_map = {"": str(device)} if device is not None and device.type != "cpu" else None
+    model, tok = load_model(cfg.model, cfg.dtype, add_biases=cfg.add_biases, device_map=device_map)
     if cfg.tokenizer:
         tok = AutoTokenizer.from_pretrained(cfg.tokenizer)
     return model, tok
@@ -159,9 +167,23 @@ def _batches(examples, batch_size: int, pad_id: int):
         yield ids, lab, att
 
 
+def make_accelerator(cfg: TrainConfig):
+    """accelerate's Accelerator for `cfg`: gradient accumulation, and bf16 autocast on a GPU that has it
+    (`mixed_precision: auto`) — never on the CPU, where it is slow and the default is full precision."""
+    from accelerate import Accelerator
+
+    mixed = cfg.mixed_precision
+    if mixed == "auto":
+        mixed = "bf16" if torch.cuda.is_available() and torch.cuda.is_bf16_supported() else "no"
+    return Accelerator(gradient_accumulation_steps=cfg.grad_accum, mixed_precision=mixed,
+                       cpu=cfg.device == "cpu")
+
+
 def train(cfg: TrainConfig, records: list[dict] | None = None) -> TrainResult:
     """Train per `cfg`; returns the losses and where the model/adapter was saved."""
     t0 = time.perf_counter()
+    accel = make_accelerator(cfg)
+    main, nproc = accel.is_main_process, accel.num_processes
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
     random.seed(cfg.seed)
@@ -172,19 +194,19 @@ def train(cfg: TrainConfig, records: list[dict] | None = None) -> TrainResult:
         raise ValueError("train: no training records")
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    model, tok = _build_model(cfg, records)
+    model, tok = _build_model(cfg, records, accel.device)
     if tok.pad_token_id is None:
         tok.pad_token = tok.eos_token
     if cfg.lora is not None:
         from .lora import apply_lora
         model = apply_lora(model, cfg.lora)
     from .lora import report_trainable
-    trainable = report_trainable(model)
+    trainable = report_trainable(model, print if main else (lambda *_: None))
     examples = tokenize_records(records, tok, cfg.max_tokens)
     if not examples:
         raise ValueError(f"train: every record is longer than max_tokens = {cfg.max_tokens}")
     micro_per_epoch = math.ceil(len(examples) / cfg.batch_size)
-    steps_per_epoch = max(1, micro_per_epoch // cfg.grad_accum)
+    steps_per_epoch = max(1, micro_per_epoch // (cfg.grad_accum * nproc))  # one step: accum x processes
     total = int(math.ceil(steps_per_epoch * cfg.epochs))
     if cfg.max_steps is not None:
         total = min(total, cfg.max_steps)
@@ -199,10 +221,12 @@ def train(cfg: TrainConfig, records: list[dict] | None = None) -> TrainResult:
     step, losses = 0, []
     if cfg.resume and (ckpt / "state.json").exists():
         step, losses = load_checkpoint(model, opt, ckpt)
-    write_atomic(out / "train_config.json", json.dumps(asdict(cfg), indent=2))
+    if main:
+        write_atomic(out / "train_config.json", json.dumps(asdict(cfg), indent=2))
+    model, opt = accel.prepare(model, opt)
     model.train()
     bar = None
-    if cfg.progress:
+    if cfg.progress and main:
         from tqdm import tqdm
         bar = tqdm(total=total, initial=step, desc="train", unit="step")
     epoch = step // steps_per_epoch
@@ -213,18 +237,23 @@ def train(cfg: TrainConfig, records: list[dict] | None = None) -> TrainResult:
         first = (step - epoch * steps_per_epoch) * cfg.grad_accum  # resume mid-epoch
         micro, acc_loss = 0, 0.0
         for b in range(first, steps_per_epoch * cfg.grad_accum):
-            ids, lab, att = batches[b % len(batches)]
-            loss = model(input_ids=ids, attention_mask=att, labels=lab).loss / cfg.grad_accum
-            loss.backward()
-            acc_loss += float(loss.detach())
-            micro += 1
+            # this process's share: micro-batch b of every process is b * P + rank in the epoch's order
+            ids, lab, att = (t.to(accel.device) for t in batches[(b * nproc + accel.process_index) % len(batches)])
+            with accel.accumulate(model):  # gradients are synchronised on the last micro-batch only
+                loss = model(input_ids=ids, attention_mask=att, labels=lab).loss
+                accel.backward(loss)  # divided by grad_accum inside
+                acc_loss += float(loss.detach()) / cfg.grad_accum
+                micro += 1
+                if accel.sync_gradients:  # the last micro-batch of this optimizer step
+                    for g in opt.param_groups:
+                        g["lr"] = lr_at(step, total, warmup, cfg.lr, cfg.min_lr)
+                    accel.clip_grad_norm_(params, cfg.grad_clip)
+                opt.step()  # accelerate's optimizer steps only when the gradients were synchronised
+                opt.zero_grad(set_to_none=True)
             if micro < cfg.grad_accum:
                 continue
-            for g in opt.param_groups:
-                g["lr"] = lr_at(step, total, warmup, cfg.lr, cfg.min_lr)
-            torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
-            opt.step()
-            opt.zero_grad(set_to_none=True)
+            if nproc > 1:  # the step's loss over every process
+                acc_loss = float(accel.reduce(torch.tensor(acc_loss, device=accel.device), reduction="mean"))
             losses.append(acc_loss)
             micro, acc_loss = 0, 0.0
             step += 1
@@ -232,24 +261,27 @@ def train(cfg: TrainConfig, records: list[dict] | None = None) -> TrainResult:
                 bar.update(1)
                 if step % cfg.log_every == 0:
                     bar.set_postfix(loss=f"{np.mean(losses[-cfg.log_every:]):.3f}")
-            if cfg.save_every and step % cfg.save_every == 0:
-                save_checkpoint(model, opt, step, losses, ckpt)
+            if cfg.save_every and step % cfg.save_every == 0 and main:
+                save_checkpoint(accel.unwrap_model(model), opt, step, losses, ckpt)
             if step >= stop_at:
                 break
         epoch += 1
     if bar is not None:
         bar.close()
-    model.eval()
-    save_checkpoint(model, opt, step, losses, ckpt)
+    accel.wait_for_everyone()
+    model = accel.unwrap_model(model).eval()
     final = out / ("adapter" if cfg.lora is not None else "model")
-    if cfg.lora is not None:
-        from .lora import save_adapter
-        save_adapter(model, final)
-    else:
-        model.save_pretrained(final, safe_serialization=True)
-    tok.save_pretrained(final)
-    write_atomic(out / "losses.json", json.dumps(losses))
-    _plot_losses(losses, out / "loss.png")
+    if main:
+        save_checkpoint(model, opt, step, losses, ckpt)
+        if cfg.lora is not None:
+            from .lora import save_adapter
+            save_adapter(model, final)
+        else:
+            model.save_pretrained(final, safe_serialization=True)
+        tok.save_pretrained(final)
+        write_atomic(out / "losses.json", json.dumps(losses))
+        _plot_losses(losses, out / "loss.png")
+    accel.wait_for_everyone()
     return TrainResult(final, step, losses, time.perf_counter() - t0, trainable, model, tok)
 
 
