@@ -23,6 +23,11 @@ class GenerationConfig:
     constrained: bool = True  # the Align2ActChain grammar is enforced while decoding
     prefix_cache: bool = True  # the fixed instruction's KV cache is computed once and reused
     seed: int = 0
+    # fast: our LLaMA decode path (align2act.llm.fast); transformers: the reference; auto: fast where it applies
+    backend: str = setting("auto", choices=("auto", "fast", "transformers"))
+    # torch intra-op threads while decoding (restored after each call); one suits a small model's tiny
+    # matrix products and a shared machine, where extra threads mostly wait for each other. None: torch's own
+    num_threads: int | None = setting(1, ge=1)
 
     def __post_init__(self) -> None:
         validate(self)
@@ -73,7 +78,10 @@ class TrainConfig:
     grad_clip: float = setting(2.0, gt=0)
     warmup_epochs: float = setting(1.0, ge=0)
     warmup_steps: int | None = setting(None, ge=0)  # overrides warmup_epochs
-    dtype: str = setting("fp32", choices=DTYPE_NAMES)
+    dtype: str = setting("fp32", choices=DTYPE_NAMES)  # weights as loaded (bf16: a large model's memory halved)
+    # auto: bf16 autocast on a GPU with bf16, none on the CPU (accelerate's mixed_precision)
+    mixed_precision: str = setting("auto", choices=("auto", "no", "bf16", "fp16"))
+    device: str = setting("auto", choices=("auto", "cpu"))  # auto: accelerate's device (a GPU when present)
     seed: int = 0
     save_every: int = setting(200, ge=0)  # optimizer steps between checkpoints (0: only at the end)
     log_every: int = setting(10, ge=1)
