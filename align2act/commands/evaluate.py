@@ -2,6 +2,11 @@
 
 A planner is given as NAME or NAME:CONFIG, e.g. `rules`, `idm`, `align2act:no_llm`, `align2act:default`
 (CONFIG is a named pipeline config, align2act/configs/pipeline/NAME.yaml, or a YAML path).
+
+Every (planner, scenario, mode) is one job. Jobs run on --workers processes (each builds its planners and
+loads its model itself), or on Ray with --executor ray. Each result is written to OUT/runs/ as it finishes:
+a run that is stopped (Ctrl-C) keeps them, and the same command again skips them and runs the rest.
+OUT/results.json, results.jsonl, summary.json, summary.md and scores.png are built from those files.
 """
 
 from __future__ import annotations
@@ -9,26 +14,46 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shlex
 import sys
+import time
 from pathlib import Path
 
 from ..atomic import atomic_output, write_atomic
+from ..evaluation.executors import EXECUTORS, cpu_count, make_executor
+from ..evaluation.jobs import build_jobs
+from ..evaluation.store import ResultStore
+from ..evaluation.summary import format_table, summarize, table_rows
+from ..evaluation.worker import make_planner, needs_expert
 from ._args import output_dir, positive_int
 from .simulate import add_step_time_limit
 
 MODES = ("nonreactive", "reactive", "open_loop")
+INTERRUPTED = 130  # the shell's code for a command stopped by SIGINT
+
+__all__ = ["format_table", "make_planner", "needs_expert", "register", "run"]
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("evaluate", help="score planners over a scenario split (CLS-NR, CLS-R, OLS)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--split", default="builtin-test14", help="scenario split (see `align2act scenarios list`)")
-    p.add_argument("--scenarios", nargs="*", default=None, metavar="ID", help="explicit scenario ids instead")
+    p.add_argument("--scenarios", nargs="*", default=None, metavar="ID_OR_PATH",
+                   help="explicit scenarios instead of --split: ids, .a2a.npz files, or folders of them "
+                        "(`align2act scenarios import` writes such folders)")
     p.add_argument("--limit", type=positive_int, default=None,
                    help="at most this many scenarios (every k-th, all types)")
     p.add_argument("--planners", nargs="+", default=["log_replay", "constant_velocity", "idm", "rules"])
     p.add_argument("--modes", nargs="+", choices=MODES, default=["nonreactive"])
     p.add_argument("--out", type=output_dir, required=True, metavar="DIR")
+    p.add_argument("--workers", type=positive_int, default=None, metavar="N",
+                   help="parallel worker processes (default: the CPU count; 1: in this process, one job after "
+                        "the other). With --executor ray: the CPUs of the local Ray instance")
+    p.add_argument("--executor", choices=EXECUTORS, default="process",
+                   help="process: a pool of local processes; ray: Ray tasks (pip install 'align2act[ray]')")
+    p.add_argument("--ray-address", default=None, metavar="ADDRESS",
+                   help="with --executor ray: the cluster to join (default: start a local Ray instance)")
+    p.add_argument("--rerun", action="store_true", help="run every job again, ignoring results in DIR/runs")
     add_step_time_limit(p)
     p.set_defaults(func=run)
 
@@ -40,72 +65,142 @@ def _select(ids: list[str], limit: int | None) -> list[str]:
     return [ids[int(i * step)] for i in range(limit)]
 
 
-def needs_expert(spec: str, mode: str, scenario) -> str | None:
-    """Why `spec` in `mode` cannot be scored on `scenario` (log replay and OLS need a logged expert), else None."""
-    from ..sim.planners import LogReplayPlanner
+def scenario_ids(args: argparse.Namespace) -> list[str]:
+    """The scenarios to evaluate: a split, or explicit ids and `.a2a.npz` paths, a folder standing for every
+    scenario file under it (sorted). Nothing is loaded here: the workers load what they run."""
+    if not args.scenarios:
+        from ..scenarios.registry import list_scenarios
 
-    reason = LogReplayPlanner.unavailable(scenario)
-    if reason and (mode == "open_loop" or spec.partition(":")[0] == "log_replay"):
-        return reason
-    return None
+        return _select(list_scenarios(args.split), args.limit)
+    from ..scenario_io import SUFFIX
+
+    ids: list[str] = []
+    for item in args.scenarios:
+        path = Path(item)
+        if path.is_dir():
+            found = sorted(str(p) for p in path.rglob(f"*{SUFFIX}") if p.is_file())
+            if not found:
+                raise ValueError(f"--scenarios: folder {item!r} holds no {SUFFIX} files")
+            ids += found
+        else:
+            ids.append(item)
+    return _select(list(dict.fromkeys(ids)), args.limit)
 
 
-def make_planner(spec: str, scenario):
-    from ..sim.planners import get_planner
+def _check_planners(specs: list[str]) -> None:
+    """Unknown planner names are refused before any work starts (a config error surfaces from the first job)."""
+    from ..sim.planners import planner_names
 
-    name, _, config = spec.partition(":")
-    kwargs = {"scenario": scenario}
-    if config:
-        kwargs["config"] = config
-    return get_planner(name, **kwargs)
+    known = planner_names()
+    bad = [s for s in specs if s.partition(":")[0] not in known]
+    if bad:
+        raise ValueError(f"--planners: unknown planner {bad[0]!r} (known: {', '.join(known)})")
+
+
+def resume_command(args: argparse.Namespace) -> str:
+    """The command that continues this run (the same jobs and settings, the same --out)."""
+    argv = ["align2act", "evaluate"]
+    if args.scenarios:
+        argv += ["--scenarios", *args.scenarios]
+    else:
+        argv += ["--split", args.split]
+    if args.limit is not None:
+        argv += ["--limit", str(args.limit)]
+    argv += ["--planners", *args.planners, "--modes", *args.modes, "--out", str(args.out)]
+    if getattr(args, "step_time_limit", None) is not None:
+        argv += ["--step-time-limit", f"{args.step_time_limit:g}"]
+    if args.executor != "process":
+        argv += ["--executor", args.executor]
+    if args.ray_address:
+        argv += ["--ray-address", args.ray_address]
+    if args.workers is not None:
+        argv += ["--workers", str(args.workers)]
+    return shlex.join(argv)
 
 
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from ..metrics import aggregate, evaluate
-    from ..scenarios.registry import get_scenario, list_scenarios
-    from ..sim.simulator import simulate
-
-    ids = args.scenarios or _select(list_scenarios(args.split), args.limit)
+    _check_planners(args.planners)
+    ids = scenario_ids(args)
+    settings = {"step_time_limit_s": getattr(args, "step_time_limit", None)}
+    jobs = build_jobs(args.planners, ids, args.modes)
+    store = ResultStore(args.out)
     args.out.mkdir(parents=True, exist_ok=True)
-    rows, summary, skipped = [], {}, {}
-    for spec in args.planners:
-        for mode in args.modes:
-            results, stats, timeouts = [], {}, 0
-            for sid in tqdm(ids, desc=f"{spec} [{mode}]", unit="scn"):
-                sc = get_scenario(sid)
-                reason = needs_expert(spec, mode, sc)
-                if reason:  # not a planner failure: the score is undefined here
-                    skipped.setdefault(f"{spec}|{mode}", []).append(sid)
-                    rows.append({"planner": spec, "mode": mode, "scenario": sid, "type": sc.scenario_type,
-                                 "skipped": reason})
-                    continue
-                history = simulate(sc, make_planner(spec, sc), mode=mode,
-                                   step_time_limit_s=getattr(args, "step_time_limit", None))
-                m = evaluate(history, sc)
-                results.append(m)
-                n_late = sum(f.kind == "timeout" for f in history.failures)
-                timeouts += n_late
-                rows.append({"planner": spec, "mode": mode, "scenario": sid, "type": sc.scenario_type,
-                             "score": m.score, "failures": len(history.failures), "step_timeouts": n_late,
-                             "terms": m.terms, "planner_stats": history.planner_stats})
-                for k, v in history.planner_stats.items():
-                    stats[k] = stats.get(k, 0) + v
-            summary[f"{spec}|{mode}"] = {**aggregate(results), "planner_stats": stats, "step_timeouts": timeouts}
+    done = {} if args.rerun else {job: row for job in jobs if (row := store.load(job, settings)) is not None}
+    todo = [job for job in jobs if job not in done]
+    if done:
+        print(f"resuming: {len(done)} of {len(jobs)} results already in {store.root}, skipped; "
+              f"{len(todo)} to run", file=sys.stderr)
+    requested = args.workers or cpu_count()
+    workers = requested if args.executor == "ray" else max(1, min(requested, len(todo)))
+    t0 = time.perf_counter()
+    n_new = 0
+    try:
+        with make_executor(args.executor, settings, workers, args.ray_address) as ex, \
+                tqdm(total=len(todo), desc=f"evaluate ({workers} worker{'s' * (workers > 1)})", unit="job",
+                     smoothing=0.05, disable=not todo) as bar:
+            for job, row in ex.results(todo):
+                store.write(job, row)
+                done[job] = row
+                n_new += 1
+                bar.update(1)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: {len(done)} of {len(jobs)} results kept in {store.root} ({n_new} new in this run); "
+              f"resume with:\n  {resume_command(args)}", file=sys.stderr)
+        return INTERRUPTED
+    except (ValueError, OSError):
+        print(f"stopped: {len(done)} of {len(jobs)} results kept in {store.root}", file=sys.stderr)
+        raise
+    wall = time.perf_counter() - t0
+    write_outputs(args, ids, jobs, done, {"workers": workers, "executor": args.executor, "wall_s": wall,
+                                          "jobs": len(jobs), "jobs_run": n_new, "jobs_resumed": len(jobs) - n_new})
+    return 0
+
+
+def write_outputs(args, ids: list[str], jobs, done: dict, run_info: dict) -> None:
+    """results.json, results.jsonl, summary.json, summary.md and scores.png, from the finished rows, in the
+    order of the command line (planner, mode, scenario), whatever order the jobs finished in."""
+    order = {(p, m): i for i, (p, m) in enumerate((p, m) for p in args.planners for m in args.modes)}
+    pos = {s: i for i, s in enumerate(ids)}
+    rows = sorted((done[j] for j in jobs), key=lambda r: (order[r["planner"], r["mode"]], pos[r["scenario"]]))
+    summary, skipped = summarize(rows, args.planners, args.modes)
     for key, sids in skipped.items():  # said once per planner and mode, not per step
         spec, mode = key.split("|")
         what = "log replay" if mode != "open_loop" else f"{spec} open-loop (OLS)"
         print(f"note: {what} skipped on {len(sids)} scenario(s) without a logged expert: {', '.join(sids)}",
               file=sys.stderr)
-    write_atomic(args.out / "results.json", json.dumps(_clean({"scenarios": ids, "summary": summary, "rows": rows,
-                                                               "skipped": skipped}), indent=2))
+    compact = [_compact(r) for r in rows]
+    out: Path = args.out
+    write_atomic(out / "results.json", json.dumps(_clean({"scenarios": ids, "summary": summary, "rows": compact,
+                                                          "skipped": skipped}), indent=2))
+    write_atomic(out / "results.jsonl", "".join(json.dumps(_clean(_public(r))) + "\n" for r in rows))
+    write_atomic(out / "summary.json", json.dumps(_clean({
+        "scenarios": len(ids), "planners": args.planners, "modes": args.modes, "run": run_info,
+        "settings": {"step_time_limit_s": getattr(args, "step_time_limit", None)}, "summary": summary,
+        "table": table_rows(summary), "skipped": skipped}), indent=2) + "\n")
     table = format_table(summary)
-    write_atomic(args.out / "summary.md", table + "\n")
+    write_atomic(out / "summary.md", table + "\n")
     print(table)
-    _plot(summary, args.out / "scores.png")
-    print(f"wrote {args.out / 'results.json'}, {args.out / 'summary.md'}, {args.out / 'scores.png'}")
-    return 0
+    _plot(summary, out / "scores.png")
+    print(f"{run_info['jobs_run']} job(s) run, {run_info['jobs_resumed']} resumed, in {run_info['wall_s']:.1f} s "
+          f"({run_info['workers']} worker(s), {run_info['executor']})")
+    print(f"wrote {out / 'results.json'}, {out / 'results.jsonl'}, {out / 'summary.json'}, {out / 'summary.md'}, "
+          f"{out / 'scores.png'}")
+
+
+_COMPACT = ("planner", "mode", "scenario", "type", "skipped", "score", "failures", "step_timeouts", "terms",
+            "planner_stats")
+
+
+def _compact(row: dict) -> dict:
+    """A results.json row: the score and its terms (results.jsonl has the raw values as well)."""
+    return {k: row[k] for k in _COMPACT if k in row}
+
+
+def _public(row: dict) -> dict:
+    """A results.jsonl row: everything but the store's bookkeeping."""
+    return {k: v for k, v in row.items() if k not in ("format", "pid")}
 
 
 def _clean(x):
@@ -119,31 +214,6 @@ def _clean(x):
     if isinstance(x, float) and not math.isfinite(x):
         return None
     return x
-
-
-def _fallbacks(stats: dict | None) -> str:
-    """The planner's internal fallbacks (planning.FALLBACK_COUNTERS) that happened, e.g. `emergency_stops 3`;
-    `0` when none did, `-` for a planner that counts none."""
-    from ..planning import FALLBACK_COUNTERS
-
-    counted = {k: v for k, v in (stats or {}).items() if k in FALLBACK_COUNTERS}
-    if not counted:
-        return "-"
-    return ", ".join(f"{k} {v}" for k, v in counted.items() if v) or "0"
-
-
-def format_table(summary: dict) -> str:
-    lines = ["| planner | mode | score | scenarios | planner failures | internal fallbacks |",
-             "|---|---|---|---|---|---|"]
-    for key, agg in summary.items():
-        spec, mode = key.split("|")
-        m = agg["modes"].get(mode)
-        if m is None:  # every scenario skipped (no logged expert)
-            lines.append(f"| {spec} | {mode} | n/a | 0 | 0 |")
-            continue
-        lines.append(f"| {spec} | {mode} | {m['score']:.2f} ({m['score_name']}) | {m['num_scenarios']} | "
-                     f"{m['planner_failures']} | {_fallbacks(agg.get('planner_stats'))} |")
-    return "\n".join(lines)
 
 
 def _plot(summary: dict, path: Path) -> None:

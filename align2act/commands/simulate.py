@@ -22,8 +22,10 @@ def register(subparsers) -> None:
                     "(and DIR/simulation.png with --render).")
     p.add_argument("--scenario", required=True, metavar="ID_OR_PATH",
                    help="a scenario id (see `align2act scenarios list`) or a path to a .a2a.npz file")
-    p.add_argument("--planner", default="idm", metavar="NAME",
-                   help="planner name: log_replay, constant_velocity, idm, or one another package registers")
+    p.add_argument("--planner", default="idm", metavar="NAME[:CONFIG]",
+                   help="planner as in `evaluate --planners`: log_replay, constant_velocity, idm, rules, "
+                        "align2act, align2act:no_llm (CONFIG: a named config or a YAML path), or one another "
+                        "package registers")
     p.add_argument("--mode", choices=MODES, default="nonreactive")
     p.add_argument("--controller", choices=("two_stage", "perfect"), default="two_stage")
     p.add_argument("--out", required=True, type=output_dir, metavar="DIR")
@@ -119,14 +121,14 @@ def metrics_report(scenario, history, controller: str) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..sim import get_planner, simulate
-    from .evaluate import needs_expert
+    from ..evaluation.worker import make_planner, needs_expert
+    from ..sim import simulate
 
     scenario = load_scenario_arg(args.scenario)
     reason = needs_expert(args.planner, args.mode, scenario)
     if reason:
         raise ValueError(f"--planner {args.planner} --mode {args.mode}: {reason}; this score is undefined here")
-    planner = get_planner(args.planner, scenario=scenario)
+    planner = make_planner(args.planner, scenario)
     history = simulate(scenario, planner, mode=args.mode, controller=args.controller, max_agents=args.max_agents,
                        progress=args.progress, step_time_limit_s=args.step_time_limit)
     out: Path = args.out

@@ -26,6 +26,7 @@ from .shield_adapter import scene_to_shield
 from .verify import Verification, verify_chain
 
 PLAN_TIMES = PLAN_DT * np.arange(int(round(PLAN_HORIZON_S / PLAN_DT)) + 1)  # 0 .. 8 s
+_PROPOSERS: dict[str, object] = {}  # loaded LLM proposers of this process, by what defines them (_get_proposer)
 
 
 @dataclass
@@ -82,11 +83,17 @@ class Align2ActPlanner(Planner):
 
     def _get_proposer(self):
         if self._proposer is None:
-            from ..llm.default import load_default_proposer  # torch is imported only here
-
             c = self.config.llm
-            self._proposer = load_default_proposer(model=c.model, adapter=c.adapter, generation=c.generation,
-                                                   prompt=c.prompt, dtype=c.dtype)
+            # one load per process for each model setup: a planner built per scenario (evaluate) does not load
+            # the model again. The proposer keeps no per-scenario state (its generator only the KV cache of
+            # the fixed instruction prefix, which is the same for every scenario).
+            key = repr((c.model, c.adapter, c.dtype, c.generation, sorted(c.prompt.items())))
+            if key not in _PROPOSERS:
+                from ..llm.default import load_default_proposer  # torch is imported only here
+
+                _PROPOSERS[key] = load_default_proposer(model=c.model, adapter=c.adapter, generation=c.generation,
+                                                        prompt=c.prompt, dtype=c.dtype)
+            self._proposer = _PROPOSERS[key]
         return self._proposer
 
     def _rules_proposal(self, scene: Scene, inputs) -> _Anchored:

@@ -1,0 +1,137 @@
+"""One job, run where an executor puts it (this process, a pool worker, a Ray worker): the scenario is
+loaded there, the planner built there, and a JSON-ready row comes back.
+
+A fresh planner is built per job (cheap once its modules are imported); what is expensive to build, the
+LLM proposer and its model, is cached per process by the pipeline planner (`_get_proposer`). A planner reused
+across scenarios would carry solver state (the MPC's adapted step size, its warm start) from one job into the
+next, and results would then depend on which worker ran which job before.
+
+Only the standard library is imported at module level: a spawned worker imports this module before its
+thread settings (`init_worker`) are made.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+from .jobs import Job
+from .store import FORMAT
+
+_REGISTERED: set[str] = set()
+
+
+def needs_expert(spec: str, mode: str, scenario) -> str | None:
+    """Why `spec` in `mode` cannot be scored on `scenario` (log replay and OLS need a logged expert), else None."""
+    from ..sim.planners import LogReplayPlanner
+
+    reason = LogReplayPlanner.unavailable(scenario)
+    if reason and (mode == "open_loop" or spec.partition(":")[0] == "log_replay"):
+        return reason
+    return None
+
+
+def make_planner(spec: str, scenario=None):
+    """The planner of a `NAME` or `NAME:CONFIG` spec (CONFIG: a named config of that planner, or a YAML path)."""
+    from ..sim.planners import get_planner
+
+    name, _, config = spec.partition(":")
+    kwargs = {"scenario": scenario}
+    if config:
+        kwargs["config"] = config
+    return get_planner(name, **kwargs)
+
+
+def registry_entries() -> dict:
+    """The planner registry as it stands in this process, for workers to register the same planners (a
+    planner that a program registered before calling evaluate is known to a spawned worker only this way).
+    Factories that cannot be pickled by reference (a lambda, a local class) are left out: they exist only here."""
+    import pickle
+
+    from ..sim import planners
+
+    out = {}
+    for name, factory in planners._REGISTRY.items():  # noqa: SLF001 - read only; the registry has no public view
+        try:
+            pickle.dumps(factory)
+        except Exception:  # noqa: BLE001 - any pickling failure means "not transferable"
+            continue
+        out[name] = factory
+    return out
+
+
+def register_entries(entries: dict | None) -> None:
+    if not entries:
+        return
+    from ..sim.planners import register_planner
+
+    for name, factory in entries.items():
+        if name not in _REGISTERED:
+            register_planner(name, factory, overwrite=True)
+            _REGISTERED.add(name)
+
+
+def init_worker(entries: dict | None, threads: int | None, ignore_sigint: bool) -> None:
+    """Process start-up of a pool worker. `threads`: the math libraries' threads per worker (N workers each
+    using every core would only contend); `ignore_sigint`: Ctrl-C is the parent's to handle (it stops the
+    pool), a worker hit by the terminal's SIGINT mid-job would otherwise break the pool."""
+    if ignore_sigint:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if threads:
+        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, str(threads))
+    register_entries(entries)
+
+
+def run_job(job: Job, settings: dict, entries: dict | None = None) -> dict:
+    """Simulate and score one job; the row that results.jsonl holds (a skipped row where the score is
+    undefined: log replay or OLS on a scenario without a logged expert)."""
+    register_entries(entries)
+    from ..metrics import evaluate
+    from ..scenarios.registry import get_scenario
+    from ..sim.simulator import simulate
+
+    t0 = time.perf_counter()
+    scenario = get_scenario(job.scenario)
+    row = {"format": FORMAT, "planner": job.planner, "mode": job.mode, "scenario": job.scenario,
+           "type": scenario.scenario_type, "settings": settings}
+    reason = needs_expert(job.planner, job.mode, scenario)
+    if reason:  # not a planner failure: the score is undefined here
+        row["skipped"] = reason
+        return row
+    history = simulate(scenario, make_planner(job.planner, scenario), mode=job.mode,
+                       step_time_limit_s=settings.get("step_time_limit_s"))
+    m = evaluate(history, scenario).to_dict()
+    kinds: dict[str, int] = {}
+    for f in history.failures:
+        kinds[f.kind] = kinds.get(f.kind, 0) + 1
+    from ..commands.simulate import runtime_stats
+
+    row.update({
+        "scenario_token": m["scenario_token"], "planner_name": m["planner_name"],
+        "num_iterations": m["num_iterations"], "score_name": m["score_name"], "score": m["score"],
+        "cls": m["cls"], "ols": m["ols"], "failures": len(history.failures),
+        "step_timeouts": kinds.get("timeout", 0), "failure_kinds": kinds,
+        # the first few reasons say what went wrong; all of them would repeat one line per step
+        "failure_reasons": [f"{f.iteration}: {f.reason}" for f in history.failures[:5]],
+        "terms": m["terms"], "values": m["values"], "planner_stats": dict(history.planner_stats),
+        "planner_runtime": runtime_stats(history.planner_runtimes_s),
+        "wall_s": time.perf_counter() - t0, "pid": os.getpid(),
+    })
+    return _finite(row)
+
+
+def _finite(x):
+    """Strict JSON: numpy scalars to Python, NaN and inf to null."""
+    import math
+
+    if isinstance(x, dict):
+        return {str(k): _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    if hasattr(x, "item") and not isinstance(x, (str, bytes)):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
