@@ -1,0 +1,166 @@
+"""`align2act evaluate` at scale: resumable, interruptible, the same results on 1 or N workers and on Ray."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import align2act.atomic as atomic
+from align2act.cli import main
+
+REPO = Path(__file__).resolve().parents[2]
+VOLATILE = ("wall_s", "planner_runtime")  # timings: the rest of a row must not depend on where it ran
+
+
+def _evaluate(scenarios, out, *extra, planners=("constant_velocity",)):
+    return main(["evaluate", "--scenarios", str(scenarios), "--planners", *planners, "--out", str(out), *extra])
+
+
+def _rows(out):
+    return [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+
+
+def _stable(rows):
+    return [{k: v for k, v in r.items() if k not in VOLATILE} for r in rows]
+
+
+def _stored(out):
+    return {p: p.read_bytes() for p in sorted((out / "runs").rglob("*.json"))}
+
+
+def test_interrupted_then_resumed(short_scenarios, tmp_path, capsys):
+    marker = tmp_path / "interrupt"
+    marker.touch()
+    spec = f"interrupting:{marker}"
+    out = tmp_path / "run"
+    # jobs, scenario-major: a_free x 2 planners, b_lead x 2, c_red x constant_velocity, then c_red x interrupting
+    rc = _evaluate(short_scenarios, out, "--workers", "1", planners=("constant_velocity", spec))
+    err = capsys.readouterr().err
+    assert rc == 130
+    assert "interrupted: 5 of 6 results kept" in err and "resume with:" in err
+    resume = err.split("resume with:")[1].strip().splitlines()[0]
+    assert resume.startswith("align2act evaluate --scenarios") and "--out" in resume and "--workers 1" in resume
+    assert not (out / "results.json").exists()  # the summary is built only from a complete set
+    kept = _stored(out)
+    assert len(kept) == 5 and all(json.loads(b)["format"] == 1 for b in kept.values())
+
+    marker.unlink()
+    assert _evaluate(short_scenarios, out, "--workers", "1", planners=("constant_velocity", spec)) == 0
+    captured = capsys.readouterr()
+    assert "resuming: 5 of 6 results already in" in captured.err and "1 to run" in captured.err
+    assert "1 job(s) run, 5 resumed" in captured.out
+    after = _stored(out)
+    assert len(after) == 6 and all(after[p] == b for p, b in kept.items())  # finished results untouched
+    res = json.loads((out / "results.json").read_text())
+    assert [r["scenario"].rsplit("/", 1)[1] for r in res["rows"]][:3] == ["a_free.a2a.npz", "b_lead.a2a.npz",
+                                                                         "c_red.a2a.npz"]
+    assert res["summary"][f"{spec}|nonreactive"]["num_scenarios"] == 3
+
+    # the same command once more: nothing to run, the outputs rebuilt the same from the stored results
+    rows = _rows(out)
+    assert _evaluate(short_scenarios, out, "--workers", "1", planners=("constant_velocity", spec)) == 0
+    assert "resuming: 6 of 6" in capsys.readouterr().err and _rows(out) == rows
+
+
+def test_a_failed_write_of_the_outputs_keeps_the_previous_ones(short_scenarios, tmp_path, monkeypatch, capsys):
+    out = tmp_path / "run"
+    assert _evaluate(short_scenarios, out, "--workers", "1") == 0
+    before = {name: (out / name).read_bytes() for name in ("results.json", "results.jsonl", "summary.md")}
+    stored = _stored(out)
+    real = atomic.write_atomic
+
+    def failing(path, data, encoding="utf-8"):
+        if Path(path).name == "results.jsonl":  # the disk fills up half-way through this one
+            with atomic.atomic_output(path) as tmp, open(tmp, "xb") as f:
+                f.write(data.encode()[: len(data) // 2])
+                raise OSError(28, "No space left on device", str(path))
+        return real(path, data, encoding)
+
+    monkeypatch.setattr("align2act.commands.evaluate.write_atomic", failing)
+    monkeypatch.setattr("align2act.evaluation.store.write_atomic", failing)
+    assert _evaluate(short_scenarios, out, "--workers", "1", "--rerun") == 2
+    assert "No space left on device" in capsys.readouterr().err
+    assert (out / "results.jsonl").read_bytes() == before["results.jsonl"]
+    assert (out / "summary.md").read_bytes() == before["summary.md"]
+    rewritten = _stored(out)  # --rerun wrote each result again (atomically) before the outputs failed
+    assert rewritten.keys() == stored.keys() and all(json.loads(b)["format"] == 1 for b in rewritten.values())
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary left behind
+
+
+@pytest.mark.slow
+def test_two_workers_give_the_same_results_as_one_with_step_timeouts(short_scenarios, tmp_path, capsys):
+    planners = ("constant_velocity", "idm", "rules", "sleepy")
+    args = ("--modes", "nonreactive", "reactive", "--step-time-limit", "1")
+    assert _evaluate(short_scenarios, tmp_path / "w1", "--workers", "1", *args, planners=planners) == 0
+    assert _evaluate(short_scenarios, tmp_path / "w2", "--workers", "2", *args, planners=planners) == 0
+    one, two = _rows(tmp_path / "w1"), _rows(tmp_path / "w2")
+    assert len(one) == 3 * 4 * 2 and _stable(one) == _stable(two)  # every term, raw value and counter
+    sleepy = [r for r in two if r["planner"] == "sleepy"]
+    # the sleeping step is cut at the limit inside the worker, recorded, and the run goes on
+    assert all(r["step_timeouts"] == 1 and r["failure_kinds"] == {"timeout": 1} for r in sleepy)
+    assert all(r["planner_runtime"]["max_s"] < 2.5 for r in sleepy)
+    assert all(r["step_timeouts"] == 0 for r in two if r["planner"] != "sleepy")
+    s1 = json.loads((tmp_path / "w1" / "results.json").read_text())["summary"]
+    s2 = json.loads((tmp_path / "w2" / "results.json").read_text())["summary"]
+    assert s1 == s2 and s2["sleepy|reactive"]["step_timeouts"] == 3
+    summary = json.loads((tmp_path / "w2" / "summary.json").read_text())
+    assert summary["run"]["workers"] == 2 and len(summary["table"]) == 8
+
+
+@pytest.mark.slow
+def test_ctrl_c_inside_a_worker_stops_the_pool_and_the_run_resumes(short_scenarios, tmp_path, capsys):
+    marker = tmp_path / "interrupt"
+    marker.touch()
+    spec = f"interrupting:{marker}"
+    out = tmp_path / "run"
+    t0 = time.perf_counter()
+    rc = _evaluate(short_scenarios, out, "--workers", "2", planners=("constant_velocity", spec))
+    assert rc == 130 and "resume with:" in capsys.readouterr().err
+    assert time.perf_counter() - t0 < 120
+    kept = _stored(out)
+    assert 1 <= len(kept) <= 5
+    marker.unlink()
+    assert _evaluate(short_scenarios, out, "--workers", "2", planners=("constant_velocity", spec)) == 0
+    assert f"resuming: {len(kept)} of 6" in capsys.readouterr().err
+    assert len(_rows(out)) == 6 and all(_stored(out)[p] == b for p, b in kept.items())
+
+
+@pytest.mark.slow
+def test_sigint_to_the_command_keeps_what_finished(short_scenarios, tmp_path):
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "align2act", "evaluate", "--scenarios", str(short_scenarios), "--planners", "idm",
+           "rules", "--modes", "nonreactive", "reactive", "open_loop", "--workers", "2", "--out", str(out)]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(REPO)})
+    deadline = time.monotonic() + 300
+    while not list((out / "runs").rglob("*.json")) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGINT)
+    t0 = time.monotonic()
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert time.monotonic() - t0 < 60  # running jobs are stopped, not waited for
+    assert "resume with:" in stderr and "Traceback" not in stderr
+    kept = _stored(out)
+    assert 1 <= len(kept) < 18 and all(json.loads(b)["settings"] == {"step_time_limit_s": None} for b in kept.values())
+    assert not (out / "results.json").exists()
+
+
+@pytest.mark.slow
+def test_ray_executor_gives_the_same_results(short_scenarios, tmp_path, capsys):
+    pytest.importorskip("ray")
+    planners = ("constant_velocity", "idm", "sleepy")
+    args = ("--step-time-limit", "1")
+    assert _evaluate(short_scenarios, tmp_path / "w1", "--workers", "1", *args, planners=planners) == 0
+    assert _evaluate(short_scenarios, tmp_path / "ray", "--executor", "ray", "--workers", "2", *args,
+                     planners=planners) == 0
+    one, ray = _rows(tmp_path / "w1"), _rows(tmp_path / "ray")
+    assert len(one) == 9 and _stable(one) == _stable(ray)
+    assert all(r["step_timeouts"] == 1 for r in ray if r["planner"] == "sleepy")
+    assert json.loads((tmp_path / "ray" / "summary.json").read_text())["run"]["executor"] == "ray"
