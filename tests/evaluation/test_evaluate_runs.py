@@ -14,7 +14,8 @@ import align2act.atomic as atomic
 from align2act.cli import main
 
 REPO = Path(__file__).resolve().parents[2]
-VOLATILE = ("wall_s", "planner_runtime")  # timings: the rest of a row must not depend on where it ran
+VOLATILE = ("wall_s", "planner_runtime", "failure_reasons")  # timings (a timeout's reason quotes one): the rest
+# of a row must not depend on where it ran
 
 
 def _evaluate(scenarios, out, *extra, planners=("constant_velocity",)):
