@@ -82,6 +82,8 @@ def scenario_ids(args: argparse.Namespace) -> list[str]:
             if not found:
                 raise ValueError(f"--scenarios: folder {item!r} holds no {SUFFIX} files")
             ids += found
+        elif item.endswith(".npz") and not path.is_file():  # said now, not by a worker after an hour
+            raise FileNotFoundError(2, "No such file or directory (--scenarios)", item)
         else:
             ids.append(item)
     return _select(list(dict.fromkeys(ids)), args.limit)
@@ -149,12 +151,18 @@ def run(args: argparse.Namespace) -> int:
         print(f"\ninterrupted: {len(done)} of {len(jobs)} results kept in {store.root} ({n_new} new in this run); "
               f"resume with:\n  {resume_command(args)}", file=sys.stderr)
         return INTERRUPTED
-    except (ValueError, OSError):
+    except Exception:
         print(f"stopped: {len(done)} of {len(jobs)} results kept in {store.root}", file=sys.stderr)
         raise
     wall = time.perf_counter() - t0
-    write_outputs(args, ids, jobs, done, {"workers": workers, "executor": args.executor, "wall_s": wall,
-                                          "jobs": len(jobs), "jobs_run": n_new, "jobs_resumed": len(jobs) - n_new})
+    try:
+        write_outputs(args, ids, jobs, done, {"workers": workers, "executor": args.executor, "wall_s": wall,
+                                              "jobs": len(jobs), "jobs_run": n_new,
+                                              "jobs_resumed": len(jobs) - n_new})
+    except KeyboardInterrupt:
+        print(f"\ninterrupted while writing the summary: all {len(jobs)} results are kept in {store.root}; "
+              f"the same command builds it again:\n  {resume_command(args)}", file=sys.stderr)
+        return INTERRUPTED
     return 0
 
 

@@ -165,3 +165,31 @@ def test_ray_executor_gives_the_same_results(short_scenarios, tmp_path, capsys):
     assert len(one) == 9 and _stable(one) == _stable(ray)
     assert all(r["step_timeouts"] == 1 for r in ray if r["planner"] == "sleepy")
     assert json.loads((tmp_path / "ray" / "summary.json").read_text())["run"]["executor"] == "ray"
+
+
+@pytest.mark.parametrize("argv, needles", [
+    (["--scenarios", "/no/such/scene.a2a.npz"], ("/no/such/scene.a2a.npz", "No such file")),
+    (["--planners", "no_such_planner"], ("--planners", "no_such_planner", "known:")),
+])
+def test_bad_input_is_refused_before_any_job_runs(tmp_path, capsys, argv, needles):
+    argv = ["evaluate", "--out", str(tmp_path / "o"), "--workers", "2", *argv]
+    if "--scenarios" not in argv:
+        argv += ["--scenarios", "handbuilt/straight_lead_car"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert all(n in err for n in needles) and "Traceback" not in err
+    assert not (tmp_path / "o" / "runs").exists()
+
+
+def test_an_empty_scenario_folder_is_named(tmp_path, capsys):
+    (tmp_path / "empty").mkdir()
+    assert _evaluate(tmp_path / "empty", tmp_path / "o") == 2
+    assert "holds no .a2a.npz files" in capsys.readouterr().err
+
+
+def test_a_bad_planner_config_names_the_job_and_keeps_what_finished(short_scenarios, tmp_path, capsys):
+    out = tmp_path / "o"
+    rc = _evaluate(short_scenarios, out, "--workers", "1", planners=("constant_velocity", "rules:no_such_config"))
+    err = capsys.readouterr().err
+    assert rc == 2 and "job rules:no_such_config|nonreactive|" in err and "no_such_config" in err
+    assert "stopped: 1 of 6 results kept" in err and len(_stored(out)) == 1
