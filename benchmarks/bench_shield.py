@@ -12,13 +12,13 @@ import numpy as np
 import shapely
 
 from shield import (
-    Agents,
+    AgentPredictions,
+    CandidateTrajectory,
     EgoSpec,
     LaneBoundary,
     LightState,
     Map,
-    Proposal,
-    Route,
+    RouteCenterline,
     Shield,
     TrafficLights,
     plan_with_rules,
@@ -36,13 +36,13 @@ def scene(seed=0):
     x0 = np.where(np.abs(x0) < 15, x0 + np.sign(x0 + 1e-9) * 15, x0)   # nobody overlapping the ego at t = 0
     boxes[:, :, 0] = x0[:, None] + rng.uniform(0, 12, n)[:, None] * h
     boxes[:, :, 1] = rng.choice([-3.5, 0.0, 3.5], n)[:, None] + rng.normal(0, 0.3, n)[:, None]
-    agents = Agents(np.arange(n), np.zeros(n, int), np.tile([4.6, 1.9], (n, 1)), boxes, h)
+    agents = AgentPredictions(np.arange(n), np.zeros(n, int), np.tile([4.6, 1.9], (n, 1)), boxes, h)
     cl = np.stack([np.linspace(-50, 250, 301), np.zeros(301)], 1)
     bnds = [LaneBoundary(cl + [0, 1.75]), LaneBoundary(cl - [0, 1.75]), LaneBoundary(cl + [0, 5.25], False),
             LaneBoundary(cl - [0, 5.25], False)]
     lights = TrafficLights(np.array([[[70, -1.75], [70, 1.75]]]), np.full((1, 80), LightState.GREEN), h,
                            np.array([True]))
-    return agents, lights, Map(Route(cl, np.full(301, 13.4)), bnds, shapely.box(-50, -5.25, 250, 5.25))
+    return agents, lights, Map(RouteCenterline(cl, np.full(301, 13.4)), bnds, shapely.box(-50, -5.25, 250, 5.25))
 
 
 def shapely_reference(ego, agents, times, poses):
@@ -94,13 +94,14 @@ def main():
         print(f"  collision rule (numpy)          {m:10.3f} {q:8.3f}")
         m, q = timeit(lambda: shapely_reference(ego, agents, t, p), args.reps)
         print(f"  collision, vectorised shapely   {m:10.3f} {q:8.3f}   (reference, same run)")
-        r = sh.check_and_correct(ego, Proposal(t, p), agents, lights, map_)
-        m, q = timeit(lambda: sh.check_and_correct(ego, Proposal(t, p), agents, lights, map_), max(20, args.reps // 10))
+        r = sh.check_and_correct(ego, CandidateTrajectory(t, p), agents, lights, map_)
+        cand = CandidateTrajectory(t, p)
+        m, q = timeit(lambda: sh.check_and_correct(ego, cand, agents, lights, map_), max(20, args.reps // 10))
         print(f"  check_and_correct, full ladder  {m:10.3f} {q:8.3f}   ({len(r.interventions)} tries, "
               f"level {r.level.name.lower()})")
         red = TrafficLights(lights.stop_lines, np.full((1, 80), LightState.RED), lights.times, lights.on_route)
-        r = sh.check_and_correct(ego, Proposal(t, p), None, red, map_)
-        m, q = timeit(lambda: sh.check_and_correct(ego, Proposal(t, p), None, red, map_), max(20, args.reps // 10))
+        r = sh.check_and_correct(ego, CandidateTrajectory(t, p), None, red, map_)
+        m, q = timeit(lambda: sh.check_and_correct(ego, cand, None, red, map_), max(20, args.reps // 10))
         print(f"  check_and_correct, red light    {m:10.3f} {q:8.3f}   ({len(r.interventions)} tries, "
               f"level {r.level.name.lower()})")
     m, q = timeit(lambda: plan_with_rules(ego, map_, agents, lights, sh.cfg), max(20, args.reps // 5))

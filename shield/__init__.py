@@ -5,8 +5,9 @@ from .config import ConfigError, ShieldConfig, config_from_dict, load_config
 from .proposals import ProposalSet, RulePlan, Scores, generate_rule_proposals, plan_with_rules, score_proposals
 from .shield import Shield
 from .types import (
-                    Agents,
+                    AgentPredictions,
                     AgentType,
+                    CandidateTrajectory,
                     CollisionReport,
                     EgoSpec,
                     InterventionLevel,
@@ -15,8 +16,7 @@ from .types import (
                     LightState,
                     Maneuver,
                     Map,
-                    Proposal,
-                    Route,
+                    RouteCenterline,
                     ShieldResult,
                     Side,
                     TrafficLights,
@@ -36,9 +36,10 @@ from .validate import (
 )
 
 __all__ = [
-    "AgentType", "Agents", "CheckResult", "CollisionReport", "ConfigError", "EgoSpec", "InterventionLevel",
+    "AgentType", "AgentPredictions", "CheckResult", "CollisionReport", "ConfigError", "EgoSpec", "InterventionLevel",
     "InvalidAgentsError", "InvalidEgoError", "InvalidLightsError", "InvalidProposalError", "LaneBoundary", "Level",
-    "LightState", "Maneuver", "Map", "PreparedScene", "Proposal", "ProposalSet", "Route", "RulePlan", "Scores",
+    "LightState", "Maneuver", "Map", "PreparedScene", "CandidateTrajectory", "ProposalSet", "RouteCenterline",
+    "RulePlan", "Scores",
     "Shield", "ShieldConfig", "ShieldInputError", "ShieldResult", "Side", "TrafficLights", "Violation",
     "check_trajectory", "config_from_dict", "generate_rule_proposals", "load_config", "plan_with_rules",
     "score_proposals", "validate_agents", "validate_ego", "validate_inputs", "validate_lights", "validate_proposal",

@@ -21,7 +21,17 @@ from .rules import (
     speed_limit_rule,
     traffic_light_rule,
 )
-from .types import Agents, CollisionReport, EgoSpec, Level, LightState, Maneuver, Map, TrafficLights, Violation
+from .types import (
+    AgentPredictions,
+    CollisionReport,
+    EgoSpec,
+    Level,
+    LightState,
+    Maneuver,
+    Map,
+    TrafficLights,
+    Violation,
+)
 
 _DEFAULT_TIMES = 0.1 * np.arange(1, 81)
 _EMPTY_MAP = Map()
@@ -31,7 +41,7 @@ class PreparedScene:
     """The scene in array form, with per-call caches (interpolated predictions, prepared geometry).
     Build one per planning step; it is cheap to build and reused by every rule and correction."""
 
-    def __init__(self, ego: EgoSpec, agents: Agents | None, lights: TrafficLights | None,
+    def __init__(self, ego: EgoSpec, agents: AgentPredictions | None, lights: TrafficLights | None,
                  map_: Map | None):
         self.ego = ego
         self.pose0 = np.asarray(ego.pose, float).reshape(3)
@@ -58,7 +68,7 @@ class PreparedScene:
             for name, arr, shape in (("boxes", boxes, (n, h, 3)), ("types", self.agent_types, (n,)),
                                      ("sizes", sizes, (n, 2)), ("valid", valid, (n, h))):
                 if arr.shape != shape:
-                    raise ValueError(f"Agents.{name}: shape {arr.shape}, expected {shape} "
+                    raise ValueError(f"AgentPredictions.{name}: shape {arr.shape}, expected {shape} "
                                      f"({n} agents, {h} prediction times)")
             # non-finite predictions are treated as missing samples (one pass when everything is finite)
             fin_b, fin_s = np.isfinite(boxes), np.isfinite(sizes)

@@ -25,7 +25,7 @@ from .motion import PathFrame, derive_motion_batch
 from .rules import pair_distances, traffic_light_rule
 from .rules.drivable_area import outside_distances
 from .rules.traffic_light import red_crossings
-from .types import Agents, AgentType, EgoSpec, Level, LightState, Map, TrafficLights
+from .types import AgentPredictions, AgentType, EgoSpec, Level, LightState, Map, TrafficLights
 
 
 @dataclass
@@ -299,7 +299,7 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
     return Scores(total, gate, progress, ttc, speed_score, comfort, distance)
 
 
-def plan_with_rules(ego: EgoSpec, map_: Map | None = None, agents: Agents | None = None,
+def plan_with_rules(ego: EgoSpec, map_: Map | None = None, agents: AgentPredictions | None = None,
                     lights: TrafficLights | None = None, cfg: ShieldConfig | None = None,
                     times: np.ndarray | None = None, prep: PreparedScene | None = None) -> RulePlan:
     """The `rules` planner: best rule-based candidate (8 s at 0.1 s unless `times` is given) and its score."""

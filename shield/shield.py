@@ -11,7 +11,17 @@ from .geometry import FAST_PROJECTION_BUDGET, project_to_polyline
 from .motion import derive_motion
 from .proposals import plan_with_rules, score_proposals
 from .rules.kinematics import reach_violation, structure_violations
-from .types import Agents, EgoSpec, InterventionLevel, Level, Maneuver, Map, Proposal, ShieldResult, TrafficLights
+from .types import (
+    AgentPredictions,
+    CandidateTrajectory,
+    EgoSpec,
+    InterventionLevel,
+    Level,
+    Maneuver,
+    Map,
+    ShieldResult,
+    TrafficLights,
+)
 
 _DEFAULT_TIMES = 0.1 * np.arange(1, 81)
 
@@ -45,13 +55,13 @@ class Shield:
     def __init__(self, config: ShieldConfig | None = None):
         self.cfg = config if config is not None else load_config()
 
-    def check(self, ego: EgoSpec, proposal: Proposal, agents: Agents | None = None,
+    def check(self, ego: EgoSpec, proposal: CandidateTrajectory, agents: AgentPredictions | None = None,
               lights: TrafficLights | None = None, map_: Map | None = None) -> CheckResult:
         """Rules only (no correction). Raises only on an unusable scene; see check_and_correct."""
         prep = PreparedScene(ego, agents, lights, map_)
         return check_trajectory(prep, proposal.times, proposal.poses, proposal.maneuver, self.cfg)
 
-    def check_and_correct(self, ego: EgoSpec, proposal: Proposal, agents: Agents | None = None,
+    def check_and_correct(self, ego: EgoSpec, proposal: CandidateTrajectory, agents: AgentPredictions | None = None,
                           lights: TrafficLights | None = None, map_: Map | None = None) -> ShieldResult:
         try:
             return self._run(ego, proposal, agents, lights, map_)

@@ -90,7 +90,7 @@ class EgoSpec:
 
 
 @dataclass
-class Proposal:
+class CandidateTrajectory:
     """times: (T,) s after now, strictly increasing; poses: (T, 3) rear axle [x, y, heading];
     maneuver: the announced preliminary plan (enum, int or name)."""
 
@@ -100,7 +100,7 @@ class Proposal:
 
 
 @dataclass
-class Agents:
+class AgentPredictions:
     """ids: (N,) int; types: (N,) AgentType ints; sizes: (N, 2) [length, width];
     boxes: (N, H, 3) predicted box centres [x, y, heading] at times (H,) (0.1 s grid);
     valid: (N, H) bool (missing prediction samples are ignored)."""
@@ -113,7 +113,7 @@ class Agents:
     valid: np.ndarray | None = None
 
     @classmethod
-    def empty(cls, times: np.ndarray | None = None) -> Agents:
+    def empty(cls, times: np.ndarray | None = None) -> AgentPredictions:
         t = np.arange(1, 81) * 0.1 if times is None else np.asarray(times, float)
         return cls(np.zeros(0, int), np.zeros(0, int), np.zeros((0, 2)), np.zeros((0, t.size, 3)), t,
                    np.zeros((0, t.size), bool))
@@ -142,7 +142,7 @@ class TrafficLights:
 
 
 @dataclass
-class Route:
+class RouteCenterline:
     """centerline: (P, 2) the route's lane centerline in driving order; speed_limits: (P,) m/s at each point
     (non-finite = unknown, not enforced); headings: (P,) optional (computed from the points when None)."""
 
@@ -167,7 +167,7 @@ class Map:
     """Static context: route (with limits), lane boundaries, drivable area (shapely (Multi)Polygon or a list
     of (P, 2) exterior rings, unioned). Any part may be None: that rule is then skipped and reported."""
 
-    route: Route | None = None
+    route: RouteCenterline | None = None
     boundaries: Sequence[LaneBoundary] = field(default_factory=list)
     drivable_area: DrivableArea | None = None
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .config import ShieldConfig
-from .types import Agents, EgoSpec, Proposal, TrafficLights
+from .types import AgentPredictions, CandidateTrajectory, EgoSpec, TrafficLights
 
 
 class ShieldInputError(ValueError):
@@ -48,7 +48,7 @@ def validate_ego(ego: EgoSpec) -> None:
             raise InvalidEgoError(f"ego.{name} must be > 0, got {getattr(ego, name)!r}")
 
 
-def validate_proposal(proposal: Proposal, cfg: ShieldConfig | None = None) -> None:
+def validate_proposal(proposal: CandidateTrajectory, cfg: ShieldConfig | None = None) -> None:
     from .rules.kinematics import structure_violations
     cfg = cfg or ShieldConfig()
     bad = structure_violations(proposal.times, proposal.poses, cfg.pose_counts, cfg.max_horizon)
@@ -58,7 +58,7 @@ def validate_proposal(proposal: Proposal, cfg: ShieldConfig | None = None) -> No
                                    f"{p.shape})")
 
 
-def validate_agents(agents: Agents) -> None:
+def validate_agents(agents: AgentPredictions) -> None:
     ids = np.asarray(agents.ids)
     n = ids.shape[0] if ids.ndim else -1
     sizes = _arr(agents.sizes, "agents.sizes", InvalidAgentsError)

@@ -18,10 +18,8 @@ from align2act.scenario import AgentTracks, LightTimeline, Scenario
 from align2act.scene import Agents, EgoState, Route, Scene, TrafficLights, ego_state_array_from_poses
 from align2act.sim.history import SimulationHistory
 from align2act.types import AgentType, BoundaryType, LightState
-from shield import Agents as ShieldAgents
-from shield import LaneBoundary, Map
+from shield import AgentPredictions, LaneBoundary, Map, RouteCenterline
 from shield import LightState as ShieldLightState
-from shield import Route as ShieldRoute
 from shield import TrafficLights as ShieldTrafficLights
 
 DT = 0.1  # s, the scenarios' frame step
@@ -298,14 +296,14 @@ def one_agent(x, y=0.0, vx=0.0, size=(4.5, 2.0), typ=0, heading=0.0):
     boxes[0, :, 0] = x + vx * H
     boxes[0, :, 1] = y
     boxes[0, :, 2] = heading
-    return ShieldAgents(np.array([7]), np.array([typ]), np.array([size], float), boxes, H)
+    return AgentPredictions(np.array([7]), np.array([typ]), np.array([size], float), boxes, H)
 
 
 def road_map(limit=13.0):
     cl = np.stack([np.linspace(-50, 250, 301), np.zeros(301)], axis=1)
     bnds = [LaneBoundary(cl + [0, 1.75], True), LaneBoundary(cl - [0, 1.75], True),
             LaneBoundary(cl + [0, 5.25], False), LaneBoundary(cl - [0, 1.75 + 0.0 + 3.5], False)]
-    return Map(ShieldRoute(cl, np.full(301, limit)), bnds, shapely.box(-50, -5.25, 250, 5.25))
+    return Map(RouteCenterline(cl, np.full(301, limit)), bnds, shapely.box(-50, -5.25, 250, 5.25))
 
 
 def red_light(x=60.0, states=None):

@@ -196,7 +196,8 @@ class Align2ActPlanner(Planner):
         t0 = time.perf_counter()
         times, poses = proposal.times - scene.time_s, proposal.poses
         if self.shield is not None:
-            result = self.shield.check_and_correct(inputs.ego, shield.Proposal(times, poses, proposal.maneuver),
+            candidate = shield.CandidateTrajectory(times, poses, proposal.maneuver)
+            result = self.shield.check_and_correct(inputs.ego, candidate,
                                                    inputs.agents, inputs.lights, inputs.map)
             times, poses = result.times, result.poses
             info.update(shield_level=result.level.name.lower(), shield_step=result.chain_step)

@@ -22,7 +22,7 @@ ROUTE_AHEAD_M = 250.0
 @dataclass
 class ShieldInputs:
     ego: shield.EgoSpec
-    agents: shield.Agents
+    agents: shield.AgentPredictions
     lights: shield.TrafficLights
     map: shield.Map
 
@@ -122,10 +122,10 @@ def scene_to_shield(scene: Scene, crop_radius_m: float = 120.0) -> ShieldInputs:
         times = np.concatenate([[0.0], a.prediction_times])
         boxes = np.concatenate([a.states[:, None, :3], a.predictions], axis=1)
         valid = np.concatenate([np.ones((len(a), 1), bool), a.prediction_valid], axis=1)
-        agents = shield.Agents(a.ids, a.types, a.sizes, boxes, times, valid)
+        agents = shield.AgentPredictions(a.ids, a.types, a.sizes, boxes, times, valid)
         horizon = times
     else:
-        agents = shield.Agents.empty()
+        agents = shield.AgentPredictions.empty()
         horizon = np.arange(0.0, 8.0 + 1e-9, 0.1)
     static = _static(scene.map, scene.route)
     s0, _ = scene.route.project(pose[:2])
@@ -133,7 +133,7 @@ def scene_to_shield(scene: Scene, crop_radius_m: float = 120.0) -> ShieldInputs:
     if keep.sum() < 2:
         keep = np.zeros(len(static.route_s), bool)
         keep[-2:] = True
-    route = shield.Route(static.route_points[keep], static.route_limits[keep])
+    route = shield.RouteCenterline(static.route_points[keep], static.route_limits[keep])
     near = np.linalg.norm(static.boundary_centers - pose[:2], axis=1) <= crop_radius_m + static.boundary_radius
     kept = tuple(np.nonzero(near)[0].tolist())
     boundaries = static.crops.get(kept)

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shield import Agents, AgentType, EgoSpec, plan_with_rules
+from shield import AgentPredictions, AgentType, EgoSpec, plan_with_rules
 from shield.check import PreparedScene, check_trajectory, is_advisory
 from shield.geometry import project_to_polyline
 from shield.motion import derive_motion, derive_motion_batch, interp_predictions
@@ -93,7 +93,7 @@ def _agent_track(xy, heading, typ=AgentType.VEHICLE, size=(4.5, 2.0)):
     boxes = np.zeros((1, H.size, 3))
     boxes[0, :, :2] = xy
     boxes[0, :, 2] = heading
-    return Agents(np.array([5]), np.array([typ]), np.array([size], float), boxes, H)
+    return AgentPredictions(np.array([5]), np.array([typ]), np.array([size], float), boxes, H)
 
 
 def test_rear_end_collision_is_advisory(ego, cfg):

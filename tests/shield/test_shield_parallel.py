@@ -6,7 +6,16 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from shield import Agents, AgentType, EgoSpec, InterventionLevel, Level, Proposal, Shield, ShieldConfig
+from shield import (
+    AgentPredictions,
+    AgentType,
+    CandidateTrajectory,
+    EgoSpec,
+    InterventionLevel,
+    Level,
+    Shield,
+    ShieldConfig,
+)
 from shield.check import PreparedScene, check_trajectory, is_advisory
 from shield.rules import ParallelTraffic, collision_rule
 from tests.builders import H, one_agent, road_map, straight
@@ -27,7 +36,7 @@ def _collision(r):
 
 def test_parallel_car_next_lane_is_advisory_and_proposal_unchanged(ego, cfg):
     t, p = straight(10.0)
-    r = Shield(cfg).check_and_correct(ego, Proposal(t, p), _beside(1.4), None, road_map())
+    r = Shield(cfg).check_and_correct(ego, CandidateTrajectory(t, p), _beside(1.4), None, road_map())
     assert r.level == InterventionLevel.NONE and np.array_equal(r.poses, p)
     (v,) = [x for x in r.violations_before if x.rule == "collision"]
     assert v.level == Level.CRITICAL and v.detail == "left" and abs(v.value - 1.4) < 1e-6
@@ -41,7 +50,7 @@ def test_parallel_car_on_the_right_and_switch_off(ego, cfg):
     r = check_trajectory(PreparedScene(ego, right, None, road_map()), t, p, 0, cfg)
     assert [(v.detail, v.advisory) for v in _collision(r)] == [("right", True)] and r.passes
     off = ShieldConfig(parallel_advisory=False)
-    r = Shield(off).check_and_correct(ego, Proposal(t, p), _beside(1.4), None, road_map())
+    r = Shield(off).check_and_correct(ego, CandidateTrajectory(t, p), _beside(1.4), None, road_map())
     assert r.interventions and r.reason != "passes"           # the correction ladder ran
     assert not any(v.advisory for v in r.violations_before)
 
@@ -51,7 +60,7 @@ def test_cut_in_is_corrected(ego, cfg):
     ag = _beside(1.4, dx=3.0)
     ag.boxes[0, :, 1] -= np.minimum(1.2 * H, 3.6)            # drifts into the ego's lane at 1.2 m/s
     ag.boxes[0, :, 2] = -0.1
-    r = Shield(cfg).check_and_correct(ego, Proposal(t, p), ag, None, road_map())
+    r = Shield(cfg).check_and_correct(ego, CandidateTrajectory(t, p), ag, None, road_map())
     before = [v for v in r.violations_before if v.rule == "collision"]
     assert before and not any(v.advisory for v in before)
     assert r.level != InterventionLevel.NONE
@@ -82,7 +91,7 @@ def test_non_parallel_traffic_beside_the_path_stays_blocking(ego, cfg, agent):
     r = check_trajectory(PreparedScene(ego, ag, None, road_map()), t, p, 0, cfg)
     crit = [v for v in _collision(r) if v.level == Level.CRITICAL]
     assert crit and not any(is_advisory(v) for v in crit) and not r.passes
-    res = Shield(cfg).check_and_correct(ego, Proposal(t, p), ag, None, road_map())
+    res = Shield(cfg).check_and_correct(ego, CandidateTrajectory(t, p), ag, None, road_map())
     assert res.interventions and res.reason != "passes"       # the correction ladder ran
 
 
@@ -90,7 +99,7 @@ def test_parked_car_beside_the_path_is_passed_unless_min_speed_is_set(ego, cfg):
     # a car in a pickup bay 1.4 m off the ego's footprint: passing it is what drivers do (a stop would be for good)
     t, p = straight(10.0)
     ag = _beside(1.4, dx=20.0, vx=0.0)
-    r = Shield(cfg).check_and_correct(ego, Proposal(t, p), ag, None, road_map())
+    r = Shield(cfg).check_and_correct(ego, CandidateTrajectory(t, p), ag, None, road_map())
     (v,) = [x for x in r.violations_before if x.rule == "collision"]
     assert v.level == Level.CRITICAL and v.advisory and r.level == InterventionLevel.NONE
     strict = ShieldConfig(parallel_min_speed=0.5)
@@ -144,9 +153,9 @@ def test_correction_never_adds_blocking_criticals_with_side_traffic(agents, v):
         boxes[i, :, 1] = np.clip(y + vy * H, -4.5, 4.5)
         boxes[i, :, 2] = np.arctan2(vy, max(vx, 0.1)) if vx > 0 else 0.0
     types = np.array([a[4] for a in agents], int)
-    ag = Agents(np.arange(n), types, np.tile([4.5, 2.0], (n, 1)), boxes, H)
+    ag = AgentPredictions(np.arange(n), types, np.tile([4.5, 2.0], (n, 1)), boxes, H)
     t, p = straight(v)
-    r = Shield(ShieldConfig()).check_and_correct(ego, Proposal(t, p), ag, None, road_map())
+    r = Shield(ShieldConfig()).check_and_correct(ego, CandidateTrajectory(t, p), ag, None, road_map())
 
     def bad(vs):
         vs = [x for x in vs if not is_advisory(x)]

@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from shield import Agents, EgoSpec, InterventionLevel, Proposal, Shield, ShieldConfig
+from shield import AgentPredictions, CandidateTrajectory, EgoSpec, InterventionLevel, Shield, ShieldConfig
 from shield.config import CorrectionSwitches, RuleSwitches
 from shield.rules.kinematics import reach_violation
 from tests.builders import H, road_map, straight
@@ -25,7 +25,7 @@ def _crowd(exclude_x=(-6.0, 9.0)):
     n = len(xy)
     boxes = np.zeros((n, H.size, 3))
     boxes[:, :, :2] = np.asarray(xy)[:, None, :]
-    return Agents(np.arange(n), np.zeros(n, int), np.tile([4.5, 2.0], (n, 1)), boxes, H)
+    return AgentPredictions(np.arange(n), np.zeros(n, int), np.tile([4.5, 2.0], (n, 1)), boxes, H)
 
 
 def test_far_away_proposal_among_many_agents_is_replaced():
@@ -34,7 +34,7 @@ def test_far_away_proposal_among_many_agents_is_replaced():
     t, p = straight(10.0)
     far = p + np.array([1.0e6, 0.0, 0.0])                      # the first pose 1,000 km ahead
     agents = _crowd()
-    r = Shield(cfg).check_and_correct(ego, Proposal(t, far), agents, None, road_map())
+    r = Shield(cfg).check_and_correct(ego, CandidateTrajectory(t, far), agents, None, road_map())
     assert any(v.detail == "first_pose_longitudinal" for v in r.violations_before)
     # every reachable option collides or comes critically close here: before the fix the shield kept the
     # (collision-free, because 1,000 km away) input as "the least severe"; now the least severe of the
@@ -50,7 +50,7 @@ def test_unreachable_proposal_is_never_returned_with_the_kinematics_rule_off():
     cfg = ShieldConfig(rules=RuleSwitches(kinematics=False))
     ego = EgoSpec(np.zeros(3), 10.0, 0.0)
     t, p = straight(10.0)
-    r = Shield(cfg).check_and_correct(ego, Proposal(t, p + [0.0, 1.0e6, 0.0]), None, None, None)
+    r = Shield(cfg).check_and_correct(ego, CandidateTrajectory(t, p + [0.0, 1.0e6, 0.0]), None, None, None)
     assert r.level != InterventionLevel.NONE and _reach(cfg, ego, r.times, r.poses) == []
 
 
@@ -59,7 +59,7 @@ def test_unreachable_proposal_with_every_correction_off_gets_the_last_resort_sto
                                                       emergency=False))
     ego = EgoSpec(np.zeros(3), 10.0, 0.0)
     t, p = straight(10.0)
-    r = Shield(cfg).check_and_correct(ego, Proposal(t, p + [-5.0e5, 0.0, 0.0]), _crowd(), None, road_map())
+    r = Shield(cfg).check_and_correct(ego, CandidateTrajectory(t, p + [-5.0e5, 0.0, 0.0]), _crowd(), None, road_map())
     assert r.level == InterventionLevel.EMERGENCY and _reach(cfg, ego, r.times, r.poses) == []
 
 
@@ -85,12 +85,12 @@ def test_any_unreachable_proposal_is_replaced_by_a_reachable_one(v, a0, y0, yaw0
     boxes = np.zeros((k, H.size, 3))
     for i, (x, y, vx, vy, h) in enumerate(agents):
         boxes[i, :, 0], boxes[i, :, 1], boxes[i, :, 2] = x + vx * H, y + vy * H, h
-    ag = Agents(np.arange(k), np.zeros(k, int), np.tile([4.5, 2.0], (k, 1)), boxes, H)
+    ag = AgentPredictions(np.arange(k), np.zeros(k, int), np.tile([4.5, 2.0], (k, 1)), boxes, H)
     if dense:
         crowd = _crowd()
-        ag = Agents(np.concatenate([ag.ids, 100 + crowd.ids]), np.concatenate([ag.types, crowd.types]),
+        ag = AgentPredictions(np.concatenate([ag.ids, 100 + crowd.ids]), np.concatenate([ag.types, crowd.types]),
                     np.concatenate([ag.sizes, crowd.sizes]), np.concatenate([ag.boxes, crowd.boxes]), H)
-    r = Shield(cfg).check_and_correct(ego, Proposal(t, poses), ag, None, road_map() if with_map else None)
+    r = Shield(cfg).check_and_correct(ego, CandidateTrajectory(t, poses), ag, None, road_map() if with_map else None)
     assert r.level != InterventionLevel.NONE
     assert np.isfinite(r.poses).all() and r.poses.shape == (r.times.size, 3)
     assert _reach(cfg, ego, r.times, r.poses) == [], (r.level, r.reason, r.poses[0])
