@@ -62,9 +62,12 @@ class Shield:
         return check_trajectory(prep, proposal.times, proposal.poses, proposal.maneuver, self.cfg)
 
     def check_and_correct(self, ego: EgoSpec, proposal: CandidateTrajectory, agents: AgentPredictions | None = None,
-                          lights: TrafficLights | None = None, map_: Map | None = None) -> ShieldResult:
+                          lights: TrafficLights | None = None, map_: Map | None = None,
+                          prep: PreparedScene | None = None) -> ShieldResult:
+        """prep: the same scene already in array form (a caller that scores other trajectories of this step
+        shares its caches with the shield), else built here."""
         try:
-            return self._run(ego, proposal, agents, lights, map_)
+            return self._run(ego, proposal, agents, lights, map_, prep)
         except Exception as exc:  # the planner must always get a trajectory: last-resort stop, say why
             error = f"{type(exc).__name__}: {exc}"
             result = self._last_resort(ego, proposal, f"internal error: {error}")
@@ -73,7 +76,7 @@ class Shield:
 
     # ----------------------------------------------------------------------------------------------
 
-    def _run(self, ego, proposal, agents, lights, map_) -> ShieldResult:
+    def _run(self, ego, proposal, agents, lights, map_, prep=None) -> ShieldResult:
         cfg = self.cfg
         maneuver = Maneuver.parse(proposal.maneuver)
         pose0 = np.asarray(ego.pose, float).reshape(-1)
@@ -83,7 +86,7 @@ class Shield:
         sizes = np.asarray(agents.sizes, float) if agents is not None else np.zeros((0, 2))
         if sizes.size and ((sizes < 0) | ~np.isfinite(sizes)).any():
             notes.append("agent sizes < 0 or non-finite taken as |size| / ignored")
-        prep = PreparedScene(ego, agents, lights, map_)
+        prep = prep if prep is not None else PreparedScene(ego, agents, lights, map_)
         structural = structure_violations(proposal.times, proposal.poses, cfg.pose_counts, cfg.max_horizon)
         if structural:
             times = _DEFAULT_TIMES
@@ -197,14 +200,10 @@ class Shield:
 
     def _result(self, prep, times, poses, level, before, after, interventions, chain, reason) -> ShieldResult:
         m = derive_motion(prep.pose0, prep.v0, prep.a0, times, poses, self.cfg.min_step_for_curvature)
-        errors = []
-        try:
-            score = float(score_proposals(prep, times, poses[None], self.cfg).total[0])
-        except Exception as exc:  # the score is informative only; the error is still reported
-            score = float("nan")
-            errors.append(f"score: {type(exc).__name__}: {exc}")
+        cfg = self.cfg
         return ShieldResult(times, poses, m.speed, level, before.violations, after.violations, interventions,
-                            chain, reason, score, errors)
+                            chain, reason, [],
+                            lambda: score_proposals(prep, times, poses[None], cfg).total[0])
 
     def _last_resort(self, ego, proposal, reason: str, prep: PreparedScene | None = None) -> ShieldResult:
         """Stop along the current heading from whatever state is finite; used when nothing else can run."""

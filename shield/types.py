@@ -7,7 +7,7 @@ Constructors do not validate (the shield must never raise on garbage); use `shie
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Union
@@ -223,10 +223,26 @@ class ShieldResult:
     interventions: list            # list[str], one per correction tried/applied, in order
     chain_step: str                # "5. Shield: ..."
     reason: str = ""               # why this level (e.g. "invalid input: poses contain NaN")
-    score: float = float("nan")    # score of the output (same scorer as the rule proposals)
     # exceptions the shield caught in its own code (a bug, never the input's fault): the last-resort stop (or a
     # nan score) covered for them; callers count these, a test expecting none asserts the list is empty
     errors: list = field(default_factory=list)
+    # computes the score on first use: the planner's selection scores what is executed, so scoring the
+    # shield's output here as well would be paid at every step for a number nobody reads
+    scorer: Callable[[], float] | None = field(default=None, repr=False, compare=False)
+    _score: float | None = field(default=None, init=False, repr=False, compare=False)
+
+    @property
+    def score(self) -> float:
+        """Score of the output (same scorer as the rule proposals); nan when it cannot be computed (the
+        reason is then appended to `errors`)."""
+        if self._score is None:
+            self._score = float("nan")
+            if self.scorer is not None:
+                try:
+                    self._score = float(self.scorer())
+                except Exception as exc:  # the score is informative only; the error is still reported
+                    self.errors.append(f"score: {type(exc).__name__}: {exc}")
+        return self._score
 
     @property
     def changed(self) -> bool:

@@ -197,8 +197,8 @@ class Align2ActPlanner(Planner):
         times, poses = proposal.times - scene.time_s, proposal.poses
         if self.shield is not None:
             candidate = shield.CandidateTrajectory(times, poses, proposal.maneuver)
-            result = self.shield.check_and_correct(inputs.ego, candidate,
-                                                   inputs.agents, inputs.lights, inputs.map)
+            result = self.shield.check_and_correct(inputs.ego, candidate, inputs.agents, inputs.lights, inputs.map,
+                                                   prep=self._prepared(inputs))
             times, poses = result.times, result.poses
             info.update(shield_level=result.level.name.lower(), shield_step=result.chain_step)
             self.stats["shield_interventions"] += int(result.changed)
