@@ -2,7 +2,15 @@
 
 from .check import CheckResult, PreparedScene, check_trajectory
 from .config import ConfigError, ShieldConfig, config_from_dict, load_config
-from .proposals import ProposalSet, RulePlan, Scores, generate_rule_proposals, plan_with_rules, score_proposals
+from .proposals import (
+    ProposalSet,
+    RulePlan,
+    Scores,
+    generate_rule_proposals,
+    plan_with_rules,
+    plan_with_rules_multi,
+    score_proposals,
+)
 from .shield import Shield
 from .types import (
                     AgentPredictions,
@@ -42,5 +50,6 @@ __all__ = [
     "RulePlan", "Scores",
     "Shield", "ShieldConfig", "ShieldInputError", "ShieldResult", "Side", "TrafficLights", "Violation",
     "check_trajectory", "config_from_dict", "generate_rule_proposals", "load_config", "plan_with_rules",
+    "plan_with_rules_multi",
     "score_proposals", "validate_agents", "validate_ego", "validate_inputs", "validate_lights", "validate_proposal",
 ]

@@ -6,6 +6,7 @@ no LLM this is the `rules` planner; the shield uses it as correction (c)."""
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -149,21 +150,37 @@ def generate_rule_proposals(prep: PreparedScene, cfg: ShieldConfig | None = None
     """Candidates along the route centerline at lateral offsets x IDM target speeds (fractions of the limit),
     each rolled out with the lead-agent- and red-light-aware IDM (motion at dt over the horizon, all
     candidates at once), then sampled at `times` (default dt * 1..horizon/dt)."""
-    cfg = cfg or ShieldConfig()
+    return _generate(prep, [cfg or ShieldConfig()], times)[0]
+
+
+def _blend_only(a: ShieldConfig, b: ShieldConfig) -> bool:
+    """a and b differ at most in how the lateral error is blended out (error_blend_curvature): their
+    candidates can then share one rollout (each candidate's row of it is computed independently)."""
+    return a == b or dataclasses.replace(a, proposals=dataclasses.replace(
+        a.proposals, error_blend_curvature=b.proposals.error_blend_curvature)) == b
+
+
+def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray | None) -> list[ProposalSet]:
+    """One ProposalSet per config (configs that differ only as `_blend_only` allows), rolled out together."""
+    cfg = cfgs[0]
     pc = cfg.proposals
+    nc = len(cfgs)
     steps = int(round(pc.horizon / pc.rollout_dt))
     offs = np.asarray(pc.lateral_offsets, float)
     fracs = np.asarray(pc.speed_fractions, float)
-    group = np.repeat(np.arange(offs.size), fracs.size)
-    d = offs[group]
-    f = np.tile(fracs, offs.size)
+    one = np.repeat(np.arange(offs.size), fracs.size)           # candidate -> its offset, in one config's set
+    ko = one.size
+    group = np.concatenate([one + i * offs.size for i in range(nc)])   # ... and its (config, offset) group
+    d = np.tile(offs[one], nc)
+    f = np.tile(np.tile(fracs, offs.size), nc)
     vmax = max(prep.v0, 1.0)
     length = vmax * pc.horizon + 0.5 * cfg.accel_max * pc.horizon ** 2 + 40.0
     length = min(length, cfg.speed_max * pc.horizon + 40.0)
     gs, gxy, gh, glim, lat0 = _base_route(prep, length, cfg)
     slope0 = float(np.clip(np.tan(wrap_angle(prep.pose0[2] - gh[0])), -0.5, 0.5))
-    s_blend = _blend_lengths(offs, lat0, prep.v0, pc, slope0)            # (O,) per candidate offset
-    group_lat, _ = _lateral_profile(gs[None, :], s_blend[:, None], lat0, slope0, offs[:, None])  # (O, S) at the grid
+    s_blend = np.concatenate([_blend_lengths(offs, lat0, prep.v0, c.proposals, slope0) for c in cfgs])  # (G,)
+    group_lat, _ = _lateral_profile(gs[None, :], s_blend[:, None], lat0, slope0,
+                                    np.tile(offs, nc)[:, None])                                     # (G, S)
     base = PathFrame(gxy, gh, gs)
     vcap = curve_speed_cap(gs, gh, pc.curve_lat_accel, cfg.yaw_rate_max * pc.curve_yaw_fraction,
                            pc.curve_decel)
@@ -183,9 +200,14 @@ def generate_rule_proposals(prep: PreparedScene, cfg: ShieldConfig | None = None
     cx, cy = np.interp(s_out, gs, gxy[:, 0]), np.interp(s_out, gs, gxy[:, 1])
     ch = np.interp(s_out, gs, gh)
     poses = np.stack([cx - lat * np.sin(ch), cy + lat * np.cos(ch), wrap_angle(ch + np.arctan(dlat))], axis=-1)
-    out = ProposalSet(out_t, poses, v_out, a_out, d, f)
-    out.limits = np.interp(s_out, gs, glim)            # (K, T) the limit where each pose is
-    out.route_s = s_out                                # (K, T) progress along the route centerline
+    limits = np.interp(s_out, gs, glim)                # (K, T) the limit where each pose is
+    out = []
+    for i in range(nc):
+        r = slice(i * ko, (i + 1) * ko)
+        p = ProposalSet(out_t, poses[r], v_out[r], a_out[r], d[r], f[r])
+        p.limits = limits[r]
+        p.route_s = s_out[r]                           # (K, T) progress along the route centerline
+        out.append(p)
     return out
 
 
@@ -305,7 +327,25 @@ def plan_with_rules(ego: EgoSpec, map_: Map | None = None, agents: AgentPredicti
     """The `rules` planner: best rule-based candidate (8 s at 0.1 s unless `times` is given) and its score."""
     cfg = cfg or ShieldConfig()
     prep = prep or PreparedScene(ego, agents, lights, map_)
-    cand = generate_rule_proposals(prep, cfg, times)
+    return _best(prep, generate_rule_proposals(prep, cfg, times), cfg)
+
+
+def plan_with_rules_multi(prep: PreparedScene, cfgs: list[ShieldConfig],
+                          times: np.ndarray | None = None) -> list[RulePlan]:
+    """plan_with_rules(..., cfg, times, prep) for each of `cfgs`, the same plans; configs that differ only in
+    error_blend_curvature share one rollout (the pipeline runs the rule proposals behind the MPC and the
+    `rules` plan beside them at every step)."""
+    out: list[RulePlan | None] = [None] * len(cfgs)
+    todo = list(range(len(cfgs)))
+    while todo:
+        batch = [i for i in todo if _blend_only(cfgs[todo[0]], cfgs[i])]
+        for i, cand in zip(batch, _generate(prep, [cfgs[i] for i in batch], times)):
+            out[i] = _best(prep, cand, cfgs[i])
+        todo = [i for i in todo if i not in batch]
+    return out
+
+
+def _best(prep: PreparedScene, cand: ProposalSet, cfg: ShieldConfig) -> RulePlan:
     # scored at 0.2 s (every other pose at the default 0.1 s): the candidates are smooth rollouts, and the
     # scorer's cost is proportional to the samples
     sub = np.arange(cand.times.size - 1, -1, -2)[::-1] if cand.times.size > 40 else np.arange(cand.times.size)

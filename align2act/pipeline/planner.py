@@ -62,6 +62,7 @@ class Align2ActPlanner(Planner):
         self._last_llm_iteration: int | None = None
         self._selected: str | None = None  # the candidate executed at the last step
         self._prep: tuple | None = None  # (the step's shield inputs, their PreparedScene)
+        self._rules: tuple | None = None  # (the step's shield inputs, its rule plans: see _rule_plans)
         # counters over the planner's life; FALLBACK_COUNTERS are its last-resort paths (each step's own are
         # also listed in Plan.info["fallbacks"])
         self.stats = {"steps": 0, "llm_calls": 0, "shield_interventions": 0, "llm_selected": 0,
@@ -90,8 +91,7 @@ class Align2ActPlanner(Planner):
         return self._proposer
 
     def _rules_proposal(self, scene: Scene, inputs) -> _Anchored:
-        best = shield.plan_with_rules(inputs.ego, inputs.map, inputs.agents, inputs.lights, self.rules_config,
-                                      prep=self._prepared(inputs))
+        best = self._rule_plans(inputs)[0]
         return _Anchored(scene.time_s + best.times, best.poses, scene.route_maneuver.maneuver, "", "rules")
 
     def _llm_proposal(self, scene: Scene) -> _Anchored | None:
@@ -139,6 +139,16 @@ class Align2ActPlanner(Planner):
             self._prep = (inputs, shield.PreparedScene(inputs.ego, inputs.agents, inputs.lights, inputs.map))
         return self._prep[1]
 
+    def _rule_plans(self, inputs) -> list:
+        """The step's rule plans: behind the MPC (rules_config) and, when the selection runs, the `rules` plan
+        it compares them with (base_rules_config); both from one rollout."""
+        if self._rules is None or self._rules[0] is not inputs:
+            cfgs = [self.rules_config]
+            if self.shield is not None and self.config.selection.enabled:
+                cfgs.append(self.base_rules_config)
+            self._rules = (inputs, shield.plan_with_rules_multi(self._prepared(inputs), cfgs))
+        return self._rules[1]
+
     def _count(self, counter: str) -> None:
         self.stats[counter] += 1
         self._step_fallbacks.append(counter)
@@ -170,8 +180,7 @@ class Align2ActPlanner(Planner):
                     info["chain_check"] += " -> not executed"
                 candidates += self._execute(scene, inputs, self._rules_proposal(scene, inputs), {}, stage)
             prep = self._prepared(inputs)
-            best = shield.plan_with_rules(inputs.ego, inputs.map, inputs.agents, inputs.lights, self.base_rules_config,
-                                          prep=prep)
+            best = self._rule_plans(inputs)[1]
             candidates.append(Candidate("rules", "rules", np.concatenate([scene.ego.pose[None], best.poses]),
                                         np.concatenate([[scene.ego.speed], best.speeds])))
             sel = select_candidate(prep, PLAN_TIMES, candidates, self.base_rules_config, sel_cfg, self._selected)
