@@ -220,7 +220,8 @@ def _drivable_gate(prep: PreparedScene, corners: np.ndarray, tol: float) -> np.n
 
 def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
                     cfg: ShieldConfig | None = None, reference_progress: float | None = None,
-                    limits: np.ndarray | None = None, progress: np.ndarray | None = None) -> Scores:
+                    limits: np.ndarray | None = None, progress: np.ndarray | None = None,
+                    groups: np.ndarray | None = None) -> Scores:
     """Score K trajectories (poses (K, T, 3) at times (T,)) with the shield's rules, nuPlan-style, all at once:
     gates (an at-fault collision — the agent not behind the ego — with a vehicle/VRU -> 0, with a static object
     -> 0.5; closer than the critical distance to an agent ahead in the ego's path, or to a pedestrian or cyclist
@@ -231,7 +232,9 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
     candidate's distance), where distance is the progress along the route centerline (as nuPlan measures it:
     an offset path on the outside of a curve is longer but gains nothing), `progress` (K,) when known, else the
     final poses projected on the route (arc length travelled without a route).
-    limits: optional (K, T) speed limit at each pose (else looked up on the route)."""
+    limits: optional (K, T) speed limit at each pose (else looked up on the route). groups: optional (K,) ints,
+    candidate sets scored in one call as if each were scored alone (the default reference progress is then
+    the best gated distance of the candidate's own group)."""
     cfg = cfg or ShieldConfig()
     pc = cfg.proposals
     ego = prep.ego
@@ -311,14 +314,24 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
                                         prep.on_route, cfg.comfort_decel, cfg.stop_line_margin)
                 if any(v.level >= Level.CRITICAL for v in tl):
                     gate[j] = 0.0
-    if reference_progress is None:
-        ok = gate > 0
-        reference_progress = float(distance[ok].max()) if ok.any() else float(distance.max(initial=0.0))
-    progress = np.clip(distance / max(reference_progress, 1.0), 0.0, 1.0)
+    if reference_progress is not None:
+        ref = max(reference_progress, 1.0)
+    elif groups is None:
+        ref = max(_reference(distance, gate > 0), 1.0)
+    else:
+        ref = np.ones(k)
+        for g in np.unique(groups):
+            rows = groups == g
+            ref[rows] = max(_reference(distance[rows], gate[rows] > 0), 1.0)
+    progress = np.clip(distance / ref, 0.0, 1.0)
     wsum = pc.weight_progress + pc.weight_ttc + pc.weight_speed_limit + pc.weight_comfort
     total = gate * (pc.weight_progress * progress + pc.weight_ttc * ttc + pc.weight_speed_limit * speed_score
                     + pc.weight_comfort * comfort) / wsum
     return Scores(total, gate, progress, ttc, speed_score, comfort, distance)
+
+
+def _reference(distance: np.ndarray, ok: np.ndarray) -> float:
+    return float(distance[ok].max()) if ok.any() else float(distance.max(initial=0.0))
 
 
 def plan_with_rules(ego: EgoSpec, map_: Map | None = None, agents: AgentPredictions | None = None,
@@ -339,19 +352,35 @@ def plan_with_rules_multi(prep: PreparedScene, cfgs: list[ShieldConfig],
     todo = list(range(len(cfgs)))
     while todo:
         batch = [i for i in todo if _blend_only(cfgs[todo[0]], cfgs[i])]
-        for i, cand in zip(batch, _generate(prep, [cfgs[i] for i in batch], times)):
-            out[i] = _best(prep, cand, cfgs[i])
+        sets = _generate(prep, [cfgs[i] for i in batch], times)
+        # the scorer's terms do not depend on the blend either: one call scores every set
+        sub = _score_subset(sets[0].times)
+        k = [c.poses.shape[0] for c in sets]
+        sc = score_proposals(prep, sets[0].times[sub], np.concatenate([c.poses[:, sub] for c in sets]),
+                             cfgs[batch[0]], limits=np.concatenate([c.limits[:, sub] for c in sets]),
+                             progress=np.concatenate([c.route_s[:, -1] for c in sets]),
+                             groups=np.repeat(np.arange(len(sets)), k))
+        edges = np.concatenate([[0], np.cumsum(k)])
+        for j, (i, cand) in enumerate(zip(batch, sets)):
+            r = slice(edges[j], edges[j + 1])
+            part = Scores(*(getattr(sc, f.name)[r] for f in dataclasses.fields(Scores)))
+            out[i] = _best(prep, cand, cfgs[i], part)
         todo = [i for i in todo if i not in batch]
     return out
 
 
-def _best(prep: PreparedScene, cand: ProposalSet, cfg: ShieldConfig) -> RulePlan:
+def _score_subset(times: np.ndarray) -> np.ndarray:
     # scored at 0.2 s (every other pose at the default 0.1 s): the candidates are smooth rollouts, and the
     # scorer's cost is proportional to the samples
-    sub = np.arange(cand.times.size - 1, -1, -2)[::-1] if cand.times.size > 40 else np.arange(cand.times.size)
-    sc = score_proposals(prep, cand.times[sub], cand.poses[:, sub], cfg,
-                         limits=None if cand.limits is None else cand.limits[:, sub],
-                         progress=None if cand.route_s is None else cand.route_s[:, -1])
+    return np.arange(times.size - 1, -1, -2)[::-1] if times.size > 40 else np.arange(times.size)
+
+
+def _best(prep: PreparedScene, cand: ProposalSet, cfg: ShieldConfig, sc: Scores | None = None) -> RulePlan:
+    if sc is None:
+        sub = _score_subset(cand.times)
+        sc = score_proposals(prep, cand.times[sub], cand.poses[:, sub], cfg,
+                             limits=None if cand.limits is None else cand.limits[:, sub],
+                             progress=None if cand.route_s is None else cand.route_s[:, -1])
     # ties (e.g. every candidate gated to 0) go to the slowest centre-lane one: the safest
     # an offset from the centerline must earn its place: it wins only by more than center_preference
     key = sc.total - cfg.proposals.center_preference * np.abs(cand.lateral_offsets) - \
