@@ -1,8 +1,11 @@
-"""Per-step cost of the non-LLM Align2Act pipeline (adapter, rule proposal, shield, MPC) in closed loop,
-beside the same measurement of a baseline commit in the same run.
+"""Per-step cost of the non-LLM Align2Act pipeline (adapter, rule proposal, shield, MPC, selection) in closed
+loop, beside the same measurement of a baseline commit in the same run.
 
-Target (issue 10): rule proposals + shield + MPC (N = 16) at most 3 ms median per step on builtin-test14.
-The baseline (`--baseline-ref`, default the commit before the batched IDM) is checked out into a temporary
+Target (issue 10): rule proposals + shield + MPC (N = 16) at most 3 ms median per step on builtin-test14;
+issue 11: the whole non-LLM step (with the selection) at most 5 ms. Compare the `+ select` rows across trees:
+where the step's two rule plans are rolled out is an implementation detail (since the shared rollout, both
+are in `proposal`; before, the second was in `select`).
+The baseline (`--baseline-ref`, default d58e371) is checked out into a temporary
 `git worktree` and measured by this same script in a subprocess whose imports resolve to that tree; the
 current tree is measured the same way. Rounds alternate baseline / current so that a change in the machine's
 load hits both. Wall time per stage (the planner's own `stage_s`) and the CPU time of each planner call
@@ -25,8 +28,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-STAGES = ("adapter", "proposal", "shield", "mpc")
-DEFAULT_BASELINE = "0f370ff"
+STAGES = ("adapter", "proposal", "shield", "mpc", "select")
+DEFAULT_BASELINE = "d58e371"  # the pipeline before the per-step sharing of rollouts, scores and scene
 
 
 def _worker(n_scenarios: int) -> None:
@@ -37,7 +40,7 @@ def _worker(n_scenarios: int) -> None:
     from align2act.sim.simulator import simulate
 
     ids = list_scenarios("handbuilt") + list_scenarios("builtin-test14")[::10][:n_scenarios]
-    out: dict[str, list[float]] = {k: [] for k in STAGES + ("psm", "cpu")}
+    out: dict[str, list[float]] = {k: [] for k in STAGES + ("psm", "step", "cpu")}
     for sid in ids:
         planner = Align2ActPlanner("no_llm")
         inner = planner.plan
@@ -55,8 +58,9 @@ def _worker(n_scenarios: int) -> None:
         for plan in plans:
             st = plan.info["stage_s"]
             for k in STAGES:
-                out[k].append(1e3 * st[k])
+                out[k].append(1e3 * st.get(k, 0.0))   # no select stage when the selection is off
             out["psm"].append(1e3 * (st["proposal"] + st["shield"] + st["mpc"]))
+            out["step"].append(out["psm"][-1] + 1e3 * st.get("select", 0.0))
         out["cpu"].extend(1e3 * c for c in cpu)
     import align2act
     print(json.dumps({"tree": str(Path(align2act.__file__).resolve().parents[1]), "scenarios": len(ids), **out}))
@@ -121,15 +125,22 @@ def main() -> None:
         for k in STAGES:
             print(_row(k, r[k]))
         print(_row("proposal+shield+mpc", r["psm"]))
+        if "step" in r:
+            print(_row("+ select (non-LLM step)", r["step"]))
         print(_row("cpu ms per call", r["cpu"]))
     print(f"\n{time.perf_counter() - t0:.0f} s; load average (1/5/15 min) before {load0[0]:.2f}/{load0[1]:.2f}/"
           f"{load0[2]:.2f}, after {load1[0]:.2f}/{load1[1]:.2f}/{load1[2]:.2f} on {os.cpu_count()} cpus")
     cur = np.median(res["current"]["psm"])
     if len(res) == 2:
         base = res[next(iter(res))]
-        for k in ("proposal", "psm", "cpu"):
+        names = {"psm": "proposal+shield+mpc", "step": "+ select", "cpu": "cpu per call"}
+        for k in STAGES + ("psm", "step", "cpu"):
+            if k not in base or k not in res["current"] or not len(base[k]):
+                continue  # a baseline without this stage
             b, c = np.median(base[k]), np.median(res["current"][k])
-            print(f"{k:<10} median baseline {b:.2f} ms, current {c:.2f} ms: current / baseline = {c / b:.2f}")
+            ratio = f"{c / b:.2f}" if b > 0 else "n/a"
+            print(f"{names.get(k, k):<20} median baseline {b:7.2f} ms, current {c:7.2f} ms: "
+                  f"current / baseline = {ratio}")
     print(f"target: proposal+shield+mpc median <= 3 ms per step; current {cur:.2f} ms "
           f"({'met' if cur <= 3.0 else 'not met'} on this machine)")
 

@@ -155,9 +155,14 @@ def generate_rule_proposals(prep: PreparedScene, cfg: ShieldConfig | None = None
 
 def _blend_only(a: ShieldConfig, b: ShieldConfig) -> bool:
     """a and b differ at most in how the lateral error is blended out (error_blend_curvature): their
-    candidates can then share one rollout (each candidate's row of it is computed independently)."""
-    return a == b or dataclasses.replace(a, proposals=dataclasses.replace(
-        a.proposals, error_blend_curvature=b.proposals.error_blend_curvature)) == b
+    candidates can then share one rollout (each candidate's row of it is computed independently).
+    Compared field by field: building a comparison config would run its validation at every step."""
+    if a == b:
+        return True
+    pa, pb = a.proposals, b.proposals
+    return all(getattr(a, f.name) == getattr(b, f.name) for f in dataclasses.fields(a) if f.name != "proposals") \
+        and all(getattr(pa, f.name) == getattr(pb, f.name) for f in dataclasses.fields(pa)
+                if f.name != "error_blend_curvature")
 
 
 def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray | None) -> list[ProposalSet]:

@@ -1,0 +1,108 @@
+"""Work shared within a planning step gives the same results as doing it separately: the batched rule plans
+of several configs, the grouped scorer, the shield on the caller's PreparedScene, and its lazy score."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from shield import (
+    AgentPredictions,
+    AgentType,
+    CandidateTrajectory,
+    EgoSpec,
+    Shield,
+    ShieldConfig,
+    plan_with_rules,
+    plan_with_rules_multi,
+    score_proposals,
+)
+from shield.check import PreparedScene
+from shield.proposals import _blend_only, generate_rule_proposals
+from tests.builders import H, red_light, road_map, straight
+
+
+def _blended(cfg: ShieldConfig, k: float) -> ShieldConfig:
+    return dataclasses.replace(cfg, proposals=dataclasses.replace(cfg.proposals, error_blend_curvature=k))
+
+
+def _scene(kind: str):
+    """Ego off the centreline and turned a little (so the blend matters), with a lead car, a crossing
+    pedestrian, a red light or nothing."""
+    ego = EgoSpec(np.array([0.0, 0.6, 0.05]), 9.0, 0.4)
+    agents, lights = None, None
+    if kind == "lead":
+        boxes = np.zeros((1, H.size, 3))
+        boxes[0, :, 0] = 30.0 + 4.0 * H
+        agents = AgentPredictions(np.array([3]), np.array([AgentType.VEHICLE]), np.array([[4.6, 1.9]]), boxes, H)
+    elif kind == "crossing":
+        boxes = np.zeros((2, H.size, 3))
+        boxes[0, :, 0], boxes[0, :, 1], boxes[0, :, 2] = 25.0, -6.0 + 1.4 * H, np.pi / 2
+        boxes[1, :, 0], boxes[1, :, 1] = 45.0 + 8.0 * H, 3.5   # the next lane: never an obstacle here
+        agents = AgentPredictions(np.array([4, 5]), np.array([AgentType.PEDESTRIAN, AgentType.VEHICLE]),
+                                  np.array([[0.6, 0.6], [4.6, 1.9]]), boxes, H)
+    elif kind == "red":
+        lights = red_light(35.0)
+    return ego, agents, lights, road_map()
+
+
+@pytest.mark.parametrize("kind", ["free", "lead", "crossing", "red"])
+def test_multi_config_plans_equal_separate_plans(kind):
+    ego, agents, lights, map_ = _scene(kind)
+    base = ShieldConfig()
+    cfgs = [_blended(base, 0.15), base]
+    prep = PreparedScene(ego, agents, lights, map_)
+    multi = plan_with_rules_multi(prep, cfgs)
+    for cfg, got in zip(cfgs, multi):
+        alone = plan_with_rules(ego, map_, agents, lights, cfg, prep=PreparedScene(ego, agents, lights, map_))
+        assert np.array_equal(got.poses, alone.poses) and np.array_equal(got.speeds, alone.speeds)
+        assert got.score == alone.score and got.lateral_offset == alone.lateral_offset
+        for f in dataclasses.fields(alone.scores):
+            assert np.array_equal(getattr(got.scores, f.name), getattr(alone.scores, f.name)), f.name
+    # the blend changes the candidates: the shared rollout did not make the two sets one
+    assert not np.array_equal(multi[0].candidates.poses, multi[1].candidates.poses)
+
+
+def test_configs_that_differ_elsewhere_are_rolled_out_apart():
+    base = ShieldConfig()
+    other = dataclasses.replace(_blended(base, 0.15), accel_max=base.accel_max - 0.5)
+    assert _blend_only(base, _blended(base, 0.15)) and _blend_only(base, base)
+    assert not _blend_only(base, other)
+    ego, agents, lights, map_ = _scene("lead")
+    prep = PreparedScene(ego, agents, lights, map_)
+    for cfg, got in zip([other, base], plan_with_rules_multi(prep, [other, base])):
+        alone = plan_with_rules(ego, map_, agents, lights, cfg)
+        assert np.array_equal(got.poses, alone.poses) and got.score == alone.score
+
+
+def test_grouped_scores_equal_scores_of_each_group():
+    ego, agents, lights, map_ = _scene("lead")
+    prep = PreparedScene(ego, agents, lights, map_)
+    cfg = ShieldConfig()
+    a = generate_rule_proposals(prep, cfg)
+    b = generate_rule_proposals(prep, _blended(cfg, 0.15))
+    b.poses = b.poses[:4]   # groups of different sizes, the second with a smaller best progress
+    sa = score_proposals(prep, a.times, a.poses, cfg)
+    sb = score_proposals(prep, b.times, b.poses, cfg)
+    both = score_proposals(prep, a.times, np.concatenate([a.poses, b.poses]), cfg,
+                           groups=np.repeat([0, 1], [a.poses.shape[0], 4]))
+    assert not np.array_equal(sb.progress, score_proposals(prep, a.times, np.concatenate([a.poses, b.poses]),
+                                                           cfg).progress[-4:])
+    for f in dataclasses.fields(sa):
+        got = getattr(both, f.name)
+        assert np.array_equal(got[:-4], getattr(sa, f.name)) and np.array_equal(got[-4:], getattr(sb, f.name))
+
+
+@pytest.mark.parametrize("kind", ["lead", "red"])
+def test_shield_on_the_callers_prepared_scene_and_its_lazy_score(kind):
+    ego, agents, lights, map_ = _scene(kind)
+    t, p = straight(12.0)
+    p[:, 1] = 0.6
+    sh = Shield(ShieldConfig())
+    own = sh.check_and_correct(ego, CandidateTrajectory(t, p), agents, lights, map_)
+    prep = PreparedScene(ego, agents, lights, map_)
+    shared = sh.check_and_correct(ego, CandidateTrajectory(t, p), agents, lights, map_, prep=prep)
+    assert own.level == shared.level and own.level.name != "NONE"
+    assert np.array_equal(own.poses, shared.poses) and own.chain_step == shared.chain_step
+    expected = float(score_proposals(prep, shared.times, shared.poses[None], sh.cfg).total[0])
+    assert shared.score == expected and own.score == expected and not shared.errors
