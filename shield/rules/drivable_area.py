@@ -47,6 +47,38 @@ def _buffered(area, tolerance: float):
     return hit[1]
 
 
+_SEGMENTS: dict = {}
+
+
+def _segments(area):
+    """The area's ring segments (M, 2, 2) and their bounding boxes (M, 2) lo, hi, cached per geometry."""
+    hit = _SEGMENTS.get(id(area))
+    if hit is None or hit[0] is not area:
+        parts = []
+        for ring in shapely.get_rings(shapely.get_parts(area)):
+            c = shapely.get_coordinates(ring)
+            parts.append(np.stack([c[:-1], c[1:]], axis=1))
+        segs = np.concatenate(parts) if parts else np.zeros((0, 2, 2))
+        if len(_SEGMENTS) > 32:
+            _SEGMENTS.clear()
+        hit = (area, segs, segs.min(axis=1), segs.max(axis=1))
+        _SEGMENTS[id(area)] = hit
+    return hit[1:]
+
+
+def near_distances(area, pts: np.ndarray, reach: float) -> np.ndarray:
+    """(P,) distance to `area` of points (P, 2) outside it and within `reach` of it: GEOS's distance to only
+    the ring segments near the points (a point's nearest segment is among those within `reach` of the
+    points' bounding box), the same point-to-segment values as the distance to the whole area at a
+    fraction of its cost on a large map."""
+    segs, lo, hi = _segments(area)
+    qlo, qhi = pts.min(axis=0) - reach, pts.max(axis=0) + reach
+    keep = (hi[:, 0] >= qlo[0]) & (lo[:, 0] <= qhi[0]) & (hi[:, 1] >= qlo[1]) & (lo[:, 1] <= qhi[1])
+    if not keep.any():
+        return shapely.distance(area, shapely.points(pts))
+    return shapely.distance(shapely.multilinestrings(shapely.linestrings(segs[keep])), shapely.points(pts))
+
+
 def outside_distances(area, pts: np.ndarray, tolerance: float) -> np.ndarray:
     """(P,) distance outside `area` of points (P, 2): 0 inside; exact where it is near `tolerance`; points far
     outside get a value > tolerance (their exact distance is not needed)."""
@@ -59,7 +91,8 @@ def outside_distances(area, pts: np.ndarray, tolerance: float) -> np.ndarray:
     out[o[~in_band]] = np.inf
     b = o[in_band]
     if b.size:
-        out[b] = shapely.distance(area, shapely.points(pts[b]))
+        # in the band: within tolerance + 1 cm (the buffer's chords lie inside the true offset curve)
+        out[b] = near_distances(area, pts[b], tolerance + 0.05)
     return out
 
 

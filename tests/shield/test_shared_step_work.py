@@ -106,3 +106,24 @@ def test_shield_on_the_callers_prepared_scene_and_its_lazy_score(kind):
     assert np.array_equal(own.poses, shared.poses) and own.chain_step == shared.chain_step
     expected = float(score_proposals(prep, shared.times, shared.poses[None], sh.cfg).total[0])
     assert shared.score == expected and own.score == expected and not shared.errors
+
+
+def test_near_distances_equal_distance_to_the_whole_area():
+    import shapely
+
+    from shield.rules.drivable_area import _buffered, near_distances, outside_distances
+
+    # a large area with a hole (its ring counts) and a second part far away
+    road = shapely.union_all([shapely.box(0, -5, 400, 5), shapely.box(195, -200, 205, 200)])
+    area = shapely.MultiPolygon([shapely.Polygon(road.exterior, [[(50, -1), (60, -1), (60, 1), (50, 1)]]),
+                                 shapely.box(1000, 0, 1010, 10)])
+    shapely.prepare(area)
+    rng = np.random.default_rng(3)
+    pts = np.concatenate([[200.0, 5.0] + rng.normal(0, 0.4, (300, 2)), [55.0, 1.0] + rng.normal(0, 0.4, (300, 2))])
+    out = ~shapely.contains_xy(area, pts[:, 0], pts[:, 1])
+    band = out & shapely.contains_xy(_buffered(area, 0.3), pts[:, 0], pts[:, 1])
+    assert band.sum() > 50
+    exact = shapely.distance(area, shapely.points(pts[band]))
+    assert np.array_equal(near_distances(area, pts[band], 0.35), exact)
+    d = outside_distances(area, pts, 0.3)
+    assert np.array_equal(d[band], exact) and (d[~out] == 0).all() and np.isinf(d[out & ~band]).all()
