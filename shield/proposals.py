@@ -6,6 +6,7 @@ no LLM this is the `rules` planner; the shield uses it as correction (c)."""
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,7 +26,7 @@ from .motion import PathFrame, derive_motion_batch
 from .rules import pair_distances, traffic_light_rule
 from .rules.drivable_area import outside_distances
 from .rules.traffic_light import red_crossings
-from .types import Agents, AgentType, EgoSpec, Level, LightState, Map, TrafficLights
+from .types import AgentPredictions, AgentType, EgoSpec, Level, LightState, Map, TrafficLights
 
 
 @dataclass
@@ -149,21 +150,42 @@ def generate_rule_proposals(prep: PreparedScene, cfg: ShieldConfig | None = None
     """Candidates along the route centerline at lateral offsets x IDM target speeds (fractions of the limit),
     each rolled out with the lead-agent- and red-light-aware IDM (motion at dt over the horizon, all
     candidates at once), then sampled at `times` (default dt * 1..horizon/dt)."""
-    cfg = cfg or ShieldConfig()
+    return _generate(prep, [cfg or ShieldConfig()], times)[0]
+
+
+def _blend_only(a: ShieldConfig, b: ShieldConfig) -> bool:
+    """a and b differ at most in how the lateral error is blended out (error_blend_curvature): their
+    candidates can then share one rollout (each candidate's row of it is computed independently).
+    Compared field by field: building a comparison config would run its validation at every step."""
+    if a == b:
+        return True
+    pa, pb = a.proposals, b.proposals
+    return all(getattr(a, f.name) == getattr(b, f.name) for f in dataclasses.fields(a) if f.name != "proposals") \
+        and all(getattr(pa, f.name) == getattr(pb, f.name) for f in dataclasses.fields(pa)
+                if f.name != "error_blend_curvature")
+
+
+def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray | None) -> list[ProposalSet]:
+    """One ProposalSet per config (configs that differ only as `_blend_only` allows), rolled out together."""
+    cfg = cfgs[0]
     pc = cfg.proposals
+    nc = len(cfgs)
     steps = int(round(pc.horizon / pc.rollout_dt))
     offs = np.asarray(pc.lateral_offsets, float)
     fracs = np.asarray(pc.speed_fractions, float)
-    group = np.repeat(np.arange(offs.size), fracs.size)
-    d = offs[group]
-    f = np.tile(fracs, offs.size)
+    one = np.repeat(np.arange(offs.size), fracs.size)           # candidate -> its offset, in one config's set
+    ko = one.size
+    group = np.concatenate([one + i * offs.size for i in range(nc)])   # ... and its (config, offset) group
+    d = np.tile(offs[one], nc)
+    f = np.tile(np.tile(fracs, offs.size), nc)
     vmax = max(prep.v0, 1.0)
     length = vmax * pc.horizon + 0.5 * cfg.accel_max * pc.horizon ** 2 + 40.0
     length = min(length, cfg.speed_max * pc.horizon + 40.0)
     gs, gxy, gh, glim, lat0 = _base_route(prep, length, cfg)
     slope0 = float(np.clip(np.tan(wrap_angle(prep.pose0[2] - gh[0])), -0.5, 0.5))
-    s_blend = _blend_lengths(offs, lat0, prep.v0, pc, slope0)            # (O,) per candidate offset
-    group_lat, _ = _lateral_profile(gs[None, :], s_blend[:, None], lat0, slope0, offs[:, None])  # (O, S) at the grid
+    s_blend = np.concatenate([_blend_lengths(offs, lat0, prep.v0, c.proposals, slope0) for c in cfgs])  # (G,)
+    group_lat, _ = _lateral_profile(gs[None, :], s_blend[:, None], lat0, slope0,
+                                    np.tile(offs, nc)[:, None])                                     # (G, S)
     base = PathFrame(gxy, gh, gs)
     vcap = curve_speed_cap(gs, gh, pc.curve_lat_accel, cfg.yaw_rate_max * pc.curve_yaw_fraction,
                            pc.curve_decel)
@@ -183,9 +205,14 @@ def generate_rule_proposals(prep: PreparedScene, cfg: ShieldConfig | None = None
     cx, cy = np.interp(s_out, gs, gxy[:, 0]), np.interp(s_out, gs, gxy[:, 1])
     ch = np.interp(s_out, gs, gh)
     poses = np.stack([cx - lat * np.sin(ch), cy + lat * np.cos(ch), wrap_angle(ch + np.arctan(dlat))], axis=-1)
-    out = ProposalSet(out_t, poses, v_out, a_out, d, f)
-    out.limits = np.interp(s_out, gs, glim)            # (K, T) the limit where each pose is
-    out.route_s = s_out                                # (K, T) progress along the route centerline
+    limits = np.interp(s_out, gs, glim)                # (K, T) the limit where each pose is
+    out = []
+    for i in range(nc):
+        r = slice(i * ko, (i + 1) * ko)
+        p = ProposalSet(out_t, poses[r], v_out[r], a_out[r], d[r], f[r])
+        p.limits = limits[r]
+        p.route_s = s_out[r]                           # (K, T) progress along the route centerline
+        out.append(p)
     return out
 
 
@@ -198,7 +225,8 @@ def _drivable_gate(prep: PreparedScene, corners: np.ndarray, tol: float) -> np.n
 
 def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
                     cfg: ShieldConfig | None = None, reference_progress: float | None = None,
-                    limits: np.ndarray | None = None, progress: np.ndarray | None = None) -> Scores:
+                    limits: np.ndarray | None = None, progress: np.ndarray | None = None,
+                    groups: np.ndarray | None = None) -> Scores:
     """Score K trajectories (poses (K, T, 3) at times (T,)) with the shield's rules, nuPlan-style, all at once:
     gates (an at-fault collision — the agent not behind the ego — with a vehicle/VRU -> 0, with a static object
     -> 0.5; closer than the critical distance to an agent ahead in the ego's path, or to a pedestrian or cyclist
@@ -209,7 +237,9 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
     candidate's distance), where distance is the progress along the route centerline (as nuPlan measures it:
     an offset path on the outside of a curve is longer but gains nothing), `progress` (K,) when known, else the
     final poses projected on the route (arc length travelled without a route).
-    limits: optional (K, T) speed limit at each pose (else looked up on the route)."""
+    limits: optional (K, T) speed limit at each pose (else looked up on the route). groups: optional (K,) ints,
+    candidate sets scored in one call as if each were scored alone (the default reference progress is then
+    the best gated distance of the candidate's own group)."""
     cfg = cfg or ShieldConfig()
     pc = cfg.proposals
     ego = prep.ego
@@ -289,29 +319,73 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
                                         prep.on_route, cfg.comfort_decel, cfg.stop_line_margin)
                 if any(v.level >= Level.CRITICAL for v in tl):
                     gate[j] = 0.0
-    if reference_progress is None:
-        ok = gate > 0
-        reference_progress = float(distance[ok].max()) if ok.any() else float(distance.max(initial=0.0))
-    progress = np.clip(distance / max(reference_progress, 1.0), 0.0, 1.0)
+    if reference_progress is not None:
+        ref = max(reference_progress, 1.0)
+    elif groups is None:
+        ref = max(_reference(distance, gate > 0), 1.0)
+    else:
+        ref = np.ones(k)
+        for g in np.unique(groups):
+            rows = groups == g
+            ref[rows] = max(_reference(distance[rows], gate[rows] > 0), 1.0)
+    progress = np.clip(distance / ref, 0.0, 1.0)
     wsum = pc.weight_progress + pc.weight_ttc + pc.weight_speed_limit + pc.weight_comfort
     total = gate * (pc.weight_progress * progress + pc.weight_ttc * ttc + pc.weight_speed_limit * speed_score
                     + pc.weight_comfort * comfort) / wsum
     return Scores(total, gate, progress, ttc, speed_score, comfort, distance)
 
 
-def plan_with_rules(ego: EgoSpec, map_: Map | None = None, agents: Agents | None = None,
+def _reference(distance: np.ndarray, ok: np.ndarray) -> float:
+    return float(distance[ok].max()) if ok.any() else float(distance.max(initial=0.0))
+
+
+def plan_with_rules(ego: EgoSpec, map_: Map | None = None, agents: AgentPredictions | None = None,
                     lights: TrafficLights | None = None, cfg: ShieldConfig | None = None,
                     times: np.ndarray | None = None, prep: PreparedScene | None = None) -> RulePlan:
     """The `rules` planner: best rule-based candidate (8 s at 0.1 s unless `times` is given) and its score."""
     cfg = cfg or ShieldConfig()
     prep = prep or PreparedScene(ego, agents, lights, map_)
-    cand = generate_rule_proposals(prep, cfg, times)
+    return _best(prep, generate_rule_proposals(prep, cfg, times), cfg)
+
+
+def plan_with_rules_multi(prep: PreparedScene, cfgs: list[ShieldConfig],
+                          times: np.ndarray | None = None) -> list[RulePlan]:
+    """plan_with_rules(..., cfg, times, prep) for each of `cfgs`, the same plans; configs that differ only in
+    error_blend_curvature share one rollout (the pipeline runs the rule proposals behind the MPC and the
+    `rules` plan beside them at every step)."""
+    out: list[RulePlan | None] = [None] * len(cfgs)
+    todo = list(range(len(cfgs)))
+    while todo:
+        batch = [i for i in todo if _blend_only(cfgs[todo[0]], cfgs[i])]
+        sets = _generate(prep, [cfgs[i] for i in batch], times)
+        # the scorer's terms do not depend on the blend either: one call scores every set
+        sub = _score_subset(sets[0].times)
+        k = [c.poses.shape[0] for c in sets]
+        sc = score_proposals(prep, sets[0].times[sub], np.concatenate([c.poses[:, sub] for c in sets]),
+                             cfgs[batch[0]], limits=np.concatenate([c.limits[:, sub] for c in sets]),
+                             progress=np.concatenate([c.route_s[:, -1] for c in sets]),
+                             groups=np.repeat(np.arange(len(sets)), k))
+        edges = np.concatenate([[0], np.cumsum(k)])
+        for j, (i, cand) in enumerate(zip(batch, sets)):
+            r = slice(edges[j], edges[j + 1])
+            part = Scores(*(getattr(sc, f.name)[r] for f in dataclasses.fields(Scores)))
+            out[i] = _best(prep, cand, cfgs[i], part)
+        todo = [i for i in todo if i not in batch]
+    return out
+
+
+def _score_subset(times: np.ndarray) -> np.ndarray:
     # scored at 0.2 s (every other pose at the default 0.1 s): the candidates are smooth rollouts, and the
     # scorer's cost is proportional to the samples
-    sub = np.arange(cand.times.size - 1, -1, -2)[::-1] if cand.times.size > 40 else np.arange(cand.times.size)
-    sc = score_proposals(prep, cand.times[sub], cand.poses[:, sub], cfg,
-                         limits=None if cand.limits is None else cand.limits[:, sub],
-                         progress=None if cand.route_s is None else cand.route_s[:, -1])
+    return np.arange(times.size - 1, -1, -2)[::-1] if times.size > 40 else np.arange(times.size)
+
+
+def _best(prep: PreparedScene, cand: ProposalSet, cfg: ShieldConfig, sc: Scores | None = None) -> RulePlan:
+    if sc is None:
+        sub = _score_subset(cand.times)
+        sc = score_proposals(prep, cand.times[sub], cand.poses[:, sub], cfg,
+                             limits=None if cand.limits is None else cand.limits[:, sub],
+                             progress=None if cand.route_s is None else cand.route_s[:, -1])
     # ties (e.g. every candidate gated to 0) go to the slowest centre-lane one: the safest
     # an offset from the centerline must earn its place: it wins only by more than center_preference
     key = sc.total - cfg.proposals.center_preference * np.abs(cand.lateral_offsets) - \

@@ -7,7 +7,7 @@ Constructors do not validate (the shield must never raise on garbage); use `shie
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Union
@@ -90,7 +90,7 @@ class EgoSpec:
 
 
 @dataclass
-class Proposal:
+class CandidateTrajectory:
     """times: (T,) s after now, strictly increasing; poses: (T, 3) rear axle [x, y, heading];
     maneuver: the announced preliminary plan (enum, int or name)."""
 
@@ -100,7 +100,7 @@ class Proposal:
 
 
 @dataclass
-class Agents:
+class AgentPredictions:
     """ids: (N,) int; types: (N,) AgentType ints; sizes: (N, 2) [length, width];
     boxes: (N, H, 3) predicted box centres [x, y, heading] at times (H,) (0.1 s grid);
     valid: (N, H) bool (missing prediction samples are ignored)."""
@@ -113,7 +113,7 @@ class Agents:
     valid: np.ndarray | None = None
 
     @classmethod
-    def empty(cls, times: np.ndarray | None = None) -> Agents:
+    def empty(cls, times: np.ndarray | None = None) -> AgentPredictions:
         t = np.arange(1, 81) * 0.1 if times is None else np.asarray(times, float)
         return cls(np.zeros(0, int), np.zeros(0, int), np.zeros((0, 2)), np.zeros((0, t.size, 3)), t,
                    np.zeros((0, t.size), bool))
@@ -142,7 +142,7 @@ class TrafficLights:
 
 
 @dataclass
-class Route:
+class RouteCenterline:
     """centerline: (P, 2) the route's lane centerline in driving order; speed_limits: (P,) m/s at each point
     (non-finite = unknown, not enforced); headings: (P,) optional (computed from the points when None)."""
 
@@ -167,7 +167,7 @@ class Map:
     """Static context: route (with limits), lane boundaries, drivable area (shapely (Multi)Polygon or a list
     of (P, 2) exterior rings, unioned). Any part may be None: that rule is then skipped and reported."""
 
-    route: Route | None = None
+    route: RouteCenterline | None = None
     boundaries: Sequence[LaneBoundary] = field(default_factory=list)
     drivable_area: DrivableArea | None = None
 
@@ -223,10 +223,26 @@ class ShieldResult:
     interventions: list            # list[str], one per correction tried/applied, in order
     chain_step: str                # "5. Shield: ..."
     reason: str = ""               # why this level (e.g. "invalid input: poses contain NaN")
-    score: float = float("nan")    # score of the output (same scorer as the rule proposals)
     # exceptions the shield caught in its own code (a bug, never the input's fault): the last-resort stop (or a
     # nan score) covered for them; callers count these, a test expecting none asserts the list is empty
     errors: list = field(default_factory=list)
+    # computes the score on first use: the planner's selection scores what is executed, so scoring the
+    # shield's output here as well would be paid at every step for a number nobody reads
+    scorer: Callable[[], float] | None = field(default=None, repr=False, compare=False)
+    _score: float | None = field(default=None, init=False, repr=False, compare=False)
+
+    @property
+    def score(self) -> float:
+        """Score of the output (same scorer as the rule proposals); nan when it cannot be computed (the
+        reason is then appended to `errors`)."""
+        if self._score is None:
+            self._score = float("nan")
+            if self.scorer is not None:
+                try:
+                    self._score = float(self.scorer())
+                except Exception as exc:  # the score is informative only; the error is still reported
+                    self.errors.append(f"score: {type(exc).__name__}: {exc}")
+        return self._score
 
     @property
     def changed(self) -> bool:
