@@ -61,13 +61,15 @@ class MPCConfig:
     w_stop_l1: float = setting(100.0, ge=0)
     # solver caps
     max_iter: int = setting(4000, ge=1)
-    time_limit_s: float = setting(0.05, gt=0)
+    # A safety bound only: OSQP's time limit cuts a solve by the wall clock, so a solve that hits it makes the
+    # plan depend on the machine's load; max_iter is the cap that decides.
+    time_limit_s: float = setting(1.0, gt=0)
     eps_abs: float = setting(1.0e-3, gt=0)
     eps_rel: float = setting(1.0e-3, gt=0)
     polish: bool = False
     osqp_rho: float = setting(0.1, gt=0)
-    # 0: OSQP adapts rho when the iteration time reaches a fraction of a factorisation
-    osqp_rho_interval: int = setting(0, ge=0)
+    # rho is adapted every this many iterations; 0 lets OSQP choose by timing, which makes plans load-dependent
+    osqp_rho_interval: int = setting(25, ge=0)
     osqp_check_every: int = setting(5, ge=1)  # termination check interval (iterations)
     # Ruiz passes, recomputed at every matrix update (3: faster medians, longer N = 80 tails)
     osqp_scaling: int = setting(5, ge=0)
