@@ -315,14 +315,16 @@ def _nuplan_types():
 
 
 class _Reader:
-    """Calls into one scenario, turning failures into ScenarioImportError naming token and field."""
+    """Calls into one scenario (or one map, `label` naming it), turning failures into ScenarioImportError
+    naming token and field."""
 
-    def __init__(self, scenario: Any):
+    def __init__(self, scenario: Any, label: str | None = None):
         self.scenario = scenario
         self.token = str(_try(lambda: scenario.token, "?"))
+        self.label = label or f"nuplan scenario {self.token}"
 
     def where(self, field: str) -> str:
-        return f"nuplan scenario {self.token}: field '{field}'"
+        return f"{self.label}: field '{field}'"
 
     def call(self, field: str, fn: Callable[[], Any]) -> Any:
         try:
@@ -505,6 +507,43 @@ def _query_map(reader: _Reader, map_api: Any, xy: np.ndarray, radius: float) -> 
 
 def _build_map(reader: _Reader, scenario: Any, xy: np.ndarray, radius: float):
     map_api = reader.call("map_api", lambda: scenario.map_api)
+    return _map_near(reader, map_api, xy, radius)
+
+
+@dataclasses.dataclass
+class NuplanMap:
+    """A nuPlan map's content near a path, converted (`map_from_nuplan`): our MapData (no stop lines yet:
+    they depend on which connectors are light-controlled, see `with_stop_lines`), nuPlan's objects by key,
+    the lane / connector fid -> our lane id map, each lane's roadblock id, the connectors the map says have
+    lights, every object found per layer, and a JSON-able summary."""
+
+    map: MapData
+    objects: dict[str, tuple[Any, bool]]
+    id_of: dict[str, int]
+    roadblock_of: dict[int, str]
+    has_lights: set[int]
+    found: dict[str, dict[str, Any]]
+    info: dict
+
+    def lane_id(self, lane_connector_id: Any) -> int | None:
+        """Our lane id of a nuPlan lane connector id (a traffic light's), None where not in this map."""
+        return self.id_of.get(_edge_key(str(lane_connector_id), True, self.id_of))
+
+    def with_stop_lines(self, controlled: set[int]) -> tuple[MapData, set[str]]:
+        """The MapData with the stop lines of the `controlled` connectors (and the nuPlan stop-line ids used)."""
+        stop_lines, used = _stop_lines(self.map.lanes, self.objects, self.id_of, controlled)
+        return MapData(lanes=self.map.lanes, stop_lines=stop_lines, areas=self.map.areas,
+                       drivable_area=self.map.drivable_area), used
+
+
+def map_from_nuplan(map_api: Any, xy: np.ndarray, radius: float, label: str = "nuplan map") -> NuplanMap:
+    """Convert the nuPlan map content within `radius` m of the path `xy (T, 2)` (see the module doc for the
+    choices); the importer and the nuPlan planner adapter (`align2act.nuplan`) both convert maps here."""
+    return NuplanMap(*_map_near(_Reader(None, label), map_api, np.asarray(xy, dtype=np.float64).reshape(-1, 2),
+                                radius))
+
+
+def _map_near(reader: _Reader, map_api: Any, xy: np.ndarray, radius: float):
     found = _query_map(reader, map_api, xy, radius)
     # a connector whose fid equals a lane's is keyed "c:<fid>" (lanes and connectors are separate tables)
     objs = {**{k: (o, False) for k, o in found["LANE"].items()},
