@@ -3,7 +3,7 @@ read of a map, for our scenarios inside nuplan-devkit.
 
 Layers: LANE (our lanes outside intersections), LANE_CONNECTOR (ours inside one), ROADBLOCK /
 ROADBLOCK_CONNECTOR (derived, see below), STOP_LINE (each of our stop lines as a 0.5 m strip, which the
-importer reads back as the same segment), CROSSWALK / INTERSECTION / WALKWAYS / CARPARK_AREA / PUDO (our
+importer reads back as the same segment; nuPlan attaches it to the connectors that start at it), CROSSWALK / INTERSECTION / WALKWAYS / CARPARK_AREA / PUDO (our
 areas), DRIVABLE_AREA (our drivable polygons, else the lane surfaces). Ids are strings of our ids.
 
 Roadblocks: lanes linked as left / right neighbours form one roadblock ("rb<smallest lane id>"); connectors
@@ -104,6 +104,21 @@ class Intersection(amo.Intersection):
     def interior_edges(self) -> list:
         return [rb for rb in self._owner._roadblock_connectors.values() if rb.polygon.intersects(self._polygon)]
 
+    @property
+    def incoming_edges(self) -> list:
+        """The lanes (outside the intersection) that lead into one of its connectors."""
+        out = {}
+        for rb in self.interior_edges:
+            for conn in rb.interior_edges:
+                for e in conn.incoming_edges:
+                    if isinstance(e, NuplanLane):
+                        out[e.id] = e
+        return [out[k] for k in sorted(out)]
+
+    @property
+    def is_signaled(self) -> bool:
+        return any(c.has_traffic_lights() for rb in self.interior_edges for c in rb.interior_edges)
+
 
 class StopLine(amo.StopLine):
     def __init__(self, obj_id: str, line: np.ndarray, lane_ids: tuple[int, ...], owner: NuplanMapAdapter):
@@ -178,7 +193,10 @@ class _LaneMixin:
 
     @property
     def stop_lines(self) -> list:
-        return [s for s in self._owner._stop_lines.values() if self._lane.id in s.lane_ids]
+        """nuPlan puts a stop line on the connectors that start at it; ours names the lanes it stops (the
+        approach lanes, or the connector itself): a connector gets those of itself and of its predecessors."""
+        ids = {self._lane.id, *self._lane.predecessors}
+        return [s for s in self._owner._stop_lines.values() if ids & set(s.lane_ids)]
 
     def has_traffic_lights(self) -> bool:
         return self._lane.id in self._owner.light_lane_ids
@@ -308,7 +326,8 @@ class NuplanMapAdapter(AbstractMap):
     def __init__(self, map_data: MapData, name: str = "align2act", light_lane_ids: Any = ()):
         self.map = map_data
         self._name = name
-        self.light_lane_ids = {int(i) for i in light_lane_ids}
+        self.light_lane_ids = {int(i) for i in light_lane_ids if int(i) in map_data.lanes
+                               and map_data.lanes[int(i)].is_intersection}
         self._roadblock_id_of = _roadblocks(map_data)
         self._lane_objects = {i: (NuplanLaneConnector(ln, self) if ln.is_intersection else NuplanLane(ln, self))
                               for i, ln in map_data.lanes.items()}

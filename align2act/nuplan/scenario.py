@@ -1,7 +1,7 @@
 """Our Scenario as a nuPlan `AbstractScenario` (iteration i = our frame start_index + i, at our 0.1 s).
 
 The expert ego, the agents (as nuPlan Agents / StaticObjects, track token = our agent id), the light
-timeline (TrafficLightStatusData per controlled lane), the route (the roadblocks of our route lanes) and
+timeline (TrafficLightStatusData per controlled lane connector), the route (the roadblocks of our route lanes) and
 our map (`map_api.NuplanMapAdapter`), so that nuPlan's simulation, observations and metrics run on it.
 Past / future queries sample every `database_interval` back / ahead, oldest first, anchor excluded, and
 return what the scenario holds (shorter near its ends), as nuPlan's database scenarios do.
@@ -224,10 +224,12 @@ class NuplanScenarioAdapter(AbstractScenario):
     # -- traffic lights --------------------------------------------------------------------------
 
     def _lights(self, frame: int) -> list[TrafficLightStatusData]:
-        tl = self.scenario.traffic_lights
+        """nuPlan gives lights to lane connectors only: ours on approach lanes (which their connectors carry
+        too) are left out."""
+        tl, lanes = self.scenario.traffic_lights, self.scenario.map.lanes
         t_us = self._time_us(frame)
         return [TrafficLightStatusData(LIGHTS[LightState(int(s))], int(lane), t_us)
-                for lane, s in zip(tl.lane_ids, tl.states[frame])]
+                for lane, s in zip(tl.lane_ids, tl.states[frame]) if lanes[int(lane)].is_intersection]
 
     def get_traffic_light_status_at_iteration(self, iteration: int) -> Generator[TrafficLightStatusData, None, None]:
         return (x for x in self._lights(self._frame(iteration)))

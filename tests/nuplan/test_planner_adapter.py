@@ -45,7 +45,7 @@ def initialization(sc: NuplanScenarioAdapter) -> PlannerInitialization:
 def planner_input(sc: NuplanScenarioAdapter, iteration: int = 0) -> PlannerInput:
     """As nuPlan's simulation builds it at `iteration` of a log replay: 2 s of past at 0.1 s + the current."""
     buffer = SimulationHistoryBuffer.initialize_from_scenario(21, sc, DetectionsTracks)
-    for i in range(1, iteration + 1):
+    for i in range(iteration + 1):  # nuPlan's simulation appends the current state to the scenario's past
         buffer.append(sc.get_ego_state_at_iteration(i), sc.get_tracked_objects_at_iteration(i))
     return PlannerInput(SimulationIteration(sc.get_time_point(iteration), iteration), buffer,
                         list(sc.get_traffic_light_status_at_iteration(iteration)))
@@ -132,10 +132,18 @@ def test_lights_and_route_reach_the_scene(light_scenario):
     planner.initialize(initialization(sc))
     scene = planner._builder.build(planner_input(sc, 0))
     ours = sc.scenario.scene_at(sc.scenario.start_index)
-    assert sorted(scene.traffic_lights.lane_ids.tolist()) == sorted(ours.traffic_lights.lane_ids.tolist())
-    for lane in ours.traffic_lights.lane_ids:
+    connectors = [int(i) for i in ours.traffic_lights.lane_ids if ours.map.lanes[int(i)].is_intersection]
+    assert connectors and sorted(scene.traffic_lights.lane_ids.tolist()) == sorted(connectors)
+    for lane in connectors:
         assert scene.traffic_lights.state_of(int(lane)) == ours.traffic_lights.state_of(int(lane))
+    # the same lines; nuPlan names the connectors they stop, ours the approach lanes (and their connectors)
+    def segments(stop_lines):  # endpoints in either order
+        return sorted(sum(sorted(np.round(sl.line, 3).tolist()), []) for sl in stop_lines)
+
     assert len(scene.map.stop_lines) == len(ours.map.stop_lines) > 0
+    assert np.allclose(segments(scene.map.stop_lines), segments(ours.map.stop_lines), atol=1e-3)
+    for sl in scene.map.stop_lines:
+        assert all(scene.map.lanes[i].is_intersection for i in sl.lane_ids)
     assert set(ours.route.lane_ids[:3]) <= set(scene.route.lane_ids)
     assert scene.speed_limit == pytest.approx(ours.speed_limit)
     assert sorted(scene.agents.ids.tolist()) == sorted(range(1, len(ours.agents) + 1))
