@@ -3,8 +3,9 @@ read of a map, for our scenarios inside nuplan-devkit.
 
 Layers: LANE (our lanes outside intersections), LANE_CONNECTOR (ours inside one), ROADBLOCK /
 ROADBLOCK_CONNECTOR (derived, see below), STOP_LINE (each of our stop lines as a 0.5 m strip, which the
-importer reads back as the same segment; nuPlan attaches it to the connectors that start at it), CROSSWALK / INTERSECTION / WALKWAYS / CARPARK_AREA / PUDO (our
-areas), DRIVABLE_AREA (our drivable polygons, else the lane surfaces). Ids are strings of our ids.
+importer reads back as the same segment; nuPlan attaches it to the connectors that start at it),
+CROSSWALK / INTERSECTION / WALKWAYS / CARPARK_AREA / PUDO (our areas), DRIVABLE_AREA (our drivable
+polygons, else the lane surfaces). Ids are strings of our ids.
 
 Roadblocks: lanes linked as left / right neighbours form one roadblock ("rb<smallest lane id>"); connectors
 with the same incoming and outgoing roadblocks form one roadblock connector ("rbc<smallest id>"). Our maps
