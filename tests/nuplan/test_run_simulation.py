@@ -26,7 +26,8 @@ def test_run_simulation_sequential_writes_metrics_and_aggregate(tmp_path):
            "NUPLAN_MAPS_ROOT": str(tmp_path), "NUPLAN_EXP_ROOT": str(tmp_path)}
     cmd = [sys.executable, "-W", "ignore", "-m", "nuplan.planning.script.run_simulation",
            "+simulation=closed_loop_nonreactive_agents", "planner=align2act_rules", "scenario_builder=align2act",
-           "scenario_filter=align2act_all", "scenario_filter.scenario_tokens=[builtin/stopping_with_lead/0]",
+           "scenario_filter=align2act_all", "scenario_filter.scenario_types=[stopping_with_lead]",
+           "scenario_filter.num_scenarios_per_type=1",
            "worker=sequential", "run_metric=true", f"output_dir={out}", SEARCHPATH,
            "main_callback=[time_callback,metric_file_callback,metric_aggregator_callback]"]
     res = subprocess.run(cmd, env=env, cwd=tmp_path, capture_output=True, text=True, timeout=1500)
