@@ -3,8 +3,9 @@
 `split`: one of our splits (`builtin-test14`, `builtin-train`, `handbuilt`) or None; `paths`: imported scenario
 files or folders (what `align2act scenarios import` writes). nuPlan's ScenarioFilter is applied with our
 meaning of its fields: `scenario_types` (our scenario types, nuPlan's names), `scenario_tokens` (our scenario
-ids or tokens; nuPlan's filter builder admits only 16-character tokens, so from Hydra select by type), `num_scenarios_per_type`, `limit_total_scenarios` (an int: a count; a float: a fraction);
-`log_names` / `map_names` and the rest do not apply to our scenarios and must be null.
+ids or tokens; nuPlan's filter builder admits only 16-character tokens, so from Hydra select by type),
+`num_scenarios_per_type`, `limit_total_scenarios` (an int: a count; a float below 1: a fraction);
+`log_names` / `map_names` and the ego-speed / displacement filters do not apply to our scenarios and must be null.
 """
 
 from __future__ import annotations
