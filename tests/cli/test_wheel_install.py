@@ -45,7 +45,9 @@ def test_built_wheel_runs_outside_the_checkout(tmp_path):
     names = set(zipfile.ZipFile(wheel).namelist())
     for needed in ("align2act/configs/pipeline/no_llm.yaml", "align2act/configs/mpc/casadi.yaml",
                    "align2act/configs/train/embedded_cpu.yaml", "align2act/core/config.py",
-                   "align2act/assets/models/embedded/model.safetensors", "shield/config.py", "mpc/config.py"):
+                   "align2act/assets/models/embedded/model.safetensors", "shield/config.py", "mpc/config.py",
+                   "align2act/nuplan/config/planner/align2act.yaml",  # the Hydra yamls (pkg://align2act.nuplan.config)
+                   "align2act/nuplan/config/scenario_builder/align2act.yaml"):
         assert needed in names, needed
 
     venv = tmp_path / "venv"
