@@ -1,5 +1,5 @@
 """nuPlan's own `run_simulation` entry point (Hydra) with our planner, scenario builder and filter, on one
-built-in scenario with the sequential worker: nuPlan's metric files and aggregator parquet are written.
+built-in scenario with the sequential worker and with Ray: nuPlan's metric files and aggregator parquet are written.
 Skipped without nuplan-devkit; slow (nuPlan's start-up, metrics and summary take a minute or more)."""
 
 from __future__ import annotations
@@ -18,8 +18,13 @@ SEARCHPATH = ("hydra.searchpath=[pkg://align2act.nuplan.config, pkg://nuplan.pla
 
 
 @pytest.mark.slow
-def test_run_simulation_sequential_writes_metrics_and_aggregate(tmp_path):
+@pytest.mark.parametrize("worker", [["worker=sequential"], ["worker=ray_distributed", "worker.threads_per_node=2"]],
+                         ids=["sequential", "ray"])
+def test_run_simulation_writes_metrics_and_aggregate(tmp_path, worker):
     import pandas as pd
+
+    if worker[0] == "worker=ray_distributed":
+        pytest.importorskip("ray")
 
     out = tmp_path / "closed_loop_nonreactive_agents" / "run"  # the aggregator finds the challenge by path
     env = {**os.environ, "NUPLAN_SIMULATION_ALLOW_ANY_BUILDER": "1", "NUPLAN_DATA_ROOT": str(tmp_path),
@@ -28,7 +33,7 @@ def test_run_simulation_sequential_writes_metrics_and_aggregate(tmp_path):
            "+simulation=closed_loop_nonreactive_agents", "planner=align2act_rules", "scenario_builder=align2act",
            "scenario_filter=align2act_all", "scenario_filter.scenario_types=[stopping_with_lead]",
            "scenario_filter.num_scenarios_per_type=1",
-           "worker=sequential", "run_metric=true", f"output_dir={out}", SEARCHPATH,
+           *worker, "run_metric=true", f"output_dir={out}", SEARCHPATH,
            "main_callback=[time_callback,metric_file_callback,metric_aggregator_callback]"]
     res = subprocess.run(cmd, env=env, cwd=tmp_path, capture_output=True, text=True, timeout=1500)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
