@@ -1,14 +1,17 @@
 """Pieces shared by both back-ends: the result builders, fallback and bound-violation report."""
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
+
 import numpy as np
 
 from align2act.core.frames import wrap_angle
 
 from .config import MPCConfig
 from .model import chain, lat_accel, yaw_accel, yaw_rate
-from .reference import GridReference
-from .types import MPCResult
+from .reference import GridReference, prepare
+from .types import InitialState, MPCResult, Reference
 
 HARD_TOL = 1e-6  # violations below this are solver round-off and reported as 0
 
@@ -171,3 +174,26 @@ def fallback(g: GridReference, cfg: MPCConfig, status="fallback", iterations=0, 
     return MPCResult(times=g.times.copy(), states=states, inputs=u, status=status, success=False, fallback=True,
                      iterations=int(iterations), solve_time_s=float(solve_time_s), sqp_passes=int(sqp_passes),
                      violations=viol, message=msg, exception=exception)
+
+
+def guarded_solve(solve: Callable[[GridReference, float], MPCResult], reset: Callable[[], None], label: str,
+                  reference: Reference, initial_state: InitialState, cfg: MPCConfig) -> MPCResult:
+    """`solve(grid, t0)` that never raises: a rejected reference plans a stop from a sanitised state, and any
+    numerical trouble becomes a flagged fallback (both named in `MPCResult.exception`)."""
+    t0 = time.perf_counter()
+    rejected = ""
+    try:
+        g = prepare(reference, initial_state, cfg)
+    except Exception as exc:
+        g = prepare(Reference(np.zeros(0), np.zeros((0, 3))), initial_state, cfg)
+        rejected = f"reference rejected ({type(exc).__name__}: {exc})"
+        g.notes.append(rejected)
+    try:
+        res = solve(g, t0)
+    except Exception as exc:
+        reset()
+        error = f"{label} smoother error: {type(exc).__name__}: {exc}"
+        res = fallback(g, cfg, status="error", solve_time_s=time.perf_counter() - t0, message=error, exception=error)
+    if rejected and not res.exception:
+        res.exception = rejected
+    return res

@@ -20,10 +20,10 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from .common import fallback, finalize, nominal_inputs
+from .common import fallback, finalize, guarded_solve, nominal_inputs
 from .config import MPCConfig
 from .model import JAC_VAR, chain, jac_const, step_partials
-from .reference import GridReference, prepare
+from .reference import GridReference
 from .types import InitialState, MPCResult, Reference
 
 INF = 1e30  # OSQP_INFTY: passing it directly spares the wrapper's clipping
@@ -304,25 +304,7 @@ class OsqpSmoother:
 
     # ---------------------------------------------------------------- solve
     def solve(self, reference: Reference, initial_state: InitialState) -> MPCResult:
-        t0 = time.perf_counter()
-        c = self.cfg
-        rejected = ""
-        try:
-            g = prepare(reference, initial_state, c)
-        except Exception as exc:  # never raise out of solve: plan a stop from a sanitised state
-            g = prepare(Reference(np.zeros(0), np.zeros((0, 3))), initial_state, c)
-            rejected = f"reference rejected ({type(exc).__name__}: {exc})"
-            g.notes.append(rejected)
-        try:
-            res = self._solve(g, t0)
-        except Exception as exc:  # numerical trouble of any kind: flagged fallback
-            self.reset()
-            error = f"OSQP smoother error: {type(exc).__name__}: {exc}"
-            res = fallback(g, c, status="error", solve_time_s=time.perf_counter() - t0, message=error,
-                           exception=error)
-        if rejected and not res.exception:
-            res.exception = rejected
-        return res
+        return guarded_solve(self._solve, self.reset, "OSQP", reference, initial_state, self.cfg)
 
     def _solve(self, g: GridReference, t0: float) -> MPCResult:
         c, N = self.cfg, self.N
