@@ -190,7 +190,8 @@ class Align2ActPlanner(Planner):
             best = self._rule_plans(inputs)[1]
             candidates.append(Candidate("rules", "rules", np.concatenate([scene.ego.pose[None], best.poses]),
                                         np.concatenate([[scene.ego.speed], best.speeds])))
-            sel = select_candidate(prep, PLAN_TIMES, candidates, self.base_rules_config, sel_cfg, self._selected)
+            sel = select_candidate(prep, PLAN_TIMES, candidates, self.base_rules_config, sel_cfg, self._selected,
+                                   scene.ego.state)
             self._selected = sel.name
             chosen = candidates[sel.index]
             info.update(selected=sel.name, candidates=sel.summary(), source=chosen.source)

@@ -1,11 +1,13 @@
 """Choose the executed plan among executable candidates, scored alike (PDM-Closed's scorer, Mosaic's verifier).
 
 Every candidate is a finished plan on the plan grid (what the tracker would be handed): the LLM's proposal
-after shield and MPC, the same without the MPC, and the rule proposals with and without the MPC. They are
-scored together by the shield's CLS-like scorer (`shield.score_proposals`: multiplicative safety gates x
-weighted progress, TTC, speed limit and comfort), so what is checked is what is executed, and the best one
-runs. The LLM's candidate wins near ties (within `llm_margin`): the model keeps the decisions the rules
-cannot make, and the rules bound how much an LLM mistake can cost.
+after shield and MPC, the same without the MPC, and the rule proposals with and without the MPC. Each is
+first run forward through nuPlan's tracker and bicycle from the ego's current state (`sim.batch_tracking`,
+PDM-Closed's forward simulation), so what is scored is where the ego would go, lag and overshoot included.
+The simulated trajectories are scored together by the shield's CLS-like scorer (`shield.score_proposals`:
+multiplicative safety gates x weighted progress, TTC, speed limit and comfort), so what is checked is what
+is executed, and the best one runs. The LLM's candidate wins near ties (within `llm_margin`): the model
+keeps the decisions the rules cannot make, and the rules bound how much an LLM mistake can cost.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import numpy as np
 import shield
 
 from ..core.config import setting, validate
+from ..sim.batch_tracking import track_plans
 
 
 @dataclass(frozen=True)
@@ -29,6 +32,7 @@ class SelectionConfig:
     # than this: the two hand the tracker differently blended paths, and flipping between them lets the
     # tracker's lag build up (a right turn left the road that way)
     switch_margin: float = setting(0.2, ge=0, le=1)
+    forward_simulation: bool = True  # score the tracked ego's trajectory (else the plans' own poses)
 
     def __post_init__(self) -> None:
         validate(self)
@@ -59,15 +63,18 @@ class Selection:
 
 def select_candidate(prep: shield.PreparedScene, plan_times: np.ndarray, candidates: list[Candidate],
                      shield_config: shield.ShieldConfig, config: SelectionConfig = SelectionConfig(),
-                     previous: str | None = None) -> Selection:
+                     previous: str | None = None, state: np.ndarray | None = None) -> Selection:
     """Score `candidates` (at least one) on `plan_times (T,)` and pick: the best LLM candidate when it
     scores above zero and within `llm_margin` of the best rule candidate, else the best candidate; the
     candidates of the family of `previous` (the last step's choice: MPC-smoothed or not) get `switch_margin`
-    on top. Ties go to the earlier
-    candidate in the list."""
+    on top. Ties go to the earlier candidate in the list. With `state (11,)`, the ego's current state, and
+    `config.forward_simulation`, the candidates are scored as the tracker would execute them."""
     step = max(1, int(round(config.score_dt / float(plan_times[1] - plan_times[0]))))
     idx = np.arange(step, len(plan_times), step)
-    poses = np.stack([c.poses[idx] for c in candidates])
+    poses = np.stack([c.poses for c in candidates])
+    if config.forward_simulation and state is not None:
+        poses = track_plans(state, poses, len(plan_times) - 1)[..., :3]
+    poses = poses[:, idx]
     scores = shield.score_proposals(prep, plan_times[idx], poses, shield_config)
     total = np.where(np.isfinite(scores.total), scores.total, -1.0)
     raw = total

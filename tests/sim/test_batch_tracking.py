@@ -1,0 +1,101 @@
+"""The batched forward simulation against the per-plan tracker + bicycle of the simulator."""
+
+import numpy as np
+import pytest
+
+from align2act.planning import Plan
+from align2act.sim.batch_tracking import fit_velocity_profiles, track_plans
+from align2act.sim.controller import TwoStageController, fit_velocity_profile
+from align2act.types import EGO_STATE_DIM, EgoIndex
+
+DT = 0.1
+TIMES = DT * np.arange(81)
+
+
+def _arc_plan(x0, y0, h0, v, curvature, accel=0.0):
+    """Poses (81, 3) of a constant-curvature path driven at v + accel t from (x0, y0, h0)."""
+    s = np.maximum(v * TIMES + 0.5 * accel * TIMES ** 2, 0.0)
+    if abs(curvature) < 1e-9:
+        return np.column_stack([x0 + s * np.cos(h0), y0 + s * np.sin(h0), np.full_like(s, h0)])
+    h = h0 + curvature * s
+    return np.column_stack([x0 + (np.sin(h) - np.sin(h0)) / curvature,
+                            y0 - (np.cos(h) - np.cos(h0)) / curvature, h])
+
+
+def _state(x=0.0, y=0.0, h=0.0, v=5.0, steer=0.0, accel=0.0):
+    s = np.zeros(EGO_STATE_DIM)
+    s[EgoIndex.X], s[EgoIndex.Y], s[EgoIndex.HEADING] = x, y, h
+    s[EgoIndex.VELOCITY_X], s[EgoIndex.STEERING_ANGLE], s[EgoIndex.ACCELERATION_X] = v, steer, accel
+    return s
+
+
+def _plans():
+    return np.stack([_arc_plan(0.0, 0.0, 0.0, 5.0, 0.0),          # straight, on the ego
+                     _arc_plan(0.0, 0.8, 0.0, 5.0, 0.0),          # straight, 0.8 m to the left of the ego
+                     _arc_plan(0.0, 0.0, 0.0, 5.0, -0.08),        # right turn (radius 12.5 m)
+                     _arc_plan(0.0, 0.0, 0.0, 5.0, 0.02, -1.0)])  # gentle left, braking
+
+
+def _reference_rollout(state, poses, steps):
+    """Step the simulator's controller, the plan re-cut at the current time each step (what it is handed
+    when the same plan is executed open loop)."""
+    ctrl = TwoStageController()
+    out = [state]
+    for n in range(steps):
+        out.append(ctrl.step(out[-1], Plan(TIMES[n:] - TIMES[n], poses[n:]), n, DT))
+    return np.stack(out)
+
+
+def test_velocity_fit_matches_the_per_plan_fit():
+    plans = _plans()
+    batched = fit_velocity_profiles(plans, DT, 1e-4)
+    for i, p in enumerate(plans):
+        np.testing.assert_allclose(batched[i], fit_velocity_profile(p, DT, 1e-4)[0], atol=1e-10)
+
+
+def test_first_step_equals_the_simulator_controller_exactly():
+    state = _state(y=0.3, h=0.05, v=5.5, steer=0.02, accel=0.3)
+    plans = _plans()
+    out = track_plans(state, plans, 1)
+    for i, p in enumerate(plans):
+        ref = TwoStageController().step(state, Plan(TIMES, p), 0, DT)
+        np.testing.assert_allclose(out[i, 1], ref, atol=1e-9, err_msg=f"plan {i}")
+
+
+@pytest.mark.parametrize("steps", [40, 79])
+def test_rollout_follows_the_simulator_controller(steps):
+    """Over seconds, only the fit-once profiles differ from the per-step refit: centimetres at most."""
+    state = _state(y=0.3, h=0.05, v=5.5, steer=0.02, accel=0.3)
+    plans = _plans()
+    out = track_plans(state, plans, steps)
+    for i, p in enumerate(plans):
+        ref = _reference_rollout(state, p, steps)
+        err = np.hypot(*(out[i, :, :2] - ref[:, :2]).T)
+        assert err.max() < 0.02, (i, err.max())
+        assert np.abs(out[i, :, EgoIndex.VELOCITY_X] - ref[:, EgoIndex.VELOCITY_X]).max() < 0.02
+
+
+def test_tracker_closes_a_lateral_error_and_lags_a_turn():
+    state = _state(v=5.0)
+    out = track_plans(state, _plans(), 60)
+    # the offset plan pulls the ego over to it
+    assert abs(out[1, -1, EgoIndex.Y] - 0.8) < 0.1 and out[1, 10, EgoIndex.Y] < 0.5
+    # the turn is followed, but the ego lags outside it at first (it starts with the wheels straight)
+    plan = _plans()[2]
+    radius = np.hypot(out[2, :, 0] - 0.0, out[2, :, 1] + 12.5)
+    assert radius[5:20].max() > 12.5 + 0.01
+    assert abs(radius[-1] - 12.5) < 1.0
+    turned = out[2, -1, EgoIndex.HEADING] - out[2, 0, EgoIndex.HEADING]
+    assert abs(turned - plan[60, 2]) < 0.1
+
+
+def test_stopping_plan_holds_the_ego():
+    state = _state(v=0.1)
+    plan = np.repeat(np.zeros((1, 3)), 81, axis=0)[None]
+    out = track_plans(state, plan, 30)
+    assert out[0, -1, EgoIndex.VELOCITY_X] < 0.05 and abs(out[0, -1, EgoIndex.X]) < 0.3
+
+
+def test_too_short_a_plan_is_a_clear_error():
+    with pytest.raises(ValueError, match="track_plans: poses need at least 3"):
+        track_plans(_state(), np.zeros((1, 2, 3)), 5)
