@@ -12,9 +12,11 @@ OUT/results.json, results.jsonl, summary.json, summary.md and scores.png are bui
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import shlex
+import signal
 import sys
 import time
 from pathlib import Path
@@ -120,6 +122,24 @@ def resume_command(args: argparse.Namespace) -> str:
     return shlex.join(argv)
 
 
+@contextlib.contextmanager
+def _terminate_as_interrupt():
+    """SIGTERM (`kill`, a batch system's stop) ends the run as Ctrl-C does: finished results kept, the pool's
+    workers stopped with it (left alone they would run on, orphaned, and keep writing into the store)."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread: nothing to install
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -139,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     n_new = 0
     try:
-        with make_executor(args.executor, settings, workers, args.ray_address) as ex, \
+        with _terminate_as_interrupt(), make_executor(args.executor, settings, workers, args.ray_address) as ex, \
                 tqdm(total=len(todo), desc=f"evaluate ({workers} worker{'s' * (workers > 1)})", unit="job",
                      smoothing=0.05, disable=not todo) as bar:
             for job, row in ex.results(todo):

@@ -131,8 +131,22 @@ def test_ctrl_c_inside_a_worker_stops_the_pool_and_the_run_resumes(short_scenari
     assert len(_rows(out)) == 6 and all(_stored(out)[p] == b for p, b in kept.items())
 
 
+def _children(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(c) for c in path.read_text().split()] if path.exists() else []
+
+
+def _alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has ended
+
+
 @pytest.mark.slow
-def test_sigint_to_the_command_keeps_what_finished(short_scenarios, tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_to_the_command_keeps_what_finished_and_stops_the_workers(short_scenarios, tmp_path, sig):
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "align2act", "evaluate", "--scenarios", str(short_scenarios), "--planners", "idm",
            "rules", "--modes", "nonreactive", "reactive", "open_loop", "--workers", "2", "--out", str(out)]
@@ -142,12 +156,17 @@ def test_sigint_to_the_command_keeps_what_finished(short_scenarios, tmp_path):
     while not list((out / "runs").rglob("*.json")) and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.2)
     assert proc.poll() is None, proc.communicate()
-    proc.send_signal(signal.SIGINT)
+    workers = _children(proc.pid)
+    proc.send_signal(sig)
     t0 = time.monotonic()
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
     assert time.monotonic() - t0 < 60  # running jobs are stopped, not waited for
     assert "resume with:" in stderr and "Traceback" not in stderr
+    if Path("/proc").exists():
+        assert workers, "the pool's worker processes were not found"
+        time.sleep(1.0)
+        assert not [w for w in workers if _alive(w)]  # no orphaned worker runs on
     kept = _stored(out)
     assert 1 <= len(kept) < 18 and all(json.loads(b)["settings"] == {"step_time_limit_s": None} for b in kept.values())
     assert not (out / "results.json").exists()
