@@ -4,14 +4,16 @@ What the selection scores is what the ego would do, not what the plan says (PDM-
 a plan that starts at the ego's pose but asks for a turn the lagging tracker cannot follow, or one that
 corrects a lateral error too sharply and overshoots, shows it here.
 
-The tracker is `controller.LQRTracker`'s, written over a batch `(K,)` of candidates: the velocity and
-curvature profiles are fitted once to each whole plan (the per-step refit over the plan's remaining poses
-differs only near its first pose, the fits being nearly local), and the lateral LQR's chained error dynamics
-are summed in closed form over the look-ahead instead of multiplied out step by step. The kinematic bicycle
-is `controller.KinematicBicycle`'s, vectorised.
+The tracker is `controller.LQRTracker`'s over a batch `(K,)` of plans: the velocity and curvature profiles
+are fitted once to each whole plan (the per-step refit over the plan's remaining poses differs only near its
+first pose, the fits being nearly local: centimetres over 8 s), and the lateral LQR's chained error dynamics
+are polynomials in the ego's speed and longitudinal command, their coefficients summed once for all steps
+instead of multiplied out at each. The bicycle is `controller.KinematicBicycle`'s.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -44,6 +46,27 @@ def fit_velocity_profiles(poses: np.ndarray, dt: float, jerk_penalty: float) -> 
     return _solve_banded_spd([main, off1, off2], dt * proj.T).T
 
 
+def _lookahead_sums(curvature: np.ndarray, steps: int, horizon: int, dt: float) -> tuple[np.ndarray, ...]:
+    """The curvature terms of the lateral LQR's chained error dynamics at every step, for all plans at once.
+
+    Over the look-ahead j = 0 .. H-1 from step n, the speeds are v_j = v + alpha j dt (v the ego's speed,
+    alpha the longitudinal command) and the heading error gains -v_j kappa_{n+j} dt per step, which the lateral
+    error then integrates. Both sums are polynomials in (v, alpha) whose coefficients depend on the curvature
+    window only: `(s0, s1)` give sum_j v_j kappa_j dt = v s0 + alpha s1, and `(p0, p1, p2)` the lateral error's
+    share v^2 p0 + v alpha p1 + alpha^2 p2. Each `(K, steps)`."""
+    m = curvature.shape[1]
+    j = np.arange(horizon, dtype=np.float64)
+    window = curvature[:, np.minimum(np.arange(steps)[:, None] + np.arange(horizon)[None, :], m - 1)]  # (K,S,H)
+    later = horizon - 1 - j                                   # how many steps follow step j
+    later_sum = np.cumsum(j[::-1])[::-1] - j                  # sum of the indices that follow step j
+    s0 = window.sum(-1) * dt
+    s1 = (window * j).sum(-1) * dt ** 2
+    p0 = -(window * later).sum(-1) * dt ** 2
+    p1 = -(window * (later_sum + j * later)).sum(-1) * dt ** 3
+    p2 = -(window * (j * later_sum)).sum(-1) * dt ** 4
+    return s0, s1, p0, p1, p2
+
+
 def track_plans(state: np.ndarray, poses: np.ndarray, steps: int, lqr: LQRParameters | None = None,
                 bicycle: BicycleParameters | None = None, vehicle: VehicleParameters = PACIFICA) -> np.ndarray:
     """States `(K, steps + 1, 11)` of the ego starting at `state (11,)` and tracking each of K plans
@@ -54,78 +77,82 @@ def track_plans(state: np.ndarray, poses: np.ndarray, steps: int, lqr: LQRParame
     dt = p.discretization_time
     poses = np.asarray(poses, np.float64)
     k, t = poses.shape[:2]
-    if t < 3:
-        raise ValueError(f"track_plans: poses need at least 3 samples per plan, got shape {poses.shape}")
+    if poses.ndim != 3 or poses.shape[2] != 3 or t < 3:
+        raise ValueError(f"track_plans: poses must be (K, T >= 3, 3), got shape {poses.shape}")
     length = vehicle.wheelbase
-    velocity = fit_velocity_profiles(poses, dt, p.jerk_penalty)               # (K, M), M = T - 1
+    horizon = p.tracking_horizon
+    velocity = fit_velocity_profiles(poses, dt, p.jerk_penalty)                # (K, M), M = T - 1
     dheading = wrap_angle(np.diff(poses[..., 2], axis=1))
     curvature = np.stack([fit_curvature_profile(dheading[i], velocity[i], dt, p.curvature_rate_penalty)[0]
-                          for i in range(k)])                                  # (K, M)
-    m = t - 1
-    horizon = p.tracking_horizon
-    j = np.arange(horizon)
-    jdt = j * dt
+                          for i in range(k)])                                   # (K, M)
+    s0, s1, p0, p1, p2 = _lookahead_sums(curvature, steps, horizon, dt)
+    n = np.arange(steps)
+    v_ref = velocity[:, np.minimum(n + horizon, t - 2)]
+    ref = poses[:, np.minimum(n, t - 1)]
+    sin_ref, cos_ref = np.sin(ref[..., 2]), np.cos(ref[..., 2])
+    # The speed-only parts of the chained dynamics (lateral error <- heading error <- steering, and the
+    # steering-rate input's reach), also polynomials in (v, alpha): see _lookahead_sums.
+    j = np.arange(horizon, dtype=np.float64)
+    before = np.cumsum(j) - j                                 # sum of the indices before step j
+    before_sq = np.cumsum(j * j) - j * j
+    c_a01 = (dt * horizon, dt ** 2 * j.sum())
+    c_a02 = dt ** 2 / length * np.array([j.sum(), dt * (before + j * j).sum(), dt ** 2 * (j * before).sum()])
+    c_u1 = dt ** 2 / length * np.array([j.sum(), dt * (j * j).sum()])
+    c_u0 = dt ** 3 / length * np.array([before.sum(), dt * (before * j + before_sq).sum(),
+                                        dt ** 2 * (j * before_sq).sum()])
     gain_lon = (horizon * dt * p.q_longitudinal) / ((horizon * dt) ** 2 * p.q_longitudinal + p.r_longitudinal)
     q0, q1, q2 = p.q_lateral
-    states = np.empty((k, steps + 1, EGO_STATE_DIM))
-    s = np.repeat(np.asarray(state, np.float64)[None, :EGO_STATE_DIM], k, axis=0)
-    states[:, 0] = s
-    rows = np.arange(k)
-    for n in range(steps):
-        ref = poses[:, min(n, t - 1)]
-        v_ref = velocity[:, min(n + horizon, m - 1)]
-        kappa = curvature[rows[:, None], np.minimum(n + j, m - 1)[None, :]]    # (K, H)
-        x, y, h = s[:, EgoIndex.X], s[:, EgoIndex.Y], s[:, EgoIndex.HEADING]
-        v0, steer = s[:, EgoIndex.VELOCITY_X], s[:, EgoIndex.STEERING_ANGLE]
-        sh, ch = np.sin(ref[:, 2]), np.cos(ref[:, 2])
-        lateral = -(x - ref[:, 0]) * sh + (y - ref[:, 1]) * ch
-        heading_err = wrap_angle(h - ref[:, 2])
-        accel = -gain_lon * (v0 - v_ref)
-        # lateral error dynamics e' = S_j e + (0, 0, dt) u + (0, -v k dt, 0) chained over the look-ahead:
-        # S_j = [[1, a_j, 0], [0, 1, b_j], [0, 0, 1]] with a_j = v_j dt, b_j = v_j dt / L, in closed form
-        speeds = v0[:, None] + accel[:, None] * jdt[None, :]                    # (K, H)
-        a = speeds * dt
-        b = a / length
-        kd = a * kappa
-        b_before = np.cumsum(b, axis=1) - b                                     # sum_{i<j} b_i
-        a01, a12 = a.sum(axis=1), b.sum(axis=1)
-        a02 = (a * b_before).sum(axis=1)
-        bb = b * jdt[None, :]                                                   # b_j * (input part of e2 before j)
-        b1_before = np.cumsum(bb, axis=1) - bb
-        g1_before = -(np.cumsum(kd, axis=1) - kd)
-        u0, u1, u2 = (a * b1_before).sum(axis=1), bb.sum(axis=1), horizon * dt
-        e0 = lateral + a01 * heading_err + a02 * steer + (a * g1_before).sum(axis=1)
-        e1 = wrap_angle(heading_err + a12 * steer - kd.sum(axis=1))
-        e2 = wrap_angle(steer)
-        steering_rate = -(q0 * u0 * e0 + q1 * u1 * e1 + q2 * u2 * e2) / (q0 * u0 * u0 + q1 * u1 * u1
-                                                                          + q2 * u2 * u2 + p.r_lateral)
-        stopping = (v_ref <= p.stopping_velocity) & (v0 <= p.stopping_velocity)
-        accel = np.where(stopping, -p.stopping_proportional_gain * (v0 - v_ref), accel)
-        steering_rate = np.where(stopping, 0.0, steering_rate)
-        s = _propagate(s, accel, steering_rate, dt, bp, length)
-        states[:, n + 1] = s
-    return states
-
-
-def _propagate(s: np.ndarray, accel_cmd: np.ndarray, steering_rate_cmd: np.ndarray, dt: float,
-               bp: BicycleParameters, length: float) -> np.ndarray:
-    """`KinematicBicycle.propagate` over a batch of states `(K, 11)`."""
-    acc0, steer = s[:, EgoIndex.ACCELERATION_X], s[:, EgoIndex.STEERING_ANGLE]
-    accel_new = acc0 + dt / (dt + bp.accel_time_constant) * (accel_cmd - acc0)
-    ideal = steer + dt * steering_rate_cmd
-    steer_rate = (steer + dt / (dt + bp.steering_time_constant) * (ideal - steer) - steer) / dt
-    v, h = s[:, EgoIndex.VELOCITY_X], s[:, EgoIndex.HEADING]
-    out = np.zeros_like(s)
-    out[:, EgoIndex.X] = s[:, EgoIndex.X] + dt * v * np.cos(h)
-    out[:, EgoIndex.Y] = s[:, EgoIndex.Y] + dt * v * np.sin(h)
-    out[:, EgoIndex.HEADING] = wrap_angle(h + dt * v * np.tan(steer) / length)
-    v_new = v + dt * accel_new
-    steer_new = np.clip(steer + dt * steer_rate, -bp.max_steering_angle, bp.max_steering_angle)
-    yaw_rate = v_new * np.tan(steer_new) / length
-    out[:, EgoIndex.VELOCITY_X] = v_new
-    out[:, EgoIndex.ACCELERATION_X] = accel_new
-    out[:, EgoIndex.STEERING_ANGLE] = steer_new
-    out[:, EgoIndex.STEERING_RATE] = steer_rate
-    out[:, EgoIndex.ANGULAR_VELOCITY] = yaw_rate
-    out[:, EgoIndex.ANGULAR_ACCELERATION] = (yaw_rate - s[:, EgoIndex.ANGULAR_VELOCITY]) / dt
+    u2 = horizon * dt
+    r = p.r_lateral + q2 * u2 * u2
+    c_acc = dt / (dt + bp.accel_time_constant)
+    c_steer = dt / (dt + bp.steering_time_constant)
+    smax, v_stop, k_stop = bp.max_steering_angle, p.stopping_velocity, p.stopping_proportional_gain
+    pi, two_pi = math.pi, 2.0 * math.pi
+    # A scalar loop per plan: the selection hands over a handful of plans, and on so few numpy's per-call
+    # overhead costs more than the arithmetic (measured: 4x for 4 plans); the per-step inputs are arrays.
+    rec = np.empty((k, steps + 1, 7))                         # x, y, heading, v, accel, steering, steering rate
+    x0 = tuple(float(state[i]) for i in (EgoIndex.X, EgoIndex.Y, EgoIndex.HEADING, EgoIndex.VELOCITY_X,
+                                          EgoIndex.ACCELERATION_X, EgoIndex.STEERING_ANGLE, EgoIndex.STEERING_RATE))
+    for c in range(k):
+        x, y, h, v, a, st, _ = x0
+        rows = [x0]
+        rx, ry, rh = ref[c, :, 0].tolist(), ref[c, :, 1].tolist(), ref[c, :, 2].tolist()
+        sh, ch, vr = sin_ref[c].tolist(), cos_ref[c].tolist(), v_ref[c].tolist()
+        ks0, ks1, kp0, kp1, kp2 = (z[c].tolist() for z in (s0, s1, p0, p1, p2))
+        for i in range(steps):
+            heading_err = (h - rh[i] + pi) % two_pi - pi
+            lateral = (y - ry[i]) * ch[i] - (x - rx[i]) * sh[i]
+            if vr[i] <= v_stop and v <= v_stop:
+                accel, steering_rate = -k_stop * (v - vr[i]), 0.0
+            else:  # controller.LQRTracker.track
+                accel = gain_lon * (vr[i] - v)
+                vv, va, aa = v * v, v * accel, accel * accel
+                a01 = c_a01[0] * v + c_a01[1] * accel
+                e0 = (lateral + a01 * heading_err + (c_a02[0] * vv + c_a02[1] * va + c_a02[2] * aa) * st
+                      + kp0[i] * vv + kp1[i] * va + kp2[i] * aa)
+                e1 = (heading_err + a01 / length * st - ks0[i] * v - ks1[i] * accel + pi) % two_pi - pi
+                u0 = c_u0[0] * vv + c_u0[1] * va + c_u0[2] * aa
+                u1 = c_u1[0] * v + c_u1[1] * accel
+                steering_rate = -(q0 * u0 * e0 + q1 * u1 * e1 + q2 * u2 * st) / (q0 * u0 * u0 + q1 * u1 * u1 + r)
+            # kinematic bicycle with first-order actuator lags, forward Euler (KinematicBicycle.propagate)
+            a += c_acc * (accel - a)
+            rate = c_steer * steering_rate
+            step = dt * v
+            x += step * math.cos(h)
+            y += step * math.sin(h)
+            h = (h + step * math.tan(st) / length + pi) % two_pi - pi
+            v += dt * a
+            st = min(max(st + dt * rate, -smax), smax)
+            rows.append((x, y, h, v, a, st, rate))
+        rec[c] = rows
+    out = np.zeros((k, steps + 1, EGO_STATE_DIM))
+    for col, idx in enumerate((EgoIndex.X, EgoIndex.Y, EgoIndex.HEADING, EgoIndex.VELOCITY_X,
+                               EgoIndex.ACCELERATION_X, EgoIndex.STEERING_ANGLE, EgoIndex.STEERING_RATE)):
+        out[..., idx] = rec[..., col]
+    yaw_rate = out[..., EgoIndex.VELOCITY_X] * np.tan(out[..., EgoIndex.STEERING_ANGLE]) / length
+    yaw_rate[:, 0] = state[EgoIndex.ANGULAR_VELOCITY]
+    out[..., EgoIndex.ANGULAR_VELOCITY] = yaw_rate
+    out[:, 0, EgoIndex.ANGULAR_ACCELERATION] = state[EgoIndex.ANGULAR_ACCELERATION]
+    out[:, 1:, EgoIndex.ANGULAR_ACCELERATION] = np.diff(yaw_rate, axis=1) / dt
+    out[:, 0, [EgoIndex.VELOCITY_Y, EgoIndex.ACCELERATION_Y]] = state[[EgoIndex.VELOCITY_Y, EgoIndex.ACCELERATION_Y]]
     return out

@@ -97,5 +97,5 @@ def test_stopping_plan_holds_the_ego():
 
 
 def test_too_short_a_plan_is_a_clear_error():
-    with pytest.raises(ValueError, match="track_plans: poses need at least 3"):
+    with pytest.raises(ValueError, match=r"track_plans: poses must be \(K, T >= 3, 3\)"):
         track_plans(_state(), np.zeros((1, 2, 3)), 5)
