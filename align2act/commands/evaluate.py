@@ -26,7 +26,7 @@ from ..evaluation.executors import EXECUTORS, cpu_count, make_executor
 from ..evaluation.jobs import build_jobs
 from ..evaluation.store import ResultStore
 from ..evaluation.summary import format_table, summarize, table_rows
-from ..evaluation.worker import make_planner, needs_expert
+from ..evaluation.worker import make_planner, needs_expert, planner_fingerprint
 from ._args import output_dir, positive_int
 from .simulate import add_step_time_limit
 
@@ -149,7 +149,9 @@ def run(args: argparse.Namespace) -> int:
     jobs = build_jobs(args.planners, ids, args.modes)
     store = ResultStore(args.out)
     args.out.mkdir(parents=True, exist_ok=True)
-    done = {} if args.rerun else {job: row for job in jobs if (row := store.load(job, settings)) is not None}
+    prints = {} if args.rerun else {p: planner_fingerprint(p) for p in dict.fromkeys(args.planners)}
+    done = {} if args.rerun else {job: row for job in jobs
+                                  if (row := store.load(job, settings, prints[job.planner])) is not None}
     todo = [job for job in jobs if job not in done]
     if done:
         print(f"resuming: {len(done)} of {len(jobs)} results already in {store.root}, skipped; "

@@ -2,7 +2,8 @@
 
 Each file is written atomically as its job finishes (align2act.atomic: temp file + rename), so an interrupted
 run keeps everything that finished and a failed write never leaves a truncated file in place of a good one.
-A re-run with the same OUT skips the jobs whose file is there and was made with the same settings.
+A re-run with the same OUT skips the jobs whose file is there and was made with the same settings and the
+same planner configuration (its fingerprint: `worker.config_fingerprint`).
 """
 
 from __future__ import annotations
@@ -23,9 +24,10 @@ class ResultStore:
     def path(self, job: Job) -> Path:
         return self.root / safe_name(job.planner) / job.mode / f"{safe_name(job.scenario)}.json"
 
-    def load(self, job: Job, settings: dict) -> dict | None:
-        """The stored result of `job` made with `settings`, else None (absent, unreadable, another job's,
-        or made with other settings: all of these are run again)."""
+    def load(self, job: Job, settings: dict, fingerprint: str | None = None) -> dict | None:
+        """The stored result of `job` made with `settings` (and, when given, the planner configuration
+        `fingerprint`), else None (absent, unreadable, another job's, or made with other settings or another
+        configuration: all of these are run again)."""
         try:
             row = json.loads(self.path(job).read_text(encoding="utf-8"))
         except (OSError, ValueError):
@@ -33,6 +35,8 @@ class ResultStore:
         if not isinstance(row, dict) or row.get("format") != FORMAT or row.get("settings") != settings:
             return None
         if (row.get("planner"), row.get("scenario"), row.get("mode")) != (job.planner, job.scenario, job.mode):
+            return None
+        if fingerprint is not None and row.get("planner_config") != fingerprint:
             return None
         return row
 

@@ -12,6 +12,7 @@ thread settings (`init_worker`) are made.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import signal
 import time
@@ -41,6 +42,25 @@ def make_planner(spec: str, scenario=None):
     if config:
         kwargs["config"] = config
     return get_planner(name, **kwargs)
+
+
+def config_fingerprint(planner) -> str | None:
+    """A short hash of the planner's resolved configuration (`planner.config`, e.g. a PipelineConfig), None
+    for a planner without one. A stored result made with another configuration under the same spec (an
+    edited YAML file) is run again on resume instead of being reused. Code changes are not seen: `--rerun`."""
+    config = getattr(planner, "config", None)
+    if config is None:
+        return None
+    return hashlib.sha1(repr(config).encode("utf-8")).hexdigest()[:12]
+
+
+def planner_fingerprint(spec: str) -> str | None:
+    """`config_fingerprint` of the planner a spec builds (without a scenario), None where it cannot be built
+    so (the job itself then reports any error)."""
+    try:
+        return config_fingerprint(make_planner(spec))
+    except Exception:  # noqa: BLE001 - a planner that needs its scenario to be built has no fingerprint here
+        return None
 
 
 def registry_entries() -> dict:
@@ -100,7 +120,9 @@ def run_job(job: Job, settings: dict, entries: dict | None = None) -> dict:
     if reason:  # not a planner failure: the score is undefined here
         row["skipped"] = reason
         return row
-    history = simulate(scenario, make_planner(job.planner, scenario), mode=job.mode,
+    planner = make_planner(job.planner, scenario)
+    row["planner_config"] = config_fingerprint(planner)
+    history = simulate(scenario, planner, mode=job.mode,
                        step_time_limit_s=settings.get("step_time_limit_s"))
     m = evaluate(history, scenario).to_dict()
     kinds: dict[str, int] = {}

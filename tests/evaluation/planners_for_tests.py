@@ -39,6 +39,19 @@ class SleepyPlanner(ConstantVelocityPlanner):
         return super().plan(scene)
 
 
+class ConfiguredPlanner(ConstantVelocityPlanner):
+    """Constant velocity with a configuration read from the YAML file its spec names (it changes nothing of
+    the driving: only the fingerprint of what was run)."""
+
+    name = "configured"
+
+    def __init__(self, config: str = ""):
+        import yaml
+
+        self.config = yaml.safe_load(Path(config).read_text())
+
+
 def register() -> None:
     register_planner("interrupting", InterruptingPlanner, overwrite=True)
     register_planner("sleepy", SleepyPlanner, overwrite=True)
+    register_planner("configured", ConfiguredPlanner, overwrite=True)

@@ -131,6 +131,38 @@ def test_ctrl_c_inside_a_worker_stops_the_pool_and_the_run_resumes(short_scenari
     assert len(_rows(out)) == 6 and all(_stored(out)[p] == b for p, b in kept.items())
 
 
+def test_a_result_made_with_another_planner_configuration_is_run_again(short_scenarios, tmp_path, capsys):
+    cfg = tmp_path / "planner.yaml"
+    cfg.write_text("gap: 1\n")
+    out, spec = tmp_path / "run", f"configured:{cfg}"
+    assert _evaluate(short_scenarios, out, "--workers", "1", planners=(spec,)) == 0
+    first = _rows(out)
+    assert len({r["planner_config"] for r in first}) == 1 and first[0]["planner_config"]
+    capsys.readouterr()
+    assert _evaluate(short_scenarios, out, "--workers", "1", planners=(spec,)) == 0
+    assert "resuming: 3 of 3 results already in" in capsys.readouterr().err  # same configuration: reused
+    cfg.write_text("gap: 2\n")  # the same spec, another configuration
+    assert _evaluate(short_scenarios, out, "--workers", "1", planners=(spec,)) == 0
+    err = capsys.readouterr().err
+    assert "resuming" not in err
+    again = _rows(out)
+    assert {r["planner_config"] for r in again} != {r["planner_config"] for r in first}
+
+
+def test_the_fingerprint_follows_the_pipeline_configuration(tmp_path):
+    from align2act.evaluation.worker import planner_fingerprint
+    from align2act.pipeline.select import SelectionConfig
+
+    variant = tmp_path / "variant.yaml"
+    variant.write_text("selection:\n  llm_margin: 0.5\n")
+    same = tmp_path / "same.yaml"
+    same.write_text(f"selection:\n  llm_margin: {SelectionConfig().llm_margin}\n")  # the default, written out
+    fp = planner_fingerprint("align2act:default")
+    assert fp == planner_fingerprint("align2act") == planner_fingerprint(f"align2act:{same}")
+    assert planner_fingerprint(f"align2act:{variant}") != fp != planner_fingerprint("align2act:no_llm")
+    assert planner_fingerprint("constant_velocity") is None
+
+
 def _children(pid: int) -> list[int]:
     path = Path(f"/proc/{pid}/task/{pid}/children")
     return [int(c) for c in path.read_text().split()] if path.exists() else []
