@@ -165,3 +165,37 @@ class MapData:
             if cost < best_cost:
                 best, best_cost = lane_id, cost
         return best
+
+
+def lane_roadblocks(map_data: MapData) -> dict[int, str]:
+    """Our lane id -> its roadblock id, nuPlan's lane groups derived from our lane graph.
+
+    Lanes outside intersections linked as left / right neighbours form one roadblock ("rb<smallest lane id>");
+    connectors (lanes with `is_intersection`) with the same incoming and outgoing roadblocks form one roadblock
+    connector ("rbc<smallest id>"). The nuPlan map adapter and the progress metric share this grouping."""
+    lanes = map_data.lanes
+    out: dict[int, str] = {}
+    seen: set[int] = set()
+    for i in sorted(lanes):
+        if i in seen or lanes[i].is_intersection:
+            continue
+        group, todo = [], [i]
+        while todo:
+            j = todo.pop()
+            if j in seen or j not in lanes or lanes[j].is_intersection:
+                continue
+            seen.add(j)
+            group.append(j)
+            todo += [n for n in (lanes[j].left_neighbor, lanes[j].right_neighbor) if n is not None]
+        for j in group:
+            out[j] = f"rb{min(group)}"
+    connectors: dict[tuple, list[int]] = {}
+    for i in sorted(lanes):
+        if lanes[i].is_intersection:
+            key = (tuple(sorted({out.get(p, f"c{p}") for p in lanes[i].predecessors})),
+                   tuple(sorted({out.get(s, f"c{s}") for s in lanes[i].successors})))
+            connectors.setdefault(key, []).append(i)
+    for group in connectors.values():
+        for j in group:
+            out[j] = f"rbc{min(group)}"
+    return out

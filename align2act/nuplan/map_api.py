@@ -30,7 +30,7 @@ from nuplan.common.maps.maps_datatypes import (
 )
 
 from ..core.polyline import polyline_arclength, polyline_headings
-from ..map import Lane, MapData
+from ..map import Lane, MapData, lane_roadblocks
 
 AREA_LAYERS = {"crosswalk": SemanticMapLayer.CROSSWALK, "intersection": SemanticMapLayer.INTERSECTION,
                "walkway": SemanticMapLayer.WALKWAYS, "carpark": SemanticMapLayer.CARPARK_AREA,
@@ -289,37 +289,6 @@ class RoadBlock(amo.RoadBlockGraphEdgeMapObject):
         return [s for s in self._owner._stop_lines.values() if ids & set(s.lane_ids)]
 
 
-def _roadblocks(map_data: MapData) -> dict[int, str]:
-    """Our lane id -> its roadblock id (see the module doc)."""
-    lanes = map_data.lanes
-    out: dict[int, str] = {}
-    plain = [i for i in sorted(lanes) if not lanes[i].is_intersection]
-    seen: set[int] = set()
-    for i in plain:
-        if i in seen:
-            continue
-        group, todo = [], [i]
-        while todo:
-            j = todo.pop()
-            if j in seen or j not in lanes or lanes[j].is_intersection:
-                continue
-            seen.add(j)
-            group.append(j)
-            todo += [n for n in (lanes[j].left_neighbor, lanes[j].right_neighbor) if n is not None]
-        for j in group:
-            out[j] = f"rb{min(group)}"
-    connectors: dict[tuple, list[int]] = {}
-    for i in sorted(lanes):
-        if lanes[i].is_intersection:
-            key = (tuple(sorted({out.get(p, f"c{p}") for p in lanes[i].predecessors})),
-                   tuple(sorted({out.get(s, f"c{s}") for s in lanes[i].successors})))
-            connectors.setdefault(key, []).append(i)
-    for group in connectors.values():
-        for j in group:
-            out[j] = f"rbc{min(group)}"
-    return out
-
-
 class NuplanMapAdapter(AbstractMap):
     """Our MapData as a nuPlan AbstractMap. `light_lane_ids`: the lanes whose connector has a traffic light
     (our scenario's light timeline columns)."""
@@ -329,7 +298,7 @@ class NuplanMapAdapter(AbstractMap):
         self._name = name
         self.light_lane_ids = {int(i) for i in light_lane_ids if int(i) in map_data.lanes
                                and map_data.lanes[int(i)].is_intersection}
-        self._roadblock_id_of = _roadblocks(map_data)
+        self._roadblock_id_of = lane_roadblocks(map_data)
         self._lane_objects = {i: (NuplanLaneConnector(ln, self) if ln.is_intersection else NuplanLane(ln, self))
                               for i, ln in map_data.lanes.items()}
         groups: dict[str, list[int]] = {}
