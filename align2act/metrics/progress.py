@@ -51,7 +51,8 @@ KEEP_CONNECTOR_M = 5.0  # nuPlan's get_route: a pose this close to the previous 
 
 @dataclass
 class ProgressResult:
-    """score = ratio in [0, 1]; ego / expert progress (m); making_progress 1/0."""
+    """score = ratio in [0, 1]; ego / expert progress (m; both 0 where the expert has no route, as nuPlan
+    computes neither then); making_progress 1/0."""
 
     score: float
     ego_progress_m: float
@@ -90,7 +91,8 @@ def route_lane_set(map_data: MapData, route: Route) -> set[int]:
 
 
 def progress_along_route(centers: np.ndarray, route: Route, on_route: np.ndarray | None = None) -> float:
-    """Total progress (m) of centre positions `(S, 2)` along the route, bridging steps not `on_route (S,)`."""
+    """Total progress (m) of centre positions `(S, 2)` along the route, bridging steps not `on_route (S,)`
+    (the measure without a logged expert)."""
     if len(centers) < 2:
         return 0.0
     s = _project_sequence(np.asarray(centers, dtype=np.float64)[:, :2], route.centerline[:, :2])
