@@ -53,7 +53,7 @@ class ConfigError(ValueError):
         text = self.message
         if self.value is not _NO_VALUE:
             text += f", got {_show(self.value)}"
-        return ": ".join([p for p in (self.source, self.key) if p] + [text])
+        return ": ".join([_printable(p) for p in (self.source, self.key) if p] + [text])
 
     def __reduce__(self):  # keyword-only arguments: rebuild from them (pickling, multiprocessing)
         return _rebuild_error, (self.message, self.key, self.value, self.source)
@@ -72,6 +72,11 @@ def _rebuild_error(message, key, value, source) -> ConfigError:
 def _show(value: Any) -> str:
     text = repr(value)
     return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _printable(text: str) -> str:
+    """`text` with control characters escaped (a key of "\\n" in a YAML file), so the error stays one line."""
+    return text if text.isprintable() else repr(text)[1:-1]
 
 
 def _join(prefix: str, key: str) -> str:

@@ -87,8 +87,10 @@ def project_to_polyline(points: np.ndarray, polyline: np.ndarray, cum_s: np.ndar
     cum_s: the polyline's arc length `(P,)` when known (else computed). budget: above K * (P - 1) candidate
     pairs (and 24 segments), the nearest segment of a decimated polyline is found first and only the fine
     segments around it are searched; identical to the full search whenever the nearest fine segment lies
-    within a coarse segment of the coarse nearest one (always, for paths that do not fold back on themselves
-    within a few metres). near: `(K,)` vertex index per point; only the segments on either side are searched.
+    within a coarse segment of the coarse nearest one (always, for points near a path that does not fold back
+    on itself within a few metres; a point far off, near a centre of curvature, may get a foot up to about
+    1e-4 of its distance farther than the nearest). near: `(K,)` vertex index per point; only the segments
+    on either side are searched.
     Returns s `(K,)` arc length of the foot, lateral `(K,)` signed offset, seg `(K,)` segment index.
     """
     _check(ends, lateral)

@@ -272,6 +272,13 @@ def test_fuzz_mappings_give_a_config_or_one_config_error(cls, data):
     _valid_or_config_error(cls, lambda: from_mapping(cls, mapping, source="fuzz.yaml"))
 
 
+def test_a_key_with_a_control_character_is_named_on_one_line():
+    # found by the fuzz test above: a YAML key "\n" under a nested section
+    with pytest.raises(ConfigError) as err:
+        from_mapping(TrainConfig, {"model_config": {"\n": None}}, source="fuzz.yaml")
+    assert "\n" not in str(err.value) and "model_config.\\n" in str(err.value)
+
+
 @pytest.mark.parametrize("cls", [shield.ShieldConfig, PipelineConfig, TrainConfig], ids=lambda c: c.__name__)
 @settings(suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture], max_examples=60)
 @given(data=st.data())
