@@ -29,9 +29,10 @@ class SelectionConfig:
     include_unsmoothed: bool = True  # the shield's trajectory of the LLM proposal without the MPC is one too
     score_dt: float = setting(0.2, gt=0, le=1)  # s between scored poses (the candidates are smooth)
     # the family (MPC-smoothed or not) executed at the last step stays unless the other beats it by more
-    # than this: the two hand the tracker differently blended paths, and flipping between them lets the
-    # tracker's lag build up (a right turn left the road that way)
-    switch_margin: float = setting(0.2, ge=0, le=1)
+    # than this. Scoring plans as they are, flipping between differently blended paths let the tracker's lag
+    # build up (a right turn left the road); with the forward simulation the scorer sees that lag itself,
+    # and any stickiness only keeps a slower family (docs/measurements.md)
+    switch_margin: float = setting(0.0, ge=0, le=1)
     forward_simulation: bool = True  # score the tracked ego's trajectory (else the plans' own poses)
 
     def __post_init__(self) -> None:
