@@ -20,6 +20,7 @@ from .jobs import Job
 from .store import FORMAT
 
 _REGISTERED: set[str] = set()
+TRACE_SETTING = "keep_trace"  # in the settings a job runs with: also return a trace for the report (row["trace"])
 
 
 def needs_expert(spec: str, mode: str, scenario) -> str | None:
@@ -94,6 +95,8 @@ def run_job(job: Job, settings: dict, entries: dict | None = None) -> dict:
 
     t0 = time.perf_counter()
     scenario = get_scenario(job.scenario)
+    keep_trace = bool(settings.get(TRACE_SETTING))
+    settings = {k: v for k, v in settings.items() if k != TRACE_SETTING}  # a trace does not change the result
     row = {"format": FORMAT, "planner": job.planner, "mode": job.mode, "scenario": job.scenario,
            "type": scenario.scenario_type, "settings": settings}
     reason = needs_expert(job.planner, job.mode, scenario)
@@ -107,6 +110,10 @@ def run_job(job: Job, settings: dict, entries: dict | None = None) -> dict:
     for f in history.failures:
         kinds[f.kind] = kinds.get(f.kind, 0) + 1
     from ..commands.simulate import runtime_stats
+    from ..reporting.jobstats import job_extras
+
+    extras = job_extras(history, scenario, trace=keep_trace)  # red lights, shield levels, faithfulness (reporting)
+    runtime = {**runtime_stats(history.planner_runtimes_s), "stage_samples_ms": extras.pop("stage_samples_ms")}
 
     row.update({
         "scenario_token": m["scenario_token"], "planner_name": m["planner_name"],
@@ -116,7 +123,7 @@ def run_job(job: Job, settings: dict, entries: dict | None = None) -> dict:
         # the first few reasons say what went wrong; all of them would repeat one line per step
         "failure_reasons": [f"{f.iteration}: {f.reason}" for f in history.failures[:5]],
         "terms": m["terms"], "values": m["values"], "planner_stats": dict(history.planner_stats),
-        "planner_runtime": runtime_stats(history.planner_runtimes_s),
+        "planner_runtime": runtime, **extras,
         "wall_s": time.perf_counter() - t0, "pid": os.getpid(),
     })
     return _finite(row)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 from ..scene import Scene
@@ -15,6 +16,8 @@ class ProposalResult:
     proposal: Proposal | ParseFailure
     prompt: Prompt
     generation: GenerationResult
+    prompt_s: float = 0.0  # building the prompt (the model's time is generation.seconds)
+    parse_s: float = 0.0  # parsing the answer
 
     @property
     def ok(self) -> bool:
@@ -37,7 +40,10 @@ class LLMProposer:
 
     def propose(self, scene: Scene, user_instruction: str | None = None,
                 config: GenerationConfig | None = None) -> ProposalResult:
+        t0 = time.perf_counter()
         prompt = build_prompt(scene, self.prompt_config, user_instruction)
+        t1 = time.perf_counter()
         gen = self.generator.generate(prompt.instruction, prompt.input, config)
+        t2 = time.perf_counter()
         proposal = parse(gen.text, self.prompt_config.frame_mode, prompt.route_centerline)
-        return ProposalResult(proposal, prompt, gen)
+        return ProposalResult(proposal, prompt, gen, t1 - t0, time.perf_counter() - t2)

@@ -104,6 +104,9 @@ class Align2ActPlanner(Planner):
     def _llm_proposal(self, scene: Scene) -> _Anchored | None:
         result = self._get_proposer().propose(scene)
         self.stats["llm_calls"] += 1
+        # what the report shows of this call (align2act/reporting): its stage times and, below, its claims
+        self._call = {"llm_call": True, "llm_stage_s": {"prompt": getattr(result, "prompt_s", 0.0), "llm": getattr(
+            getattr(result, "generation", None), "seconds", 0.0), "parse": getattr(result, "parse_s", 0.0)}}
         if not result.ok:
             self._count("parse_failures")
             return None
@@ -113,6 +116,7 @@ class Align2ActPlanner(Planner):
         prompt = getattr(result, "prompt", None)
         if prompt is not None:
             verification = verify_chain(scene, p.chain, prompt.agent_ids, p.poses)
+            self._call["verification"] = verification.to_dict()
             self.stats["chain_claims"] += len(verification.checks)
             self.stats["chain_claims_false"] += len(verification.mismatches)
             self.stats["unsupported_caution"] += int(verification.unsupported)
@@ -165,12 +169,14 @@ class Align2ActPlanner(Planner):
     def plan(self, scene: Scene) -> Plan:
         t0 = time.perf_counter()
         self._step_fallbacks = []
+        self._call = {}
         inputs = scene_to_shield(scene)
         t1 = time.perf_counter()
         proposal = self._proposal(scene, inputs)
         self._last = proposal
         t2 = time.perf_counter()
-        info = {"source": proposal.source, "chain": proposal.chain_text}
+        info = {"source": proposal.source, "chain": proposal.chain_text, **self._call,
+                "proposal_poses": proposal.poses}
         if proposal.verification is not None:
             info["chain_check"] = proposal.verification.chain_line()
         stage = {"adapter": t1 - t0, "proposal": t2 - t1, "shield": 0.0, "mpc": 0.0}
@@ -217,7 +223,8 @@ class Align2ActPlanner(Planner):
             result = self.shield.check_and_correct(inputs.ego, candidate, inputs.agents, inputs.lights, inputs.map,
                                                    prep=self._prepared(inputs))
             times, poses = result.times, result.poses
-            info.update(shield_level=result.level.name.lower(), shield_step=result.chain_step)
+            info.update(shield_level=result.level.name.lower(), shield_step=result.chain_step,
+                        shielded_poses=result.poses)
             self.stats["shield_interventions"] += int(result.changed)
             if result.errors:  # the shield's own code raised: its last-resort stop was returned
                 self._count("shield_exceptions")

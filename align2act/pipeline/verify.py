@@ -14,6 +14,7 @@ scene: a red or yellow light with its stop line ahead, a hazard on the nominal p
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +26,9 @@ from ..llm.prompt import PromptConfig, route_centerline_ego, route_context
 from ..scene import Scene
 
 CAUTIOUS_ACTIONS = frozenset({"stop", "stop_at_line", "slow_down", "yield"})
+# what the final action says the trajectory does; follow / yield / slow_down may rightly end moving or standing
+STOPPING_ACTIONS = frozenset({"stop", "stop_at_line"})
+MOVING_ACTIONS = frozenset({"proceed", "start", "change_lane_left", "change_lane_right", "turn_left", "turn_right"})
 ROUTE_MANEUVERS = frozenset({"follow_lane", "change_lane_left", "change_lane_right", "turn_left", "turn_right"})
 
 
@@ -33,6 +37,7 @@ class VerifyConfig:
     stop_line_tolerance_m: float = 2.0  # a claimed stop line this close to the scene's counts as right
     light_relevant_m: float = 80.0  # a red/yellow light farther ahead than this is no reason to stop now
     nominal_min_speed: float = 3.0  # m/s: the nominal path of a standing ego still moves, to find what blocks it
+    stopped_speed: float = 0.5  # m/s: a trajectory slower than this over its last second ends standing
     labels: LabelConfig = LabelConfig()
 
 
@@ -52,6 +57,19 @@ class Verification:
     reasons: tuple[str, ...]  # verified reasons for caution: light | hazard | speed
     cautious: bool  # the chain's action (or its speed intent) holds the ego back
     route_maneuver: str
+    # hazards as scene agent ids (a phantom `aK` beyond the prompt's agents as -1 - K): those the chain names, and those the shield's footprint check finds on the
+    # nominal or the model's own path (precision / recall of the chain's hazard step)
+    hazards_claimed: tuple[int, ...] = ()
+    hazards_actual: tuple[int, ...] = ()
+    action: ClaimCheck | None = None  # the final action against what the model's trajectory does
+
+    def to_dict(self) -> dict:
+        """JSON-ready: every check, the action check, the hazard sets, the reasons."""
+        return {"checks": [dataclasses.asdict(c) for c in self.checks],
+                "action": None if self.action is None else dataclasses.asdict(self.action),
+                "hazards_claimed": list(self.hazards_claimed), "hazards_actual": list(self.hazards_actual),
+                "reasons": list(self.reasons), "cautious": self.cautious, "unsupported": self.unsupported,
+                "route_maneuver": self.route_maneuver}
 
     @property
     def mismatches(self) -> tuple[ClaimCheck, ...]:
@@ -78,6 +96,31 @@ def nominal_poses(scene: Scene, speed: float) -> np.ndarray:
     s0 = project_to_polyline(np.zeros((1, 2)), line[:, :2], cum)[0]
     xy, heading = interpolate_polyline(line[:, :2], cum, np.clip(s0[0] + speed * POSE_TIMES, 0.0, cum[-1]))
     return np.column_stack([xy, heading])
+
+
+def trajectory_motion(times: np.ndarray, poses: np.ndarray, stopped_speed: float = 0.5) -> str:
+    """`stops` when the trajectory's mean speed over its last second is below `stopped_speed`, else `moves`.
+    `times (T,)` s, `poses (T, 2+)` in any one frame."""
+    t, xy = np.asarray(times, float), np.asarray(poses, float)[:, :2]
+    if len(t) < 2 or not t[-1] > t[0]:
+        raise ValueError(f"trajectory_motion: needs increasing times, got {len(t)} point(s)")
+    k = max(0, int(np.searchsorted(t, t[-1] - 1.0, side="right")) - 1)
+    k = min(k, len(t) - 2)
+    speed = float(np.linalg.norm(xy[-1] - xy[k])) / float(t[-1] - t[k])
+    return "stops" if speed < stopped_speed else "moves"
+
+
+def check_action(action: str, times: np.ndarray, poses: np.ndarray, stopped_speed: float = 0.5) -> ClaimCheck | None:
+    """The final action against what the trajectory does: stop / stop_at_line -> it stops; proceed, start, a
+    turn or a lane change -> it moves. None for an action that allows both (follow, yield, slow_down)."""
+    if action in STOPPING_ACTIONS:
+        expected = "stops"
+    elif action in MOVING_ACTIONS:
+        expected = "moves"
+    else:
+        return None
+    actual = trajectory_motion(times, poses, stopped_speed)
+    return ClaimCheck("action", f"{action} ({expected})", actual, actual == expected)
 
 
 def _fmt_line(d: float | None) -> str:
@@ -124,7 +167,13 @@ def verify_chain(scene: Scene, chain: Chain, agent_ids: np.ndarray, poses: np.nd
         reasons.append("speed")
     cautious = (chain.action in CAUTIOUS_ACTIONS or chain.maneuver == "stop"
                 or chain.speed_intent in ("decelerate", "stop"))
-    return Verification(tuple(checks), tuple(reasons), cautious, route)
+    ids = [int(i) for i in np.asarray(agent_ids).reshape(-1)]
+    claimed = tuple(dict.fromkeys(ids[h.index] if 0 <= h.index < len(ids) else -1 - h.index for h in chain.hazards))
+    actual = tuple(ids[k] for k in sorted(seen) if 0 <= k < len(ids))
+    own = np.asarray(poses, float)
+    action = check_action(chain.action, np.concatenate([[0.0], POSE_TIMES[:len(own)]]),
+                          np.vstack([np.zeros((1, 2)), own[:, :2]]), config.stopped_speed)
+    return Verification(tuple(checks), tuple(reasons), cautious, route, claimed, actual, action)
 
 
 def _route_maneuver(scene: Scene, prompt_config: PromptConfig) -> str:
