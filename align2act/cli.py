@@ -10,7 +10,7 @@ from . import __version__
 
 # Modules under align2act/commands, each with `register(subparsers)`. Imported on start-up, so they keep
 # their heavy imports (torch, matplotlib) inside their handlers.
-COMMAND_MODULES = ("demo", "simulate", "scenarios", "evaluate", "llm")
+COMMAND_MODULES = ("demo", "simulate", "scenarios", "evaluate", "report", "llm")
 
 
 class _Parser(argparse.ArgumentParser):

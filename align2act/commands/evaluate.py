@@ -24,7 +24,8 @@ from ..evaluation.executors import EXECUTORS, cpu_count, make_executor
 from ..evaluation.jobs import build_jobs
 from ..evaluation.store import ResultStore
 from ..evaluation.summary import format_table, summarize, table_rows
-from ..evaluation.worker import make_planner, needs_expert
+from ..evaluation.worker import TRACE_SETTING, make_planner, needs_expert
+from ..reporting.traces import trace_path, write_trace
 from ._args import output_dir, positive_int
 from .simulate import add_step_time_limit
 
@@ -54,6 +55,9 @@ def register(subparsers) -> None:
     p.add_argument("--ray-address", default=None, metavar="ADDRESS",
                    help="with --executor ray: the cluster to join (default: start a local Ray instance)")
     p.add_argument("--rerun", action="store_true", help="run every job again, ignoring results in DIR/runs")
+    p.add_argument("--render", action="store_true",
+                   help="also keep a compact trace of every job (DIR/runs/.../*.trace.json) and write the HTML "
+                        "report DIR/report/index.html with one animated page per scenario (`align2act report DIR`)")
     add_step_time_limit(p)
     p.set_defaults(func=run)
 
@@ -115,6 +119,8 @@ def resume_command(args: argparse.Namespace) -> str:
         argv += ["--executor", args.executor]
     if args.ray_address:
         argv += ["--ray-address", args.ray_address]
+    if getattr(args, "render", False):
+        argv += ["--render"]
     if args.workers is not None:
         argv += ["--workers", str(args.workers)]
     return shlex.join(argv)
@@ -130,6 +136,9 @@ def run(args: argparse.Namespace) -> int:
     store = ResultStore(args.out)
     args.out.mkdir(parents=True, exist_ok=True)
     done = {} if args.rerun else {job: row for job in jobs if (row := store.load(job, settings)) is not None}
+    render = getattr(args, "render", False)
+    if render:  # a result stored without its trace is run again, for its animation
+        done = {job: row for job, row in done.items() if "skipped" in row or trace_path(store.path(job)).is_file()}
     todo = [job for job in jobs if job not in done]
     if done:
         print(f"resuming: {len(done)} of {len(jobs)} results already in {store.root}, skipped; "
@@ -139,10 +148,14 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     n_new = 0
     try:
-        with make_executor(args.executor, settings, workers, args.ray_address) as ex, \
+        run_settings = {**settings, TRACE_SETTING: True} if render else settings
+        with make_executor(args.executor, run_settings, workers, args.ray_address) as ex, \
                 tqdm(total=len(todo), desc=f"evaluate ({workers} worker{'s' * (workers > 1)})", unit="job",
                      smoothing=0.05, disable=not todo) as bar:
             for job, row in ex.results(todo):
+                trace = row.pop("trace", None)
+                if trace is not None:
+                    write_trace(store.path(job), trace)
                 store.write(job, row)
                 done[job] = row
                 n_new += 1
@@ -180,21 +193,31 @@ def write_outputs(args, ids: list[str], jobs, done: dict, run_info: dict) -> Non
               file=sys.stderr)
     compact = [_compact(r) for r in rows]
     out: Path = args.out
+    from ..reporting import tables
+
+    report_run = tables.Run(rows, list(args.planners), list(args.modes), {"run": run_info, "skipped": skipped})
     write_atomic(out / "results.json", json.dumps(_clean({"scenarios": ids, "summary": summary, "rows": compact,
                                                           "skipped": skipped}), indent=2))
     write_atomic(out / "results.jsonl", "".join(json.dumps(_clean(_public(r))) + "\n" for r in rows))
     write_atomic(out / "summary.json", json.dumps(_clean({
         "scenarios": len(ids), "planners": args.planners, "modes": args.modes, "run": run_info,
         "settings": {"step_time_limit_s": getattr(args, "step_time_limit", None)}, "summary": summary,
-        "table": table_rows(summary), "skipped": skipped}), indent=2) + "\n")
+        "table": table_rows(summary), "skipped": skipped, "faithfulness": tables.faithfulness_summary(report_run),
+        "latency_ms": tables.latency_summary(report_run)}), indent=2) + "\n")
     table = format_table(summary)
     write_atomic(out / "summary.md", table + "\n")
+    write_atomic(out / "report.md", tables.markdown(report_run))
     print(table)
     _plot(summary, out / "scores.png")
+    html = ""
+    if getattr(args, "render", False):
+        from ..reporting.html import write_report
+
+        html = f", {write_report(out, report_run)}"
     print(f"{run_info['jobs_run']} job(s) run, {run_info['jobs_resumed']} resumed, in {run_info['wall_s']:.1f} s "
           f"({run_info['workers']} worker(s), {run_info['executor']})")
     print(f"wrote {out / 'results.json'}, {out / 'results.jsonl'}, {out / 'summary.json'}, {out / 'summary.md'}, "
-          f"{out / 'scores.png'}")
+          f"{out / 'scores.png'}, {out / 'report.md'}{html}")
 
 
 _COMPACT = ("planner", "mode", "scenario", "type", "skipped", "score", "failures", "step_timeouts", "terms",

@@ -13,7 +13,8 @@ from ..pipeline.verify import check_action
 from . import faithfulness
 from .violations import red_light_violations
 
-STAGES = ("prompt", "llm", "parse", "adapter", "proposal", "shield", "mpc", "select")
+# per-stage latency samples, in the report's order; `step` is the whole planner call as the simulator timed it
+STAGES = ("prompt", "llm", "parse", "adapter", "proposal", "shield", "mpc", "select", "step")
 TRACE_EVERY = 3  # iterations between trace frames (0.3 s): enough for an animation, small on disk
 TRACE_PLAN_EVERY = 5  # plan points kept per trace frame: every 0.5 s of the 8 s plan
 
@@ -115,7 +116,9 @@ def job_extras(history, scenario, trace: bool = False) -> dict:
         faithfulness.count_call(acc, c["verification"], c["action_executed"])
     red = red_light_violations(scenario, history.ego_states, history.light_lane_ids, history.light_states)
     out = {"red_light_violations": red, "shield_levels": shield_levels(history.plans),
-           "faithfulness": acc if calls else None, "stage_samples_ms": stage_samples_ms(history.plans)}
+           "faithfulness": acc if calls else None, "stage_samples_ms": {
+               **stage_samples_ms(history.plans),
+               "step": np.round(1000.0 * np.asarray(history.planner_runtimes_s, dtype=np.float64), 3).tolist()}}
     if trace:
         out["trace"] = build_trace(history, calls)
     return out
