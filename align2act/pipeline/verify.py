@@ -57,8 +57,9 @@ class Verification:
     reasons: tuple[str, ...]  # verified reasons for caution: light | hazard | speed
     cautious: bool  # the chain's action (or its speed intent) holds the ego back
     route_maneuver: str
-    # hazards as scene agent ids (a phantom `aK` beyond the prompt's agents as -1 - K): those the chain names, and those the shield's footprint check finds on the
-    # nominal or the model's own path (precision / recall of the chain's hazard step)
+    # hazards as scene agent ids (a phantom `aK` beyond the prompt's agents as -1 - K): those the chain names,
+    # and those the shield's footprint check finds on the nominal or the model's own path (precision / recall
+    # of the chain's hazard step)
     hazards_claimed: tuple[int, ...] = ()
     hazards_actual: tuple[int, ...] = ()
     action: ClaimCheck | None = None  # the final action against what the model's trajectory does

@@ -279,7 +279,7 @@ def faithfulness_table(run: Run) -> Table | None:
             r = faithfulness.rates(acc)
             f, h = acc["fields"], acc["hazards"]
 
-            def share(name: str, c: dict) -> str:
+            def share(name: str, c: dict, r: dict = r) -> str:
                 return "-" if not c["checked"] else f"{_pct(r[name])} of {c['checked']}"
 
             rows.append([p, m, str(acc["calls"]), str(acc["verified_calls"]),
