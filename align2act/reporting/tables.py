@@ -127,7 +127,9 @@ def per_type(run: Run) -> list[Table]:
     for mode, label in MODE_COLUMNS:
         if mode not in run.modes:
             continue
-        types = sorted({r["type"] for r in run.rows if r["mode"] == mode and "type" in r})
+        types = sorted({r["type"] for r in run.rows if r["mode"] == mode and "type" in r and "skipped" not in r})
+        if not types:  # nothing scored in this mode (e.g. OLS without logged experts)
+            continue
         rows = []
         for t in types:
             cells = [t]
