@@ -40,9 +40,15 @@ def _table_html(t: tables.Table) -> str:
     return f"<h2>{html.escape(t.title)}</h2>\n<table><tr>{head}</tr>{body}</table>{note}\n"
 
 
+# Marks each image with its decoded width once the page has loaded (0: broken): a headless browser's DOM dump
+# then tells whether the pictures rendered (tests/reporting), and a reader's devtools show a broken link.
+LOAD_PROBE = ("<script>window.addEventListener('load', () => document.querySelectorAll('img').forEach("
+              "i => i.setAttribute('data-loaded', i.complete ? i.naturalWidth : 0)));</script>")
+
+
 def _page(title: str, body: str) -> str:
     return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>'
-            f"<style>{CSS}</style></head><body>\n{body}\n</body></html>\n")
+            f"<style>{CSS}</style></head><body>\n{body}\n{LOAD_PROBE}\n</body></html>\n")
 
 
 def scenario_page_name(scenario: str) -> str:
@@ -116,7 +122,7 @@ def _write_scenario_page(folder: Path, scenario_id: str, rows: list[dict], store
 
             scenario = scenario or get_scenario(scenario_id)
             animate(scenario, trace, gif, title=f"{row['planner']} ({row['mode']})")
-        media = (f'<img class="anim" src="{html.escape(gif_rel)}" width="403" alt="animation of '
+        media = (f'<img class="anim" src="../{html.escape(gif_rel)}" width="480" alt="animation of '
                  f'{html.escape(row["planner"])} in {html.escape(scenario_id)}">' if gif.is_file() else
                  "<p>(not animated: see <code>align2act report --animate</code>)</p>")
         legend = ("<p class=\"note\">blue dashed: the LLM's proposal; orange: after the shield; green: the executed "
