@@ -1,5 +1,5 @@
 # Two commands do all the set-up on a fresh machine:
-#   make demo   - venv + install + one closed-loop simulation of a built-in scenario (metrics + PNG in out/demo)
+#   make demo   - venv + install + one closed-loop simulation of a built-in scenario (metrics, PNG, report page in out/demo)
 #   make test   - venv + install (with the LLM and test extras) + ruff (lint, import order) + the whole test suite
 #   make test-fast - the same without the closed-loop tests marked `slow`
 PYTHON ?= python3

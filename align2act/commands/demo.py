@@ -1,4 +1,10 @@
-"""`align2act demo`: the main job on the embedded defaults — one closed-loop simulation, metrics and a PNG."""
+"""`align2act demo`: the main job on the embedded defaults — one closed-loop simulation, metrics, a PNG, and the
+report page of the run (OUT/report/index.html: its tables, and the scenario's page with the animation and the
+chain of every LLM call checked against the scene).
+
+The default scenario is an unprotected left turn at a light with oncoming traffic: the LLM names (and misses)
+hazards and states the light and stop line, the shield corrects its proposals (retimes them, replaces them
+while oncoming cars cross), the MPC smooths what is executed."""
 
 from __future__ import annotations
 
@@ -9,7 +15,7 @@ from pathlib import Path
 from ..atomic import write_atomic
 from ._args import output_dir
 
-DEFAULT_SCENARIO = "handbuilt/straight_lead_car"
+DEFAULT_SCENARIO = "builtin/starting_left_turn/4"
 DEFAULT_PLANNER = "align2act"  # the full pipeline: embedded LLM -> shield -> MPC
 
 
@@ -50,6 +56,30 @@ def run(args: argparse.Namespace) -> int:
     if hasattr(planner, "stats"):
         result["pipeline_stats"] = planner.stats
         write_atomic(args.out / "metrics.json", json.dumps(result, indent=2))
+    index = _report(args, scenario, history)
     score = result.get("cls", result.get("ols"))
-    print(f"{args.scenario} with {args.planner} ({args.mode}): score {score} -> {args.out / 'metrics.json'}, {png}")
+    print(f"{args.scenario} with {args.planner} ({args.mode}): score {score} -> {args.out / 'metrics.json'}, {png}, "
+          f"{index}")
     return 0
+
+
+def _report(args: argparse.Namespace, scenario, history) -> Path:
+    """report.md and the HTML report of this one run, from the row `evaluate` would store for it."""
+    from ..evaluation.jobs import Job
+    from ..evaluation.store import FORMAT, ResultStore
+    from ..evaluation.worker import history_row
+    from ..reporting import tables
+    from ..reporting.html import write_report
+    from ..reporting.traces import write_trace
+
+    spec = f"{args.planner}:{args.config}" if args.planner == "align2act" else args.planner
+    job = Job(spec, args.scenario, args.mode)
+    row = history_row({"format": FORMAT, "planner": spec, "mode": args.mode, "scenario": args.scenario,
+                       "type": scenario.scenario_type, "settings": {"step_time_limit_s": None}}, history, scenario,
+                      keep_trace=True)
+    store = ResultStore(args.out)
+    write_trace(store.path(job), row.pop("trace"))
+    store.write(job, row)
+    run = tables.Run([row], [spec], [args.mode], {})
+    write_atomic(args.out / "report.md", tables.markdown(run, title=f"Demo: {args.scenario}"))
+    return write_report(args.out, run)

@@ -89,7 +89,6 @@ def run_job(job: Job, settings: dict, entries: dict | None = None) -> dict:
     """Simulate and score one job; the row that results.jsonl holds (a skipped row where the score is
     undefined: log replay or OLS on a scenario without a logged expert)."""
     register_entries(entries)
-    from ..metrics import evaluate
     from ..scenarios.registry import get_scenario
     from ..sim.simulator import simulate
 
@@ -105,6 +104,15 @@ def run_job(job: Job, settings: dict, entries: dict | None = None) -> dict:
         return row
     history = simulate(scenario, make_planner(job.planner, scenario), mode=job.mode,
                        step_time_limit_s=settings.get("step_time_limit_s"))
+    return history_row(row, history, scenario, keep_trace, t0)
+
+
+def history_row(row: dict, history, scenario, keep_trace: bool = False, t0: float | None = None) -> dict:
+    """`row` (the job's identity) completed with the scores and stats of a finished simulation (`align2act
+    demo` writes its report from the same row)."""
+    from ..metrics import evaluate
+
+    t0 = time.perf_counter() if t0 is None else t0
     m = evaluate(history, scenario).to_dict()
     kinds: dict[str, int] = {}
     for f in history.failures:

@@ -27,7 +27,8 @@ th { background: #eef1f6; } td:first-child, th:first-child { text-align: left; }
 p.note { font-size: 12px; color: #555; max-width: 1100px; }
 img.plot { max-width: 100%; border: 1px solid #ddd; margin: 0.3em 0.6em 0.3em 0; }
 .job { display: flex; gap: 1.2em; align-items: flex-start; border-top: 2px solid #ccd; padding-top: 0.6em; }
-.calls { max-height: 620px; overflow-y: auto; font-size: 12px; flex: 1; }
+.job > .media { flex: 0 0 490px; } .media p.note { max-width: 480px; }
+.calls { max-height: 640px; overflow-y: auto; font-size: 12px; flex: 1 1 400px; min-width: 300px; }
 .calls pre { background: #f6f6f6; padding: 4px 6px; white-space: pre-wrap; margin: 2px 0 8px; }
 .bad { color: #b00020; } .ok { color: #1b7f3b; }
 """
@@ -70,6 +71,15 @@ def _verification_html(ver: dict | None) -> str:
     return "<br>".join(items)
 
 
+def _fold_trajectory(chain: str) -> str:
+    """The chain with its trajectory lines on one line (16 short number pairs would fill the column)."""
+    lines = chain.splitlines()
+    for k, line in enumerate(lines):
+        if line.startswith("Trajectory"):
+            return "\n".join([*lines[: k + 1], " | ".join(lines[k + 1:])])
+    return chain
+
+
 def _calls_html(calls: list[dict]) -> str:
     if not calls:
         return "<p>no LLM call in this run</p>"
@@ -82,7 +92,8 @@ def _calls_html(calls: list[dict]) -> str:
         shield = f"<br>shield: {html.escape(c['shield_step'])}" if c.get("shield_step") else ""
         sel = f"; executed candidate: {html.escape(str(c['selected']))}" if c.get("selected") else ""
         out.append(f"<div><b>t = {c['time_s']:.1f} s</b> (step {c['iteration']}{sel})"
-                   f"<pre>{html.escape(c['chain'])}</pre>{_verification_html(c.get('verification'))}{ex_html}"
+                   f"<pre>{html.escape(_fold_trajectory(c['chain']))}</pre>"
+                   f"{_verification_html(c.get('verification'))}{ex_html}"
                    f"{shield}</div>")
     return "\n".join(out)
 
@@ -128,8 +139,9 @@ def _write_scenario_page(folder: Path, scenario_id: str, rows: list[dict], store
         legend = ("<p class=\"note\">blue dashed: the LLM's proposal; orange: after the shield; green: the executed "
                   "plan; red edge: a hazard the LLM named; violet edge: a hazard the shield's check finds that the "
                   "LLM did not name; stop lines in their light's colour.</p>")
-        sections.append(head + f'<div class="job"><div>{media}{legend}</div><div class="calls"><h3>LLM calls</h3>'
-                               f"{_calls_html(trace.get('calls') or [])}</div></div>")
+        calls = _calls_html(trace.get("calls") or [])
+        sections.append(head + f'<div class="job"><div class="media">{media}{legend}</div>'
+                               f'<div class="calls"><h3>LLM calls</h3>{calls}</div></div>')
     path = folder / "scenarios" / scenario_page_name(scenario_id)
     path.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(path, _page(scenario_id, "\n".join(sections)))
