@@ -57,7 +57,8 @@ def register(subparsers) -> None:
     p.add_argument("--rerun", action="store_true", help="run every job again, ignoring results in DIR/runs")
     p.add_argument("--render", action="store_true",
                    help="also keep a compact trace of every job (DIR/runs/.../*.trace.json) and write the HTML "
-                        "report DIR/report/index.html with one animated page per scenario (`align2act report DIR`)")
+                        "report DIR/report/index.html with one animated page per scenario (about 8 s of drawing "
+                        "per job; `align2act report DIR --animate PLANNER` redraws it for some planners only)")
     add_step_time_limit(p)
     p.set_defaults(func=run)
 
