@@ -105,8 +105,9 @@ class Align2ActPlanner(Planner):
         result = self._get_proposer().propose(scene)
         self.stats["llm_calls"] += 1
         # what the report shows of this call (align2act/reporting): its stage times and, below, its claims
-        self._call = {"llm_call": True, "llm_stage_s": {"prompt": getattr(result, "prompt_s", 0.0), "llm": getattr(
-            getattr(result, "generation", None), "seconds", 0.0), "parse": getattr(result, "parse_s", 0.0)}}
+        self._call = {"llm_call": True, "llm_parsed": result.ok, "llm_stage_s": {
+            "prompt": getattr(result, "prompt_s", 0.0), "llm": getattr(getattr(result, "generation", None), "seconds",
+                                                                        0.0), "parse": getattr(result, "parse_s", 0.0)}}
         if not result.ok:
             self._count("parse_failures")
             return None

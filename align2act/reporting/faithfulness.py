@@ -15,18 +15,23 @@ FIELDS = ("light", "stop_line", "speed_state", "maneuver", "action")
 
 
 def empty() -> dict:
-    return {"calls": 0, "parse_failures": 0, "verified_calls": 0, "unsupported_caution": 0,
+    return {"calls": 0, "parse_failures": 0, "verified_calls": 0, "unverified_calls": 0, "unsupported_caution": 0,
             "fields": {f: {"checked": 0, "false": 0} for f in FIELDS},
             "hazards": {"claimed": 0, "actual": 0, "true_positive": 0},
             "action_executed": {"checked": 0, "false": 0}}
 
 
-def count_call(acc: dict, verification: dict | None, action_executed: dict | None = None) -> dict:
+def count_call(acc: dict, verification: dict | None, action_executed: dict | None = None,
+               parsed: bool = True) -> dict:
     """Add one LLM call to `acc` (in place; returned). `verification`: Verification.to_dict(), None for a call
-    whose answer did not parse; `action_executed`: a ClaimCheck dict of the action against the executed plan."""
+    that was not checked (its answer did not parse, `parsed=False`, or the proposer gave no prompt to check it
+    against); `action_executed`: a ClaimCheck dict of the action against the executed plan."""
     acc["calls"] += 1
-    if verification is None:
+    if not parsed:
         acc["parse_failures"] += 1
+        return acc
+    if verification is None:
+        acc["unverified_calls"] = acc.get("unverified_calls", 0) + 1
         return acc
     acc["verified_calls"] += 1
     acc["unsupported_caution"] += int(bool(verification.get("unsupported")))
@@ -57,7 +62,7 @@ def merge(items) -> dict:
     for it in items:
         if not it:
             continue
-        for k in ("calls", "parse_failures", "verified_calls", "unsupported_caution"):
+        for k in ("calls", "parse_failures", "verified_calls", "unverified_calls", "unsupported_caution"):
             out[k] += it.get(k, 0)
         for f, c in (it.get("fields") or {}).items():
             dst = out["fields"].setdefault(f, {"checked": 0, "false": 0})

@@ -56,9 +56,11 @@ def scenario_page_name(scenario: str) -> str:
     return f"{safe_name(scenario)}.html"
 
 
-def _verification_html(ver: dict | None) -> str:
-    if ver is None:
+def _verification_html(ver: dict | None, parsed: bool = True) -> str:
+    if not parsed:
         return '<div class="bad">the answer did not parse: no claims to check</div>'
+    if ver is None:
+        return "<div>not checked (the proposer gave no prompt to check the claims against)</div>"
     items = []
     for c in [*(ver.get("checks") or []), *([ver["action"]] if ver.get("action") else [])]:
         cls = "ok" if c["ok"] else "bad"
@@ -93,7 +95,7 @@ def _calls_html(calls: list[dict]) -> str:
         sel = f"; executed candidate: {html.escape(str(c['selected']))}" if c.get("selected") else ""
         out.append(f"<div><b>t = {c['time_s']:.1f} s</b> (step {c['iteration']}{sel})"
                    f"<pre>{html.escape(_fold_trajectory(c['chain']))}</pre>"
-                   f"{_verification_html(c.get('verification'))}{ex_html}"
+                   f"{_verification_html(c.get('verification'), c.get('parsed', True))}{ex_html}"
                    f"{shield}</div>")
     return "\n".join(out)
 

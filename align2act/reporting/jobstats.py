@@ -64,7 +64,8 @@ def llm_calls(history) -> list[dict]:
                                                "ok": c.ok}
         out.append({"iteration": i, "time_s": float(history.times[i]), "chain": p.info.get("chain") or "",
                     "chain_check": p.info.get("chain_check") or "", "shield_step": p.info.get("shield_step") or "",
-                    "selected": p.info.get("selected"), "verification": ver, "action_executed": executed})
+                    "selected": p.info.get("selected"), "parsed": bool(p.info.get("llm_parsed", ver is not None)),
+                    "verification": ver, "action_executed": executed})
     return out
 
 
@@ -96,7 +97,7 @@ def build_trace(history, calls: list[dict], every: int = TRACE_EVERY) -> dict:
             info = p.info
             frame.update(source=info.get("source"), level=info.get("shield_level"), selected=info.get("selected"),
                          plan=_xy(p.poses, TRACE_PLAN_EVERY))
-            if info.get("source") == "llm" or str(info.get("selected") or "").startswith("llm"):
+            if info.get("chain"):  # the step's proposal is the LLM's (executed or not: selection may prefer rules)
                 frame["proposal"] = _xy(info.get("proposal_poses"))
                 frame["shielded"] = _xy(info.get("shielded_poses"))
         frames.append(frame)
@@ -113,7 +114,7 @@ def job_extras(history, scenario, trace: bool = False) -> dict:
     calls = llm_calls(history)
     acc = faithfulness.empty()
     for c in calls:
-        faithfulness.count_call(acc, c["verification"], c["action_executed"])
+        faithfulness.count_call(acc, c["verification"], c["action_executed"], c["parsed"])
     red = red_light_violations(scenario, history.ego_states, history.light_lane_ids, history.light_states)
     out = {"red_light_violations": red, "shield_levels": shield_levels(history.plans),
            "faithfulness": acc if calls else None, "stage_samples_ms": {

@@ -62,11 +62,13 @@ def test_counts_sum_over_calls_and_jobs_and_give_precision_and_recall():
     a = faithfulness.empty()
     faithfulness.count_call(a, _ver([("light", True), ("stop_line", False), ("hazard", False)], claimed=(1, 2),
                                      actual=(2, 3, 4), action_ok=True), {"ok": False})
-    faithfulness.count_call(a, None)  # an answer that did not parse
+    faithfulness.count_call(a, None, parsed=False)  # an answer that did not parse
+    faithfulness.count_call(a, None)  # parsed, but nothing to check it against
     b = faithfulness.count_call(faithfulness.empty(), _ver([("light", False)], claimed=(5,), actual=(5,),
                                                            action_ok=False, unsupported=True), {"ok": True})
     total = faithfulness.merge([a, None, b])
-    assert total["calls"] == 3 and total["parse_failures"] == 1 and total["verified_calls"] == 2
+    assert total["calls"] == 4 and total["parse_failures"] == 1 and total["verified_calls"] == 2
+    assert total["unverified_calls"] == 1
     assert total["fields"]["light"] == {"checked": 2, "false": 1}
     assert total["fields"]["action"] == {"checked": 2, "false": 1}
     assert total["hazards"] == {"claimed": 3, "actual": 4, "true_positive": 2}
