@@ -3,6 +3,7 @@ per call and their sums and rates, and the whole path through the pipeline plann
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from types import SimpleNamespace
 
@@ -94,10 +95,10 @@ class ChainProposer:
 
 @pytest.mark.slow
 def test_a_model_that_calls_a_red_light_green_is_caught_in_every_call():
-    sc = get_scenario("handbuilt/red_light_intersection")
+    # 4 LLM calls (one every 10 steps); a copy: the registry's scenario is shared by the other tests
+    sc = dataclasses.replace(get_scenario("handbuilt/red_light_intersection"), num_iterations=40)
     liar = ChainProposer(Chain("follow_lane", "keep", (), "green", None, "below", "keep", "proceed"),
                          lambda scene: nominal_poses(scene, max(scene.ego.speed, 5.0)))
-    sc.num_iterations = 40  # 4 LLM calls (one every 10 steps)
     history = simulate(sc, Align2ActPlanner("default", proposer=liar), mode="nonreactive")
     extras = job_extras(history, sc, trace=True)
     acc = extras["faithfulness"]

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -111,3 +112,17 @@ def test_chromium_renders_the_tables_plots_and_animation(rendered, tmp_path):
     assert _colour_pixels(shot2, (0xE3, 0x77, 0xC2)) > 50  # the ego in the animation's first frame
     dom2 = _chromium("--dump-dom", page.resolve().as_uri(), profile=tmp_path / "p4").stdout
     assert re.findall(r'<img[^>]*data-loaded="(\d+)"', dom2) == ["480", "480"]
+
+
+def test_report_command_rebuilds_from_the_store_alone(rendered, tmp_path, capsys):
+    # an interrupted evaluation: only runs/ is there (no results.jsonl, no summary.json)
+    partial = tmp_path / "partial"
+    shutil.copytree(rendered / "runs", partial / "runs")
+    assert main(["report", str(partial), "--animate"]) == 0  # `--animate` alone: draw no animation
+    assert "report/index.html" in capsys.readouterr().out
+    md = (partial / "report.md").read_text()
+    assert re.search(r"\| rules \| - \| \d+\.\d\d \| - \| 2 \|", md)  # CLS-NR only, over both scenarios
+    page = next((partial / "report" / "scenarios").glob("*.html")).read_text()
+    assert "not animated" in page and not list((partial / "report" / "media").glob("*.gif"))
+    assert main(["report", str(tmp_path / "nothing")]) != 0
+    assert "No such evaluation folder" in capsys.readouterr().err
