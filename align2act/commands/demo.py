@@ -49,7 +49,8 @@ def run(args: argparse.Namespace) -> int:
     png = render_simulation(scenario, history, args.out / "simulation.png")
     chains = [f"step {i}: source {p.info.get('source', '?')}\n{p.info.get('chain', '')}\n"
               f"{p.info.get('shield_step', '')}"
-              for i, p in enumerate(history.plans) if p is not None and p.info.get("chain")]
+              for i, p in enumerate(history.plans)
+              if p is not None and p.info.get("chain") and p.info.get("llm_call")]  # each LLM call once
     if chains:  # what the LLM said, and what the shield made of it, at each replanning step
         write_atomic(args.out / "chains.txt", "\n\n".join(chains) + "\n")
         print(chains[0])
