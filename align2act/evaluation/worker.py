@@ -21,6 +21,7 @@ from .jobs import Job
 from .store import FORMAT
 
 _REGISTERED: set[str] = set()
+TRACE_SETTING = "keep_trace"  # in the settings a job runs with: also return a trace for the report (row["trace"])
 
 
 def needs_expert(spec: str, mode: str, scenario) -> str | None:
@@ -108,12 +109,13 @@ def run_job(job: Job, settings: dict, entries: dict | None = None) -> dict:
     """Simulate and score one job; the row that results.jsonl holds (a skipped row where the score is
     undefined: log replay or OLS on a scenario without a logged expert)."""
     register_entries(entries)
-    from ..metrics import evaluate
     from ..scenarios.registry import get_scenario
     from ..sim.simulator import simulate
 
     t0 = time.perf_counter()
     scenario = get_scenario(job.scenario)
+    keep_trace = bool(settings.get(TRACE_SETTING))
+    settings = {k: v for k, v in settings.items() if k != TRACE_SETTING}  # a trace does not change the result
     row = {"format": FORMAT, "planner": job.planner, "mode": job.mode, "scenario": job.scenario,
            "type": scenario.scenario_type, "settings": settings}
     reason = needs_expert(job.planner, job.mode, scenario)
@@ -124,11 +126,24 @@ def run_job(job: Job, settings: dict, entries: dict | None = None) -> dict:
     row["planner_config"] = config_fingerprint(planner)
     history = simulate(scenario, planner, mode=job.mode,
                        step_time_limit_s=settings.get("step_time_limit_s"))
+    return history_row(row, history, scenario, keep_trace, t0)
+
+
+def history_row(row: dict, history, scenario, keep_trace: bool = False, t0: float | None = None) -> dict:
+    """`row` (the job's identity) completed with the scores and stats of a finished simulation (`align2act
+    demo` writes its report from the same row)."""
+    from ..metrics import evaluate
+
+    t0 = time.perf_counter() if t0 is None else t0
     m = evaluate(history, scenario).to_dict()
     kinds: dict[str, int] = {}
     for f in history.failures:
         kinds[f.kind] = kinds.get(f.kind, 0) + 1
     from ..commands.simulate import runtime_stats
+    from ..reporting.jobstats import job_extras
+
+    extras = job_extras(history, scenario, trace=keep_trace)  # red lights, shield levels, faithfulness (reporting)
+    runtime = {**runtime_stats(history.planner_runtimes_s), "stage_samples_ms": extras.pop("stage_samples_ms")}
 
     row.update({
         "scenario_token": m["scenario_token"], "planner_name": m["planner_name"],
@@ -138,7 +153,7 @@ def run_job(job: Job, settings: dict, entries: dict | None = None) -> dict:
         # the first few reasons say what went wrong; all of them would repeat one line per step
         "failure_reasons": [f"{f.iteration}: {f.reason}" for f in history.failures[:5]],
         "terms": m["terms"], "values": m["values"], "planner_stats": dict(history.planner_stats),
-        "planner_runtime": runtime_stats(history.planner_runtimes_s),
+        "planner_runtime": runtime, **extras,
         "wall_s": time.perf_counter() - t0, "pid": os.getpid(),
     })
     return _finite(row)

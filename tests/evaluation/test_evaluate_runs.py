@@ -31,7 +31,9 @@ def _stable(rows):
 
 
 def _stored(out):
-    return {p: p.read_bytes() for p in sorted((out / "runs").rglob("*.json"))}
+    """The stored results (not an atomic write's temp file: `.NAME.PID-HEX.tmp.json`, nor a --render trace)."""
+    return {p: p.read_bytes() for p in sorted((out / "runs").rglob("*.json"))
+            if not p.name.startswith(".") and not p.name.endswith(".trace.json")}
 
 
 def test_interrupted_then_resumed(short_scenarios, tmp_path, capsys):
