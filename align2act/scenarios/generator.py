@@ -66,6 +66,11 @@ class Draft:
     # never corrects position, so log replay of a window that ends faster than it began falls behind the
     # log (progress < 1). None: the type needs the speed-up (e.g. a start from rest).
     end_speed_drop: float | None = 0.3
+    # the route the planner is given, when it is not the expert's own path (the long-tail types: the route
+    # follows the blocked lane, the expert leaves it); None: the expert's path, as the Test14 types have it
+    route_path: np.ndarray | None = None
+    stop_on_yellow: bool = True  # False: the expert drives on through a yellow (it was too close to stop)
+    speed_caps: list[tuple[float, float, float]] = field(default_factory=list)  # (s_lo, s_hi, v) on the path
     instruction: str = "follow the route"
     metadata: dict = field(default_factory=dict)
 
@@ -110,7 +115,11 @@ def finalize(d: Draft, token: str) -> Scenario:
     veh = PACIFICA
     raw = d.ego_path if d.ego_path is not None else join_paths([d.builder.lane_path(i) for i in d.route_lanes])
     path = ArcPath(raw, resample=0.5)
-    limits = _route_limits(m, d.route_lanes, path)
+    legal = _route_limits(m, d.route_lanes, path)
+    limits = legal.copy()
+    for s_lo, s_hi, v_cap in d.speed_caps:  # where a careful driver goes slower than the limit (not a law)
+        mask = (path.s >= s_lo) & (path.s <= s_hi)
+        limits[mask] = np.minimum(limits[mask], v_cap)
     driver = d.driver or Driver.sample(d.rng)
     n = d.n
     front = veh.front_length
@@ -123,6 +132,8 @@ def finalize(d: Draft, token: str) -> Scenario:
             continue
         s_line = float(path.project(sl.line.mean(axis=0, keepdims=True))[0][0])
         stop = d.lights[lanes[0]] != int(LightState.GREEN)
+        if not d.stop_on_yellow:
+            stop = d.lights[lanes[0]] == int(LightState.RED)
         s_up[stop] = np.minimum(s_up[stop], s_line - front - driver.stop_margin)
     lead_up = np.full(n, np.inf)
     rest = list(d.rest_windows)
@@ -190,15 +201,20 @@ def finalize(d: Draft, token: str) -> Scenario:
                            else np.zeros((n, 0), np.int64))
     agents = _tracks(d.agents, n)
     # route centerline from the current ego position on (a little behind), about 1 m apart
-    grid = np.arange(max(0.0, d.ego_s0 - 10.0), path.length, 1.0)
-    route = Route(tuple(d.route_lanes), path.poses(grid), d.instruction)
+    if d.route_path is None:
+        grid = np.arange(max(0.0, d.ego_s0 - 10.0), path.length, 1.0)
+        route = Route(tuple(d.route_lanes), path.poses(grid), d.instruction)
+    else:
+        rp = ArcPath(d.route_path, resample=0.5)
+        r0 = float(rp.project(ego[:1, :2])[0][0])
+        route = Route(tuple(d.route_lanes), rp.poses(np.arange(max(0.0, r0 - 10.0), rp.length, 1.0)), d.instruction)
     meta = dict(d.metadata)
     meta.update(generator="align2act.scenarios.generator",
                 driver={k: round(float(v_), 4) for k, v_ in driver.__dict__.items()})
     scenario = Scenario(token=token, scenario_type=d.scenario_type, map=m, timestamps=_round(np.arange(n) * DT),
                         ego_states=_round(ego), agents=agents, traffic_lights=lights, route=route, start_index=N_PAST,
                         num_iterations=N_ITER, dt=DT, metadata=meta)
-    report = check_scenario(scenario, path, limits)
+    report = check_scenario(scenario, path, legal)
     if not report.ok:
         raise ScenarioGenerationError(f"{token}: " + "; ".join(report.failures[:3]))
     return scenario
@@ -229,12 +245,17 @@ def _builders() -> dict[str, Callable[[Draft], None]]:
     return BUILDERS
 
 
+LONGTAIL_INDEX_BASE = 1000  # the long-tail types' random streams never meet the Test14 types'
+
+
 def type_index(scenario_type: str) -> int:
-    try:
+    from .kinds.longtail import LONGTAIL_TYPES
+    if scenario_type in SCENARIO_TYPES:
         return SCENARIO_TYPES.index(scenario_type)
-    except ValueError:
-        raise ValueError(
-            f"scenario_type: unknown type {scenario_type!r} (known: {', '.join(SCENARIO_TYPES)})") from None
+    if scenario_type in LONGTAIL_TYPES:
+        return LONGTAIL_INDEX_BASE + LONGTAIL_TYPES.index(scenario_type)
+    raise ValueError(f"scenario_type: unknown type {scenario_type!r} "
+                     f"(known: {', '.join(SCENARIO_TYPES + LONGTAIL_TYPES)})")
 
 
 def generate(scenario_type: str, seed: int) -> Scenario:

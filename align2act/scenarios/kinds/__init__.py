@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from . import junction, road
+from . import junction, longtail, road
 
 BUILDERS = {
     "starting_left_turn": junction.starting_left_turn,
@@ -21,3 +21,4 @@ BUILDERS = {
     "changing_lane": road.changing_lane,
     "following_lane_with_lead": road.following_lane_with_lead,
 }
+BUILDERS.update({name: getattr(longtail, name) for name in longtail.LONGTAIL_TYPES})

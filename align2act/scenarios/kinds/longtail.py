@@ -1,0 +1,232 @@
+"""Long-tail scenario types (`builtin-longtail`): situations where following the route's lane is not enough.
+
+Each type builds a `Draft` like the Test14 types, with three differences that every long-tail type shares
+(`_start`): the route the planner is given follows the lanes (the blocked lane included) while the logged
+expert leaves it where a careful human would (`Draft.route_path`); the logs do not carry the generator's
+`end_speed_drop` (their end speed is whatever the situation gives); and the instruction stays the plain
+"follow the route", so the decision is the planner's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..agents import AgentLog, parked, sample_size, vehicle_on_path, walker
+from ..expert import Driver, ScenarioGenerationError
+from ..generator import DT, Draft
+from ..paths import ArcPath
+from ..roads import offset_path
+from .common import T_ALL, kerb_life, lane_path, make_road, oncoming_traffic, side_lane_traffic, vehicle_kind
+
+LONGTAIL_TYPES = (
+    "stalled_vehicle_blocking_lane", "double_parked_truck_oncoming",
+)
+
+EGO_S0 = 40.0
+FRONT = 3.915  # Pacifica: rear axle to front bumper
+REAR = 1.125  # rear axle to rear bumper
+HALF_W = 1.1485  # half the Pacifica's width
+
+
+def _start(d: Draft) -> None:
+    d.end_speed_drop = None
+
+
+def smoothstep(u: np.ndarray) -> np.ndarray:
+    """Quintic 0 -> 1 with zero slope and curvature at both ends."""
+    u = np.clip(u, 0.0, 1.0)
+    return u**3 * (10 - 15 * u + 6 * u**2)
+
+
+def shifted_path(base: ArcPath, shifts: list[tuple[float, float, float]], ds: float = 0.5) -> np.ndarray:
+    """`base` shifted laterally (left +) by a sum of smooth steps [(s_start, length, offset), ...]: a lane
+    change, a nudge, a pass and the way back. Returns poses `(P, 3)`."""
+    grid = np.arange(0.0, base.length, ds)
+    offset = np.zeros_like(grid)
+    for s0, length, dy in shifts:
+        offset += dy * smoothstep((grid - s0) / length)
+    poses = base.poses(grid)
+    xy = poses[:, :2] + offset[:, None] * np.column_stack([-np.sin(poses[:, 2]), np.cos(poses[:, 2])])
+    dxy = np.gradient(xy, axis=0)
+    return np.column_stack([xy, np.arctan2(dxy[:, 1], dxy[:, 0])])
+
+
+def _road(d: Draft, limit: float, forward: int, backward: int, ego_lane: int, extra: float = 150.0,
+          shoulder: float = 2.5):
+    length = EGO_S0 + limit * T_ALL + extra
+    road = make_road(d, forward, backward, limit, length, shoulder=shoulder)
+    lane = road.forward[ego_lane]
+    d.route_lanes = [lane]
+    d.ego_s0 = EGO_S0
+    d.route_path = d.builder.lane_path(lane)
+    return road, lane, length
+
+
+def _pose_at(d: Draft, lane: int, s: float, lateral: float = 0.0) -> np.ndarray:
+    return offset_path(lane_path(d, lane).poses(np.array([s])), lateral)[0]
+
+
+def _static_vehicle(pose: np.ndarray, size: tuple[float, float], n: int, kind: str = "car") -> AgentLog:
+    states = np.tile(np.array([pose[0], pose[1], pose[2], 0.0, 0.0]), (n, 1))
+    return AgentLog(kind, size, states, np.ones(n, bool), "none")
+
+
+def _cone(d: Draft, pose: np.ndarray) -> AgentLog:
+    return d.add(parked(d.rng, pose, d.n, kind="cone"))
+
+
+def _hold_until(d: Draft, s_hold: float, k_clear: int) -> None:
+    """The expert's rear axle stays at or before `s_hold` until frame `k_clear` (waiting for a gap)."""
+    k_clear = int(np.clip(k_clear, 0, d.n))
+    d.s_upper[:k_clear] = np.minimum(d.s_upper[:k_clear], s_hold)
+
+
+def _first_frame(mask: np.ndarray, default: int) -> int:
+    hits = np.nonzero(mask)[0]
+    return int(hits[0]) if len(hits) else default
+
+
+def _background(d: Draft, road, limit: float, length: float, parked_cars: int = 2, pedestrians: int = 2,
+                oncoming: int = 2, keep_clear=()) -> None:
+    if road.backward and oncoming:
+        oncoming_traffic(d, road, limit, oncoming, (EGO_S0, length - 20))
+    kerb_life(d, road, (10.0, min(length - 10, EGO_S0 + 200)), parked_cars=parked_cars, pedestrians=pedestrians,
+              keep_clear=keep_clear)
+
+
+# ------------------------------------------------------------------------ 1. stalled vehicle, change lanes
+def stalled_vehicle_blocking_lane(d: Draft) -> None:
+    """An accident (a car skewed across the kerb lane, a warning triangle behind it) blocks the ego's lane;
+    the lane to its left is free or has a gap in passing traffic. The expert changes lanes (waiting for the
+    gap where there is traffic), passes, and changes back."""
+    _start(d)
+    rng = d.rng
+    limit = float(rng.uniform(11.0, 15.0))
+    fwd = int(rng.integers(2, 4))
+    road, lane, length = _road(d, limit, fwd, int(rng.integers(0, 3)), ego_lane=fwd - 1)
+    target = road.forward[fwd - 2]
+    w = road.lane_width
+    d.ego_v0 = v0 = float(rng.uniform(0.75, 0.9) * limit)
+    d.driver = Driver.sample(rng)
+    gap_variant = bool(rng.uniform() < 0.5)
+    # the blockage: a warning triangle, then the car at 60-85 degrees to the lane (its left corner just
+    # inside the lane line), reaching over the shoulder
+    s_tri = EGO_S0 + FRONT + (float(rng.uniform(45.0, 60.0)) if gap_variant else v0 * float(rng.uniform(5.5, 7.0)))
+    s_car = s_tri + float(rng.uniform(10.0, 16.0))
+    size = sample_size(rng, "car")
+    theta = float(rng.uniform(np.radians(62), np.radians(85))) * (1 if rng.uniform() < 0.5 else -1)
+    extent = size[0] * abs(np.sin(theta)) + size[1] * abs(np.cos(theta))
+    reach = size[0] * abs(np.cos(theta)) + size[1] * abs(np.sin(theta))  # along the lane
+    lat_car = w / 2 - float(rng.uniform(0.15, 0.4)) - extent / 2
+    pose = _pose_at(d, lane, s_car, lat_car)
+    pose[2] += theta
+    d.add(_static_vehicle(pose, size, d.n))
+    _cone(d, _pose_at(d, lane, s_tri, float(rng.uniform(-0.8, -0.3))))
+    base = lane_path(d, lane)
+    if gap_variant:
+        # traffic in the target lane passes the ego; it waits behind the triangle, then goes behind the last
+        s_len = float(rng.uniform(18.0, 24.0))
+        s_a = s_tri - FRONT - float(rng.uniform(9.0, 13.0))
+        v_adj = float(rng.uniform(0.8, 0.95) * limit)
+        count = int(rng.integers(2, 5))
+        pos = EGO_S0 + float(rng.uniform(-10.0, 8.0)) - np.arange(count) * v_adj * rng.uniform(1.3, 1.9, size=count)
+        tp = lane_path(d, target)
+        for s0 in pos:
+            d.add(vehicle_on_path(rng, tp, d.n, DT, float(s0), v_adj, kind=vehicle_kind(rng, 0.1), role="lead"))
+        last = d.agents[-1]
+        # hold at s_a until the last one is on the ego's shifted path (then it is a lead, followed with headway)
+        s_last = ArcPath(d.builder.lane_path(target)).project(last.states[:, :2])[0]
+        k_clear = _first_frame(s_last - last.size[0] / 2 > s_a + FRONT + 4.0, d.n)
+        if k_clear > 120:
+            raise ScenarioGenerationError("stalled_vehicle_blocking_lane: the gap comes too late")
+        _hold_until(d, s_a, k_clear)
+        s_len_back = float(rng.uniform(25.0, 35.0))
+    else:
+        s_len = v0 * float(rng.uniform(3.2, 4.2))
+        s_a = s_tri - FRONT - float(rng.uniform(6.0, 12.0)) - s_len
+        s_len_back = v0 * float(rng.uniform(3.2, 4.2))
+        if rng.uniform() < 0.6:  # traffic in the target lane far ahead, and far behind
+            side_lane_traffic(d, target, v0 * float(rng.uniform(0.95, 1.05)),
+                              [s_car + float(rng.uniform(50.0, 90.0))])
+            d.agents[-1].role = "lead"
+            side_lane_traffic(d, target, v0 * float(rng.uniform(0.85, 0.95)), [EGO_S0 - float(rng.uniform(40, 60))])
+    if s_a < EGO_S0 + 5.0:
+        raise ScenarioGenerationError("stalled_vehicle_blocking_lane: no room to change lanes")
+    s_b = s_car + reach / 2 + REAR + float(rng.uniform(4.0, 9.0))  # back once the ego's rear is past the car
+    d.ego_path = shifted_path(base, [(s_a, s_len, w), (s_b, s_len_back, -w)])
+    for lane_id in road.forward:  # traffic in any other lane keeps clear of both
+        if lane_id not in (lane, target) and rng.uniform() < 0.6:
+            side_lane_traffic(d, lane_id, v0 * float(rng.uniform(0.8, 1.0)), [EGO_S0 + float(rng.uniform(-30, 40))])
+    _background(d, road, limit, length, parked_cars=1, keep_clear=[(s_tri - 30, s_car + 30)])
+    d.metadata.update(situation="an accident blocks the ego's lane; change lanes to the left, pass, come back",
+                      variant="wait_for_gap" if gap_variant else "free_lane", blocked_s=s_tri, obstacle_s=s_car,
+                      lane_change_start_s=s_a, return_start_s=s_b, target_lane=target)
+
+
+# -------------------------------------------------------------- 3. double-parked truck, pass over centre
+def double_parked_truck_oncoming(d: Draft) -> None:
+    """A delivery truck stopped half on the shoulder, half in the ego's lane, on a road with one lane each
+    way. Passing means crossing the centre line: the expert waits behind the truck while oncoming traffic
+    comes, then passes slowly when the oncoming lane is clear."""
+    _start(d)
+    rng = d.rng
+    limit = float(rng.uniform(9.0, 13.0))
+    road, lane, length = _road(d, limit, 1, 1, ego_lane=0)
+    w = road.lane_width
+    d.ego_v0 = v0 = float(rng.uniform(0.7, 0.9) * limit)
+    d.driver = Driver.sample(rng)
+    size = sample_size(rng, "truck")
+    s_truck = EGO_S0 + FRONT + float(rng.uniform(40.0, 60.0)) + size[0] / 2
+    # how far its left side reaches into the lane from the right edge: more than a nudge inside the lane
+    # (1 m off the centreline) clears, so passing means crossing the centre line with about half the car
+    intrusion = float(rng.uniform(1.35, 1.7))
+    lat_truck = intrusion - w / 2 - size[1] / 2
+    d.add(_static_vehicle(_pose_at(d, lane, s_truck, lat_truck), size, d.n, kind="truck"))
+    # the ego's centre stays on its own side of the centre line (0.3 m or more: a tracker wanders a little)
+    shift = min(intrusion + float(rng.uniform(0.45, 0.6)) - (w / 2 - HALF_W), w / 2 - 0.3)
+    s_rear, s_front = s_truck - size[0] / 2, s_truck + size[0] / 2
+    wait = bool(rng.uniform() < 0.6)
+    if wait:  # waits a few metres behind the truck, then pulls out sharply at low speed
+        s_len = float(rng.uniform(11.0, 14.0))
+        s_a = s_rear - FRONT - float(rng.uniform(4.0, 6.0)) - 0.3 * s_len
+    else:
+        s_len = float(rng.uniform(16.0, 22.0))
+        s_a = s_rear - FRONT - float(rng.uniform(3.0, 6.0)) - 0.55 * s_len  # well over by the truck's rear
+    s_b = s_front + REAR + float(rng.uniform(3.0, 6.0))
+    s_len_back = float(rng.uniform(18.0, 25.0))
+    d.ego_path = shifted_path(lane_path(d, lane), [(s_a, s_len, shift), (s_b, s_len_back, -shift)])
+    d.speed_caps.append((s_a - 10.0, s_b + s_len_back, float(rng.uniform(5.5, 8.0))))  # a careful pass
+    back = lane_path(d, road.backward[0])
+    v_on = float(rng.uniform(0.75, 0.95) * limit)
+    # where the ego is over the centre line, in the backward lane's arc length (near end, far end)
+    s_back = float(back.length) - np.array([s_a + 0.3 * s_len, s_b + 0.7 * s_len_back])
+    t_arrive = (s_a - EGO_S0) / v0
+    t_clear = 0.0
+    if wait:
+        # a platoon of oncoming vehicles passes the truck about when the ego gets there
+        count = int(rng.integers(2, 4))
+        gaps = np.concatenate([[0.0], rng.uniform(1.6, 2.4, size=count - 1)])
+        # the last one leaves the zone 1-3.5 s after the ego would have reached it
+        t_through = (s_back[0] - s_back[1] + 12.0) / v_on
+        t_first = t_arrive + float(rng.uniform(1.0, 3.5)) - t_through - float(gaps.sum())
+        t_pass = t_first + np.cumsum(gaps)
+        for tp in t_pass:
+            s0 = s_back[1] - v_on * tp  # its centre at the far end of the pass zone at tp
+            d.add(vehicle_on_path(rng, back, d.n, DT, float(s0), v_on, kind=vehicle_kind(rng, 0.15)))
+        # the ego holds before its pass until the last one has gone by the near end of the zone
+        last = d.agents[-1]
+        s_last = back.project(last.states[:, :2])[0] - last.size[0] / 2
+        k_clear = _first_frame(s_last > s_back[0] + 4.0, d.n)
+        if k_clear > 100:
+            raise ScenarioGenerationError("double_parked_truck_oncoming: the oncoming lane clears too late")
+        _hold_until(d, s_a, k_clear)
+        t_clear = k_clear * DT
+    # later oncoming traffic is far enough back to leave the pass clear (the checks verify it)
+    t_next = t_clear + float(rng.uniform(11.0, 16.0))
+    d.add(vehicle_on_path(rng, back, d.n, DT, float(s_back[1] - v_on * t_next), v_on, kind=vehicle_kind(rng, 0.15)))
+    kerb_life(d, road, (10.0, min(length - 10, EGO_S0 + 200)), parked_cars=3, pedestrians=2,
+              keep_clear=[(s_rear - 12.0, s_front + 8.0)])
+    d.metadata.update(situation="a truck double-parked half in the ego's lane; pass over the centre line when the "
+                                "oncoming lane is clear, wait otherwise", variant="wait" if wait else "clear",
+                      truck_s=s_truck, truck_intrusion=intrusion, pass_start_s=s_a, return_start_s=s_b,
+                      pass_offset=shift)
