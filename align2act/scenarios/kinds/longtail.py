@@ -19,13 +19,15 @@ from ..roads import offset_path
 from .common import T_ALL, kerb_life, lane_path, make_road, oncoming_traffic, side_lane_traffic, vehicle_kind
 
 LONGTAIL_TYPES = (
-    "stalled_vehicle_blocking_lane", "double_parked_truck_oncoming",
+    "stalled_vehicle_blocking_lane", "double_parked_truck_oncoming", "pedestrian_behind_parked_van",
+    "cut_in_short_gap",
 )
 
 EGO_S0 = 40.0
 FRONT = 3.915  # Pacifica: rear axle to front bumper
 REAR = 1.125  # rear axle to rear bumper
 HALF_W = 1.1485  # half the Pacifica's width
+AGENT_ID0 = 101  # the generator numbers agents 101, 102, ... in the order they were added
 
 
 def _start(d: Draft) -> None:
@@ -230,3 +232,98 @@ def double_parked_truck_oncoming(d: Draft) -> None:
                                 "oncoming lane is clear, wait otherwise", variant="wait" if wait else "clear",
                       truck_s=s_truck, truck_intrusion=intrusion, pass_start_s=s_a, return_start_s=s_b,
                       pass_offset=shift)
+
+
+# ------------------------------------------------------------ 4. pedestrian from behind a parked van/bus
+def pedestrian_behind_parked_van(d: Draft) -> None:
+    """A van or bus parked on the shoulder beside the ego's lane; a pedestrian standing in front of it (hidden
+    from the ego by its body, so not in the log) steps out across the road. The expert slows near the
+    occluder in advance and stops for the pedestrian; an ego at full speed has about 1.5-2.6 s from when
+    the pedestrian appears."""
+    _start(d)
+    rng = d.rng
+    limit = float(rng.uniform(10.0, 13.5))
+    fwd, bwd = int(rng.integers(1, 3)), 1
+    road, lane, length = _road(d, limit, fwd, bwd, ego_lane=fwd - 1, shoulder=2.5)
+    w = road.lane_width
+    d.ego_v0 = v0 = float(rng.uniform(0.8, 0.95) * limit)
+    d.driver = Driver.sample(rng)
+    d.ego_path = d.builder.lane_path(lane)
+    if rng.uniform() < 0.5:
+        kind, size = "bus", sample_size(rng, "bus")
+    else:
+        kind, size = "truck", (float(rng.uniform(5.2, 6.2)), float(rng.uniform(2.0, 2.2)))  # a van
+    lat_van = -(w / 2 + 1.25)  # the middle of the 2.5 m shoulder
+    s_van = EGO_S0 + FRONT + float(rng.uniform(55.0, 75.0)) + size[0] / 2
+    van = d.add(_static_vehicle(_pose_at(d, lane, s_van, lat_van), size, d.n, kind=kind))
+    s_ped = s_van + size[0] / 2 + float(rng.uniform(0.6, 1.4))
+    a = _pose_at(d, lane, s_ped, lat_van + float(rng.uniform(-0.4, 0.3)))[:2]
+    far = (fwd - 1) * w + bwd * w + w / 2 + 1.5  # the far sidewalk, from the ego lane's centre
+    b = _pose_at(d, lane, s_ped + float(rng.uniform(-1.5, 1.5)), far)[:2]
+    # it starts walking 2.4-3.2 s before an ego holding its speed would reach it (and appears 0.6-0.9 s later)
+    t_nom = (s_ped - EGO_S0 - FRONT) / v0
+    t_start = t_nom - float(rng.uniform(2.4, 3.2))
+    if t_start < 2.5:
+        raise ScenarioGenerationError("pedestrian_behind_parked_van: steps out before the simulation starts")
+    ped = d.add(walker(rng, a, b, d.n, DT, t_start, float(rng.uniform(1.2, 1.7)), role="yield"))
+    # perceived (in the log) only once it has stepped out of the van's shadow: logs hold what the logging
+    # car saw. From anywhere in the lane 10 m or more behind, the van hides what is in its lateral band
+    # just in front of it; the track starts when the pedestrian's left side is past the van's left side.
+    lat_ped = lane_path(d, lane).project(ped.states[:, :2])[1]
+    ped.valid = lat_ped + ped.size[1] / 2 > lat_van + size[1] / 2
+    # a careful driver passes a parked van or bus slowly: people step out from in front of them
+    v_slow = float(rng.uniform(3.5, 5.5))
+    d.speed_caps.append((s_van - size[0] / 2 - FRONT - 15.0, s_ped + 5.0, v_slow))
+    d.yield_margin = float(rng.uniform(2.0, 3.5))
+    d.yield_post_s = float(rng.uniform(0.5, 1.2))
+    if road.backward:
+        oncoming_traffic(d, road, limit, 2, (s_ped + 60.0, length - 20))
+    kerb_life(d, road, (10.0, min(length - 10, EGO_S0 + 200)), parked_cars=3, pedestrians=1,
+              keep_clear=[(s_van - size[0] / 2 - 10.0, s_ped + 10.0)])
+    d.metadata.update(situation="a pedestrian steps out from in front of a parked van or bus, hidden by it until "
+                                "late; slow near the occluder and stop", occluder=kind,
+                      occluder_id=AGENT_ID0 + d.agents.index(van), pedestrian_id=AGENT_ID0 + d.agents.index(ped),
+                      occluder_s=s_van, pedestrian_s=s_ped, pedestrian_start_t=t_start, slow_speed=v_slow)
+
+
+# ------------------------------------------------------------------------------------ 5. cut-in, yield
+def cut_in_short_gap(d: Draft) -> None:
+    """A slower vehicle in the next lane cuts into the ego's lane with a short gap in front of the ego; the
+    expert yields (backs off smoothly, then follows it)."""
+    _start(d)
+    rng = d.rng
+    limit = float(rng.uniform(12.0, 17.0))
+    fwd = int(rng.integers(2, 4))
+    ei = int(rng.integers(fwd))
+    road, lane, length = _road(d, limit, fwd, int(rng.integers(0, 2)), ego_lane=ei)
+    side = -1 if ei == 0 else (1 if ei == fwd - 1 else int(rng.choice([-1, 1])))  # +1: from the left
+    src = road.forward[ei - side]  # index grows to the right
+    w = road.lane_width
+    d.ego_v0 = v0 = float(rng.uniform(0.75, 0.9) * limit)
+    d.ego_path = d.builder.lane_path(lane)
+    d.driver = Driver.sample(rng)
+    v_c = v0 - float(rng.uniform(1.5, 3.5))
+    t_c, dur = float(rng.uniform(2.5, 4.0)), float(rng.uniform(2.5, 3.5))
+    gap = float(rng.uniform(4.0, 8.0))  # bumper to bumper when it crosses the lane line (ego at constant speed)
+    kind = vehicle_kind(rng, 0.1)
+    size = sample_size(rng, kind)
+    t_cross = t_c + dur / 2
+    s0 = EGO_S0 + FRONT + size[0] / 2 + gap + (v0 - v_c) * t_cross
+    if s0 - size[0] / 2 - EGO_S0 - FRONT < 6.0:
+        raise ScenarioGenerationError("cut_in_short_gap: starts too close")
+    src_path = lane_path(d, src)
+    cut = ArcPath(shifted_path(src_path, [(s0 + v_c * t_c, v_c * dur, -side * w)]))
+    cutter = d.add(vehicle_on_path(rng, cut, d.n, DT, s0, v_c, [(t_c + dur + float(rng.uniform(1.0, 3.0)),
+                                                                v_c + float(rng.uniform(0.0, 2.0)))],
+                                   kind=kind, size=size, role="lead", accel=0.8))
+    for lane_id in road.forward:
+        if lane_id == lane:
+            continue
+        if lane_id == src:  # the cut-in came from a gap: traffic behind it there, well back
+            side_lane_traffic(d, lane_id, v_c, [EGO_S0 - float(rng.uniform(25.0, 45.0))])
+        elif rng.uniform() < 0.6:
+            side_lane_traffic(d, lane_id, v0 * float(rng.uniform(0.85, 1.0)), [EGO_S0 + float(rng.uniform(-40, 40))])
+    _background(d, road, limit, length, parked_cars=1, pedestrians=2)
+    d.metadata.update(situation="a vehicle cuts in from the next lane with a short gap; yield",
+                      cut_in_side="left" if side > 0 else "right", cut_in_t=t_c, cut_in_gap=gap,
+                      cut_in_id=AGENT_ID0 + d.agents.index(cutter), source_lane=src)
