@@ -16,11 +16,24 @@ from ..expert import Driver, ScenarioGenerationError
 from ..generator import DT, Draft
 from ..paths import ArcPath
 from ..roads import offset_path
-from .common import T_ALL, kerb_life, lane_path, make_road, oncoming_traffic, side_lane_traffic, vehicle_kind
+from .common import (
+    T_ALL,
+    junction_path,
+    junction_route,
+    kerb_life,
+    lane_path,
+    make_road,
+    oncoming_traffic,
+    set_signals,
+    side_lane_traffic,
+    stop_line_s,
+    vehicle_kind,
+)
+from .junction import _ego_approaching, _junction
 
 LONGTAIL_TYPES = (
     "stalled_vehicle_blocking_lane", "double_parked_truck_oncoming", "pedestrian_behind_parked_van",
-    "cut_in_short_gap",
+    "cut_in_short_gap", "unprotected_left_dense_oncoming", "construction_cones_narrow_lane",
 )
 
 EGO_S0 = 40.0
@@ -327,3 +340,93 @@ def cut_in_short_gap(d: Draft) -> None:
     d.metadata.update(situation="a vehicle cuts in from the next lane with a short gap; yield",
                       cut_in_side="left" if side > 0 else "right", cut_in_t=t_c, cut_in_gap=gap,
                       cut_in_id=AGENT_ID0 + d.agents.index(cutter), source_lane=src)
+
+
+# ------------------------------------------------------------ 7. unprotected left turn, dense oncoming
+def unprotected_left_dense_oncoming(d: Draft) -> None:
+    """A permissive left turn (green, no arrow) across a dense oncoming stream: gaps of 1.5-2.6 s, too short
+    to turn in, then one real gap of 7-10 s. The expert waits at its stop line and turns in the real gap."""
+    _start(d)
+    rng = d.rng
+    inter, lanes, limit = _junction(d, limit=float(rng.uniform(11.0, 14.0)))
+    route = junction_route(inter, "S", "W", 0)
+    d.route_path = None  # the route is the turn itself: the decision is when, not where
+    s_line, t_arrive = _ego_approaching(d, route, limit, gap_range=(15.0, 30.0))
+    set_signals(d, inter, {"NS": [(-100.0, 1e3)], "EW": []})
+    speed = float(rng.uniform(0.7, 0.9) * limit)
+    t_gap = t_arrive + float(rng.uniform(1.0, 2.5))  # the stream's last vehicle before the gap passes then
+    gap = float(rng.uniform(7.0, 10.0))
+    passes = 0
+    for li in range(len(inter.arms["N"].incoming)):
+        on = junction_route(inter, "N", "S", li)
+        p = junction_path(d, on)
+        n_line = stop_line_s(d, on)
+        # front at the stop line at each time: back from t_gap in short headways, then after the gap
+        t = t_gap - float(rng.uniform(0.0, 0.8))
+        times = []
+        while t > -1.5:
+            times.append(t)
+            t -= float(rng.uniform(1.5, 2.6))
+        after = t_gap + gap + float(rng.uniform(0.0, 1.5))
+        for tp in sorted(times) + [after]:
+            role = "yield" if tp <= t_gap else "none"
+            d.add(vehicle_on_path(rng, p, d.n, DT, n_line - speed * tp + 2.5, speed, kind=vehicle_kind(rng, 0.1),
+                                  role=role))
+            passes += role == "yield"
+    d.yield_hold_s = s_line
+    d.yield_post_s = float(rng.uniform(0.5, 1.2))
+    for name in ("E", "W"):  # cross traffic waits at its red lights
+        lanes_x = junction_route(inter, name, {"E": "W", "W": "E"}[name], 0)
+        px = junction_path(d, lanes_x)
+        d.add(vehicle_on_path(rng, px, d.n, DT, stop_line_s(d, lanes_x) - FRONT - 2.0 + 1.5, 0.0, kind="car"))
+    d.instruction = "turn left at the intersection"
+    d.metadata.update(situation="an unprotected left turn across dense oncoming traffic; wait for a real gap, go",
+                      gap_start_t=t_gap, gap_s=gap, stream_vehicles=passes)
+
+
+# ------------------------------------------------------------------ 2. construction cones, nudge slowly
+def construction_cones_narrow_lane(d: Draft) -> None:
+    """A work zone: a line of cones tapers into the right side of the ego's lane, runs straight, tapers out.
+    The expert slows to a work-zone speed and nudges left within the drivable area (a little over its left
+    lane line), keeping clear of traffic beside it."""
+    _start(d)
+    rng = d.rng
+    limit = float(rng.uniform(11.0, 15.0))
+    fwd = int(rng.integers(1, 3))
+    road, lane, length = _road(d, limit, fwd, 1, ego_lane=fwd - 1)
+    w = road.lane_width
+    d.ego_v0 = float(rng.uniform(0.8, 0.95) * limit)
+    d.driver = Driver.sample(rng)
+    # the cone line, from the lane's right edge: with a lane beside the ego's, deeper than a nudge inside
+    # the lane clears; with oncoming traffic beside it, only as deep as leaves the oncoming lane usable
+    intrusion = float(rng.uniform(1.2, 1.6)) if fwd > 1 else float(rng.uniform(0.8, 1.1))
+    taper, straight = float(rng.uniform(8.0, 14.0)), float(rng.uniform(20.0, 40.0))
+    s_z = EGO_S0 + FRONT + float(rng.uniform(60.0, 85.0))  # where the taper starts
+    s_end = s_z + 2 * taper + straight
+    spacing = float(rng.uniform(2.5, 4.0))
+    for s in np.arange(s_z, s_end + 1e-6, spacing):
+        u = min(1.0, (s - s_z) / taper, (s_end - s) / taper)
+        _cone(d, _pose_at(d, lane, float(s), -w / 2 + 0.25 + (intrusion - 0.25) * max(u, 0.0)))
+    # a worker or two inside the zone, between the cones and the kerb
+    for _ in range(int(rng.integers(0, 3))):
+        s = float(rng.uniform(s_z + taper, s_end - taper))
+        a = _pose_at(d, lane, s, -w / 2 - 0.4)[:2]
+        b = _pose_at(d, lane, s + float(rng.uniform(-4, 4)), -w / 2 - 1.2)[:2]
+        d.add(walker(rng, a, b, d.n, DT, float(rng.uniform(0.0, 8.0)), float(rng.uniform(0.5, 1.0))))
+    shift = intrusion + 0.25 + float(rng.uniform(0.4, 0.6) if fwd > 1 else 0.4) - (w / 2 - HALF_W)  # cone: 0.25
+    s_len = float(rng.uniform(18.0, 26.0))
+    s_a = s_z - FRONT - 0.6 * s_len
+    s_b = s_end + REAR
+    d.ego_path = shifted_path(lane_path(d, lane), [(s_a, s_len, shift), (s_b, s_len, -shift)])
+    v_zone = float(rng.uniform(5.0, 8.0))
+    d.speed_caps.append((s_a - 5.0, s_b + s_len, v_zone))
+    if fwd > 1:  # traffic in the lane beside the zone, at the work-zone speed too: behind the ego, and ahead
+        side_lane_traffic(d, road.forward[0], v_zone * float(rng.uniform(0.9, 1.0)),
+                          [s_end + float(rng.uniform(20.0, 60.0))])
+    if road.backward:
+        oncoming_traffic(d, road, limit, 3, (EGO_S0, length - 20))
+    kerb_life(d, road, (10.0, min(length - 10, EGO_S0 + 200)), parked_cars=2, pedestrians=2,
+              keep_clear=[(s_z - 15.0, s_end + 15.0)])
+    d.metadata.update(situation="cones narrow the ego's lane (a work zone); nudge left at reduced speed",
+                      zone_start_s=s_z, zone_end_s=s_end, cone_intrusion=intrusion, nudge_offset=shift,
+                      zone_speed=v_zone)
