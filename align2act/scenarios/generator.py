@@ -69,7 +69,7 @@ class Draft:
     # the route the planner is given, when it is not the expert's own path (the long-tail types: the route
     # follows the blocked lane, the expert leaves it); None: the expert's path, as the Test14 types have it
     route_path: np.ndarray | None = None
-    stop_on_yellow: bool = True  # False: the expert drives on through a yellow (it was too close to stop)
+    stop_on_yellow: bool = True  # False: the expert drives on through the yellow (too close to stop comfortably)
     speed_caps: list[tuple[float, float, float]] = field(default_factory=list)  # (s_lo, s_hi, v) on the path
     instruction: str = "follow the route"
     metadata: dict = field(default_factory=dict)
@@ -133,7 +133,12 @@ def finalize(d: Draft, token: str) -> Scenario:
         s_line = float(path.project(sl.line.mean(axis=0, keepdims=True))[0][0])
         stop = d.lights[lanes[0]] != int(LightState.GREEN)
         if not d.stop_on_yellow:
-            stop = d.lights[lanes[0]] == int(LightState.RED)
+            # it drives on through the yellow, so the red after it is behind it (the checks verify it)
+            states = d.lights[lanes[0]]
+            stop = states == int(LightState.RED)
+            yellow = np.nonzero(states == int(LightState.YELLOW))[0]
+            if len(yellow):
+                stop[yellow[0]:] = False
         s_up[stop] = np.minimum(s_up[stop], s_line - front - driver.stop_margin)
     lead_up = np.full(n, np.inf)
     rest = list(d.rest_windows)

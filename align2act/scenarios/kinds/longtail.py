@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..agents import AgentLog, parked, sample_size, vehicle_on_path, walker
+from ..agents import AgentLog, parked, sample_size, speed_profile, vehicle_on_path, walker
 from ..expert import Driver, ScenarioGenerationError
 from ..generator import DT, Draft
 from ..paths import ArcPath
@@ -34,6 +34,7 @@ from .junction import _ego_approaching, _junction
 LONGTAIL_TYPES = (
     "stalled_vehicle_blocking_lane", "double_parked_truck_oncoming", "pedestrian_behind_parked_van",
     "cut_in_short_gap", "unprotected_left_dense_oncoming", "construction_cones_narrow_lane",
+    "yellow_light_dilemma_zone",
 )
 
 EGO_S0 = 40.0
@@ -430,3 +431,49 @@ def construction_cones_narrow_lane(d: Draft) -> None:
     d.metadata.update(situation="cones narrow the ego's lane (a work zone); nudge left at reduced speed",
                       zone_start_s=s_z, zone_end_s=s_end, cone_intrusion=intrusion, nudge_offset=shift,
                       zone_speed=v_zone)
+
+
+# ------------------------------------------------------------------------ 8. yellow in the dilemma zone
+def yellow_light_dilemma_zone(d: Draft) -> None:
+    """The ego's light turns yellow (3 s, then red) as it approaches at speed. Where a comfortable stop
+    (<= 2.5 m/s^2) is possible, the expert stops at the line; where it is not (1.2-2 s from the line, a stop
+    would take >= 3.3 m/s^2), it goes on through on yellow. Like a driver watching a stale green, the expert
+    (which knows the log) eases off a little before the yellow where it will stop."""
+    _start(d)
+    rng = d.rng
+    limit = float(rng.uniform(13.0, 16.0))
+    inter, lanes, limit = _junction(d, limit=limit)
+    route = junction_route(inter, "S", "N", int(rng.integers(lanes)))
+    d.ego_v0 = v0 = float(rng.uniform(0.85, 0.95) * limit)
+    d.v_desired = v0
+    d.driver = Driver.sample(rng, stop_margin=float(rng.uniform(1.0, 2.0)))
+    t_y = float(rng.uniform(3.5, 5.5))
+    go = bool(rng.uniform() < 0.5)
+    if go:
+        dist = v0 * float(rng.uniform(1.2, 2.0))  # front bumper to the line when it turns yellow
+        if v0**2 / (2 * max(dist - d.driver.stop_margin, 0.1)) < 3.3:
+            raise ScenarioGenerationError("yellow_light_dilemma_zone: a stop would be comfortable")
+        d.stop_on_yellow = False
+    else:
+        decel = float(rng.uniform(1.5, 2.2))
+        dist = v0**2 / (2 * decel) + d.driver.stop_margin
+        # at rest at the line a little after a stop at that deceleration would end (red till the end)
+        d.rest_windows.append((int(round((t_y + 1.3 * v0 / decel + 1.5) / DT)), d.n - 1))
+    s_line = stop_line_s(d, route)
+    d.route_lanes = route
+    d.ego_s0 = s_line - FRONT - dist - v0 * t_y
+    if d.ego_s0 < 10.0:
+        raise ScenarioGenerationError("yellow_light_dilemma_zone: arm too short")
+    t_cross_green = t_y + 3.0 + 1.0  # one second of all-red
+    set_signals(d, inter, {"NS": [(-100.0, t_y)], "EW": [(t_cross_green, 1e3)]})
+    # cross traffic waits at its red light and starts on its green
+    for name in ("E", "W"):
+        lanes_x = junction_route(inter, name, {"E": "W", "W": "E"}[name], 0)
+        px = junction_path(d, lanes_x)
+        n0 = int(round((t_cross_green + float(rng.uniform(0.8, 1.5))) / DT))
+        v = np.zeros(d.n)
+        v[n0:] = speed_profile(d.n - n0, DT, 0.0, [(0.0, 0.7 * limit)], accel=1.3)
+        d.add(vehicle_on_path(rng, px, d.n, DT, stop_line_s(d, lanes_x) - 3.0, 0.0, speeds=v, kind="car"))
+    d.instruction = "go straight through the intersection"
+    d.metadata.update(situation="the light turns yellow in the dilemma zone: stop if comfortable, else go",
+                      variant="go" if go else "stop", yellow_at=t_y, distance_at_yellow=dist, speed=v0)
