@@ -34,7 +34,7 @@ from .junction import _ego_approaching, _junction
 LONGTAIL_TYPES = (
     "stalled_vehicle_blocking_lane", "double_parked_truck_oncoming", "pedestrian_behind_parked_van",
     "cut_in_short_gap", "unprotected_left_dense_oncoming", "construction_cones_narrow_lane",
-    "yellow_light_dilemma_zone",
+    "yellow_light_dilemma_zone", "lane_drop_zipper_merge",
 )
 
 EGO_S0 = 40.0
@@ -477,3 +477,70 @@ def yellow_light_dilemma_zone(d: Draft) -> None:
     d.instruction = "go straight through the intersection"
     d.metadata.update(situation="the light turns yellow in the dilemma zone: stop if comfortable, else go",
                       variant="go" if go else "stop", yellow_at=t_y, distance_at_yellow=dist, speed=v0)
+
+
+# --------------------------------------------------------------------------- 6. lane drop, zipper merge
+def lane_drop_zipper_merge(d: Draft) -> None:
+    """The ego's (right) lane ends: it tapers into the lane on its left, which carries a dense stream
+    (1.2-1.6 s headways). The expert merges at the taper (zipper) into the one gap left for it, adjusting
+    its speed to sit behind the vehicle ahead of the gap."""
+    from ...types import BoundaryType
+    _start(d)
+    rng = d.rng
+    b = d.builder
+    limit = float(rng.uniform(11.0, 15.0))
+    w = 3.6
+    v = float(rng.uniform(0.55, 0.8) * limit)
+    length = EGO_S0 + limit * T_ALL + 150.0
+    ref = np.column_stack([np.arange(0.0, length + 1e-9, 1.0), np.zeros(int(length) + 1), np.zeros(int(length) + 1)])
+    s_taper = EGO_S0 + float(rng.uniform(50.0, 80.0)) + v * 2.0
+    taper = float(rng.uniform(25.0, 35.0))
+    s_end = s_taper + taper
+    k_end = int(round(s_end))
+    bwd = int(rng.integers(0, 2))
+    centre = BoundaryType.SOLID if bwd else BoundaryType.ROAD_EDGE
+    left = offset_path(ref, -w / 2)
+    l1 = b.add_lane(left[:k_end + 1], w, limit, centre, BoundaryType.DASHED)
+    l2 = b.add_lane(left[k_end:], w, limit, centre, BoundaryType.ROAD_EDGE)
+    b.connect(l1, l2)
+    base = ArcPath(offset_path(ref[:k_end + 1], -1.5 * w), resample=0.5)
+    r_path = shifted_path(base, [(s_taper, taper, w)])
+    r_path = np.concatenate([r_path, left[k_end:k_end + 1]])
+    r = b.add_lane(r_path, w, limit, BoundaryType.DASHED, BoundaryType.ROAD_EDGE)
+    b.connect(r, l2)
+    b.set_neighbors(l1, r)
+    if bwd:
+        b.add_road(ref, 0, bwd, w, limit)
+    b.drivable.append(np.concatenate([ref[:, :2], offset_path(ref, -w)[::-1, :2]]))
+    b.drivable.append(np.concatenate([offset_path(r_path, w / 2)[:, :2], offset_path(r_path, -w / 2)[::-1, :2]]))
+    d.route_lanes = [r, l2]
+    d.ego_s0 = EGO_S0
+    d.ego_v0 = v
+    d.v_desired = v
+    d.driver = drv = Driver.sample(rng)
+    route = np.concatenate([r_path[:-1], left[k_end:]])
+    d.ego_path = d.route_path = route
+    # the stream: the gap left for the ego (a little behind where it is), dense headways elsewhere
+    lp = ArcPath(left, resample=0.5)
+    offset = float(rng.uniform(-5.0, 0.0))
+    kind = vehicle_kind(rng, 0.1)
+    size_a = sample_size(rng, kind)
+    s = EGO_S0 + FRONT + drv.min_gap + drv.headway * v + float(rng.uniform(1.0, 3.0)) + size_a[0] / 2 + offset
+    d.add(vehicle_on_path(rng, lp, d.n, DT, s, v, kind=kind, size=size_a, role="lead"))
+    front_of = s + size_a[0] / 2
+    for _ in range(int(rng.integers(2, 5))):
+        kind = vehicle_kind(rng, 0.1)
+        size = sample_size(rng, kind)
+        s = front_of + v * float(rng.uniform(1.2, 1.6)) + size[0] / 2
+        d.add(vehicle_on_path(rng, lp, d.n, DT, s, v, kind=kind, size=size, role="lead"))
+        front_of = s + size[0] / 2
+    rear_of = EGO_S0 - REAR - v * float(rng.uniform(1.0, 1.3)) - 2.0 + offset
+    for _ in range(int(rng.integers(2, 5))):
+        kind = vehicle_kind(rng, 0.1)
+        size = sample_size(rng, kind)
+        s = rear_of - size[0] / 2
+        d.add(vehicle_on_path(rng, lp, d.n, DT, s, v, kind=kind, size=size))
+        rear_of = s - size[0] / 2 - v * float(rng.uniform(1.2, 1.6))
+    d.metadata.update(situation="the ego's lane ends; merge into the one gap of a dense stream at the taper "
+                                "(zipper)", taper_start_s=s_taper, lane_end_s=s_end, ending_lane=r, through_lane=l2,
+                      stream_speed=v)
