@@ -34,7 +34,7 @@ from .junction import _ego_approaching, _junction
 LONGTAIL_TYPES = (
     "stalled_vehicle_blocking_lane", "double_parked_truck_oncoming", "pedestrian_behind_parked_van",
     "cut_in_short_gap", "unprotected_left_dense_oncoming", "construction_cones_narrow_lane",
-    "yellow_light_dilemma_zone", "lane_drop_zipper_merge",
+    "yellow_light_dilemma_zone", "lane_drop_zipper_merge", "lead_stopping_to_park",
 )
 
 EGO_S0 = 40.0
@@ -544,3 +544,46 @@ def lane_drop_zipper_merge(d: Draft) -> None:
     d.metadata.update(situation="the ego's lane ends; merge into the one gap of a dense stream at the taper "
                                 "(zipper)", taper_start_s=s_taper, lane_end_s=s_end, ending_lane=r, through_lane=l2,
                       stream_speed=v)
+
+
+# ------------------------------------------------------------------------ 10. lead stopping to park
+def lead_stopping_to_park(d: Draft) -> None:
+    """The vehicle ahead slows down and pulls into a parking space on the shoulder between parked cars. The
+    expert follows it down, waits while it is still in the lane, and drives on once it is out."""
+    _start(d)
+    rng = d.rng
+    limit = float(rng.uniform(10.0, 14.0))
+    fwd = int(rng.integers(1, 3))
+    road, lane, length = _road(d, limit, fwd, int(rng.integers(1, 3)), ego_lane=fwd - 1, shoulder=2.5)
+    w = road.lane_width
+    d.ego_v0 = v0 = float(rng.uniform(0.7, 0.85) * limit)
+    d.driver = drv = Driver.sample(rng)
+    d.ego_path = d.builder.lane_path(lane)
+    kind = "car" if rng.uniform() < 0.7 else "suv"
+    size = sample_size(rng, kind)
+    s0 = EGO_S0 + FRONT + drv.min_gap + drv.headway * v0 + float(rng.uniform(3.0, 8.0)) + size[0] / 2
+    t_b = float(rng.uniform(2.5, 4.0))
+    creep = float(rng.uniform(1.5, 2.5))
+    t_stop = t_b + float(rng.uniform(5.0, 6.5))
+    speeds = speed_profile(d.n, DT, v0, [(t_b, creep), (t_stop, 0.0)], decel=2.0)
+    s_t = s0 + np.concatenate([[0.0], np.cumsum(0.5 * (speeds[1:] + speeds[:-1]) * DT)])
+    s_stop = float(s_t[-1])
+    pull = float(rng.uniform(11.0, 15.0))
+    out = -(w / 2 + 1.25)  # the middle of the shoulder
+    path = ArcPath(shifted_path(lane_path(d, lane), [(s_stop - pull - 1.0, pull, out)]))
+    states = np.column_stack([path.poses(s_t), np.zeros((d.n, 2))])
+    heading = states[:, 2]
+    states[:, 3], states[:, 4] = speeds * np.cos(heading), speeds * np.sin(heading)
+    d.add(AgentLog(kind, size, states, np.ones(d.n, bool), "lead"))
+    # the space it parks in: cars parked before and after it
+    ref_lane = lane_path(d, lane)
+    for sign in (-1, 1):
+        other = sample_size(rng, "car")
+        s_p = s_stop + sign * (size[0] / 2 + float(rng.uniform(2.5, 4.0)) + other[0] / 2)
+        d.add(_static_vehicle(offset_path(ref_lane.poses(np.array([s_p])), out)[0], other, d.n))
+    if road.backward:
+        oncoming_traffic(d, road, limit, 2, (EGO_S0, length - 20))
+    kerb_life(d, road, (10.0, min(length - 10, EGO_S0 + 200)), parked_cars=2, pedestrians=2,
+              keep_clear=[(s_stop - 30.0, s_stop + 15.0)])
+    d.metadata.update(situation="the lead vehicle slows and pulls into a parking space; wait, then pass",
+                      park_s=s_stop, lead_stop_t=t_stop)
