@@ -237,8 +237,9 @@ def double_parked_truck_oncoming(d: Draft) -> None:
             raise ScenarioGenerationError("double_parked_truck_oncoming: the oncoming lane clears too late")
         _hold_until(d, s_a, k_clear)
         t_clear = k_clear * DT
-    # later oncoming traffic is far enough back to leave the pass clear (the checks verify it)
-    t_next = t_clear + float(rng.uniform(11.0, 16.0))
+    # later oncoming traffic reaches the zone only after the ego (at its passing speed) is through it
+    v_pass = d.speed_caps[-1][2]
+    t_next = max(t_clear, t_arrive) + (s_b + s_len_back - s_a) / v_pass + float(rng.uniform(3.0, 6.0))
     d.add(vehicle_on_path(rng, back, d.n, DT, float(s_back[1] - v_on * t_next), v_on, kind=vehicle_kind(rng, 0.15)))
     kerb_life(d, road, (10.0, min(length - 10, EGO_S0 + 200)), parked_cars=3, pedestrians=2,
               keep_clear=[(s_rear - 12.0, s_front + 8.0)])
@@ -268,7 +269,7 @@ def pedestrian_behind_parked_van(d: Draft) -> None:
     else:
         kind, size = "truck", (float(rng.uniform(5.2, 6.2)), float(rng.uniform(2.0, 2.2)))  # a van
     lat_van = -(w / 2 + 1.25)  # the middle of the 2.5 m shoulder
-    s_van = EGO_S0 + FRONT + float(rng.uniform(55.0, 75.0)) + size[0] / 2
+    s_van = EGO_S0 + FRONT + float(rng.uniform(70.0, 90.0)) + size[0] / 2
     van = d.add(_static_vehicle(_pose_at(d, lane, s_van, lat_van), size, d.n, kind=kind))
     s_ped = s_van + size[0] / 2 + float(rng.uniform(0.6, 1.4))
     a = _pose_at(d, lane, s_ped, lat_van + float(rng.uniform(-0.4, 0.3)))[:2]
@@ -287,7 +288,7 @@ def pedestrian_behind_parked_van(d: Draft) -> None:
     ped.valid = lat_ped + ped.size[1] / 2 > lat_van + size[1] / 2
     # a careful driver passes a parked van or bus slowly: people step out from in front of them
     v_slow = float(rng.uniform(3.5, 5.5))
-    d.speed_caps.append((s_van - size[0] / 2 - FRONT - 15.0, s_ped + 5.0, v_slow))
+    d.speed_caps.append((s_van - size[0] / 2 - FRONT - 30.0, s_ped + 5.0, v_slow))
     d.yield_margin = float(rng.uniform(2.0, 3.5))
     d.yield_post_s = float(rng.uniform(0.5, 1.2))
     if road.backward:
@@ -401,8 +402,8 @@ def construction_cones_narrow_lane(d: Draft) -> None:
     # the cone line, from the lane's right edge: with a lane beside the ego's, deeper than a nudge inside
     # the lane clears; with oncoming traffic beside it, only as deep as leaves the oncoming lane usable
     intrusion = float(rng.uniform(1.2, 1.6)) if fwd > 1 else float(rng.uniform(0.8, 1.1))
-    taper, straight = float(rng.uniform(8.0, 14.0)), float(rng.uniform(20.0, 40.0))
-    s_z = EGO_S0 + FRONT + float(rng.uniform(60.0, 85.0))  # where the taper starts
+    taper, straight = float(rng.uniform(8.0, 12.0)), float(rng.uniform(15.0, 30.0))
+    s_z = EGO_S0 + FRONT + float(rng.uniform(45.0, 65.0))  # where the taper starts
     s_end = s_z + 2 * taper + straight
     spacing = float(rng.uniform(2.5, 4.0))
     for s in np.arange(s_z, s_end + 1e-6, spacing):
@@ -419,7 +420,7 @@ def construction_cones_narrow_lane(d: Draft) -> None:
     s_a = s_z - FRONT - 0.6 * s_len
     s_b = s_end + REAR
     d.ego_path = shifted_path(lane_path(d, lane), [(s_a, s_len, shift), (s_b, s_len, -shift)])
-    v_zone = float(rng.uniform(5.0, 8.0))
+    v_zone = float(rng.uniform(6.0, 8.5))
     d.speed_caps.append((s_a - 5.0, s_b + s_len, v_zone))
     if fwd > 1:  # traffic in the lane beside the zone, at the work-zone speed too: behind the ego, and ahead
         side_lane_traffic(d, road.forward[0], v_zone * float(rng.uniform(0.9, 1.0)),
@@ -493,7 +494,7 @@ def lane_drop_zipper_merge(d: Draft) -> None:
     v = float(rng.uniform(0.55, 0.8) * limit)
     length = EGO_S0 + limit * T_ALL + 150.0
     ref = np.column_stack([np.arange(0.0, length + 1e-9, 1.0), np.zeros(int(length) + 1), np.zeros(int(length) + 1)])
-    s_taper = EGO_S0 + float(rng.uniform(50.0, 80.0)) + v * 2.0
+    s_taper = EGO_S0 + float(rng.uniform(35.0, 60.0)) + v * 2.0
     taper = float(rng.uniform(25.0, 35.0))
     s_end = s_taper + taper
     k_end = int(round(s_end))
@@ -520,22 +521,21 @@ def lane_drop_zipper_merge(d: Draft) -> None:
     d.driver = drv = Driver.sample(rng)
     route = np.concatenate([r_path[:-1], left[k_end:]])
     d.ego_path = d.route_path = route
-    # the stream: the gap left for the ego (a little behind where it is), dense headways elsewhere
+    # the stream: the gap left for the ego (where it is), dense headways elsewhere
     lp = ArcPath(left, resample=0.5)
-    offset = float(rng.uniform(-5.0, 0.0))
     kind = vehicle_kind(rng, 0.1)
     size_a = sample_size(rng, kind)
-    s = EGO_S0 + FRONT + drv.min_gap + drv.headway * v + float(rng.uniform(1.0, 3.0)) + size_a[0] / 2 + offset
+    s = EGO_S0 + FRONT + drv.min_gap + drv.headway * v + float(rng.uniform(1.0, 3.0)) + size_a[0] / 2
     d.add(vehicle_on_path(rng, lp, d.n, DT, s, v, kind=kind, size=size_a, role="lead"))
     front_of = s + size_a[0] / 2
-    for _ in range(int(rng.integers(2, 5))):
+    for _ in range(int(rng.integers(3, 6))):
         kind = vehicle_kind(rng, 0.1)
         size = sample_size(rng, kind)
         s = front_of + v * float(rng.uniform(1.2, 1.6)) + size[0] / 2
         d.add(vehicle_on_path(rng, lp, d.n, DT, s, v, kind=kind, size=size, role="lead"))
         front_of = s + size[0] / 2
-    rear_of = EGO_S0 - REAR - v * float(rng.uniform(1.0, 1.3)) - 2.0 + offset
-    for _ in range(int(rng.integers(2, 5))):
+    rear_of = EGO_S0 - REAR - v * float(rng.uniform(1.2, 1.5)) - 3.0 - float(rng.uniform(0.0, 3.0))
+    for _ in range(int(rng.integers(3, 6))):
         kind = vehicle_kind(rng, 0.1)
         size = sample_size(rng, kind)
         s = rear_of - size[0] / 2
