@@ -119,6 +119,19 @@ def test_every_scenario_passes_the_generator_checks_and_is_deterministic(split, 
                 dh = np.angle(np.exp(1j * (np.arctan2(st[moving, 4], st[moving, 3]) - st[moving, 2])))
                 assert np.all(np.abs(dh) < 1e-6), (t, i)
 
+    # the logged vehicles and objects never run into one another or into anyone (people on the sidewalk
+    # walk past each other)
+    from align2act.scenarios.checks import boxes_overlap
+    for t, ss in split.items():
+        for s in ss:
+            a = s.agents
+            corners = box_corners(np.nan_to_num(a.states[..., :3]), a.sizes[None, :, 0], a.sizes[None, :, 1])
+            hit = boxes_overlap(corners[:, :, None], corners[:, None, :]) & a.valid[:, :, None] & a.valid[:, None, :]
+            hit &= ~np.eye(len(a.ids), dtype=bool)[None]
+            walker = a.types == int(AgentType.PEDESTRIAN)
+            hit &= ~(walker[:, None] & walker[None, :])[None]
+            assert not hit.any(), (t, s.metadata["seed"], [a.ids[i] for i in np.argwhere(hit)[0][1:]])
+
     def digest(s, name):
         return hashlib.sha256(save_scenario(s, tmp_path / name).read_bytes()).hexdigest()
     for t in LONGTAIL_TYPES:

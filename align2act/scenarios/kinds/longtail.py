@@ -575,11 +575,11 @@ def lead_stopping_to_park(d: Draft) -> None:
     heading = states[:, 2]
     states[:, 3], states[:, 4] = speeds * np.cos(heading), speeds * np.sin(heading)
     d.add(AgentLog(kind, size, states, np.ones(d.n, bool), "lead"))
-    # the space it parks in: cars parked before and after it
+    # the space it parks in: a car parked behind it (clear of its way in) and one in front
     ref_lane = lane_path(d, lane)
-    for sign in (-1, 1):
+    for gap_behind in (-(pull + 3.0 + float(rng.uniform(0.0, 3.0))), float(rng.uniform(2.5, 4.0))):
         other = sample_size(rng, "car")
-        s_p = s_stop + sign * (size[0] / 2 + float(rng.uniform(2.5, 4.0)) + other[0] / 2)
+        s_p = s_stop + np.sign(gap_behind) * (size[0] / 2 + abs(gap_behind) + other[0] / 2)
         d.add(_static_vehicle(offset_path(ref_lane.poses(np.array([s_p])), out)[0], other, d.n))
     if road.backward:
         oncoming_traffic(d, road, limit, 2, (EGO_S0, length - 20))
