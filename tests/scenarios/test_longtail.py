@@ -367,6 +367,24 @@ def test_lead_stopping_to_park(split):
         assert _route_offsets(s, slice(-1, None))[0][0] > s_lead
 
 
+def test_emergency_vehicle_from_behind_and_the_expert_pulls_over(split):
+    for s in split["emergency_vehicle_from_behind"]:
+        lane = s.route.lane_ids[0]
+        j = _agent(s, s.metadata["emergency_id"])
+        route = ArcPath(s.route.centerline)
+        s_ev, lat_ev = route.project(s.agents.states[:, j, :2])
+        s_ego, lat_ego = route.project(s.ego_states[:, :2])
+        # it comes up in the ego's lane from 25 m or more behind, much faster
+        assert s_ev[20] < s_ego[20] - 25.0 and abs(lat_ev[20]) < 0.1
+        assert np.hypot(*s.agents.states[20, j, 3:5]) > 1.5 * _speed(s)[20]
+        assert lane in s.map.lanes_containing(s.agents.states[20, j, :2])
+        # as it goes by, the expert is pulled over (2 m or more to the right) and slow, with room beside it
+        k_by = int(np.argmin(np.abs(s_ev - s_ego)[20:170])) + 20
+        assert lat_ego[k_by] < -2.0 and _speed(s)[k_by] < 0.6 * _speed(s)[20], s.metadata["seed"]
+        assert _ego_box(s, k_by).distance(_box(s, k_by, j)) > 0.5
+        assert abs(lat_ego[169]) < 0.1  # and back in its lane inside the window
+
+
 @pytest.mark.slow
 def test_log_replay_with_perfect_tracking_scores_at_least_99(split):
     from align2act.metrics import evaluate

@@ -34,7 +34,7 @@ from .junction import _ego_approaching, _junction
 LONGTAIL_TYPES = (
     "stalled_vehicle_blocking_lane", "double_parked_truck_oncoming", "pedestrian_behind_parked_van",
     "cut_in_short_gap", "unprotected_left_dense_oncoming", "construction_cones_narrow_lane",
-    "yellow_light_dilemma_zone", "lane_drop_zipper_merge", "lead_stopping_to_park",
+    "yellow_light_dilemma_zone", "lane_drop_zipper_merge", "lead_stopping_to_park", "emergency_vehicle_from_behind",
 )
 
 EGO_S0 = 40.0
@@ -587,3 +587,51 @@ def lead_stopping_to_park(d: Draft) -> None:
               keep_clear=[(s_stop - 30.0, s_stop + 15.0)])
     d.metadata.update(situation="the lead vehicle slows and pulls into a parking space; wait, then pass",
                       park_s=s_stop, lead_stop_t=t_stop)
+
+
+# ------------------------------------------------------------ 9. emergency vehicle from behind
+def emergency_vehicle_from_behind(d: Draft) -> None:
+    """An emergency vehicle comes up fast from behind in the ego's lane. The expert pulls half onto the
+    shoulder and slows right down (held where it pulled over until the vehicle has gone by, straddling the
+    lane's left line a little), then returns to its lane and drives on. nuPlan's metrics do not score
+    this one: being hit from behind is never the ego's fault."""
+    _start(d)
+    rng = d.rng
+    limit = float(rng.uniform(11.0, 14.0))
+    fwd = int(rng.integers(1, 3))
+    road, lane, length = _road(d, limit, fwd, 1, ego_lane=fwd - 1, shoulder=2.5, extra=320.0)
+    ego0 = d.ego_s0 = EGO_S0 + 160.0  # room behind for the emergency vehicle to come from
+    d.ego_v0 = v0 = float(rng.uniform(0.75, 0.9) * limit)
+    d.driver = Driver.sample(rng)
+    base = lane_path(d, lane)
+    shift = -float(rng.uniform(2.3, 2.6))  # half onto the shoulder
+    s_a = ego0 + v0 * float(rng.uniform(2.0, 3.0))
+    s_len = float(rng.uniform(24.0, 30.0))
+    s_stop = s_a + s_len + float(rng.uniform(4.0, 8.0))  # where it has slowed right down, pulled over
+    d.speed_caps.append((s_a + 0.5 * s_len, s_stop + 3.0, float(rng.uniform(4.0, 6.0))))
+    # the emergency vehicle: an ambulance-sized van, 1.7-2.1 x the ego's speed
+    size = (float(rng.uniform(6.0, 7.0)), float(rng.uniform(2.2, 2.4)))
+    v_ev = float(min(2.0 * limit, v0 * rng.uniform(1.6, 2.0)))
+    t_pass = (s_stop - ego0) / (0.7 * v0) + float(rng.uniform(0.5, 2.0))  # alongside the ego about then
+    s_ev0 = s_stop - v_ev * t_pass
+    if s_ev0 > ego0 - REAR - size[0] / 2 - 25.0 or s_ev0 < 5.0:
+        raise ScenarioGenerationError("emergency_vehicle_from_behind: starts too close or off the road")
+    ev_path = ArcPath(shifted_path(base, [(s_stop - 40.0, 20.0, 0.6), (s_stop + 15.0, 20.0, -0.6)]))
+    ev = d.add(vehicle_on_path(rng, ev_path, d.n, DT, s_ev0, v_ev, kind="truck", size=size))
+    # back to the lane once it has passed: the ego holds at s_stop until its rear is 10 m ahead of the ego
+    s_ev = ev_path.project(ev.states[:, :2])[0] - size[0] / 2
+    k_go = _first_frame(s_ev > s_stop + FRONT + 10.0, d.n)
+    if k_go > 130:
+        raise ScenarioGenerationError("emergency_vehicle_from_behind: passes too late")
+    _hold_until(d, s_stop, k_go)
+    s_back = s_stop + 0.5
+    d.ego_path = shifted_path(base, [(s_a, s_len, shift), (s_back, float(rng.uniform(22.0, 30.0)), -shift)])
+    if road.backward:
+        oncoming_traffic(d, road, limit, 2, (ego0, length - 20))
+    if fwd > 1:  # traffic in the other lane also makes way: it slows and keeps to its lane, well ahead
+        side_lane_traffic(d, road.forward[0], v0 * float(rng.uniform(0.8, 0.95)), [s_stop + 40.0])
+    kerb_life(d, road, (10.0, min(length - 10, ego0 + 200)), parked_cars=2, pedestrians=2,
+              keep_clear=[(s_a - 10.0, s_stop + 40.0)])
+    d.metadata.update(situation="an emergency vehicle approaches fast from behind; pull over, let it pass",
+                      emergency_id=AGENT_ID0 + d.agents.index(ev), pull_over_s=s_a, stop_s=s_stop,
+                      emergency_speed=v_ev)
