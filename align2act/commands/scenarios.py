@@ -15,8 +15,9 @@ def register(subparsers) -> None:
     sub = p.add_subparsers(dest="scenarios_command", required=True)
 
     ls = sub.add_parser("list", help="print scenario ids")
-    ls.add_argument("--split", default=None, help="handbuilt | builtin-test14 | builtin-train (default: all fixed)")
-    ls.add_argument("-n", type=positive_int, default=None, help="how many builtin-train ids")
+    ls.add_argument("--split", default=None, help="handbuilt | builtin-test14 | builtin-train | builtin-longtail | "
+                                                  "builtin-longtail-train (default: all fixed)")
+    ls.add_argument("-n", type=positive_int, default=None, help="how many builtin-train (or -longtail-train) ids")
     ls.add_argument("--json", action="store_true")
     ls.set_defaults(func=_list)
 
@@ -46,10 +47,12 @@ def register(subparsers) -> None:
 
 
 def _split_ids(args) -> list[str] | None:
-    """The scenario ids of `args.split` (`args.n` of them for builtin-train); None after reporting an error."""
+    """The scenario ids of `args.split` (`args.n` of them for the open-ended training splits); None after
+    reporting an error."""
     from ..scenarios.registry import list_scenarios
     try:
-        return list_scenarios(args.split, n=args.n) if args.split == "builtin-train" else list_scenarios(args.split)
+        open_ended = args.split in ("builtin-train", "builtin-longtail-train")
+        return list_scenarios(args.split, n=args.n) if open_ended else list_scenarios(args.split)
     except ValueError as exc:
         print(f"align2act: error: --split: {exc}", file=sys.stderr)
         return None
