@@ -396,3 +396,19 @@ def test_log_replay_with_perfect_tracking_scores_at_least_99(split):
             scores[(t, s.metadata["seed"])] = m.cls
             assert m.cls >= 0.99, (t, s.metadata["seed"], {k: v for k, v in m.terms.items() if v < 1})
     assert np.mean(list(scores.values())) >= 0.99
+
+
+@pytest.mark.slow
+def test_parked_vehicles_stay_put_in_reactive_simulation(split):
+    # nuPlan-style IDM agents would drive a double-parked truck away; the scenario marks it parked
+    from align2act.sim import get_planner, simulate
+    s = split["double_parked_truck_oncoming"][0]
+    ids = s.metadata["parked_agent_ids"]
+    h = simulate(s, get_planner("log_replay"), mode="reactive", controller="perfect")
+    for i in ids:
+        j = _agent(s, i)
+        assert np.allclose(h.agent_states[:, j, :2], s.agents.states[0, j, :2]), i
+    moving = [j for j in range(len(s.agents.ids)) if s.agents.ids[j] not in ids and not _stationary(s)[j]
+              and s.agents.types[j] == int(AgentType.VEHICLE) and s.agents.valid[20, j]]
+    assert moving and any(np.linalg.norm(h.agent_states[-1, j, :2] - h.agent_states[0, j, :2]) > 10 for j in moving)
+

@@ -87,6 +87,14 @@ def _static_vehicle(pose: np.ndarray, size: tuple[float, float], n: int, kind: s
     return AgentLog(kind, size, states, np.ones(n, bool), "none")
 
 
+def _parked(d: Draft, agent: AgentLog) -> AgentLog:
+    """Add a vehicle that stays where it is, marked so (`parked_agent_ids`) for a reactive simulator, whose
+    IDM would otherwise drive off with a stalled car or a double-parked truck standing in a lane."""
+    d.add(agent)
+    d.metadata.setdefault("parked_agent_ids", []).append(AGENT_ID0 + len(d.agents) - 1)
+    return agent
+
+
 def _cone(d: Draft, pose: np.ndarray) -> AgentLog:
     return d.add(parked(d.rng, pose, d.n, kind="cone"))
 
@@ -136,7 +144,7 @@ def stalled_vehicle_blocking_lane(d: Draft) -> None:
     lat_car = w / 2 - float(rng.uniform(0.15, 0.4)) - extent / 2
     pose = _pose_at(d, lane, s_car, lat_car)
     pose[2] += theta
-    d.add(_static_vehicle(pose, size, d.n))
+    _parked(d, _static_vehicle(pose, size, d.n))
     _cone(d, _pose_at(d, lane, s_tri, float(rng.uniform(-0.8, -0.3))))
     base = lane_path(d, lane)
     if gap_variant:
@@ -197,7 +205,7 @@ def double_parked_truck_oncoming(d: Draft) -> None:
     # (1 m off the centreline) clears, so passing means crossing the centre line with about half the car
     intrusion = float(rng.uniform(1.35, 1.7))
     lat_truck = intrusion - w / 2 - size[1] / 2
-    d.add(_static_vehicle(_pose_at(d, lane, s_truck, lat_truck), size, d.n, kind="truck"))
+    _parked(d, _static_vehicle(_pose_at(d, lane, s_truck, lat_truck), size, d.n, kind="truck"))
     # the ego's centre stays on its own side of the centre line (0.3 m or more: a tracker wanders a little)
     shift = min(intrusion + float(rng.uniform(0.45, 0.6)) - (w / 2 - HALF_W), w / 2 - 0.3)
     s_rear, s_front = s_truck - size[0] / 2, s_truck + size[0] / 2
@@ -270,7 +278,7 @@ def pedestrian_behind_parked_van(d: Draft) -> None:
         kind, size = "truck", (float(rng.uniform(5.2, 6.2)), float(rng.uniform(2.0, 2.2)))  # a van
     lat_van = -(w / 2 + 1.25)  # the middle of the 2.5 m shoulder
     s_van = EGO_S0 + FRONT + float(rng.uniform(70.0, 90.0)) + size[0] / 2
-    van = d.add(_static_vehicle(_pose_at(d, lane, s_van, lat_van), size, d.n, kind=kind))
+    van = _parked(d, _static_vehicle(_pose_at(d, lane, s_van, lat_van), size, d.n, kind=kind))
     s_ped = s_van + size[0] / 2 + float(rng.uniform(0.6, 1.4))
     a = _pose_at(d, lane, s_ped, lat_van + float(rng.uniform(-0.4, 0.3)))[:2]
     far = (fwd - 1) * w + bwd * w + w / 2 + 1.5  # the far sidewalk, from the ego lane's centre
@@ -580,7 +588,7 @@ def lead_stopping_to_park(d: Draft) -> None:
     for gap_behind in (-(pull + 3.0 + float(rng.uniform(0.0, 3.0))), float(rng.uniform(2.5, 4.0))):
         other = sample_size(rng, "car")
         s_p = s_stop + np.sign(gap_behind) * (size[0] / 2 + abs(gap_behind) + other[0] / 2)
-        d.add(_static_vehicle(offset_path(ref_lane.poses(np.array([s_p])), out)[0], other, d.n))
+        _parked(d, _static_vehicle(offset_path(ref_lane.poses(np.array([s_p])), out)[0], other, d.n))
     if road.backward:
         oncoming_traffic(d, road, limit, 2, (EGO_S0, length - 20))
     kerb_life(d, road, (10.0, min(length - 10, EGO_S0 + 200)), parked_cars=2, pedestrians=2,
