@@ -127,7 +127,8 @@ def stalled_vehicle_blocking_lane(d: Draft) -> None:
     rng = d.rng
     limit = float(rng.uniform(11.0, 15.0))
     fwd = int(rng.integers(2, 4))
-    road, lane, length = _road(d, limit, fwd, int(rng.integers(0, 3)), ego_lane=fwd - 1)
+    # oncoming lanes beyond the target lane (a road edge right beside it leaves a tracker no room)
+    road, lane, length = _road(d, limit, fwd, int(rng.integers(1, 3)), ego_lane=fwd - 1)
     target = road.forward[fwd - 2]
     w = road.lane_width
     d.ego_v0 = v0 = float(rng.uniform(0.75, 0.9) * limit)
@@ -135,7 +136,7 @@ def stalled_vehicle_blocking_lane(d: Draft) -> None:
     gap_variant = bool(rng.uniform() < 0.5)
     # the blockage: a warning triangle, then the car at 60-85 degrees to the lane (its left corner just
     # inside the lane line), reaching over the shoulder
-    s_tri = EGO_S0 + FRONT + (float(rng.uniform(45.0, 60.0)) if gap_variant else v0 * float(rng.uniform(5.5, 7.0)))
+    s_tri = EGO_S0 + FRONT + (float(rng.uniform(50.0, 65.0)) if gap_variant else v0 * float(rng.uniform(6.5, 8.0)))
     s_car = s_tri + float(rng.uniform(10.0, 16.0))
     size = sample_size(rng, "car")
     theta = float(rng.uniform(np.radians(62), np.radians(85))) * (1 if rng.uniform() < 0.5 else -1)
@@ -149,8 +150,9 @@ def stalled_vehicle_blocking_lane(d: Draft) -> None:
     base = lane_path(d, lane)
     if gap_variant:
         # traffic in the target lane passes the ego; it waits behind the triangle, then goes behind the last
-        s_len = float(rng.uniform(18.0, 24.0))
-        s_a = s_tri - FRONT - float(rng.uniform(9.0, 13.0))
+        # long enough for a tracker to follow from a crawl (it lags a sharper change, out of the lane)
+        s_len = float(rng.uniform(24.0, 30.0))
+        s_a = s_tri - FRONT - float(rng.uniform(12.0, 16.0))
         v_adj = float(rng.uniform(0.8, 0.95) * limit)
         count = int(rng.integers(2, 5))
         pos = EGO_S0 + float(rng.uniform(-10.0, 8.0)) - np.arange(count) * v_adj * rng.uniform(1.3, 1.9, size=count)
@@ -164,11 +166,11 @@ def stalled_vehicle_blocking_lane(d: Draft) -> None:
         if k_clear > 120:
             raise ScenarioGenerationError("stalled_vehicle_blocking_lane: the gap comes too late")
         _hold_until(d, s_a, k_clear)
-        s_len_back = float(rng.uniform(25.0, 35.0))
+        s_len_back = float(rng.uniform(30.0, 40.0))
     else:
-        s_len = v0 * float(rng.uniform(3.2, 4.2))
+        s_len = v0 * float(rng.uniform(4.0, 5.0))
         s_a = s_tri - FRONT - float(rng.uniform(6.0, 12.0)) - s_len
-        s_len_back = v0 * float(rng.uniform(3.2, 4.2))
+        s_len_back = v0 * float(rng.uniform(4.0, 5.0))
         if rng.uniform() < 0.6:  # traffic in the target lane far ahead, and far behind
             side_lane_traffic(d, target, v0 * float(rng.uniform(0.95, 1.05)),
                               [s_car + float(rng.uniform(50.0, 90.0))])
