@@ -194,7 +194,8 @@ class IDMAgents:
         horizon = (scenario.num_frames - k0) * scenario.dt
         paths, path_lanes, starts = {}, {}, {}
         lanes_geo = _LaneSegments(map_)
-        # vehicles the scenario marks as parked (a stalled car, a double-parked truck) stay put: they replay
+        # vehicles the scenario marks as parked (a stalled car, a double-parked truck) replay their log, as
+        # vehicles off the lanes do, instead of being driven off by IDM (a departure from nuPlan's agents)
         parked = {int(i) for i in (scenario.metadata or {}).get("parked_agent_ids", ())}
         for j in np.nonzero(valid0 & (tracks.types == AgentType.VEHICLE))[0]:
             if int(tracks.ids[j]) in parked:
