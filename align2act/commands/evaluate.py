@@ -214,6 +214,15 @@ def write_outputs(args, ids: list[str], jobs, done: dict, run_info: dict) -> Non
         what = "log replay" if mode != "open_loop" else f"{spec} open-loop (OLS)"
         print(f"note: {what} skipped on {len(sids)} scenario(s) without a logged expert: {', '.join(sids)}",
               file=sys.stderr)
+    versions: dict[str, int] = {}
+    for r in rows:
+        if "skipped" not in r:
+            versions[r.get("code_version") or "unknown"] = versions.get(r.get("code_version") or "unknown", 0) + 1
+    run_info = {**run_info, "code_versions": versions}
+    if len(versions) > 1:  # a run resumed after the code changed: its rows are not one experiment
+        print(f"note: the results come from {len(versions)} versions of the code ("
+              f"{', '.join(f'{v}: {n} rows' for v, n in versions.items())}); --rerun runs every job with this one",
+              file=sys.stderr)
     compact = [_compact(r) for r in rows]
     out: Path = args.out
     from ..reporting import tables

@@ -55,6 +55,28 @@ def config_fingerprint(planner) -> str | None:
     return hashlib.sha1(repr(config).encode("utf-8")).hexdigest()[:12]
 
 
+_CODE_VERSION: str | None = None
+
+
+def code_version() -> str:
+    """A short hash of the planning code's source (every .py file of align2act, shield and mpc), computed once
+    per process. Stored in each row: a resumed run after a code change shows as results of several versions."""
+    global _CODE_VERSION
+    if _CODE_VERSION is None:
+        from pathlib import Path
+
+        import mpc
+        import shield
+
+        digest = hashlib.sha1()
+        for root in (Path(__file__).resolve().parents[1], Path(shield.__file__).parent, Path(mpc.__file__).parent):
+            for f in sorted(root.rglob("*.py")):
+                digest.update(f.relative_to(root.parent).as_posix().encode("utf-8"))
+                digest.update(f.read_bytes())
+        _CODE_VERSION = digest.hexdigest()[:12]
+    return _CODE_VERSION
+
+
 def planner_fingerprint(spec: str) -> str | None:
     """`config_fingerprint` of the planner a spec builds (without a scenario), None where it cannot be built
     so (the job itself then reports any error)."""
@@ -124,6 +146,7 @@ def run_job(job: Job, settings: dict, entries: dict | None = None) -> dict:
         return row
     planner = make_planner(job.planner, scenario)
     row["planner_config"] = config_fingerprint(planner)
+    row["code_version"] = code_version()
     history = simulate(scenario, planner, mode=job.mode,
                        step_time_limit_s=settings.get("step_time_limit_s"))
     return history_row(row, history, scenario, keep_trace, t0)

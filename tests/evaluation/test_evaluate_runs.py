@@ -151,6 +151,24 @@ def test_a_result_made_with_another_planner_configuration_is_run_again(short_sce
     assert {r["planner_config"] for r in again} != {r["planner_config"] for r in first}
 
 
+def test_rows_of_another_code_version_are_reported(short_scenarios, tmp_path, capsys):
+    out = tmp_path / "run"
+    assert _evaluate(short_scenarios, out, "--workers", "1") == 0
+    rows = _rows(out)
+    assert len({r["code_version"] for r in rows}) == 1 and len(rows[0]["code_version"]) == 12
+    assert "versions of the code" not in capsys.readouterr().err
+    # one stored result as an older checkout would have left it
+    stored = sorted(p for p in (out / "runs").rglob("*.json") if not p.name.startswith("."))[0]
+    row = json.loads(stored.read_text())
+    row["code_version"] = "0123456789ab"
+    stored.write_text(json.dumps(row) + "\n")
+    assert _evaluate(short_scenarios, out, "--workers", "1") == 0
+    err = capsys.readouterr().err
+    assert "resuming: 3 of 3" in err and "the results come from 2 versions of the code" in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert sorted(summary["run"]["code_versions"].values()) == [1, 2]
+
+
 def test_the_fingerprint_follows_the_pipeline_configuration(tmp_path):
     from align2act.evaluation.worker import planner_fingerprint
     from align2act.pipeline.select import SelectionConfig
