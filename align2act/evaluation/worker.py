@@ -56,11 +56,13 @@ def config_fingerprint(planner) -> str | None:
 
 
 _CODE_VERSION: str | None = None
+_NOT_PLANNING = ("commands", "reporting", "nuplan")  # align2act subpackages that never change a result
 
 
 def code_version() -> str:
-    """A short hash of the planning code's source (every .py file of align2act, shield and mpc), computed once
-    per process. Stored in each row: a resumed run after a code change shows as results of several versions."""
+    """A short hash of the planning code's source (the .py files of align2act, shield and mpc, less the parts
+    that cannot change a result: the CLI, the reports, the nuPlan adapter), computed once per process. Stored
+    in each row: a run resumed after a code change shows as results of several versions."""
     global _CODE_VERSION
     if _CODE_VERSION is None:
         from pathlib import Path
@@ -71,6 +73,8 @@ def code_version() -> str:
         digest = hashlib.sha1()
         for root in (Path(__file__).resolve().parents[1], Path(shield.__file__).parent, Path(mpc.__file__).parent):
             for f in sorted(root.rglob("*.py")):
+                if root.name == "align2act" and f.relative_to(root).parts[0] in _NOT_PLANNING:
+                    continue
                 digest.update(f.relative_to(root.parent).as_posix().encode("utf-8"))
                 digest.update(f.read_bytes())
         _CODE_VERSION = digest.hexdigest()[:12]
