@@ -20,30 +20,7 @@ import numpy as np
 from ..core.frames import wrap_angle
 from ..types import EGO_STATE_DIM, EgoIndex
 from ..vehicle import PACIFICA, VehicleParameters
-from .controller import BicycleParameters, LQRParameters, _solve_banded_spd, fit_curvature_profile
-
-
-def fit_velocity_profiles(poses: np.ndarray, dt: float, jerk_penalty: float) -> np.ndarray:
-    """Velocity profiles `(K, M)` fitted to poses `(K, M+1, 3)` sampled every `dt` (`fit_velocity_profile`'s
-    model). The normal matrix depends only on M, so all K fits are one banded solve."""
-    d = np.diff(poses[..., :2], axis=1)
-    h = poses[:, :-1, 2]
-    proj = np.cos(h) * d[..., 0] + np.sin(h) * d[..., 1]  # (K, M) displacement along the heading
-    m = proj.shape[1]
-    w = jerk_penalty / dt**2
-    main = np.full(m, dt * dt)
-    off1 = np.zeros(m - 1)
-    off2 = np.zeros(max(m - 2, 0))
-    if m >= 3:
-        c = np.zeros(m)
-        c[: m - 2] += 1.0
-        c[1: m - 1] += 4.0
-        c[2:] += 1.0
-        o1 = np.zeros(m - 1)
-        o1[: m - 2] -= 2.0
-        o1[1: m - 1] -= 2.0
-        main, off1, off2 = main + w * c, w * o1, np.full(m - 2, w)
-    return _solve_banded_spd([main, off1, off2], dt * proj.T).T
+from .controller import BicycleParameters, LQRParameters, fit_curvature_profile, fit_velocity_profiles
 
 
 def _lookahead_sums(curvature: np.ndarray, steps: int, horizon: int, dt: float) -> tuple[np.ndarray, ...]:

@@ -83,31 +83,33 @@ def fit_velocity_profile(poses: np.ndarray, dt: float, jerk_penalty: float) -> t
     """Velocity `(M,)` and acceleration `(M-1,)` profiles fitted to poses `(M+1, 3)` sampled every `dt`.
 
     nuPlan's model: displacement k = heading unit vector_k * dt * v_k, v_k = v_0 + dt * sum_{j<k} a_j, with
-    `jerk_penalty * sum (a_{j+1} - a_j)^2` as regulariser.
+    `jerk_penalty * sum (a_{j+1} - a_j)^2` as regulariser (`fit_velocity_profiles` of one plan).
     """
-    d = np.diff(poses[:, :2], axis=0)
-    h = poses[:-1, 2]
-    proj = np.cos(h) * d[:, 0] + np.sin(h) * d[:, 1]  # displacement along the heading
-    m = len(proj)
+    velocity = fit_velocity_profiles(np.asarray(poses)[None], dt, jerk_penalty)[0]
+    return velocity, np.diff(velocity) / dt
+
+
+def fit_velocity_profiles(poses: np.ndarray, dt: float, jerk_penalty: float) -> np.ndarray:
+    """Velocity profiles `(K, M)` fitted to poses `(K, M+1, 3)` sampled every `dt` (`fit_velocity_profile`'s
+    model). The normal matrix depends only on M, so all K fits are one banded solve."""
+    d = np.diff(poses[..., :2], axis=1)
+    h = poses[:, :-1, 2]
+    proj = np.cos(h) * d[..., 0] + np.sin(h) * d[..., 1]  # (K, M) displacement along the heading
+    m = proj.shape[1]
     w = jerk_penalty / dt**2  # penalty on second differences of v
     main = np.full(m, dt * dt)
     off1 = np.zeros(m - 1)
     off2 = np.zeros(max(m - 2, 0))
-    if m >= 3:
-        # D2^T D2 of the second-difference operator (rows [1, -2, 1]).
+    if m >= 3:  # D2^T D2 of the second-difference operator (rows [1, -2, 1])
         c = np.zeros(m)
-        np.add.at(c, np.arange(m - 2), 1.0)
-        np.add.at(c, np.arange(1, m - 1), 4.0)
-        np.add.at(c, np.arange(2, m), 1.0)
-        main = main + w * c
+        c[: m - 2] += 1.0
+        c[1: m - 1] += 4.0
+        c[2:] += 1.0
         o1 = np.zeros(m - 1)
-        np.add.at(o1, np.arange(m - 2), -2.0)
-        np.add.at(o1, np.arange(1, m - 1), -2.0)
-        off1 = w * o1
-        off2 = np.full(m - 2, w)
-    velocity = _solve_banded_spd([main, off1, off2], dt * proj)
-    accel = np.diff(velocity) / dt
-    return velocity, accel
+        o1[: m - 2] -= 2.0
+        o1[1: m - 1] -= 2.0
+        main, off1, off2 = main + w * c, w * o1, np.full(m - 2, w)
+    return _solve_banded_spd([main, off1, off2], dt * proj.T).T
 
 
 def fit_curvature_profile(heading_displacements: np.ndarray, velocity: np.ndarray, dt: float,

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from align2act.planning import Plan
-from align2act.sim.batch_tracking import fit_velocity_profiles, track_plans
-from align2act.sim.controller import TwoStageController, fit_velocity_profile
+from align2act.sim.batch_tracking import track_plans
+from align2act.sim.controller import TwoStageController, fit_velocity_profile, fit_velocity_profiles
 from align2act.types import EGO_STATE_DIM, EgoIndex
 
 DT = 0.1
@@ -46,11 +46,18 @@ def _reference_rollout(state, poses, steps):
     return np.stack(out)
 
 
-def test_velocity_fit_matches_the_per_plan_fit():
+def test_batched_velocity_fit_solves_the_regularised_least_squares_of_each_plan():
     plans = _plans()
     batched = fit_velocity_profiles(plans, DT, 1e-4)
     for i, p in enumerate(plans):
-        np.testing.assert_allclose(batched[i], fit_velocity_profile(p, DT, 1e-4)[0], atol=1e-10)
+        d = np.diff(p[:, :2], axis=0)
+        proj = np.cos(p[:-1, 2]) * d[:, 0] + np.sin(p[:-1, 2]) * d[:, 1]
+        m = len(proj)
+        d2 = np.diff(np.eye(m), n=2, axis=0)  # second differences of v
+        a = np.vstack([DT * np.eye(m), np.sqrt(1e-4) / DT * d2])
+        dense = np.linalg.lstsq(a, np.concatenate([proj, np.zeros(m - 2)]), rcond=None)[0]
+        np.testing.assert_allclose(batched[i], dense, atol=1e-8)
+        np.testing.assert_allclose(fit_velocity_profile(p, DT, 1e-4)[0], batched[i], atol=1e-12)
 
 
 def test_first_step_equals_the_simulator_controller_exactly():
