@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .blockage import Blockage, find_blockage
 from .config import ShieldConfig
 from .geometry import box_corners, polyline_arclength, rear_axle_to_center
 from .motion import Motion, interp_predictions
@@ -100,9 +101,11 @@ class PreparedScene:
         if map_.route is not None and np.asarray(map_.route.centerline).shape[0] >= 2:
             self.route_xy = np.asarray(map_.route.centerline, float)
             self.route_limits = np.asarray(map_.route.speed_limits, float).reshape(-1)
+        self.lane_change_offsets = tuple(float(o) for o in map_.lane_change_offsets if np.isfinite(o) and o != 0)
         self.area = prepare_drivable_area(map_.drivable_area)
         self.segments, self.crossable, self.boundary_index = prepare_boundaries(map_.boundaries)
         self._agents_cache: dict = {}
+        self._blockage_cache: dict = {}
 
     @property
     def route_s(self) -> np.ndarray | None:
@@ -120,6 +123,18 @@ class PreparedScene:
             hit = interp_predictions(self.agent_boxes, self.agent_valid, self.agent_times, times)
             self._agents_cache[key] = hit
         return hit
+
+    def blockage(self, cfg: ShieldConfig) -> Blockage | None:
+        """The blockage of the ego's lane (shield.blockage) when `cfg` passes blocked lanes and a parallel lane
+        is there to pass in, else None; computed once per step and setting."""
+        pc = cfg.proposals
+        if not pc.pass_blocked or not self.lane_change_offsets:
+            return None
+        key = (pc.blocker_max_motion, pc.blocker_lookahead, pc.blocker_clearance, pc.blocker_skew,
+               pc.blocker_offcentre, pc.corridor_margin)
+        if key not in self._blockage_cache:
+            self._blockage_cache[key] = find_blockage(self, cfg)
+        return self._blockage_cache[key]
 
     def speed_limits_at(self, xy: np.ndarray) -> np.ndarray:
         if self.route_xy is None:
@@ -193,9 +208,12 @@ def check_trajectory(prep: PreparedScene, times, poses, maneuver=Maneuver.FOLLOW
         ac, av = prep.agents_at(times)
         par = (ParallelTraffic(cfg.parallel_heading_tolerance, cfg.parallel_min_lateral_gap, cfg.parallel_min_speed)
                if cfg.parallel_advisory else None)
+        blocked = prep.blockage(cfg)
+        passable = None if blocked is None else np.isin(prep.agent_ids, blocked.passable_ids)
         report = collision_rule(times, centers, ego.length, ego.width, prep.agent_ids, prep.agent_sizes, ac, av,
                                 cfg.hazard_distance, cfg.critical_distance, ego_corners=corners,
-                                agent_types=prep.agent_types, parallel=par, ego_speed=motion.speed)
+                                agent_types=prep.agent_types, parallel=par, ego_speed=motion.speed,
+                                passable=passable)
         viol += report.violations
     if sw.traffic_light and prep.lights_matter:
         viol += traffic_light_rule(prep.pose0, times, poses, motion.speed, prep.v0, ego.front_offset,

@@ -76,6 +76,17 @@ class ProposalConfig:
     weight_speed_limit: float = setting(4.0, ge=0)
     weight_comfort: float = setting(2.0, ge=0)
     ttc_threshold: float = setting(0.95, gt=0)  # s, nuPlan's TTC bound
+    # Passing a blocked lane (the rule: shield/blockage.py): a lane blocked by something that will not move
+    # adds candidates in the parallel same-direction lanes (Map.lane_change_offsets), announced as a lane
+    # change. Off here, so the `rules` planner stays the centre-line baseline; the pipeline turns it on.
+    pass_blocked: bool = False
+    blocker_max_motion: float = setting(0.5, ge=0)  # m it moves over the prediction at most: it stands
+    blocker_lookahead: float = setting(60.0, ge=0)  # m from the ego's rear axle to its near edge at most
+    blocker_clearance: float = setting(2.0, ge=0)  # m behind the ego's rear bumper: passed, back to the lane
+    blocker_skew: float = setting(0.35, ge=0)  # rad against the lane: stalled, not queued...
+    blocker_offcentre: float = setting(0.7, ge=0)  # ...or m off the lane's centre: double parked
+    blocker_gap: float = setting(10.0, ge=0)  # m, front bumper to a blocker when waiting to pass: room to swing out
+    pass_blend_min: float = setting(16.0, ge=0)  # m over which a lane change (to pass, or back) is made at least
 
     def __post_init__(self) -> None:
         validate(self)

@@ -154,6 +154,10 @@ class PathObstacles:
         soon = np.where(vru[None, :, None], _any_within(inside, int(round(pc.lookahead_vru / dt))),
                         _any_within(inside, int(round(pc.lookahead_vehicle / dt)))) & valid[None]
         s_lo = s_f - exs_f
+        blocked = prep.blockage(self.cfg)
+        if blocked is not None:  # wait for a gap far enough behind a blocker to swing out around it
+            extra = max(self.cfg.proposals.blocker_gap - pc.idm_min_gap, 0.0)
+            s_lo = s_lo - extra * np.isin(prep.agent_ids[keep], blocked.agent_ids)[:, None]
         self.lead_lo = np.where(soon, s_lo[None], np.inf).transpose(0, 2, 1).copy()     # (G, F, n)
         self.lead_c = np.where(soon, s_f[None], -np.inf).transpose(0, 2, 1).copy()
         self.n = n

@@ -26,7 +26,9 @@ from .motion import PathFrame, derive_motion_batch
 from .rules import pair_distances, traffic_light_rule
 from .rules.drivable_area import outside_distances
 from .rules.traffic_light import red_crossings
-from .types import AgentPredictions, AgentType, EgoSpec, Level, LightState, Map, TrafficLights
+from .types import AgentPredictions, AgentType, EgoSpec, Level, LightState, Maneuver, Map, TrafficLights
+
+LANE_CHANGE_SHIFT_M = 1.5  # a plan moving this far sideways changes lanes (it must say so to the shield)
 
 
 @dataclass
@@ -42,6 +44,7 @@ class ProposalSet:
     speed_fractions: np.ndarray
     limits: np.ndarray | None = None   # (K, T) speed limit at each pose, when known
     route_s: np.ndarray | None = None  # (K, T) arc length along the route centerline from the ego's projection
+    lateral_start: float = 0.0         # the ego's lateral offset from the route centerline now
 
 
 @dataclass
@@ -70,6 +73,15 @@ class RulePlan:
     speed_fraction: float
     candidates: ProposalSet
     scores: Scores
+
+    @property
+    def lane_change(self) -> Maneuver | None:
+        """CHANGE_LANE_LEFT / RIGHT when the plan moves to another lane (a pass of a blocked lane, or the way
+        back), else None."""
+        shift = self.lateral_offset - self.candidates.lateral_start
+        if abs(shift) < LANE_CHANGE_SHIFT_M:
+            return None
+        return Maneuver.CHANGE_LANE_LEFT if shift > 0 else Maneuver.CHANGE_LANE_RIGHT
 
 
 def _smooth(x):
@@ -105,7 +117,11 @@ def _blend_lengths(offs: np.ndarray, lat0: float, v0: float, pc, slope0: float =
     s_feasible = (b + np.sqrt(b * b + 24.0 * k * shift)) / (2.0 * k) if k > 0 else 0.0
     s_err = np.maximum(max(pc.error_blend_min, v0 * pc.error_blend), s_feasible)
     manoeuvre = (offs != 0.0) & (shift > 0.5)
+    if pc.pass_blocked:  # the way back from a passing lane is a lane change too, not an error to take out
+        manoeuvre |= shift > 2.0
     s_man = np.maximum(pc.offset_blend_min, v0 * pc.offset_blend * np.sqrt(shift))
+    if pc.pass_blocked:  # a whole lane over, from a crawl too: within the steering a car has
+        s_man = np.where(shift > 2.0, np.maximum(s_man, pc.pass_blend_min), s_man)
     return np.where(manoeuvre, np.maximum(s_man, s_err), s_err)
 
 
@@ -153,39 +169,45 @@ def generate_rule_proposals(prep: PreparedScene, cfg: ShieldConfig | None = None
     return _generate(prep, [cfg or ShieldConfig()], times)[0]
 
 
+_PER_SET_FIELDS = ("error_blend_curvature", "pass_blocked")  # a config's own, within a shared rollout
+
+
 def _blend_only(a: ShieldConfig, b: ShieldConfig) -> bool:
-    """a and b differ at most in how the lateral error is blended out (error_blend_curvature): their
-    candidates can then share one rollout (each candidate's row of it is computed independently).
+    """a and b differ at most in how the lateral error is blended out (error_blend_curvature) and whether they
+    pass blocked lanes: their candidates can then share one rollout (each candidate's row of it is computed
+    independently).
     Compared field by field: building a comparison config would run its validation at every step."""
     if a == b:
         return True
     pa, pb = a.proposals, b.proposals
     return all(getattr(a, f.name) == getattr(b, f.name) for f in dataclasses.fields(a) if f.name != "proposals") \
         and all(getattr(pa, f.name) == getattr(pb, f.name) for f in dataclasses.fields(pa)
-                if f.name != "error_blend_curvature")
+                if f.name not in _PER_SET_FIELDS)
 
 
 def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray | None) -> list[ProposalSet]:
     """One ProposalSet per config (configs that differ only as `_blend_only` allows), rolled out together."""
     cfg = cfgs[0]
     pc = cfg.proposals
-    nc = len(cfgs)
     steps = int(round(pc.horizon / pc.rollout_dt))
     offs = np.asarray(pc.lateral_offsets, float)
     fracs = np.asarray(pc.speed_fractions, float)
-    one = np.repeat(np.arange(offs.size), fracs.size)           # candidate -> its offset, in one config's set
-    ko = one.size
-    group = np.concatenate([one + i * offs.size for i in range(nc)])   # ... and its (config, offset) group
-    d = np.tile(offs[one], nc)
-    f = np.tile(np.tile(fracs, offs.size), nc)
+    passing = _pass_offsets(prep, cfgs)
+    offs_c = [np.concatenate([offs, passing]) if c.proposals.pass_blocked else offs for c in cfgs]  # per set
+    first = np.cumsum([0] + [o.size for o in offs_c])
+    group = np.concatenate([np.repeat(np.arange(o.size), fracs.size) + first[i] for i, o in enumerate(offs_c)])
+    d = np.concatenate([np.repeat(o, fracs.size) for o in offs_c])      # candidate -> its offset...
+    f = np.concatenate([np.tile(fracs, o.size) for o in offs_c])       # ... its speed fraction
+    edges = np.cumsum([0] + [o.size * fracs.size for o in offs_c])   # candidate rows of each set
     vmax = max(prep.v0, 1.0)
     length = vmax * pc.horizon + 0.5 * cfg.accel_max * pc.horizon ** 2 + 40.0
     length = min(length, cfg.speed_max * pc.horizon + 40.0)
     gs, gxy, gh, glim, lat0 = _base_route(prep, length, cfg)
     slope0 = float(np.clip(np.tan(wrap_angle(prep.pose0[2] - gh[0])), -0.5, 0.5))
-    s_blend = np.concatenate([_blend_lengths(offs, lat0, prep.v0, c.proposals, slope0) for c in cfgs])  # (G,)
+    s_blend = np.concatenate([_blend_lengths(o, lat0, prep.v0, c.proposals, slope0)
+                              for o, c in zip(offs_c, cfgs)])                                       # (G,)
     group_lat, _ = _lateral_profile(gs[None, :], s_blend[:, None], lat0, slope0,
-                                    np.tile(offs, nc)[:, None])                                     # (G, S)
+                                    np.concatenate(offs_c)[:, None])                                # (G, S)
     base = PathFrame(gxy, gh, gs)
     vcap = curve_speed_cap(gs, gh, pc.curve_lat_accel, cfg.yaw_rate_max * pc.curve_yaw_fraction,
                            pc.curve_decel)
@@ -207,13 +229,22 @@ def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray |
     poses = np.stack([cx - lat * np.sin(ch), cy + lat * np.cos(ch), wrap_angle(ch + np.arctan(dlat))], axis=-1)
     limits = np.interp(s_out, gs, glim)                # (K, T) the limit where each pose is
     out = []
-    for i in range(nc):
-        r = slice(i * ko, (i + 1) * ko)
+    for i in range(len(cfgs)):
+        r = slice(edges[i], edges[i + 1])
         p = ProposalSet(out_t, poses[r], v_out[r], a_out[r], d[r], f[r])
         p.limits = limits[r]
         p.route_s = s_out[r]                           # (K, T) progress along the route centerline
+        p.lateral_start = lat0
         out.append(p)
     return out
+
+
+def _pass_offsets(prep: PreparedScene, cfgs: list[ShieldConfig]) -> np.ndarray:
+    """The parallel lanes' offsets when a config passes blocked lanes and the ego's lane is blocked, else none."""
+    passing = [c for c in cfgs if c.proposals.pass_blocked]
+    if not passing or prep.blockage(passing[0]) is None:
+        return np.zeros(0)
+    return np.asarray(prep.lane_change_offsets, float)
 
 
 def _drivable_gate(prep: PreparedScene, corners: np.ndarray, tol: float) -> np.ndarray:

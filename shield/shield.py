@@ -109,8 +109,8 @@ class Shield:
         tried = []  # (level, description, poses, check, reachable)
         interventions = []
 
-        def consider(level, desc, poses):
-            res = check_trajectory(prep, times, poses, maneuver, cfg)
+        def consider(level, desc, poses, own_maneuver=None):
+            res = check_trajectory(prep, times, poses, own_maneuver or maneuver, cfg)
             reach = _reachable(prep, times, poses, cfg)
             tried.append((level, desc, poses, res, reach))
             interventions.append(f"{level.name.lower()}: {desc} -> "
@@ -149,7 +149,8 @@ class Shield:
             plan = plan_with_rules(ego, map_, agents, lights, cfg, times=times, prep=prep)
             desc = (f"replaced by rule proposal (offset {plan.lateral_offset:+.1f} m, "
                     f"{plan.speed_fraction:.0%} of limit, score {plan.score:.2f})")
-            if consider(InterventionLevel.REPLACE, desc, plan.poses):
+            # a rule proposal that passes a blocked lane is checked as the lane change it is
+            if consider(InterventionLevel.REPLACE, desc, plan.poses, plan.lane_change):
                 done = True
         # (d) stopping is for safety: only when every option so far (the input too) keeps a critical or
         # collision finding. For soft findings alone (a speed-limit or kinematic-bound hazard) a stop fixes

@@ -170,6 +170,9 @@ class Map:
     route: RouteCenterline | None = None
     boundaries: Sequence[LaneBoundary] = field(default_factory=list)
     drivable_area: DrivableArea | None = None
+    # m from the route centreline (+ left) to the centrelines of the parallel lanes in the same direction
+    # beside the ego, where it may change lanes to pass a blocked one (ProposalConfig.pass_blocked)
+    lane_change_offsets: tuple[float, ...] = ()
 
 
 # ------------------------------------------------------------------------------------------ outputs

@@ -62,6 +62,9 @@ class PipelineConfig:
     # With the MPC on, the rule proposals take the ego's lateral error out within this curvature (1/m), unless
     # the shield config sets its own `proposals.error_blend_curvature` (> 0). 0: as the shield config says.
     mpc_error_blend_curvature: float = setting(0.1, ge=0)
+    # The rule proposals pass a lane blocked by something that will not move, in a parallel lane of the same
+    # direction (shield.ProposalConfig.pass_blocked; the `rules` plan the selection compares with does not)
+    pass_blocked: bool = True
     # the executed plan is chosen among the LLM's and the rule proposals' candidates (needs the shield)
     selection: SelectionConfig = field(default_factory=SelectionConfig)
 

@@ -55,9 +55,15 @@ class Align2ActPlanner(Planner):
             # (the measurement that chose k: docs/measurements.md).
             self.rules_config = dataclasses.replace(
                 self.rules_config, proposals=dataclasses.replace(self.rules_config.proposals, error_blend_curvature=k))
-        self.base_rules_config = self.config.shield  # what the `rules` planner runs (no MPC blend)
+        if self.config.pass_blocked and not self.rules_config.proposals.pass_blocked:
+            self.rules_config = dataclasses.replace(
+                self.rules_config, proposals=dataclasses.replace(self.rules_config.proposals, pass_blocked=True))
+        self.base_rules_config = self.config.shield  # what the `rules` planner runs (no MPC blend, no passing)
         self.shield = shield.Shield(self.rules_config) if self.config.shield.enabled else None
         self.smoother = mpc.make_smoother(self.config.mpc) if self.config.mpc.enabled else None
+        # one smoother per proposal source: each warm-starts from its own plan of the step before (the LLM's
+        # and the rule proposal are different paths; one shared warm start linearised each about the other)
+        self._smoothers: dict[str, object] = {}
         self._proposer = proposer
         self._last: _Anchored | None = None
         self._last_llm_iteration: int | None = None
@@ -75,6 +81,8 @@ class Align2ActPlanner(Planner):
         super().initialize(initialization)
         # a new scenario: nothing of the last one carries over (a reused planner plans as a fresh one)
         self._last, self._last_llm_iteration, self._selected = None, None, None
+        for smoother in self._smoothers.values():  # nor the MPC's warm start
+            smoother.reset()
         if self.config.llm.enabled:
             # the model is loaded here, not in the first step: a step time limit would otherwise cut the
             # loading short, and every step would start it again
@@ -99,9 +107,11 @@ class Align2ActPlanner(Planner):
 
     def _rules_proposal(self, scene: Scene, inputs) -> _Anchored:
         best = self._rule_plans(inputs)[0]
-        return _Anchored(scene.time_s + best.times, best.poses, scene.route_maneuver.maneuver, "", "rules")
+        # a plan into the next lane (passing a blocked one, or back) announces the lane change to the shield
+        maneuver = best.lane_change or scene.route_maneuver.maneuver
+        return _Anchored(scene.time_s + best.times, best.poses, maneuver, "", "rules")
 
-    def _llm_proposal(self, scene: Scene) -> _Anchored | None:
+    def _llm_proposal(self, scene: Scene, inputs) -> _Anchored | None:
         result = self._get_proposer().propose(scene)
         self.stats["llm_calls"] += 1
         # what the report shows of this call (align2act/reporting): its stage times and, below, its claims
@@ -116,7 +126,8 @@ class Align2ActPlanner(Planner):
         verification = None
         prompt = getattr(result, "prompt", None)
         if prompt is not None:
-            verification = verify_chain(scene, p.chain, prompt.agent_ids, p.poses)
+            verification = verify_chain(scene, p.chain, prompt.agent_ids, p.poses,
+                                        lane_changes=self._passing_lane_changes(inputs))
             self._call["verification"] = verification.to_dict()
             self.stats["chain_claims"] += len(verification.checks)
             self.stats["chain_claims_false"] += len(verification.mismatches)
@@ -131,7 +142,7 @@ class Align2ActPlanner(Planner):
         # one): the rule proposal covers the steps until the next LLM call is due.
         due = self._last_llm_iteration is None or scene.iteration - self._last_llm_iteration >= c.replan_every
         if c.enabled and due:
-            proposal = self._llm_proposal(scene)
+            proposal = self._llm_proposal(scene, inputs)
             self._last_llm_iteration = scene.iteration
             if proposal is not None:
                 return proposal
@@ -143,6 +154,14 @@ class Align2ActPlanner(Planner):
         if c.enabled:
             self._count("rule_fallbacks")
         return self._rules_proposal(scene, inputs)
+
+    def _passing_lane_changes(self, inputs) -> tuple[str, ...]:
+        """The lane changes that pass a blocked lane at this step (chain maneuver names), when the shield's
+        rule says the lane is blocked and a parallel lane is there."""
+        prep = self._prepared(inputs)
+        if self.shield is None or prep.blockage(self.rules_config) is None:
+            return ()
+        return tuple("change_lane_left" if o > 0 else "change_lane_right" for o in prep.lane_change_offsets)
 
     def _prepared(self, inputs) -> shield.PreparedScene:
         """The step's scene in the shield's array form, built once and shared by the rule proposals and the
@@ -234,7 +253,7 @@ class Align2ActPlanner(Planner):
                 self._count("emergency_stops")
         t1 = time.perf_counter()
         out = []
-        smoothed = self._mpc(scene, times, poses, info)
+        smoothed = self._mpc(scene, times, poses, info, proposal.source)
         if smoothed is not None:
             out.append(Candidate(f"{proposal.source}+mpc", proposal.source, *smoothed))
         # the rule proposals behind the MPC blend the lateral error out gently, which the tracker alone does
@@ -245,15 +264,20 @@ class Align2ActPlanner(Planner):
         stage["mpc"] += time.perf_counter() - t1
         return out
 
-    def _mpc(self, scene: Scene, times: np.ndarray, poses: np.ndarray, info: dict):
+    def _smoother(self, source: str):
+        if source not in self._smoothers:
+            self._smoothers[source] = self.smoother if not self._smoothers else mpc.make_smoother(self.config.mpc)
+        return self._smoothers[source]
+
+    def _mpc(self, scene: Scene, times: np.ndarray, poses: np.ndarray, info: dict, source: str = "rules"):
         """MPC in the ego frame (small, well-scaled numbers): (poses, speeds) on the plan grid, or None when
-        the MPC is off or fails."""
+        the MPC is off or fails. `source`: whose proposal (llm | rules), for its own warm start."""
         if self.smoother is None:
             return None
         ego = scene.ego
         local = poses_to_frame(poses, ego.pose)
-        res = self.smoother.solve(mpc.Reference(times, local),
-                                  mpc.InitialState(0.0, 0.0, 0.0, ego.speed, ego.acceleration, ego.steering))
+        res = self._smoother(source).solve(mpc.Reference(times, local),
+                                           mpc.InitialState(0.0, 0.0, 0.0, ego.speed, ego.acceleration, ego.steering))
         used = not res.fallback and len(res.times) >= 2 and res.times[-1] >= PLAN_HORIZON_S - 1e-6
         info.update(mpc_status=res.status, mpc_fallback=not used)
         if res.exception:  # the smoother's own guard caught an exception (or it rejected the shield's output)

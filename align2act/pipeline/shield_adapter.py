@@ -10,6 +10,7 @@ import shapely
 
 import shield
 
+from ..core.polyline import project_to_polyline
 from ..map import MapData, polyline_arclength
 from ..scene import Route, Scene, predict
 from ..types import BoundaryType, LightState
@@ -17,6 +18,7 @@ from ..types import BoundaryType, LightState
 ROUTE_SPACING_M = 1.0  # the shield reads limits at the nearest centerline vertex
 ROUTE_BEHIND_M = 20.0
 ROUTE_AHEAD_M = 250.0
+LANE_OFFSET_RANGE_M = (2.0, 5.5)  # a parallel lane's centreline this far from the route's is a lane to change to
 
 
 @dataclass
@@ -38,6 +40,7 @@ class _StaticMap:
     boundary_centers: np.ndarray  # (B, 2) midpoint of each boundary, for cropping
     boundary_radius: np.ndarray  # (B,)
     drivable: shapely.Geometry
+    neighbour_offsets: np.ndarray | None = None  # (P, 2) m to the left / right parallel lane's centreline, nan: none
     map_data: MapData | None = None  # the objects this entry was built from: keeps their ids from being reused
     route: Route | None = None
     crops: dict | None = None  # kept-boundary index tuple -> the list passed to the shield (one object per crop)
@@ -57,6 +60,32 @@ def _route_limits(map_data: MapData, route: Route, points: np.ndarray) -> np.nda
         dist[better] = d[better]
         limits[better] = map_data.speed_limit(lane.id)
     return limits
+
+
+def _neighbour_offsets(map_data: MapData, route: Route, points: np.ndarray) -> np.ndarray:
+    """(P, 2): at each route point, the signed lateral offset (left +) of the centreline of the route lane's left
+    and right neighbour (parallel lanes in the same direction), nan where there is none or it is not beside."""
+    out = np.full((len(points), 2), np.nan)
+    dist = np.full(len(points), np.inf)
+    for lane_id in route.lane_ids:
+        lane = map_data.lanes.get(lane_id)
+        if lane is None:
+            continue
+        d = shapely.distance(shapely.LineString(lane.centerline), shapely.points(points))
+        rows = np.nonzero(d < dist)[0]
+        dist[rows] = d[rows]
+        out[rows] = np.nan
+        for col, nb in enumerate((lane.left_neighbor, lane.right_neighbor)):
+            other = map_data.lanes.get(nb) if nb is not None else None
+            if other is None or rows.size == 0:
+                continue
+            s_nb, lat, _ = project_to_polyline(points[rows], other.centerline, ends="clamp", lateral="foot")
+            off = -lat  # the route point's offset from the neighbour, seen from the route: the other way
+            lo, hi = LANE_OFFSET_RANGE_M
+            beside = (np.abs(off) >= lo) & (np.abs(off) <= hi) & (np.sign(off) == (1 if col == 0 else -1)) & \
+                (s_nb > 0) & (s_nb < polyline_arclength(other.centerline)[-1])
+            out[rows, col] = np.where(beside, off, np.nan)
+    return out
 
 
 def _static(map_data: MapData, route: Route) -> _StaticMap:
@@ -80,7 +109,7 @@ def _static(map_data: MapData, route: Route) -> _StaticMap:
             radius.append(float(np.max(np.linalg.norm(line - mid, axis=1))))
     static = _StaticMap(pts, grid, _route_limits(map_data, route, pts), bounds,
                         np.array(centers).reshape(-1, 2), np.array(radius), map_data.drivable_geometry,
-                        map_data, route, {})
+                        _neighbour_offsets(map_data, route, pts), map_data, route, {})
     if len(_CACHE) > 64:
         _CACHE.clear()
     _CACHE[key] = static
@@ -141,4 +170,7 @@ def scene_to_shield(scene: Scene, crop_radius_m: float = 120.0) -> ShieldInputs:
         if len(static.crops) > 64:
             static.crops.clear()
         boundaries = static.crops[kept] = [static.boundaries[i] for i in kept]
-    return ShieldInputs(ego, agents, _lights(scene, horizon), shield.Map(route, boundaries, static.drivable))
+    i0 = int(np.clip(np.searchsorted(static.route_s, s0), 0, len(static.route_s) - 1))
+    offsets = tuple(float(o) for o in static.neighbour_offsets[i0] if np.isfinite(o))
+    return ShieldInputs(ego, agents, _lights(scene, horizon),
+                        shield.Map(route, boundaries, static.drivable, lane_change_offsets=offsets))

@@ -129,9 +129,12 @@ def _fmt_line(d: float | None) -> str:
 
 
 def verify_chain(scene: Scene, chain: Chain, agent_ids: np.ndarray, poses: np.ndarray,
-                 config: VerifyConfig = VerifyConfig(), prompt_config: PromptConfig = PromptConfig()) -> Verification:
+                 config: VerifyConfig = VerifyConfig(), prompt_config: PromptConfig = PromptConfig(),
+                 lane_changes: tuple[str, ...] = ()) -> Verification:
     """Every factual claim of `chain` against `scene`. `agent_ids`: the scene ids in prompt order (`aK` is
-    `agent_ids[K]`); `poses (16, 3)`: the model's trajectory in the ego frame."""
+    `agent_ids[K]`); `poses (16, 3)`: the model's trajectory in the ego frame. `lane_changes`: the lane changes
+    the scene allows beyond the route's (`change_lane_left/right` into a parallel lane that passes a blocked
+    one, shield.blockage): a chain that announces one of them is right, not contradicting the route."""
     ctx = route_context(scene, prompt_config)
     checks: list[ClaimCheck] = []
 
@@ -157,7 +160,9 @@ def verify_chain(scene: Scene, chain: Chain, agent_ids: np.ndarray, poses: np.nd
 
     route = _route_maneuver(scene, prompt_config)
     if chain.maneuver in ROUTE_MANEUVERS:
-        checks.append(ClaimCheck("maneuver", chain.maneuver, route, chain.maneuver == route))
+        allowed = route if chain.maneuver not in lane_changes else f"{route} or {chain.maneuver} (lane blocked)"
+        checks.append(ClaimCheck("maneuver", chain.maneuver, allowed,
+                                 chain.maneuver == route or chain.maneuver in lane_changes))
 
     reasons = []
     if ctx.light in ("red", "yellow") and ctx.stop_line is not None and ctx.stop_line <= config.light_relevant_m:

@@ -13,6 +13,8 @@ RULE = "collision"
 _LEVELS = tuple(Level)
 _SIDES = tuple(x.name.lower() for x in Side)
 _VEHICLE = int(AgentType.VEHICLE)
+_STATIC_OBJECT = int(AgentType.STATIC_OBJECT)
+_STANDING_M = 0.2  # m an agent's centre may move over the window and still stand still
 _NONE, _HAZARD, _CRITICAL, _COLLISION = (int(x) for x in (Level.NONE, Level.HAZARD, Level.CRITICAL, Level.COLLISION))
 _FRONT, _REAR, _LEFT, _RIGHT = (int(x) for x in (Side.FRONT, Side.REAR, Side.LEFT, Side.RIGHT))
 
@@ -75,12 +77,14 @@ class ParallelTraffic:
 
 def parallel_traffic(times: np.ndarray, ego_centers: np.ndarray, ego_width: float, ego_speed: np.ndarray,
                      agent_types: np.ndarray, agent_sizes: np.ndarray, agent_centers: np.ndarray,
-                     window: np.ndarray, spec: ParallelTraffic) -> np.ndarray:
+                     window: np.ndarray, spec: ParallelTraffic, passable: np.ndarray | None = None) -> np.ndarray:
     """Which agents are vehicles driving beside the ego, roughly parallel, with a lateral gap that does not
     close. times: (T,); ego_centers: (T, 3) box centres; ego_speed: (T,) m/s or None (taken from the centres);
     agent_types: (N,); agent_sizes: (N, 2); agent_centers: (N, T, 3); window: (N, T) bool, the times that
     matter (valid and within the hazard distance). Heading, gap and side must hold at every window time; the
-    agent's mean speed over its window must reach min_speed unless the ego stands there. Returns (N,) bool."""
+    agent's mean speed over its window must reach min_speed unless the ego stands there. passable: (N,) bool,
+    the blockers of the ego's lane being passed (shield.blockage): standing still, any heading and static
+    objects count. Returns (N,) bool."""
     n, t = agent_centers.shape[:2]
     ai, ti = np.nonzero(window)
     if ai.size == 0:
@@ -94,12 +98,22 @@ def parallel_traffic(times: np.ndarray, ego_centers: np.ndarray, ego_width: floa
     gap = np.abs(lat) - 0.5 * ego_width - half                                         # lateral gap, m
     # parallel or anti-parallel (oncoming traffic keeping its own lane passes this close on every two-lane
     # road): the angle between the heading lines is <= tolerance iff |sin| <= sin(tolerance) (tolerance < pi/2)
-    bad = (sd > np.sin(min(spec.heading_tolerance, 0.5 * np.pi))) | (gap < spec.min_lateral_gap)
+    # a blocker being passed, standing still, is passed at any heading (a stalled car skewed across the kerb
+    # lane): its footprint does not move, so a lateral gap that holds at every time is the whole story
+    standing = np.zeros(n, bool)
+    if passable is not None and passable.any():
+        uniq, first = np.unique(ai, return_index=True)  # each agent's first window pair (ai is sorted)
+        start = np.zeros(n, int)
+        start[uniq] = first
+        moved = np.hypot(a[:, 0] - a[start[ai], 0], a[:, 1] - a[start[ai], 1])
+        standing = passable & (np.bincount(ai, weights=moved > _STANDING_M, minlength=n) == 0)
+    bad = ((sd > np.sin(min(spec.heading_tolerance, 0.5 * np.pi))) & ~standing[ai]) | (gap < spec.min_lateral_gap)
     # one side only (it cannot switch sides without the gap closing, but be explicit)
     cnt = np.bincount(ai, minlength=n)
     left = np.bincount(ai, weights=lat > 0, minlength=n)
     ok = (np.bincount(ai, weights=bad, minlength=n) == 0) & ((left == 0) | (left == cnt)) & (cnt > 0)
-    ok &= np.asarray(agent_types).astype(int) == _VEHICLE
+    types = np.asarray(agent_types).astype(int)
+    ok &= (types == _VEHICLE) | ((types == _STATIC_OBJECT) & standing)
     if spec.min_speed <= 0.0:          # the default: any speed counts, no speeds needed
         return ok
     # mean agent speed over its window (speed of the step arriving at each time; the first copies the next),
@@ -126,15 +140,16 @@ def collision_rule(times: np.ndarray, ego_centers: np.ndarray, ego_length: float
                    agent_ids: np.ndarray, agent_sizes: np.ndarray, agent_centers: np.ndarray,
                    agent_valid: np.ndarray, hazard: float = 3.0, critical: float = 1.5,
                    ego_corners: np.ndarray | None = None, agent_types: np.ndarray | None = None,
-                   parallel: ParallelTraffic | None = None, ego_speed: np.ndarray | None = None
-                   ) -> CollisionReport:
+                   parallel: ParallelTraffic | None = None, ego_speed: np.ndarray | None = None,
+                   passable: np.ndarray | None = None) -> CollisionReport:
     """times: (T,); ego_centers: (T, 3) ego box centres; agent_centers: (N, T, 3) agent box centres at the
     same times (interpolate first with motion.interp_predictions); agent_valid: (N, T).
     Per agent: min footprint distance over the horizon, its time, the ego side facing the agent, the level.
     The distance is exact when below `hazard`; otherwise it is an exact distance >= hazard (at the closest
     bounding circles when those never come within `hazard`), so the level is NONE either way.
     With `parallel` and `agent_types` (N,) given, a CRITICAL finding on the ego's left/right side that is
-    parallel traffic (see parallel_traffic; ego_speed: (T,) m/s, optional) is marked advisory."""
+    parallel traffic (see parallel_traffic; ego_speed: (T,) m/s, optional; passable: (N,) bool, the blockers
+    being passed) is marked advisory."""
     n, t = agent_centers.shape[0], times.shape[0]
     ids = np.asarray(agent_ids).astype(int)
     if n == 0 or t == 0:
@@ -172,7 +187,8 @@ def collision_rule(times: np.ndarray, ego_centers: np.ndarray, ego_length: float
             window = np.isfinite(d[ci]) & (d[ci] < hazard)
             types = np.asarray(agent_types).astype(int).reshape(-1)
             advisory[ci] = parallel_traffic(times, ego_centers, ego_width, ego_speed, types[ci], sizes[ci],
-                                            agent_centers[ci], window, parallel)
+                                            agent_centers[ci], window, parallel,
+                                            None if passable is None else np.asarray(passable, bool)[ci])
     viol = []
     thr = (0.0, hazard, critical, 0.0)
     for i in np.nonzero(level > _NONE)[0].tolist():

@@ -86,3 +86,17 @@ def test_nominal_path_follows_the_route_at_the_given_speed():
     step = np.linalg.norm(np.diff(np.vstack([[0.0, 0.0], p[:, :2]]), axis=0), axis=1)
     assert np.allclose(step[1:], 2.0, atol=0.05)  # 4 m/s x 0.5 s along the polyline (chord ~ arc)
     assert abs(p[0, 1]) < 1.5  # starts near the ego: it is on its route
+
+
+def test_a_lane_change_that_passes_a_blocked_lane_is_not_against_the_route():
+    scene, ids = _scene("handbuilt/red_light_intersection")
+    change = Chain(maneuver="change_lane_left", action="proceed")
+    plain = verify_chain(scene, change, ids, _straight(scene, 5.0))
+    assert "maneuver" in {c.field for c in plain.mismatches}  # the route says follow_lane
+    blocked = verify_chain(scene, change, ids, _straight(scene, 5.0), lane_changes=("change_lane_left",))
+    check = next(c for c in blocked.checks if c.field == "maneuver")
+    assert check.ok and "lane blocked" in check.actual
+    # the other side is still against the route
+    right = verify_chain(scene, dataclasses.replace(change, maneuver="change_lane_right"), ids,
+                         _straight(scene, 5.0), lane_changes=("change_lane_left",))
+    assert not next(c for c in right.checks if c.field == "maneuver").ok

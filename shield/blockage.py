@@ -1,0 +1,89 @@
+"""A lane blocked by something that will not move, and the parallel lanes the ego could pass it in.
+
+The rule (documented in `ProposalConfig.pass_blocked`): an agent blocks the ego's lane when, at the current
+step, it
+- stands still over the whole prediction (predicted displacement below `blocker_max_motion`),
+- overlaps the ego's corridor on the route centreline (the ego's half width plus `corridor_margin`),
+- lies ahead: its far edge not yet behind the ego's rear bumper plus `blocker_clearance` (the ego keeps
+  passing until it is clear of it), the nearest blocker's near edge within `blocker_lookahead` m of the rear
+  axle, and the others at most CHAIN_M beyond that (a warning triangle, then the car behind it: one blockage),
+- and gives a reason to believe it will stay: a static object (a cone, a warning triangle), or a vehicle
+  skewed against the lane (more than `blocker_skew` rad) or standing off the lane's centre (more than
+  `blocker_offcentre` m) — a stalled or double-parked car. A car queued in its lane, aligned and centred,
+  is not a blockage: it waits for a light or for traffic, and so does the ego.
+Pedestrians and cyclists are never blockers (they move on; the ego waits for them). What stands still along
+the blocked stretch (from STRETCH_M before the first blocker to STRETCH_M beyond the last), in the lane or
+beside it — the rest of a row of cones, a car parked beside the stalled one — is passed with it
+(`Blockage.passable_ids`: the shield passes those at any heading, with a lateral gap that holds)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import project_to_polyline, wrap_angle
+from .types import AgentType
+
+CHAIN_M = 40.0  # m beyond the lookahead that blockers still belong to the blockage the nearest one starts
+STRETCH_M = 5.0  # m before and after the blockers over which what stands still is passed with them
+
+
+@dataclass(frozen=True)
+class Blockage:
+    """The blockers (agent ids) and, along the route centreline from the ego's rear axle, the near edge of the
+    first and the far edge of the last (m)."""
+
+    agent_ids: tuple[int, ...]
+    s_near: float
+    s_far: float
+    passable_ids: tuple[int, ...] = ()  # the blockers and what stands beside them along the stretch
+
+
+def route_headings(route_xy: np.ndarray) -> np.ndarray:
+    """(P,) unwrapped heading of a polyline at each vertex (its outgoing segment; the last repeats)."""
+    d = np.diff(route_xy, axis=0)
+    h = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    return np.concatenate([h, h[-1:]])
+
+
+def find_blockage(prep, cfg) -> Blockage | None:
+    """The blockage of the ego's lane at this step (see the module docstring), or None. `prep`: a
+    PreparedScene with a route; `cfg`: a ShieldConfig."""
+    pc = cfg.proposals
+    if prep.route_xy is None or prep.agent_ids.size == 0:
+        return None
+    boxes, valid = prep.agent_boxes, prep.agent_valid
+    if boxes.shape[1] == 0:
+        return None
+    types = prep.agent_types
+    moved = np.where(valid, np.hypot(boxes[..., 0] - boxes[:, :1, 0], boxes[..., 1] - boxes[:, :1, 1]), 0.0)
+    still = valid[:, 0] & (moved.max(axis=1) < pc.blocker_max_motion) & \
+        (types != AgentType.PEDESTRIAN) & (types != AgentType.BICYCLE)
+    idx = np.nonzero(still)[0]
+    if idx.size == 0:
+        return None
+    now = boxes[idx, 0]
+    s, lat, _ = project_to_polyline(now[:, :2], prep.route_xy, prep.route_s)
+    s_ego = float(project_to_polyline(prep.pose0[None, :2], prep.route_xy, prep.route_s)[0][0])
+    dh = wrap_angle(now[:, 2] - np.interp(s, prep.route_s, route_headings(prep.route_xy)))
+    hl, hw = 0.5 * prep.agent_sizes[idx, 0], 0.5 * prep.agent_sizes[idx, 1]
+    ext_lat = hl * np.abs(np.sin(dh)) + hw * np.abs(np.cos(dh))
+    ext_s = hl * np.abs(np.cos(dh)) + hw * np.abs(np.sin(dh))
+    half_w = 0.5 * prep.ego.width + pc.corridor_margin
+    in_corridor = np.abs(lat) - ext_lat < half_w
+    rear = prep.ego.rear_axle_to_center - 0.5 * prep.ego.length  # rear bumper, from the rear axle (< 0)
+    ahead = (s - ext_s - s_ego < pc.blocker_lookahead + CHAIN_M) & (s + ext_s - s_ego > rear - pc.blocker_clearance)
+    # folded onto [0, pi/2]: a car standing reversed in its lane is as aligned as one facing forward
+    skew = np.minimum(np.abs(dh), np.pi - np.abs(dh))
+    stays = (types[idx] == AgentType.STATIC_OBJECT) | (skew > pc.blocker_skew) | (np.abs(lat) > pc.blocker_offcentre)
+    hit = in_corridor & ahead & stays
+    if not hit.any():
+        return None
+    near, far = s[hit] - ext_s[hit] - s_ego, s[hit] + ext_s[hit] - s_ego
+    if near.min() >= pc.blocker_lookahead:
+        return None
+    lo, hi = near.min() - STRETCH_M, far.max() + STRETCH_M
+    along = (s + ext_s - s_ego > lo) & (s - ext_s - s_ego < hi)
+    return Blockage(tuple(int(i) for i in prep.agent_ids[idx[hit]]), float(near.min()), float(far.max()),
+                    tuple(int(i) for i in prep.agent_ids[idx[hit | along]]))

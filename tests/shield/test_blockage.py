@@ -1,0 +1,119 @@
+"""A lane blocked by something that will not move (shield.blockage), and the rule proposals that pass it."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import shield
+from shield import AgentPredictions, Maneuver, PreparedScene, ShieldConfig
+from shield.blockage import find_blockage
+from shield.rules.collision import ParallelTraffic, collision_rule
+from shield.types import AgentType, EgoSpec, Level
+from tests.builders import H, road_map
+
+PASS = dataclasses.replace(ShieldConfig(), proposals=dataclasses.replace(ShieldConfig().proposals,
+                                                                          pass_blocked=True))
+
+
+def ego(x=0.0, v=10.0):
+    return EgoSpec(np.array([x, 0.0, 0.0]), v, 0.0)
+
+
+def agents(rows):
+    """rows: (x, y, heading, vx, type, (length, width)); constant velocity along +x over H (t = 0 first)."""
+    times = np.concatenate([[0.0], H])
+    boxes = np.zeros((len(rows), times.size, 3))
+    for i, (x, y, h, vx, _, _) in enumerate(rows):
+        boxes[i, :, 0] = x + vx * times
+        boxes[i, :, 1] = y
+        boxes[i, :, 2] = h
+    return AgentPredictions(np.arange(1, len(rows) + 1), np.array([r[4] for r in rows]),
+                            np.array([r[5] for r in rows], float), boxes, times)
+
+
+def prep(rows, x=0.0, v=10.0, offsets=(3.5,)):
+    m = dataclasses.replace(road_map(), lane_change_offsets=offsets)
+    return PreparedScene(ego(x, v), agents(rows), None, m)
+
+
+CAR = (4.6, 1.9)
+VEH, PED, STATIC = int(AgentType.VEHICLE), int(AgentType.PEDESTRIAN), int(AgentType.STATIC_OBJECT)
+
+
+def test_a_skewed_stationary_car_in_the_lane_is_a_blockage():
+    b = find_blockage(prep([(40.0, -0.8, 1.3, 0.0, VEH, CAR)]), PASS)
+    assert b is not None and b.agent_ids == (1,)
+    # its near edge along the route: 40 m less its half extent along the lane (skewed: mostly its width)
+    ext = 0.5 * (CAR[0] * abs(np.cos(1.3)) + CAR[1] * abs(np.sin(1.3)))
+    assert b.s_near == pytest.approx(40.0 - ext, abs=1e-6) and b.s_far == pytest.approx(40.0 + ext, abs=1e-6)
+
+
+@pytest.mark.parametrize("row, why", [
+    ((40.0, 0.0, 0.0, 0.0, VEH, CAR), "an aligned, centred stopped car is a queue, not a blockage"),
+    ((40.0, -0.8, 1.3, 0.5, VEH, CAR), "it moves (0.5 m/s: 4 m over the prediction)"),
+    ((40.0, 0.0, 1.3, 0.0, PED, (0.6, 0.6)), "pedestrians move on: the ego waits for them"),
+    ((40.0, -4.5, 1.3, 0.0, VEH, CAR), "beside the corridor, not in it"),
+    ((75.0, -0.8, 1.3, 0.0, VEH, CAR), "beyond the lookahead (60 m)"),
+    ((-8.0, -0.8, 1.3, 0.0, VEH, CAR), "behind the ego's rear bumper by more than the clearance"),
+])
+def test_what_is_not_a_blockage(row, why):
+    assert find_blockage(prep([row]), PASS) is None, why
+
+
+def test_static_objects_block_and_what_stands_along_the_stretch_is_passable():
+    # a cone in the lane, a car stalled off-centre 12 m on, and a parked car beside them (out of the corridor)
+    rows = [(30.0, 0.2, 0.0, 0.0, STATIC, (0.5, 0.5)), (42.0, -1.0, 0.0, 0.0, VEH, CAR),
+            (44.0, -4.8, 0.0, 0.0, VEH, CAR), (90.0, -4.8, 0.0, 0.0, VEH, CAR)]
+    b = find_blockage(prep(rows), PASS)
+    assert b.agent_ids == (1, 2)
+    assert set(b.passable_ids) == {1, 2, 3}  # the far one (90 m) is not along the blocked stretch
+
+
+def test_the_blockage_is_only_looked_for_when_passing_is_on_and_a_lane_is_there():
+    rows = [(40.0, -0.8, 1.3, 0.0, VEH, CAR)]
+    assert prep(rows).blockage(PASS) is not None
+    assert prep(rows).blockage(ShieldConfig()) is None              # the `rules` planner's setting
+    assert prep(rows, offsets=()).blockage(PASS) is None            # no parallel lane to pass in
+
+
+def test_rule_proposals_pass_a_blocked_lane_in_the_parallel_lane():
+    p = prep([(40.0, -0.8, 1.3, 0.0, VEH, CAR)])
+    passing = shield.plan_with_rules(p.ego, None, None, None, PASS, prep=p)
+    assert passing.lateral_offset == pytest.approx(3.5)
+    assert passing.lane_change == Maneuver.CHANGE_LANE_LEFT
+    assert passing.poses[:, 0].max() > 60.0  # it drives on past the car
+    fresh = prep([(40.0, -0.8, 1.3, 0.0, VEH, CAR)])
+    centre = shield.plan_with_rules(fresh.ego, None, None, None, ShieldConfig(), prep=fresh)
+    assert centre.lateral_offset in (-1.0, 0.0, 1.0) and centre.lane_change is None
+    assert centre.poses[:, 0].max() < 40.0  # the centre-line baseline stops behind it
+
+
+def test_no_pass_into_a_lane_with_a_car_alongside():
+    # a car in the parallel lane beside the ego at the same speed: every pass would hit it
+    rows = [(40.0, -0.8, 1.3, 0.0, VEH, CAR), (2.0, 3.5, 0.0, 10.0, VEH, CAR)]
+    p = prep(rows)
+    plan = shield.plan_with_rules(p.ego, None, None, None, PASS, prep=p)
+    assert plan.lane_change is None and plan.poses[:, 0].max() < 40.0
+
+
+def test_the_way_back_is_a_lane_change_right():
+    # the ego in the parallel lane, past the car: the proposals return to the route's lane, announced
+    p = PreparedScene(EgoSpec(np.array([60.0, 3.5, 0.0]), 10.0, 0.0), agents([(40.0, -0.8, 1.3, 0.0, VEH, CAR)]),
+                      None, dataclasses.replace(road_map(), lane_change_offsets=(3.5,)))
+    plan = shield.plan_with_rules(p.ego, None, None, None, PASS, prep=p)
+    assert plan.lateral_offset in (-1.0, 0.0, 1.0) and plan.lane_change == Maneuver.CHANGE_LANE_RIGHT
+
+
+def test_a_passable_blocker_beside_the_path_is_advisory_at_any_heading():
+    # the ego passes a skewed stalled car 1 m away (critical distance 1.5 m), the car standing still
+    times = 0.1 * np.arange(1, 41)
+    centres = np.column_stack([10.0 * times, np.full(40, 3.5), np.zeros(40)])
+    car = np.tile([20.0, -0.5, 1.3], (40, 1))[None]  # its left corner at y = 1.97: 0.58 m from the ego
+    kw = dict(agent_types=np.array([VEH]), parallel=ParallelTraffic())
+    off = collision_rule(times, centres, 4.6, 1.9, np.array([5]), np.array([CAR], float), car,
+                         np.ones((1, 40), bool), **kw)
+    assert off.level[0] == Level.CRITICAL and not off.violations[0].advisory  # not passable: blocking
+    on = collision_rule(times, centres, 4.6, 1.9, np.array([5]), np.array([CAR], float), car,
+                        np.ones((1, 40), bool), passable=np.array([True]), **kw)
+    assert on.level[0] == Level.CRITICAL and on.violations[0].advisory
