@@ -8,7 +8,7 @@ import numpy as np
 
 from .blockage import Blockage, find_blockage
 from .config import ShieldConfig
-from .geometry import box_corners, polyline_arclength, rear_axle_to_center
+from .geometry import FAST_PROJECTION_BUDGET, box_corners, polyline_arclength, project_to_polyline, rear_axle_to_center
 from .motion import Motion, interp_predictions
 from .rules import (
     ParallelTraffic,
@@ -22,6 +22,7 @@ from .rules import (
     speed_limit_rule,
     traffic_light_rule,
 )
+from .rules.occlusion import OccluderCaps, find_occluders, occlusion_rule
 from .types import (
     AgentPredictions,
     CollisionReport,
@@ -106,6 +107,7 @@ class PreparedScene:
         self.segments, self.crossable, self.boundary_index = prepare_boundaries(map_.boundaries)
         self._agents_cache: dict = {}
         self._blockage_cache: dict = {}
+        self._occluder_cache: dict = {}
 
     @property
     def route_s(self) -> np.ndarray | None:
@@ -135,6 +137,25 @@ class PreparedScene:
         if key not in self._blockage_cache:
             self._blockage_cache[key] = find_blockage(self, cfg)
         return self._blockage_cache[key]
+
+    def occluders(self, cfg: ShieldConfig) -> OccluderCaps | None:
+        """The occluders beside the ego's path (shield.rules.occlusion) when `cfg` is cautious of them, else
+        None; computed once per step and setting."""
+        pc = cfg.proposals
+        if not pc.occluder_caution:
+            return None
+        key = (pc.occluder_speed, pc.occluder_min_length, pc.occluder_lateral, pc.vru_caution_decel,
+               pc.blocker_max_motion, pc.corridor_margin)
+        if key not in self._occluder_cache:
+            self._occluder_cache[key] = find_occluders(self, cfg)
+        return self._occluder_cache[key]
+
+    def route_progress(self, xy: np.ndarray) -> np.ndarray:
+        """Arc length (...) along the route centreline of points (..., 2), from the ego's projection."""
+        shape = xy.shape[:-1]
+        s, _, _ = project_to_polyline(xy.reshape(-1, 2), self.route_xy, self.route_s, budget=FAST_PROJECTION_BUDGET)
+        s0 = project_to_polyline(self.pose0[None, :2], self.route_xy, self.route_s)[0][0]
+        return (s - s0).reshape(shape)
 
     def speed_limits_at(self, xy: np.ndarray) -> np.ndarray:
         if self.route_xy is None:
@@ -227,6 +248,9 @@ def check_trajectory(prep: PreparedScene, times, poses, maneuver=Maneuver.FOLLOW
             viol += speed_limit_rule(times, motion.speed, motion.accel, lim, cfg.speed_tolerance,
                                      cfg.at_limit_band, cfg.accel_at_limit_tolerance, prep.v0,
                                      cfg.overspeed_slowdown_decel, cfg.overspeed_slowdown_delay)
+    caps = prep.occluders(cfg)
+    if caps is not None:
+        viol += occlusion_rule(times, motion.speed, prep.route_progress(poses[:, :2]), caps)
     if sw.drivable_area:
         if prep.area is None:
             skipped.append("drivable_area")

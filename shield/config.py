@@ -87,6 +87,13 @@ class ProposalConfig:
     blocker_offcentre: float = setting(0.7, ge=0)  # ...or m off the lane's centre: double parked
     blocker_gap: float = setting(10.0, ge=0)  # m, front bumper to a blocker when waiting to pass: room to swing out
     pass_blend_min: float = setting(16.0, ge=0)  # m over which a lane change (to pass, or back) is made at least
+    # Occluders: a long vehicle standing beside the ego's path (a parked van or bus) hides whoever may step out
+    # in front of it; the ego passes its front end at no more than occluder_speed, slowing at
+    # vru_caution_decel. Off here (the `rules` baseline); the pipeline turns it on.
+    occluder_caution: bool = False
+    occluder_speed: float = setting(4.0, ge=0)  # m/s past the occluder's front end...
+    occluder_min_length: float = setting(5.5, gt=0)  # m: longer than any car: a van, a truck, a bus
+    occluder_lateral: float = setting(2.5, ge=0)  # m at most between it and the ego's corridor
 
     def __post_init__(self) -> None:
         validate(self)

@@ -19,6 +19,7 @@ from .types import AgentType, LightState
 _LINE_BACK_M = 1.5           # a red line up to this far behind the front bumper still holds the ego
 _PROJECT_EVERY_S = 0.5       # project agents onto the path every 0.5 s, interpolate between
 _END_MARGIN_M = 0.3          # the rear axle stops this far beyond end_stop at most (IDM standstill gap)
+_OCCLUDER_LEAD_M = 5.0       # m ahead at which a rollout reads an occluder's speed cap
 
 
 def _any_within(mask: np.ndarray, w: int) -> np.ndarray:
@@ -140,11 +141,16 @@ class PathObstacles:
         # from which a gentle stop is possible, so that it starting to cross is not an emergency
         edge = np.abs(lat[:, 0]) - ext_lat[:, 0] - self.half_w
         caution = vru & av[:, 0] & (s[:, 0] > 0) & (edge < pc.vru_caution_lateral) & (np.abs(v[:, 0]) < 1.0)
+        cap = np.full(path.cum_s.size, np.inf)
         if caution.any():
             room = (s[caution, 0] - ext_s[caution, 0])[None, :] - path.cum_s[:, None] - self.front - pc.idm_min_gap
-            cap = np.sqrt(pc.vru_caution_speed ** 2 + 2.0 * pc.vru_caution_decel * np.maximum(room, 0.0))
-            cap = np.where(path.cum_s[:, None] < s[caution, 0][None, :], cap, np.inf).min(axis=1)
-            self.cap_s = cap if np.isfinite(cap).any() else None
+            vru_cap = np.sqrt(pc.vru_caution_speed ** 2 + 2.0 * pc.vru_caution_decel * np.maximum(room, 0.0))
+            cap = np.where(path.cum_s[:, None] < s[caution, 0][None, :], vru_cap, np.inf).min(axis=1)
+        occluders = prep.occluders(self.cfg)
+        if occluders is not None:  # along the path as along the route: the paths here start at the ego
+            # read _OCCLUDER_LEAD_M ahead: the IDM lags a falling target, and the cap is a bound, not a target
+            cap = np.minimum(cap, occluders.cap(path.cum_s + _OCCLUDER_LEAD_M))
+        self.cap_s = cap if np.isfinite(cap).any() else None
         if group_lateral is None:
             lat_e = np.zeros((1, n, f))
         else:

@@ -25,6 +25,7 @@ from .longitudinal import rollout_along, sample_rollout
 from .motion import PathFrame, derive_motion_batch
 from .rules import pair_distances, traffic_light_rule
 from .rules.drivable_area import outside_distances
+from .rules.occlusion import TOLERANCE as OCCLUDER_TOLERANCE
 from .rules.traffic_light import red_crossings
 from .types import AgentPredictions, AgentType, EgoSpec, Level, LightState, Maneuver, Map, TrafficLights
 
@@ -170,6 +171,7 @@ def generate_rule_proposals(prep: PreparedScene, cfg: ShieldConfig | None = None
 
 
 _PER_SET_FIELDS = ("error_blend_curvature", "pass_blocked")  # a config's own, within a shared rollout
+_OCCLUDER_FIELDS = ("occluder_caution", "occluder_speed", "occluder_min_length", "occluder_lateral")
 
 
 def _blend_only(a: ShieldConfig, b: ShieldConfig) -> bool:
@@ -182,7 +184,16 @@ def _blend_only(a: ShieldConfig, b: ShieldConfig) -> bool:
     pa, pb = a.proposals, b.proposals
     return all(getattr(a, f.name) == getattr(b, f.name) for f in dataclasses.fields(a) if f.name != "proposals") \
         and all(getattr(pa, f.name) == getattr(pb, f.name) for f in dataclasses.fields(pa)
-                if f.name not in _PER_SET_FIELDS)
+                if f.name not in _PER_SET_FIELDS + _OCCLUDER_FIELDS)
+
+
+def _same_caution(prep: PreparedScene, a: ShieldConfig, b: ShieldConfig) -> bool:
+    """a and b roll out and score alike near occluders: the same occluder settings, or no occluder for the
+    cautious one to be cautious of."""
+    pa, pb = a.proposals, b.proposals
+    if all(getattr(pa, f) == getattr(pb, f) for f in _OCCLUDER_FIELDS):
+        return True
+    return all(prep.occluders(c) is None for c in (a, b))
 
 
 def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray | None) -> list[ProposalSet]:
@@ -257,7 +268,7 @@ def _drivable_gate(prep: PreparedScene, corners: np.ndarray, tol: float) -> np.n
 def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
                     cfg: ShieldConfig | None = None, reference_progress: float | None = None,
                     limits: np.ndarray | None = None, progress: np.ndarray | None = None,
-                    groups: np.ndarray | None = None) -> Scores:
+                    groups: np.ndarray | None = None, route_s: np.ndarray | None = None) -> Scores:
     """Score K trajectories (poses (K, T, 3) at times (T,)) with the shield's rules, nuPlan-style, all at once:
     gates (an at-fault collision — the agent not behind the ego — with a vehicle/VRU -> 0, with a static object
     -> 0.5; closer than the critical distance to an agent ahead in the ego's path, or to a pedestrian or cyclist
@@ -270,7 +281,9 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
     final poses projected on the route (arc length travelled without a route).
     limits: optional (K, T) speed limit at each pose (else looked up on the route). groups: optional (K,) ints,
     candidate sets scored in one call as if each were scored alone (the default reference progress is then
-    the best gated distance of the candidate's own group)."""
+    the best gated distance of the candidate's own group). With `cfg.proposals.occluder_caution`, a candidate
+    faster than the occluders' cap (shield.rules.occlusion) is gated to 0.5 like a near miss; route_s (K, T):
+    each pose's arc length along the route when known (else projected)."""
     cfg = cfg or ShieldConfig()
     pc = cfg.proposals
     ego = prep.ego
@@ -339,6 +352,10 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
         bad = ((m.accel > cfg.accel_max * kb) | (-m.accel > -cfg.accel_min * kb) |
                (np.abs(m.jerk) > cfg.jerk_max * kb) | (np.abs(m.yaw_rate) > cfg.yaw_rate_max * kb)).any(axis=1)
     comfort = np.where(bad, 0.0, 1.0)
+    caps = prep.occluders(cfg)
+    if caps is not None:
+        rs = route_s if route_s is not None else prep.route_progress(poses[..., :2])
+        gate *= np.where((m.speed > caps.cap(rs) + OCCLUDER_TOLERANCE).any(axis=1), 0.5, 1.0)
     if prep.stop_lines.shape[0]:
         gate *= np.where(red_crossings(prep.pose0, times, poses, ego.front_offset, 0.5 * ego.width,
                                        prep.stop_lines, prep.light_states, prep.light_times, prep.on_route),
@@ -387,7 +404,7 @@ def plan_with_rules_multi(prep: PreparedScene, cfgs: list[ShieldConfig],
     out: list[RulePlan | None] = [None] * len(cfgs)
     todo = list(range(len(cfgs)))
     while todo:
-        batch = [i for i in todo if _blend_only(cfgs[todo[0]], cfgs[i])]
+        batch = [i for i in todo if _blend_only(cfgs[todo[0]], cfgs[i]) and _same_caution(prep, cfgs[todo[0]], cfgs[i])]
         sets = _generate(prep, [cfgs[i] for i in batch], times)
         # the scorer's terms do not depend on the blend either: one call scores every set
         sub = _score_subset(sets[0].times)
@@ -395,6 +412,7 @@ def plan_with_rules_multi(prep: PreparedScene, cfgs: list[ShieldConfig],
         sc = score_proposals(prep, sets[0].times[sub], np.concatenate([c.poses[:, sub] for c in sets]),
                              cfgs[batch[0]], limits=np.concatenate([c.limits[:, sub] for c in sets]),
                              progress=np.concatenate([c.route_s[:, -1] for c in sets]),
+                             route_s=np.concatenate([c.route_s[:, sub] for c in sets]),
                              groups=np.repeat(np.arange(len(sets)), k))
         edges = np.concatenate([[0], np.cumsum(k)])
         for j, (i, cand) in enumerate(zip(batch, sets)):

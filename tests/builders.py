@@ -299,6 +299,26 @@ def one_agent(x, y=0.0, vx=0.0, size=(4.5, 2.0), typ=0, heading=0.0):
     return AgentPredictions(np.array([7]), np.array([typ]), np.array([size], float), boxes, H)
 
 
+def ego_spec(x=0.0, v=10.0, y=0.0):
+    """The shield's ego at (x, y) heading +x at v."""
+    from shield import EgoSpec
+
+    return EgoSpec(np.array([x, y, 0.0]), v, 0.0)
+
+
+def moving_agents(rows):
+    """The shield's agent predictions, t = 0 first, then H: rows (x, y, heading, vx, type, (length, width)),
+    each at constant velocity vx along +x; ids 1, 2, ..."""
+    times = np.concatenate([[0.0], H])
+    boxes = np.zeros((len(rows), times.size, 3))
+    for i, (x, y, h, vx, _, _) in enumerate(rows):
+        boxes[i, :, 0] = x + vx * times
+        boxes[i, :, 1] = y
+        boxes[i, :, 2] = h
+    return AgentPredictions(np.arange(1, len(rows) + 1), np.array([r[4] for r in rows]),
+                            np.array([r[5] for r in rows], float), boxes, times)
+
+
 def road_map(limit=13.0):
     cl = np.stack([np.linspace(-50, 250, 301), np.zeros(301)], axis=1)
     bnds = [LaneBoundary(cl + [0, 1.75], True), LaneBoundary(cl - [0, 1.75], True),

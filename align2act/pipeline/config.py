@@ -65,6 +65,9 @@ class PipelineConfig:
     # The rule proposals pass a lane blocked by something that will not move, in a parallel lane of the same
     # direction (shield.ProposalConfig.pass_blocked; the `rules` plan the selection compares with does not)
     pass_blocked: bool = True
+    # ... and pass the front of a long vehicle standing beside the path slowly: someone may step out from
+    # behind it (shield.ProposalConfig.occluder_caution; the selection's scorer gates plans that do not)
+    occluder_caution: bool = True
     # the executed plan is chosen among the LLM's and the rule proposals' candidates (needs the shield)
     selection: SelectionConfig = field(default_factory=SelectionConfig)
 

@@ -55,10 +55,15 @@ class Align2ActPlanner(Planner):
             # (the measurement that chose k: docs/measurements.md).
             self.rules_config = dataclasses.replace(
                 self.rules_config, proposals=dataclasses.replace(self.rules_config.proposals, error_blend_curvature=k))
-        if self.config.pass_blocked and not self.rules_config.proposals.pass_blocked:
-            self.rules_config = dataclasses.replace(
-                self.rules_config, proposals=dataclasses.replace(self.rules_config.proposals, pass_blocked=True))
-        self.base_rules_config = self.config.shield  # what the `rules` planner runs (no MPC blend, no passing)
+        pc = self.rules_config.proposals
+        self.rules_config = dataclasses.replace(self.rules_config, proposals=dataclasses.replace(
+            pc, pass_blocked=pc.pass_blocked or self.config.pass_blocked,
+            occluder_caution=pc.occluder_caution or self.config.occluder_caution))
+        # what the `rules` planner runs (no MPC blend, no passing, no occluder caution) ...
+        self.base_rules_config = self.config.shield
+        # ... and the scorer of the selection: the `rules` planner's, cautious of occluders as the pipeline is
+        self.select_config = dataclasses.replace(self.base_rules_config, proposals=dataclasses.replace(
+            self.base_rules_config.proposals, occluder_caution=self.rules_config.proposals.occluder_caution))
         self.shield = shield.Shield(self.rules_config) if self.config.shield.enabled else None
         self.smoother = mpc.make_smoother(self.config.mpc) if self.config.mpc.enabled else None
         # one smoother per proposal source: each warm-starts from its own plan of the step before (the LLM's
@@ -216,7 +221,7 @@ class Align2ActPlanner(Planner):
             best = self._rule_plans(inputs)[1]
             candidates.append(Candidate("rules", "rules", np.concatenate([scene.ego.pose[None], best.poses]),
                                         np.concatenate([[scene.ego.speed], best.speeds])))
-            sel = select_candidate(prep, PLAN_TIMES, candidates, self.base_rules_config, sel_cfg, self._selected,
+            sel = select_candidate(prep, PLAN_TIMES, candidates, self.select_config, sel_cfg, self._selected,
                                    scene.ego.state)
             self._selected = sel.name
             chosen = candidates[sel.index]

@@ -6,35 +6,19 @@ import numpy as np
 import pytest
 
 import shield
-from shield import AgentPredictions, Maneuver, PreparedScene, ShieldConfig
+from shield import Maneuver, PreparedScene, ShieldConfig
 from shield.blockage import find_blockage
 from shield.rules.collision import ParallelTraffic, collision_rule
-from shield.types import AgentType, EgoSpec, Level
-from tests.builders import H, road_map
+from shield.types import AgentType, Level
+from tests.builders import ego_spec, moving_agents, road_map
 
 PASS = dataclasses.replace(ShieldConfig(), proposals=dataclasses.replace(ShieldConfig().proposals,
                                                                           pass_blocked=True))
 
 
-def ego(x=0.0, v=10.0):
-    return EgoSpec(np.array([x, 0.0, 0.0]), v, 0.0)
-
-
-def agents(rows):
-    """rows: (x, y, heading, vx, type, (length, width)); constant velocity along +x over H (t = 0 first)."""
-    times = np.concatenate([[0.0], H])
-    boxes = np.zeros((len(rows), times.size, 3))
-    for i, (x, y, h, vx, _, _) in enumerate(rows):
-        boxes[i, :, 0] = x + vx * times
-        boxes[i, :, 1] = y
-        boxes[i, :, 2] = h
-    return AgentPredictions(np.arange(1, len(rows) + 1), np.array([r[4] for r in rows]),
-                            np.array([r[5] for r in rows], float), boxes, times)
-
-
 def prep(rows, x=0.0, v=10.0, offsets=(3.5,)):
     m = dataclasses.replace(road_map(), lane_change_offsets=offsets)
-    return PreparedScene(ego(x, v), agents(rows), None, m)
+    return PreparedScene(ego_spec(x, v), moving_agents(rows), None, m)
 
 
 CAR = (4.6, 1.9)
@@ -99,7 +83,7 @@ def test_no_pass_into_a_lane_with_a_car_alongside():
 
 def test_the_way_back_is_a_lane_change_right():
     # the ego in the parallel lane, past the car: the proposals return to the route's lane, announced
-    p = PreparedScene(EgoSpec(np.array([60.0, 3.5, 0.0]), 10.0, 0.0), agents([(40.0, -0.8, 1.3, 0.0, VEH, CAR)]),
+    p = PreparedScene(ego_spec(60.0, 10.0, y=3.5), moving_agents([(40.0, -0.8, 1.3, 0.0, VEH, CAR)]),
                       None, dataclasses.replace(road_map(), lane_change_offsets=(3.5,)))
     plan = shield.plan_with_rules(p.ego, None, None, None, PASS, prep=p)
     assert plan.lateral_offset in (-1.0, 0.0, 1.0) and plan.lane_change == Maneuver.CHANGE_LANE_RIGHT
