@@ -59,6 +59,7 @@ def register(subparsers) -> None:
                    help="trajectory frame (default: the one the model was trained with)")
     g.add_argument("--instruction", default=None, help="user instruction, e.g. 'yield to pedestrians'")
     g.add_argument("--no-constrained", action="store_true")
+    g.add_argument("--no-tie-facts", action="store_true", help="let the chain state a light other than the prompt's")
     g.add_argument("--temperature", type=float, default=0.0)
     g.add_argument("--top-p", type=float, default=0.75)
     g.add_argument("--max-new-tokens", type=positive_int, default=400)
@@ -73,6 +74,7 @@ def register(subparsers) -> None:
     e.add_argument("--frame-mode", choices=("ego", "route", "route_delta"), default=None,
                    help="trajectory frame (default: the one the model was trained with)")
     e.add_argument("--no-constrained", action="store_true")
+    e.add_argument("--no-tie-facts", action="store_true", help="let the chain state a light other than the prompt's")
     e.add_argument("--seed", type=int, default=1)
     e.set_defaults(func=_evaluate)
 
@@ -161,7 +163,7 @@ def _generate(args: argparse.Namespace) -> int:
     frame = sc.start_index if args.frame is None else args.frame
     model, tok = load_model(_model_path(args.model), args.dtype, adapter=args.adapter)
     gcfg = GenerationConfig(max_new_tokens=args.max_new_tokens, temperature=args.temperature, top_p=args.top_p,
-                            constrained=not args.no_constrained)
+                            constrained=not args.no_constrained, tie_stated_facts=not args.no_tie_facts)
     proposer = LLMProposer(Generator(model, tok, gcfg), _prompt_config(args))
     res = proposer.propose(sc.scene_at(frame), args.instruction)
     print(res.prompt.input)
@@ -184,7 +186,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     pcfg = _prompt_config(args)
     scenarios = scenarios_from_split(args.split, seed=args.seed, train_size=_train_size(args))
     samples, _ = build_samples(scenarios, args.n, length, pcfg, config=DataConfig(2, seed=args.seed))
-    gen = Generator(model, tok, GenerationConfig(constrained=not args.no_constrained), frame_mode=pcfg.frame_mode)
+    gen = Generator(model, tok, GenerationConfig(constrained=not args.no_constrained,
+                                                 tie_stated_facts=not args.no_tie_facts), frame_mode=pcfg.frame_mode)
     from tqdm import tqdm
     rep = evaluate(gen, tqdm(samples, desc="evaluate"), pcfg.frame_mode)
     print("\n".join(rep.lines()))

@@ -155,14 +155,43 @@ _BLANKS = " \t"
 _SECTIONS = ("Plan", "Hazards", "Traffic", "Action", "Trajectory")
 
 
-def grammar_regex(frame_mode: str = "ego", num_poses: int = NUM_POSES) -> str:
-    """The whole answer as one regular expression (used by constrained decoding)."""
+@dataclass(frozen=True)
+class StatedFacts:
+    """What the prompt states and the chain's Traffic step repeats: the light of the next stop line on the
+    route and that line's distance in dm (None: no light, or no line)."""
+
+    light: str
+    stop_line_dm: int | None = None
+
+    def traffic_re(self) -> str:
+        """TRAFFIC_RE with the light and the stop line fixed to these (speed and lane still free)."""
+        stop = f" {self.stop_line_dm}" if self.stop_line_dm is not None else ""
+        return (rf"Traffic: light {self.light}{stop}; speed {_alt(SPEED_STATES)}; "
+                rf"lane {_alt(LANE_STATES)}")
+
+
+_LIGHT_LINE = re.compile(rf"^Light: {_alt(LIGHTS)}(?: stop_line ({_UINT}))?$", re.MULTILINE)
+
+
+def stated_facts(prompt_input: str) -> StatedFacts | None:
+    """The facts a prompt's input text states (its `Light:` line), or None when it has no such line."""
+    m = _LIGHT_LINE.search(prompt_input)
+    if m is None:
+        return None
+    return StatedFacts(m.group(1), int(m.group(2)) if m.group(2) is not None else None)
+
+
+def grammar_regex(frame_mode: str = "ego", num_poses: int = NUM_POSES, facts: StatedFacts | None = None) -> str:
+    """The whole answer as one regular expression (used by constrained decoding). With `facts`, the Traffic
+    step must repeat the light and stop line the prompt states: the model still decides the maneuver, the
+    hazards, the action and the trajectory."""
     if frame_mode not in POSE_RES:
         raise ValueError(f"frame_mode: {frame_mode!r} is not one of {FRAME_MODES}")
     pose = POSE_RES[frame_mode]
     # strip capture groups: the decoder only needs acceptance
     plain = lambda r: r.replace("(?:", "\x00").replace("(", "(?:").replace("\x00", "(?:")  # noqa: E731
-    lines = [PLAN_RE, HAZARDS_RE, TRAFFIC_RE, ACTION_RE, f"Trajectory {frame_mode}:"]
+    traffic = TRAFFIC_RE if facts is None else facts.traffic_re()
+    lines = [PLAN_RE, HAZARDS_RE, traffic, ACTION_RE, f"Trajectory {frame_mode}:"]
     return "\n".join(plain(x) for x in lines) + "\n" + f"(?:{plain(pose)}\n){{{num_poses - 1}}}{plain(pose)}\n?"
 
 

@@ -21,6 +21,9 @@ class GenerationConfig:
     temperature: float = setting(0.0, ge=0)  # 0 = greedy (the paper)
     top_p: float = setting(0.75, gt=0, le=1)  # nucleus sampling when temperature > 0 (the paper: 0.75)
     constrained: bool = True  # the Align2ActChain grammar is enforced while decoding
+    # ... with the light and stop line the prompt states as the only Traffic step it allows (needs `constrained`):
+    # a stated fact is repeated, never contradicted; the model still decides the rest
+    tie_stated_facts: bool = True
     prefix_cache: bool = True  # the fixed instruction's KV cache is computed once and reused
     seed: int = 0
     # fast: our LLaMA decode path (align2act.llm.fast); transformers: the reference; auto: fast where it applies

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import torch
 
+from .chain import grammar_regex, stated_facts
 from .config import GenerationConfig
 from .prompt import alpaca_prefix, alpaca_suffix
 
@@ -276,7 +277,8 @@ class Generator:
         t_prefill = time.perf_counter() - t0
         processor = self._grammar() if cfg.constrained else None
         if processor is not None:
-            processor.reset()
+            facts = stated_facts(inp) if cfg.tie_stated_facts else None
+            processor.reset(grammar_regex(self.frame_mode, facts=facts))
         gen = torch.Generator().manual_seed(cfg.seed)
         eos = self.tokenizer.eos_token_id
         new: list[int] = []

@@ -189,6 +189,10 @@ def collision_rule(times: np.ndarray, ego_centers: np.ndarray, ego_length: float
             advisory[ci] = parallel_traffic(times, ego_centers, ego_width, ego_speed, types[ci], sizes[ci],
                                             agent_centers[ci], window, parallel,
                                             None if passable is None else np.asarray(passable, bool)[ci])
+    if passable is not None and parallel is not None:
+        # a blocker being passed stands still (shield.blockage): kept `min_lateral_gap` clear on any side (its
+        # corner, swerving out round it, is ahead of the ego's front), it is passed, not approached
+        advisory |= np.asarray(passable, bool) & (level == _CRITICAL) & (dmin >= parallel.min_lateral_gap)
     viol = []
     thr = (0.0, hazard, critical, 0.0)
     for i in np.nonzero(level > _NONE)[0].tolist():

@@ -179,3 +179,37 @@ def test_generator_grammar_follows_a_frame_mode_change():
     gen.frame_mode = "route_delta"
     second = gen._grammar()
     assert second is not first and gen._processor_mode == "route_delta"
+
+
+def test_stated_facts_are_read_from_the_prompt_and_tie_the_traffic_step():
+    from align2act.llm.chain import StatedFacts, grammar_regex, stated_facts
+
+    assert stated_facts("Ego: 0 0 0\nLight: green stop_line 183\nSpeed limit: 134") == StatedFacts("green", 183)
+    assert stated_facts("Light: none\nSpeed limit: 134") == StatedFacts("none", None)
+    assert stated_facts("Speed limit: 134") is None
+    import regex
+
+    tied = regex.compile(grammar_regex("route_delta", facts=StatedFacts("green", 183)))
+    free = regex.compile(grammar_regex("route_delta"))
+    head = "Plan: follow_lane keep\nHazards: none\n"
+    for line, ok in (("Traffic: light green 183; speed below; lane keep", True),
+                     ("Traffic: light red 157; speed below; lane keep", False),   # contradicts the prompt
+                     ("Traffic: light green 157; speed below; lane keep", False),  # another stop line
+                     ("Traffic: light green; speed at; lane keep", False)):
+        assert (tied.fullmatch(head + line + "\n", partial=True) is not None) == ok, line
+        assert free.fullmatch(head + line + "\n", partial=True) is not None
+
+
+@pytest.mark.slow
+def test_constrained_decoding_repeats_the_stated_light(model, tokenizer, samples):
+    """Even a random model writes the light and stop line its prompt states (and parses); switched off, the
+    grammar lets it write any."""
+    from align2act.llm.chain import stated_facts
+
+    gen = Generator(model, tokenizer, GenerationConfig(max_new_tokens=400))
+    for s in samples[:3]:
+        facts = stated_facts(s.prompt.input)
+        p = parse(gen.generate(s.prompt.instruction, s.prompt.input).text)
+        assert isinstance(p, Proposal)
+        assert p.chain.light == facts.light
+        assert (None if p.chain.stop_line is None else round(10 * p.chain.stop_line)) == facts.stop_line_dm

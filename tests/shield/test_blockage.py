@@ -101,3 +101,16 @@ def test_a_passable_blocker_beside_the_path_is_advisory_at_any_heading():
     on = collision_rule(times, centres, 4.6, 1.9, np.array([5]), np.array([CAR], float), car,
                         np.ones((1, 40), bool), passable=np.array([True]), **kw)
     assert on.level[0] == Level.CRITICAL and on.violations[0].advisory
+
+
+def test_a_passable_blocker_ahead_of_the_front_is_advisory_when_kept_clear():
+    # swerving out round a blocker's corner: the closest point is ahead of the ego's front, 0.8 m away
+    times = 0.1 * np.arange(1, 11)
+    centres = np.column_stack([np.linspace(0.0, 1.0, 10), np.zeros(10), np.zeros(10)])
+    box = np.tile([1.0 + 2.3 + 0.8 + 2.3, 0.0, 0.0], (10, 1))[None]  # 0.8 m beyond the ego's front
+    args = (times, centres, 4.6, 1.9, np.array([5]), np.array([CAR], float), box, np.ones((1, 10), bool))
+    kw = dict(agent_types=np.array([VEH]), parallel=ParallelTraffic())
+    plain = collision_rule(*args, **kw)
+    assert plain.violations[0].level == Level.CRITICAL and plain.violations[0].detail == "front"
+    assert not plain.violations[0].advisory
+    assert collision_rule(*args, passable=np.array([True]), **kw).violations[0].advisory
