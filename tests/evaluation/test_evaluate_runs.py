@@ -205,7 +205,8 @@ def test_a_signal_to_the_command_keeps_what_finished_and_stops_the_workers(short
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONPATH": str(REPO)})
     deadline = time.monotonic() + 300
-    while not list((out / "runs").rglob("*.json")) and time.monotonic() < deadline and proc.poll() is None:
+    # a finished result, not an atomic write's temp file (under load the signal could land between the two)
+    while not _stored(out) and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.2)
     assert proc.poll() is None, proc.communicate()
     workers = _children(proc.pid)
