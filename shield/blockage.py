@@ -47,29 +47,52 @@ def route_headings(route_xy: np.ndarray) -> np.ndarray:
     return np.concatenate([h, h[-1:]])
 
 
+def standing_still(prep, max_motion: float) -> np.ndarray:
+    """(N,) bool: agents valid now whose predicted box centre never moves `max_motion` m from where it is."""
+    boxes, valid = prep.agent_boxes, prep.agent_valid
+    moved = np.where(valid, np.hypot(boxes[..., 0] - boxes[:, :1, 0], boxes[..., 1] - boxes[:, :1, 1]), 0.0)
+    return valid[:, 0] & (moved.max(axis=1) < max_motion)
+
+
+@dataclass(frozen=True)
+class OnRoute:
+    """Agents now in the route centreline's frame: s (n,) arc length from the ego's projection, lat (n,) signed
+    offset (+ left), dh (n,) heading against the route, ext_s / ext_lat (n,) half extents along / across it."""
+
+    s: np.ndarray
+    lat: np.ndarray
+    dh: np.ndarray
+    ext_s: np.ndarray
+    ext_lat: np.ndarray
+
+
+def on_route(prep, idx: np.ndarray) -> OnRoute:
+    """The agents `idx` at t = 0 on the route of `prep` (a PreparedScene with a route)."""
+    now = prep.agent_boxes[idx, 0]
+    s, lat, _ = project_to_polyline(now[:, :2], prep.route_xy, prep.route_s)
+    s_ego = float(project_to_polyline(prep.pose0[None, :2], prep.route_xy, prep.route_s)[0][0])
+    dh = wrap_angle(now[:, 2] - np.interp(s, prep.route_s, route_headings(prep.route_xy)))
+    hl, hw = 0.5 * prep.agent_sizes[idx, 0], 0.5 * prep.agent_sizes[idx, 1]
+    return OnRoute(s - s_ego, lat, dh, hl * np.abs(np.cos(dh)) + hw * np.abs(np.sin(dh)),
+                   hl * np.abs(np.sin(dh)) + hw * np.abs(np.cos(dh)))
+
+
 def find_blockage(prep, cfg) -> Blockage | None:
     """The blockage of the ego's lane at this step (see the module docstring), or None. `prep`: a
     PreparedScene with a route; `cfg`: a ShieldConfig."""
     pc = cfg.proposals
     if prep.route_xy is None or prep.agent_ids.size == 0:
         return None
-    boxes, valid = prep.agent_boxes, prep.agent_valid
-    if boxes.shape[1] == 0:
+    if prep.agent_boxes.shape[1] == 0:
         return None
     types = prep.agent_types
-    moved = np.where(valid, np.hypot(boxes[..., 0] - boxes[:, :1, 0], boxes[..., 1] - boxes[:, :1, 1]), 0.0)
-    still = valid[:, 0] & (moved.max(axis=1) < pc.blocker_max_motion) & \
-        (types != AgentType.PEDESTRIAN) & (types != AgentType.BICYCLE)
+    still = standing_still(prep, pc.blocker_max_motion) & (types != AgentType.PEDESTRIAN) & \
+        (types != AgentType.BICYCLE)
     idx = np.nonzero(still)[0]
     if idx.size == 0:
         return None
-    now = boxes[idx, 0]
-    s, lat, _ = project_to_polyline(now[:, :2], prep.route_xy, prep.route_s)
-    s_ego = float(project_to_polyline(prep.pose0[None, :2], prep.route_xy, prep.route_s)[0][0])
-    dh = wrap_angle(now[:, 2] - np.interp(s, prep.route_s, route_headings(prep.route_xy)))
-    hl, hw = 0.5 * prep.agent_sizes[idx, 0], 0.5 * prep.agent_sizes[idx, 1]
-    ext_lat = hl * np.abs(np.sin(dh)) + hw * np.abs(np.cos(dh))
-    ext_s = hl * np.abs(np.cos(dh)) + hw * np.abs(np.sin(dh))
+    r = on_route(prep, idx)
+    s, lat, dh, ext_s, ext_lat, s_ego = r.s, r.lat, r.dh, r.ext_s, r.ext_lat, 0.0
     half_w = 0.5 * prep.ego.width + pc.corridor_margin
     in_corridor = np.abs(lat) - ext_lat < half_w
     rear = prep.ego.rear_axle_to_center - 0.5 * prep.ego.length  # rear bumper, from the rear axle (< 0)

@@ -14,8 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..blockage import route_headings
-from ..geometry import project_to_polyline, wrap_angle
+from ..blockage import on_route, standing_still
 from ..types import AgentType, Level, Violation
 
 RULE = "occlusion"
@@ -46,22 +45,14 @@ def find_occluders(prep, cfg) -> OccluderCaps | None:
     pc = cfg.proposals
     if prep.route_xy is None or prep.agent_ids.size == 0 or prep.agent_boxes.shape[1] == 0:
         return None
-    boxes, valid = prep.agent_boxes, prep.agent_valid
-    moved = np.where(valid, np.hypot(boxes[..., 0] - boxes[:, :1, 0], boxes[..., 1] - boxes[:, :1, 1]), 0.0)
-    cand = valid[:, 0] & (prep.agent_types == AgentType.VEHICLE) & (prep.agent_sizes[:, 0] >= pc.occluder_min_length) \
-        & (moved.max(axis=1) < pc.blocker_max_motion)
+    cand = standing_still(prep, pc.blocker_max_motion) & (prep.agent_types == AgentType.VEHICLE) & \
+        (prep.agent_sizes[:, 0] >= pc.occluder_min_length)
     idx = np.nonzero(cand)[0]
     if idx.size == 0:
         return None
-    now = boxes[idx, 0]
-    s, lat, _ = project_to_polyline(now[:, :2], prep.route_xy, prep.route_s)
-    s_ego = float(project_to_polyline(prep.pose0[None, :2], prep.route_xy, prep.route_s)[0][0])
-    dh = wrap_angle(now[:, 2] - np.interp(s, prep.route_s, route_headings(prep.route_xy)))
-    hl, hw = 0.5 * prep.agent_sizes[idx, 0], 0.5 * prep.agent_sizes[idx, 1]
-    ext_lat = hl * np.abs(np.sin(dh)) + hw * np.abs(np.cos(dh))
-    ext_s = hl * np.abs(np.cos(dh)) + hw * np.abs(np.sin(dh))
-    edge = np.abs(lat) - ext_lat - (0.5 * prep.ego.width + pc.corridor_margin)
-    front = s + ext_s - s_ego
+    r = on_route(prep, idx)
+    edge = np.abs(r.lat) - r.ext_lat - (0.5 * prep.ego.width + pc.corridor_margin)
+    front = r.s + r.ext_s
     hit = (edge >= 0.0) & (edge < pc.occluder_lateral) & (front > 0.0)
     if not hit.any():
         return None
