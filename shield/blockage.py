@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import project_to_polyline, wrap_angle
+from .geometry import interpolate_polyline, project_to_polyline, wrap_angle
 from .types import AgentType
 
 CHAIN_M = 40.0  # m beyond the lookahead that blockers still belong to the blockage the nearest one starts
@@ -38,13 +38,6 @@ class Blockage:
     s_near: float
     s_far: float
     passable_ids: tuple[int, ...] = ()  # the blockers and what stands beside them along the stretch
-
-
-def route_headings(route_xy: np.ndarray) -> np.ndarray:
-    """(P,) unwrapped heading of a polyline at each vertex (its outgoing segment; the last repeats)."""
-    d = np.diff(route_xy, axis=0)
-    h = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-    return np.concatenate([h, h[-1:]])
 
 
 def standing_still(prep, max_motion: float) -> np.ndarray:
@@ -70,10 +63,9 @@ def on_route(prep, idx: np.ndarray) -> OnRoute:
     """The agents `idx` at t = 0 on the route of `prep` (a PreparedScene with a route)."""
     now = prep.agent_boxes[idx, 0]
     s, lat, _ = project_to_polyline(now[:, :2], prep.route_xy, prep.route_s)
-    s_ego = float(project_to_polyline(prep.pose0[None, :2], prep.route_xy, prep.route_s)[0][0])
-    dh = wrap_angle(now[:, 2] - np.interp(s, prep.route_s, route_headings(prep.route_xy)))
+    dh = wrap_angle(now[:, 2] - interpolate_polyline(prep.route_xy, prep.route_s, s)[1])
     hl, hw = 0.5 * prep.agent_sizes[idx, 0], 0.5 * prep.agent_sizes[idx, 1]
-    return OnRoute(s - s_ego, lat, dh, hl * np.abs(np.cos(dh)) + hw * np.abs(np.sin(dh)),
+    return OnRoute(s - prep.ego_route_s, lat, dh, hl * np.abs(np.cos(dh)) + hw * np.abs(np.sin(dh)),
                    hl * np.abs(np.sin(dh)) + hw * np.abs(np.cos(dh)))
 
 
@@ -92,21 +84,21 @@ def find_blockage(prep, cfg) -> Blockage | None:
     if idx.size == 0:
         return None
     r = on_route(prep, idx)
-    s, lat, dh, ext_s, ext_lat, s_ego = r.s, r.lat, r.dh, r.ext_s, r.ext_lat, 0.0
+    s, lat, dh, ext_s, ext_lat = r.s, r.lat, r.dh, r.ext_s, r.ext_lat
     half_w = 0.5 * prep.ego.width + pc.corridor_margin
     in_corridor = np.abs(lat) - ext_lat < half_w
     rear = prep.ego.rear_axle_to_center - 0.5 * prep.ego.length  # rear bumper, from the rear axle (< 0)
-    ahead = (s - ext_s - s_ego < pc.blocker_lookahead + CHAIN_M) & (s + ext_s - s_ego > rear - pc.blocker_clearance)
+    ahead = (s - ext_s < pc.blocker_lookahead + CHAIN_M) & (s + ext_s > rear - pc.blocker_clearance)
     # folded onto [0, pi/2]: a car standing reversed in its lane is as aligned as one facing forward
     skew = np.minimum(np.abs(dh), np.pi - np.abs(dh))
     stays = (types[idx] == AgentType.STATIC_OBJECT) | (skew > pc.blocker_skew) | (np.abs(lat) > pc.blocker_offcentre)
     hit = in_corridor & ahead & stays
     if not hit.any():
         return None
-    near, far = s[hit] - ext_s[hit] - s_ego, s[hit] + ext_s[hit] - s_ego
+    near, far = s[hit] - ext_s[hit], s[hit] + ext_s[hit]
     if near.min() >= pc.blocker_lookahead:
         return None
     lo, hi = near.min() - STRETCH_M, far.max() + STRETCH_M
-    along = (s + ext_s - s_ego > lo) & (s - ext_s - s_ego < hi)
+    along = (s + ext_s > lo) & (s - ext_s < hi)
     return Blockage(tuple(int(i) for i in prep.agent_ids[idx[hit]]), float(near.min()), float(far.max()),
                     tuple(int(i) for i in prep.agent_ids[idx[hit | along]]))

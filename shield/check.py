@@ -106,8 +106,8 @@ class PreparedScene:
         self.area = prepare_drivable_area(map_.drivable_area)
         self.segments, self.crossable, self.boundary_index = prepare_boundaries(map_.boundaries)
         self._agents_cache: dict = {}
-        self._blockage_cache: dict = {}
-        self._occluder_cache: dict = {}
+        self._found: dict = {}  # (what, settings) -> the blockage or occluders found (see _once)
+        self._ego_route_s: float | None = None
 
     @property
     def route_s(self) -> np.ndarray | None:
@@ -132,11 +132,8 @@ class PreparedScene:
         pc = cfg.proposals
         if not pc.pass_blocked or not self.lane_change_offsets:
             return None
-        key = (pc.blocker_max_motion, pc.blocker_lookahead, pc.blocker_clearance, pc.blocker_skew,
-               pc.blocker_offcentre, pc.corridor_margin)
-        if key not in self._blockage_cache:
-            self._blockage_cache[key] = find_blockage(self, cfg)
-        return self._blockage_cache[key]
+        return self._once(find_blockage, cfg, pc.blocker_max_motion, pc.blocker_lookahead, pc.blocker_clearance,
+                          pc.blocker_skew, pc.blocker_offcentre, pc.corridor_margin)
 
     def occluders(self, cfg: ShieldConfig) -> OccluderCaps | None:
         """The occluders beside the ego's path (shield.rules.occlusion) when `cfg` is cautious of them, else
@@ -144,18 +141,27 @@ class PreparedScene:
         pc = cfg.proposals
         if not pc.occluder_caution:
             return None
-        key = (pc.occluder_speed, pc.occluder_min_length, pc.occluder_lateral, pc.vru_caution_decel,
-               pc.blocker_max_motion, pc.corridor_margin)
-        if key not in self._occluder_cache:
-            self._occluder_cache[key] = find_occluders(self, cfg)
-        return self._occluder_cache[key]
+        return self._once(find_occluders, cfg, pc.occluder_speed, pc.occluder_min_length, pc.occluder_lateral,
+                          pc.vru_caution_decel, pc.blocker_max_motion, pc.corridor_margin)
+
+    def _once(self, find, cfg: ShieldConfig, *settings):
+        """find(self, cfg), computed once per step for the settings it reads."""
+        key = (find, settings)
+        if key not in self._found:
+            self._found[key] = find(self, cfg)
+        return self._found[key]
+
+    @property
+    def ego_route_s(self) -> float:
+        """Arc length of the ego's rear axle projected on the route centreline (a route must be there)."""
+        if self._ego_route_s is None:
+            self._ego_route_s = float(project_to_polyline(self.pose0[None, :2], self.route_xy, self.route_s)[0][0])
+        return self._ego_route_s
 
     def route_progress(self, xy: np.ndarray) -> np.ndarray:
         """Arc length (...) along the route centreline of points (..., 2), from the ego's projection."""
-        shape = xy.shape[:-1]
         s, _, _ = project_to_polyline(xy.reshape(-1, 2), self.route_xy, self.route_s, budget=FAST_PROJECTION_BUDGET)
-        s0 = project_to_polyline(self.pose0[None, :2], self.route_xy, self.route_s)[0][0]
-        return (s - s0).reshape(shape)
+        return (s - self.ego_route_s).reshape(xy.shape[:-1])
 
     def speed_limits_at(self, xy: np.ndarray) -> np.ndarray:
         if self.route_xy is None:

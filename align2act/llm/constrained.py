@@ -62,20 +62,14 @@ class GrammarLogitsProcessor(LogitsProcessor):
         self.vocab = len(strings)
         self._partial: dict[str, bool] = {}
         self._full: dict[str, bool] = {}
-        self._compiled: dict[str, regex.Pattern] = {self.pattern.pattern: self.pattern}
 
     def reset(self, pattern: str | None = None) -> None:
         """Before an answer: drop the memo (the answers depend only on the text; it stays small), and switch
-        to `pattern` when one is given (compiled patterns are kept: a few facts recur)."""
+        to `pattern` when one is given (`regex` keeps recent compiled patterns: a few facts recur)."""
         self._partial.clear()
         self._full.clear()
         if pattern is not None and pattern != self.pattern.pattern:
-            compiled = self._compiled.get(pattern)
-            if compiled is None:
-                if len(self._compiled) > 64:
-                    self._compiled.clear()
-                compiled = self._compiled[pattern] = regex.compile(pattern)
-            self.pattern = compiled
+            self.pattern = regex.compile(pattern)
 
     def text_of(self, new_ids) -> str:
         return "".join(self.strings[int(i)] for i in new_ids)

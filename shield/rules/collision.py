@@ -13,8 +13,6 @@ RULE = "collision"
 _LEVELS = tuple(Level)
 _SIDES = tuple(x.name.lower() for x in Side)
 _VEHICLE = int(AgentType.VEHICLE)
-_STATIC_OBJECT = int(AgentType.STATIC_OBJECT)
-_STANDING_M = 0.2  # m an agent's centre may move over the window and still stand still
 _NONE, _HAZARD, _CRITICAL, _COLLISION = (int(x) for x in (Level.NONE, Level.HAZARD, Level.CRITICAL, Level.COLLISION))
 _FRONT, _REAR, _LEFT, _RIGHT = (int(x) for x in (Side.FRONT, Side.REAR, Side.LEFT, Side.RIGHT))
 
@@ -77,14 +75,12 @@ class ParallelTraffic:
 
 def parallel_traffic(times: np.ndarray, ego_centers: np.ndarray, ego_width: float, ego_speed: np.ndarray,
                      agent_types: np.ndarray, agent_sizes: np.ndarray, agent_centers: np.ndarray,
-                     window: np.ndarray, spec: ParallelTraffic, passable: np.ndarray | None = None) -> np.ndarray:
+                     window: np.ndarray, spec: ParallelTraffic) -> np.ndarray:
     """Which agents are vehicles driving beside the ego, roughly parallel, with a lateral gap that does not
     close. times: (T,); ego_centers: (T, 3) box centres; ego_speed: (T,) m/s or None (taken from the centres);
     agent_types: (N,); agent_sizes: (N, 2); agent_centers: (N, T, 3); window: (N, T) bool, the times that
     matter (valid and within the hazard distance). Heading, gap and side must hold at every window time; the
-    agent's mean speed over its window must reach min_speed unless the ego stands there. passable: (N,) bool,
-    the blockers of the ego's lane being passed (shield.blockage): standing still, any heading and static
-    objects count. Returns (N,) bool."""
+    agent's mean speed over its window must reach min_speed unless the ego stands there. Returns (N,) bool."""
     n, t = agent_centers.shape[:2]
     ai, ti = np.nonzero(window)
     if ai.size == 0:
@@ -98,22 +94,12 @@ def parallel_traffic(times: np.ndarray, ego_centers: np.ndarray, ego_width: floa
     gap = np.abs(lat) - 0.5 * ego_width - half                                         # lateral gap, m
     # parallel or anti-parallel (oncoming traffic keeping its own lane passes this close on every two-lane
     # road): the angle between the heading lines is <= tolerance iff |sin| <= sin(tolerance) (tolerance < pi/2)
-    # a blocker being passed, standing still, is passed at any heading (a stalled car skewed across the kerb
-    # lane): its footprint does not move, so a lateral gap that holds at every time is the whole story
-    standing = np.zeros(n, bool)
-    if passable is not None and passable.any():
-        uniq, first = np.unique(ai, return_index=True)  # each agent's first window pair (ai is sorted)
-        start = np.zeros(n, int)
-        start[uniq] = first
-        moved = np.hypot(a[:, 0] - a[start[ai], 0], a[:, 1] - a[start[ai], 1])
-        standing = passable & (np.bincount(ai, weights=moved > _STANDING_M, minlength=n) == 0)
-    bad = ((sd > np.sin(min(spec.heading_tolerance, 0.5 * np.pi))) & ~standing[ai]) | (gap < spec.min_lateral_gap)
+    bad = (sd > np.sin(min(spec.heading_tolerance, 0.5 * np.pi))) | (gap < spec.min_lateral_gap)
     # one side only (it cannot switch sides without the gap closing, but be explicit)
     cnt = np.bincount(ai, minlength=n)
     left = np.bincount(ai, weights=lat > 0, minlength=n)
     ok = (np.bincount(ai, weights=bad, minlength=n) == 0) & ((left == 0) | (left == cnt)) & (cnt > 0)
-    types = np.asarray(agent_types).astype(int)
-    ok &= (types == _VEHICLE) | ((types == _STATIC_OBJECT) & standing)
+    ok &= np.asarray(agent_types).astype(int) == _VEHICLE
     if spec.min_speed <= 0.0:          # the default: any speed counts, no speeds needed
         return ok
     # mean agent speed over its window (speed of the step arriving at each time; the first copies the next),
@@ -148,8 +134,9 @@ def collision_rule(times: np.ndarray, ego_centers: np.ndarray, ego_length: float
     The distance is exact when below `hazard`; otherwise it is an exact distance >= hazard (at the closest
     bounding circles when those never come within `hazard`), so the level is NONE either way.
     With `parallel` and `agent_types` (N,) given, a CRITICAL finding on the ego's left/right side that is
-    parallel traffic (see parallel_traffic; ego_speed: (T,) m/s, optional; passable: (N,) bool, the blockers
-    being passed) is marked advisory."""
+    parallel traffic (see parallel_traffic; ego_speed: (T,) m/s, optional) is marked advisory, and so is a
+    CRITICAL finding, on any side, with `passable` (N,) bool (the blockers being passed, shield.blockage) whose
+    footprints stay `parallel.min_lateral_gap` apart."""
     n, t = agent_centers.shape[0], times.shape[0]
     ids = np.asarray(agent_ids).astype(int)
     if n == 0 or t == 0:
@@ -187,11 +174,11 @@ def collision_rule(times: np.ndarray, ego_centers: np.ndarray, ego_length: float
             window = np.isfinite(d[ci]) & (d[ci] < hazard)
             types = np.asarray(agent_types).astype(int).reshape(-1)
             advisory[ci] = parallel_traffic(times, ego_centers, ego_width, ego_speed, types[ci], sizes[ci],
-                                            agent_centers[ci], window, parallel,
-                                            None if passable is None else np.asarray(passable, bool)[ci])
+                                            agent_centers[ci], window, parallel)
     if passable is not None and parallel is not None:
-        # a blocker being passed stands still (shield.blockage): kept `min_lateral_gap` clear on any side (its
-        # corner, swerving out round it, is ahead of the ego's front), it is passed, not approached
+        # a blocker being passed stands still (shield.blockage), at any heading (a stalled car skewed across the
+        # kerb lane): kept `min_lateral_gap` clear on any side (its corner, swerving out round it, is ahead of
+        # the ego's front), it is passed, not approached
         advisory |= np.asarray(passable, bool) & (level == _CRITICAL) & (dmin >= parallel.min_lateral_gap)
     viol = []
     thr = (0.0, hazard, critical, 0.0)
