@@ -3,7 +3,7 @@ constrained decoding and prefix caching, for every model available, in one run; 
 candidate pose formats.
 
     .venv/bin/python benchmarks/bench_llm.py [--models tiny,embedded,smollm2] [--plans 4] [--threads 2]
-    .venv/bin/python benchmarks/bench_llm.py --backends [--plans 20]   # old vs new decode path only
+    .venv/bin/python benchmarks/bench_llm.py --backends [--plans 20]   # the decode paths side by side only
 
 Models: `tiny` (random LLaMA, corpus tokenizer: the decode-loop overhead), `embedded` (the committed embedded
 default, or --embedded PATH), `smollm2` (the converted SmolLM2-135M-Instruct, when converted). The
@@ -89,41 +89,63 @@ def bench_model(name, model, tok, samples, plans: int, max_new: int, frame_mode:
               f"{np.median(per_tok):8.2f} | {np.mean(new):7.0f} | {np.median(prefill):10.0f} | {ok}/{plans}")
 
 
-def bench_backends(name, model, tok, samples, plans: int, frame_mode: str = "ego") -> None:
+def planner_prompts(plans: int, prompt_config) -> list:
+    """Prompts as a planner asks them: consecutive frames one second apart, a few scenarios in turn."""
+    from align2act.llm.prompt import build_prompt
+    from align2act.scenarios.registry import get_scenario
+
+    sids = ("builtin/starting_left_turn/3", "builtin/following_lane_with_lead/2",
+            "builtin/waiting_for_pedestrian_to_cross/1", "builtin/high_magnitude_speed/4")
+    per = max(1, -(-plans // len(sids)))
+    out = []
+    for sid in sids:
+        sc = get_scenario(sid)
+        out += [build_prompt(sc.scene_at(f), prompt_config) for f in range(20, 20 + 10 * per, 10)]
+    return out[:plans]
+
+
+def bench_backends(name, model, tok, prompts, frame_mode: str = "ego") -> None:
     """The decode paths side by side on the same prompts, interleaved prompt by prompt (a shared machine's
     load then hits all of them alike): transformers with torch's default threads (the path before the fast
-    one), transformers on one thread, and the fast path on one thread (the default). Constrained greedy
-    decoding with the prefix cache, as the planner runs it; the answers must be token-identical."""
+    one), transformers on one thread, the fast path's torch engine (the default before the numpy one), the
+    numpy engine without and with draft tokens (the default). Constrained greedy decoding with the prefix
+    cache, as the planner runs it, on prompts one second apart; the answers must be token-identical."""
     import torch
 
     from align2act.llm.model import GenerationConfig, Generator
 
-    paths = {"transformers, torch threads": GenerationConfig(backend="transformers", num_threads=None),
-             "transformers, 1 thread": GenerationConfig(backend="transformers", num_threads=1),
-             "fast, 1 thread (default)": GenerationConfig(backend="fast", num_threads=1)}
-    gens = {k: Generator(model, tok, c, frame_mode=frame_mode) for k, c in paths.items()}
+    paths = {"transformers, torch threads": ("auto", GenerationConfig(backend="transformers", num_threads=None,
+                                                                      draft_tokens=0)),
+             "transformers, 1 thread": ("auto", GenerationConfig(backend="transformers", draft_tokens=0)),
+             "fast torch, 1 thread": ("torch", GenerationConfig(backend="fast", draft_tokens=0)),
+             "fast numpy, no drafts": ("numpy", GenerationConfig(backend="fast", draft_tokens=0)),
+             "fast numpy + drafts (default)": ("auto", GenerationConfig(backend="fast"))}
+    gens = {k: Generator(model, tok, c, frame_mode=frame_mode, fast_engine=e) for k, (e, c) in paths.items()}
     for g in gens.values():  # warm-up (and prefix cache fill)
-        g.generate(samples[0][1].prompt.instruction, samples[0][1].prompt.input)
+        g.generate(prompts[0].instruction, prompts[0].input)
     plan_ms = {k: [] for k in gens}
     tok_ms = {k: [] for k in gens}
+    accepted = {k: [] for k in gens}
     same = 0
-    for k in range(plans):
-        s = samples[k % len(samples)][1]
+    for p in prompts:
         ids = []
         for key, g in gens.items():
-            r = g.generate(s.prompt.instruction, s.prompt.input)
+            r = g.generate(p.instruction, p.input)
             plan_ms[key].append(r.seconds * 1000)
             tok_ms[key].append((r.seconds - r.prefill_seconds) * 1000 / max(1, r.new_tokens))
+            accepted[key].append(r.accepted / max(1, r.new_tokens))
             ids.append(r.token_ids)
         same += all(i == ids[0] for i in ids)
-    print(f"\n== {name}: decode paths, {plans} plans, torch default threads {torch.get_num_threads()}; "
-          f"token-identical answers {same}/{plans}")
+    print(f"\n== {name}: decode paths, {len(prompts)} plans, torch default threads {torch.get_num_threads()}; "
+          f"token-identical answers {same}/{len(prompts)}")
     base = "transformers, torch threads"
-    print(f"{'path':>28} | {'ms/token p50':>12} {'p95':>7} | {'ms/plan p50':>11} {'p95':>7} | x faster (plan p50)")
+    print(f"{'path':>30} | {'ms/token p50':>12} {'p95':>7} | {'ms/plan p50':>11} {'p95':>7} | drafted share | "
+          f"x faster (plan p50)")
     for key in gens:
         t, p = np.array(tok_ms[key]), np.array(plan_ms[key])
-        print(f"{key:>28} | {np.median(t):12.2f} {np.percentile(t, 95):7.2f} | {np.median(p):11.0f} "
-              f"{np.percentile(p, 95):7.0f} | {np.median(plan_ms[base]) / np.median(p):.2f}")
+        print(f"{key:>30} | {np.median(t):12.2f} {np.percentile(t, 95):7.2f} | {np.median(p):11.0f} "
+              f"{np.percentile(p, 95):7.0f} | {np.mean(accepted[key]):13.2f} | "
+              f"{np.median(plan_ms[base]) / np.median(p):.2f}")
 
 
 def load_seconds() -> dict[str, float]:
@@ -156,7 +178,7 @@ def main() -> None:
         print(load_seconds())
         model, tok = load_model(path)
         pc = load_prompt_config(path)
-        bench_backends("embedded", model, tok, scenes_and_answers(max(args.plans, 4), pc), args.plans, pc.frame_mode)
+        bench_backends("embedded", model, tok, planner_prompts(max(args.plans, 4), pc), pc.frame_mode)
         return
 
     torch.set_num_threads(args.threads)

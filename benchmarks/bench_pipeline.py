@@ -12,6 +12,11 @@ load hits both. Wall time per stage (the planner's own `stage_s`) and the CPU ti
 (less sensitive to other processes on a shared machine) are printed, with medians, p90 and their ratios.
 
     python benchmarks/bench_pipeline.py [--scenarios N] [--rounds R] [--baseline-ref REF | --no-baseline]
+    python benchmarks/bench_pipeline.py --config default   # with the LLM: the amortised step
+
+With `--config` naming a pipeline with the LLM (default: `no_llm`), the rows also give the amortised step:
+the planner's whole time per step (LLM calls included, one every `replan_every` steps) averaged over each
+scenario. Target (issue 12): at most 50 ms with the LLM replanning every second.
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ STAGES = ("adapter", "proposal", "shield", "mpc", "select")
 DEFAULT_BASELINE = "d58e371"  # the pipeline before the per-step sharing of rollouts, scores and scene
 
 
-def _worker(n_scenarios: int) -> None:
+def _worker(n_scenarios: int, config: str = "no_llm") -> None:
     """Measure the tree this process imports; print one JSON line: per call ms for every stage, the sum
     proposal + shield + mpc, and the CPU time of the whole call."""
     from align2act.pipeline import Align2ActPlanner
@@ -40,9 +45,9 @@ def _worker(n_scenarios: int) -> None:
     from align2act.sim.simulator import simulate
 
     ids = list_scenarios("handbuilt") + list_scenarios("builtin-test14")[::10][:n_scenarios]
-    out: dict[str, list[float]] = {k: [] for k in STAGES + ("psm", "step", "cpu")}
+    out: dict[str, list[float]] = {k: [] for k in STAGES + ("psm", "step", "cpu", "amortised")}
     for sid in ids:
-        planner = Align2ActPlanner("no_llm")
+        planner = Align2ActPlanner(config)
         inner = planner.plan
         cpu: list[float] = []
 
@@ -62,13 +67,15 @@ def _worker(n_scenarios: int) -> None:
             out["psm"].append(1e3 * (st["proposal"] + st["shield"] + st["mpc"]))
             out["step"].append(out["psm"][-1] + 1e3 * st.get("select", 0.0))
         out["cpu"].extend(1e3 * c for c in cpu)
+        out["amortised"].append(1e3 * float(np.mean([p.info["runtime_s"] for p in plans])))
     import align2act
     print(json.dumps({"tree": str(Path(align2act.__file__).resolve().parents[1]), "scenarios": len(ids), **out}))
 
 
-def _measure(tree: Path, n_scenarios: int) -> dict:
+def _measure(tree: Path, n_scenarios: int, config: str) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree))
-    r = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--worker", "--scenarios", str(n_scenarios)],
+    r = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--worker", "--scenarios", str(n_scenarios),
+                        "--config", config],
                        cwd=tree, env=env, capture_output=True, text=True, check=False)
     if r.returncode != 0:
         raise SystemExit(f"measurement in {tree} failed (exit {r.returncode}):\n{r.stderr[-3000:]}")
@@ -89,10 +96,11 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=1, help="alternating baseline/current rounds")
     ap.add_argument("--baseline-ref", default=DEFAULT_BASELINE, help="git ref measured beside the current tree")
     ap.add_argument("--no-baseline", action="store_true", help="measure the current tree only")
+    ap.add_argument("--config", default="no_llm", help="pipeline config (configs/pipeline/NAME.yaml)")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
-        _worker(args.scenarios)
+        _worker(args.scenarios, args.config)
         return
     t0 = time.perf_counter()
     load0 = os.getloadavg()
@@ -109,7 +117,7 @@ def main() -> None:
         res: dict[str, dict[str, list[float]]] = {k: {} for k in trees}
         for _ in range(args.rounds):
             for name, tree in trees.items():
-                m = _measure(tree, args.scenarios)
+                m = _measure(tree, args.scenarios, args.config)
                 for k, v in m.items():
                     if isinstance(v, list):
                         res[name].setdefault(k, []).extend(v)
@@ -128,13 +136,15 @@ def main() -> None:
         if "step" in r:
             print(_row("+ select (non-LLM step)", r["step"]))
         print(_row("cpu ms per call", r["cpu"]))
+        if r.get("amortised"):
+            print(_row("amortised step (per sc.)", r["amortised"]))
     print(f"\n{time.perf_counter() - t0:.0f} s; load average (1/5/15 min) before {load0[0]:.2f}/{load0[1]:.2f}/"
           f"{load0[2]:.2f}, after {load1[0]:.2f}/{load1[1]:.2f}/{load1[2]:.2f} on {os.cpu_count()} cpus")
     cur = np.median(res["current"]["psm"])
     if len(res) == 2:
         base = res[next(iter(res))]
-        names = {"psm": "proposal+shield+mpc", "step": "+ select", "cpu": "cpu per call"}
-        for k in STAGES + ("psm", "step", "cpu"):
+        names = {"psm": "proposal+shield+mpc", "step": "+ select", "cpu": "cpu per call", "amortised": "amortised"}
+        for k in STAGES + ("psm", "step", "cpu", "amortised"):
             if k not in base or k not in res["current"] or not len(base[k]):
                 continue  # a baseline without this stage
             b, c = np.median(base[k]), np.median(res["current"][k])
@@ -143,6 +153,10 @@ def main() -> None:
                   f"current / baseline = {ratio}")
     print(f"target: proposal+shield+mpc median <= 3 ms per step; current {cur:.2f} ms "
           f"({'met' if cur <= 3.0 else 'not met'} on this machine)")
+    if args.config != "no_llm":
+        am = np.median(res["current"]["amortised"])
+        print(f"target: amortised step (config {args.config}) <= 50 ms; current median over scenarios {am:.1f} ms "
+              f"({'met' if am <= 50.0 else 'not met'} on this machine)")
 
 
 if __name__ == "__main__":

@@ -25,6 +25,9 @@ class GenerationConfig:
     # a stated fact is repeated, never contradicted; the model still decides the rest
     tie_stated_facts: bool = True
     prefix_cache: bool = True  # the fixed instruction's KV cache is computed once and reused
+    # greedy only: up to this many draft tokens (from the previous answer and the prompt, `draft.NgramDraft`)
+    # are checked in each forward; the answer is the same as without (the model's own choice is kept)
+    draft_tokens: int = setting(4, ge=0)
     seed: int = 0
     # fast: our LLaMA decode path (align2act.llm.fast); transformers: the reference; auto: fast where it applies
     backend: str = setting("auto", choices=("auto", "fast", "transformers"))

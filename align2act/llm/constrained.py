@@ -62,6 +62,8 @@ class GrammarLogitsProcessor(LogitsProcessor):
         self.vocab = len(strings)
         self._partial: dict[str, bool] = {}
         self._full: dict[str, bool] = {}
+        self._ids: list[int] = []
+        self._text = ""
 
     def reset(self, pattern: str | None = None) -> None:
         """Before an answer: drop the memo (the answers depend only on the text; it stays small), and switch
@@ -72,7 +74,15 @@ class GrammarLogitsProcessor(LogitsProcessor):
             self.pattern = regex.compile(pattern)
 
     def text_of(self, new_ids) -> str:
-        return "".join(self.strings[int(i)] for i in new_ids)
+        # incremental: a decode loop asks about the previous answer plus one token
+        ids = [int(i) for i in new_ids]
+        n = len(self._ids)
+        if len(ids) >= n and ids[:n] == self._ids:
+            text = self._text + "".join(self.strings[i] for i in ids[n:])
+        else:
+            text = "".join(self.strings[i] for i in ids)
+        self._ids, self._text = ids, text
+        return text
 
     def _ok(self, text: str) -> bool:
         # memoised: the next step asks again about the text this step accepted (and its first characters)
@@ -141,6 +151,10 @@ class GrammarLogitsProcessor(LogitsProcessor):
         text = self.text_of(new_ids)
         row = logits[0].detach().float().cpu().numpy()
         ok = self.allowed(text, row, keep)
+        if logits.device.type == "cpu" and logits.dtype == torch.float32:  # in numpy: fewer torch dispatches
+            out = np.full(row.shape, -np.inf, np.float32)
+            out[ok] = row[ok]
+            return torch.from_numpy(out[None])
         masked = torch.full_like(logits, float("-inf"))
         idx = torch.tensor(ok, dtype=torch.long, device=logits.device)
         masked[0, idx] = logits[0, idx]

@@ -6,6 +6,10 @@ dispatch (decorators, output capturing, hub-kernel wrappers, DynamicCache bookke
 module computes the same function — RMSNorm, rotary embeddings, grouped-query attention, SiLU MLP, tied or
 untied head, biases when the config has them — in about thirty tensor ops per layer.
 
+On the CPU in float32 the same ops run in numpy: a one-row product there (OpenBLAS) reads the weights about
+twice as fast as torch's, and at this size a decode step is bound by reading the weights (4 layers of a 256-wide
+model are about 12 MB, more than the L2 cache). Other dtypes and devices stay in torch.
+
 Scope: `model_type == "llama"` with a rotary embedding that does not depend on the sequence length. Anything
 else (`unsupported` says why) is decoded by transformers (`GenerationConfig.backend`). A peft LoRA model is
 decoded from a merged copy (the caller's model is left as it is). The weights are the model's own tensors
@@ -17,6 +21,7 @@ from __future__ import annotations
 
 import copy
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -60,7 +65,7 @@ class _Linear:
     """One or more nn.Linear sharing their input, as one (in, out) matrix: fewer calls per token, and
     `x @ W` with W stored input-major is faster on the CPU than `F.linear`'s transposed product."""
 
-    __slots__ = ("weight", "bias")
+    __slots__ = ("weight", "bias", "np_weight", "np_bias")
 
     def __init__(self, *linears):
         self.weight = torch.cat([lin.weight.detach() for lin in linears]).t().contiguous()
@@ -68,9 +73,21 @@ class _Linear:
         self.bias = None if all(b is None for b in biases) else torch.cat(
             [b.detach() if b is not None else self.weight.new_zeros(lin.out_features)
              for b, lin in zip(biases, linears)])
+        self.np_weight = self.np_bias = None
+
+    def to_numpy(self) -> None:
+        """Keep numpy views of the weights (CPU float32 only: they share the tensors' memory)."""
+        self.np_weight = self.weight.numpy()
+        self.np_bias = None if self.bias is None else self.bias.numpy()
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         return x @ self.weight if self.bias is None else torch.addmm(self.bias, x, self.weight)
+
+    def np(self, x: np.ndarray) -> np.ndarray:
+        y = x @ self.np_weight
+        if self.np_bias is not None:
+            y += self.np_bias
+        return y
 
 
 class _Layer:
@@ -89,10 +106,14 @@ class _Layer:
 class KVCache:
     """Keys and values of every layer for up to `capacity` positions; `length` of them are filled."""
 
-    def __init__(self, layers: int, kv_heads: int, head_dim: int, capacity: int, dtype, device):
+    def __init__(self, layers: int, kv_heads: int, head_dim: int, capacity: int, dtype, device,
+                 numpy: bool = False):
         shape = (layers, kv_heads, capacity, head_dim)
-        self.k = torch.zeros(shape, dtype=dtype, device=device)
-        self.v = torch.zeros(shape, dtype=dtype, device=device)
+        if numpy:  # the numpy engine's cache (float32)
+            self.k, self.v = np.zeros(shape, np.float32), np.zeros(shape, np.float32)
+        else:
+            self.k = torch.zeros(shape, dtype=dtype, device=device)
+            self.v = torch.zeros(shape, dtype=dtype, device=device)
         self.length = 0
 
     @property
@@ -112,7 +133,8 @@ class KVCache:
         n = max(positions, 2 * self.capacity)
         for name in ("k", "v"):
             old = getattr(self, name)
-            new = old.new_zeros(old.shape[0], old.shape[1], n, old.shape[3])
+            shape = (old.shape[0], old.shape[1], n, old.shape[3])
+            new = np.zeros(shape, old.dtype) if isinstance(old, np.ndarray) else old.new_zeros(shape)
             new[:, :, : self.length] = old[:, :, : self.length]
             setattr(self, name, new)
 
@@ -121,7 +143,10 @@ class FastLlama:
     """`logits = FastLlama(model).forward(ids, cache)`: next-token logits (1, V) of the last id, the cache
     extended by `ids`. Same numbers as `model(input_ids=..., cache=...)` up to float rounding."""
 
-    def __init__(self, model):
+    def __init__(self, model, engine: str = "auto"):
+        """engine: "numpy" (CPU, float32), "torch", or "auto" (numpy where it can run, else torch)."""
+        if engine not in ("auto", "numpy", "torch"):
+            raise ValueError(f"fast decode engine {engine!r}: use 'auto', 'numpy' or 'torch'")
         why = unsupported(model)
         if why is not None:
             raise ValueError(f"fast decode path: {why}")
@@ -150,6 +175,19 @@ class FastLlama:
         self.inv_freq = rope.inv_freq.detach().float().to(self.device)
         self.rope_scale = float(getattr(rope, "attention_scaling", 1.0))
         self.cos = self.sin = torch.zeros(0, self.head_dim, dtype=self.dtype, device=self.device)
+        numpy_ok = self.device.type == "cpu" and self.dtype == torch.float32
+        if engine == "numpy" and not numpy_ok:
+            raise ValueError(f"fast decode engine 'numpy' needs a float32 model on the CPU, not {self.dtype} "
+                             f"on {self.device}")
+        self.engine = "numpy" if numpy_ok and engine != "torch" else "torch"
+        if self.engine == "numpy":
+            for L in self.layers:
+                for lin in (L.qkv, L.o, L.gate_up, L.down):
+                    lin.to_numpy()
+            self.head.to_numpy()
+            self.np_embed = self.embed.detach().numpy()
+            self.np_norm = self.norm.numpy()
+            self.np_ln = [(L.ln1.numpy(), L.ln2.numpy()) for L in self.layers]
         self._rope_table(min(self.max_positions, 1024))
 
     def _rope_table(self, positions: int) -> None:
@@ -162,9 +200,12 @@ class FastLlama:
         emb = torch.cat((freqs, freqs), dim=-1)
         self.cos = (emb.cos() * self.rope_scale).to(self.dtype)
         self.sin = (emb.sin() * self.rope_scale).to(self.dtype)
+        if self.engine == "numpy":
+            self.np_cos, self.np_sin = self.cos.numpy(), self.sin.numpy()
 
     def new_cache(self, capacity: int) -> KVCache:
-        return KVCache(len(self.layers), self.kv_heads, self.head_dim, capacity, self.dtype, self.device)
+        return KVCache(len(self.layers), self.kv_heads, self.head_dim, capacity, self.dtype, self.device,
+                       numpy=self.engine == "numpy")
 
     def _rms(self, x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
         # as LlamaRMSNorm: in float32, the weight applied after casting back
@@ -173,8 +214,61 @@ class FastLlama:
             return weight * (h * torch.rsqrt(h.pow(2).mean(-1, keepdim=True) + self.eps)).to(x.dtype)
         return weight * F.rms_norm(x, self._shape, eps=self.eps)
 
+    def forward(self, ids: list[int], cache: KVCache, all_logits: bool = False) -> torch.Tensor:
+        """Next-token logits (1, V) after the last of `ids`; with `all_logits`, (len(ids), V): row i after ids[i]."""
+        if self.engine == "numpy":
+            return torch.from_numpy(self._forward_np(ids, cache, all_logits))
+        return self._forward_torch(ids, cache, all_logits)
+
+    def _rms_np(self, x: np.ndarray, weight: np.ndarray) -> np.ndarray:
+        # einsum: the row sums of squares without np.mean's Python overhead (a step makes 9 of these calls)
+        ms = np.einsum("ij,ij->i", x, x)[:, None] * np.float32(1.0 / x.shape[-1])
+        return weight * (x * (1.0 / np.sqrt(ms + np.float32(self.eps))))
+
+    def _forward_np(self, ids: list[int], cache: KVCache, all_logits: bool = False) -> np.ndarray:
+        """The torch forward's ops in numpy (float32 throughout)."""
+        n, start = len(ids), cache.length
+        end = start + n
+        cache.reserve(end)
+        self._rope_table(end)
+        x = self.np_embed[np.asarray(ids)]  # (n, hidden), a copy
+        cos, sin = self.np_cos[start:end], self.np_sin[start:end]
+        hd, H, KV = self.head_dim, self.heads, self.kv_heads
+        g, half, qk = H // KV, hd // 2, H + KV
+        inter = self.config.intermediate_size
+        future = None  # (n, end): True where a new position would attend to a later one
+        if n > 1:
+            future = np.arange(end)[None, :] > (start + np.arange(n))[:, None]
+        for li, L in enumerate(self.layers):
+            ln1, ln2 = self.np_ln[li]
+            qkv = L.qkv.np(self._rms_np(x, ln1)).reshape(n, qk + KV, hd).transpose(1, 0, 2)  # (heads, n, hd)
+            a = qkv[:qk]
+            rot = a * cos  # rotary embedding: x * cos + rotate_half(x) * sin
+            rot[..., :half] -= a[..., half:] * sin[:, :half]
+            rot[..., half:] += a[..., :half] * sin[:, half:]
+            keys, values = cache.k[li], cache.v[li]
+            keys[:, start:end] = rot[H:]
+            values[:, start:end] = qkv[qk:]
+            keys, values = keys[:, :end], values[:, :end]
+            # query head h reads key/value head h // g; (KV, g * n, hd) against (KV, end, hd)
+            q = rot[:H].reshape(KV, g * n, hd)
+            w = (q @ keys.transpose(0, 2, 1)) * self.scale  # (KV, g * n, end)
+            if future is not None:
+                w = w.reshape(KV, g, n, end)
+                w[:, :, future] = -np.inf
+                w = w.reshape(KV, g * n, end)
+            w = np.exp(w - w.max(axis=-1, keepdims=True))
+            w /= w.sum(axis=-1, keepdims=True)
+            att = (w @ values).reshape(H, n, hd).transpose(1, 0, 2).reshape(n, H * hd)
+            x = x + L.o.np(att)
+            gu = L.gate_up.np(self._rms_np(x, ln2))
+            gate, up = gu[:, :inter], gu[:, inter:]
+            x = x + L.down.np(gate / (1.0 + np.exp(-gate)) * up)
+        cache.length = end
+        return self.head.np(self._rms_np(x if all_logits else x[-1:], self.np_norm))
+
     @torch.inference_mode()
-    def forward(self, ids: list[int], cache: KVCache) -> torch.Tensor:
+    def _forward_torch(self, ids: list[int], cache: KVCache, all_logits: bool = False) -> torch.Tensor:
         n, start = len(ids), cache.length
         end = start + n
         cache.reserve(end)
@@ -205,4 +299,4 @@ class FastLlama:
             gate, up = L.gate_up(self._rms(x, L.ln2)).chunk(2, dim=-1)
             x = x + L.down(F.silu(gate) * up)
         cache.length = end
-        return self.head(self._rms(x[-1:], self.norm))
+        return self.head(self._rms(x if all_logits else x[-1:], self.norm))

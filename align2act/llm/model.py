@@ -17,6 +17,7 @@ import torch
 
 from .chain import grammar_regex, stated_facts
 from .config import GenerationConfig
+from .draft import NgramDraft
 from .prompt import alpaca_prefix, alpaca_suffix
 
 # the names are config.DTYPE_NAMES (what a config may say)
@@ -34,6 +35,8 @@ class GenerationResult:
     stopped: str  # "eos" | "max_new_tokens" | "grammar_complete"
     token_ids: list[int] = field(default_factory=list)
     backend: str = "transformers"  # "fast" | "transformers": the decode path that wrote it
+    drafted: int = 0  # draft tokens checked (GenerationConfig.draft_tokens)
+    accepted: int = 0  # ... of which the model chose (each saved a forward)
 
 
 def resolve_dtype(dtype: str | torch.dtype) -> torch.dtype:
@@ -178,16 +181,20 @@ def encode_pieces(tokenizer, instruction: str, inp: str,
 class Generator:
     """Decodes answers for prompts with one model; keeps the KV cache of the last instruction prefix."""
 
-    def __init__(self, model, tokenizer, config: GenerationConfig = GenerationConfig(), frame_mode: str = "ego"):
-        """The fast path (`fast.FastLlama`) is built on first use over the model's own weights; a LoRA model
-        is merged into a copy for it. Rebuild the Generator after replacing the model's parameters."""
+    def __init__(self, model, tokenizer, config: GenerationConfig = GenerationConfig(), frame_mode: str = "ego",
+                 fast_engine: str = "auto"):
+        """The fast path (`fast.FastLlama`, with `fast_engine`) is built on first use over the model's own
+        weights; a LoRA model is merged into a copy for it. Rebuild the Generator after replacing the model's
+        parameters."""
         self.model, self.tokenizer, self.config = model.eval(), tokenizer, config
+        self.fast_engine = fast_engine
         self.frame_mode = frame_mode
         self._prefix_key: tuple[int, ...] | None = None
         self._prefix_cache = None
         self._processor = None
         self._processor_mode: str | None = None
         self._fast = None  # FastLlama, or False when this model needs transformers
+        self._last_answer: list[int] = []  # the previous answer's ids: a source of draft tokens
 
     @property
     def device(self) -> torch.device:
@@ -224,16 +231,18 @@ class Generator:
                     raise ValueError(f"generation.backend 'fast': {why}")
                 self._fast = False  # auto: transformers decodes this model
             else:
-                self._fast = FastLlama(self.model)
+                self._fast = FastLlama(self.model, engine=self.fast_engine)
         return "fast" if self._fast is not False else "transformers"
 
     @torch.no_grad()
-    def _forward(self, ids: list[int], cache):
-        """Next-token logits (1, V) in float32 after `ids`; `cache` is extended by them."""
+    def _forward(self, ids: list[int], cache, all_logits: bool = False):
+        """Next-token logits (1, V) in float32 after `ids` (with `all_logits`: (len(ids), V), row i after
+        ids[i]); `cache` is extended by them."""
         if not isinstance(cache, _HFCache):
-            return self._fast.forward(ids, cache).float()
+            return self._fast.forward(ids, cache, all_logits=all_logits).float()
         x = torch.tensor([ids], device=self.device)
-        return self.model(input_ids=x, use_cache=True, **{self._cache_kw(): cache.cache}).logits[:, -1, :].float()
+        logits = self.model(input_ids=x, use_cache=True, **{self._cache_kw(): cache.cache}).logits[0]
+        return (logits if all_logits else logits[-1:]).float()
 
     def _new_cache(self, backend: str, positions: int):
         if backend == "fast":
@@ -281,12 +290,17 @@ class Generator:
             processor.reset(grammar_regex(self.frame_mode, facts=facts))
         gen = torch.Generator().manual_seed(cfg.seed)
         eos = self.tokenizer.eos_token_id
+        k = cfg.draft_tokens if cfg.temperature == 0 else 0  # a draft is checked against the greedy choice
+        draft = NgramDraft([self._last_answer, suffix]) if k else None
         new: list[int] = []
         stopped = "max_new_tokens"
+        pending: list[int] = []  # draft tokens fed after the last chosen one; row j of `logits` follows j of them
+        j = drafted = accepted = 0
         for _ in range(cfg.max_new_tokens):
+            row = logits[j:j + 1]
             if processor is not None:
-                logits = processor.mask(new, logits, keep=1 if cfg.temperature == 0 else 32)
-            tok = _choose(logits, cfg, gen)
+                row = processor.mask(new, row, keep=1 if cfg.temperature == 0 else 32)
+            tok = _choose(row, cfg, gen)
             if tok == eos:
                 stopped = "eos"
                 break
@@ -294,12 +308,21 @@ class Generator:
             if processor is not None and processor.is_complete(new) and not processor.can_continue(new):
                 stopped = "grammar_complete"
                 break
-            logits = self._forward([tok], cache)
+            if j < len(pending) and tok == pending[j]:  # the model chose the draft token: its row is computed
+                j += 1
+                accepted += 1
+                continue
+            if j < len(pending):  # it chose otherwise: the rest of the draft leaves the cache
+                cache.crop_to(cache.get_seq_length() - (len(pending) - j))
+            pending = draft.propose(new, min(k, cfg.max_new_tokens - len(new))) if draft else []
+            drafted += len(pending)
+            logits, j = self._forward([tok] + pending, cache, all_logits=bool(pending)), 0
+        self._last_answer = new
         if cfg.prefix_cache:
             cache.crop_to(len(prefix))
         text = self.tokenizer.decode(new, skip_special_tokens=True, clean_up_tokenization_spaces=False)
         return GenerationResult(text, len(prefix) + len(suffix), len(new), time.perf_counter() - t0, t_prefill,
-                                cached, stopped, new, backend)
+                                cached, stopped, new, backend, drafted, accepted)
 
 
 class _HFCache:

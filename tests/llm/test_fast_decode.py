@@ -22,10 +22,12 @@ def embedded():
     return load_model(EMBEDDED_DIR)
 
 
-def _logit_pairs(model, ids: list[int], steps: list[int]):
+def _logit_pairs(model, ids: list[int], steps: list[int], engine: str = "auto"):
     """(transformers, fast) next-token logits after a prefill of `ids`, then after each token of `steps`."""
     gen = Generator(model, None)
     assert gen.backend(GenerationConfig(backend="fast")) == "fast"
+    gen._fast = FastLlama(model, engine=engine)
+    assert gen._fast.engine == ("numpy" if engine == "auto" else engine)  # a float32 model on the CPU
     ref, fast = gen._new_cache("transformers", 8), gen._new_cache("fast", 8)  # 8: the fast cache must grow
     out = [(gen._forward(ids, ref), gen._forward(ids, fast))]
     for t in steps:
@@ -41,8 +43,9 @@ def _random_biases(model, seed: int = 1) -> None:
                 mod.bias.copy_(torch.randn(mod.bias.shape, generator=g) * 0.5)
 
 
+@pytest.mark.parametrize("engine", ["numpy", "torch"])
 @pytest.mark.parametrize("biases,tied", [(False, True), (True, True), (True, False)])
-def test_logits_match_a_random_tiny_llama(tokenizer, biases, tied):
+def test_logits_match_a_random_tiny_llama(tokenizer, biases, tied, engine):
     model = tiny_llama(tokenizer, attention_bias=biases, mlp_bias=biases, heads=4, kv_heads=2, seed=3)
     if not tied:  # an untied head: its own weights
         model.config.tie_word_embeddings = False
@@ -50,7 +53,7 @@ def test_logits_match_a_random_tiny_llama(tokenizer, biases, tied):
     if biases:
         _random_biases(model)
     ids = list(range(3, 40))
-    pairs = _logit_pairs(model, ids, [5, 9, 11, 2, 17])
+    pairs = _logit_pairs(model, ids, [5, 9, 11, 2, 17], engine)
     for ref, fast in pairs:
         assert ref.shape == fast.shape == (1, len(tokenizer))
         torch.testing.assert_close(fast, ref, atol=1e-5, rtol=1e-5)
@@ -62,6 +65,46 @@ def test_logits_match_the_embedded_model(embedded):
     ids = [int(i) for i in torch.randint(2, len(tok), (300,), generator=torch.Generator().manual_seed(0))]
     for ref, fast in _logit_pairs(model, ids, [7, 30, 100]):
         torch.testing.assert_close(fast, ref, atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "torch", "transformers"])
+def test_all_logits_of_a_batch_equal_one_token_at_a_time(tokenizer, backend):
+    """Draft checking reads every row of a several-token forward: each must be what the token alone gives."""
+    model = tiny_llama(tokenizer, attention_bias=True, heads=4, kv_heads=2, seed=4)
+    gen = Generator(model, None)
+    kind = "transformers" if backend == "transformers" else "fast"
+    if kind == "fast":
+        gen._fast = FastLlama(model, engine=backend)
+    prompt, more = list(range(3, 30)), [7, 12, 5, 40]
+    one, batch = gen._new_cache(kind, 8), gen._new_cache(kind, 8)
+    gen._forward(prompt, one), gen._forward(prompt, batch)
+    singles = torch.cat([gen._forward([t], one) for t in more])
+    rows = gen._forward(more, batch, all_logits=True)
+    assert rows.shape == (len(more), len(tokenizer))
+    torch.testing.assert_close(rows, singles, atol=1e-5, rtol=1e-5)
+    batch.crop_to(len(prompt) + 1)  # a rejected draft leaves the cache: what follows is as if never fed
+    torch.testing.assert_close(gen._forward([more[1]], batch), singles[1:2], atol=1e-5, rtol=1e-5)
+
+
+def test_numpy_engine_needs_float32_on_the_cpu(tokenizer):
+    model = tiny_llama(tokenizer).to(torch.bfloat16)
+    assert FastLlama(model).engine == "torch"  # auto: torch decodes other dtypes
+    with pytest.raises(ValueError, match="float32 model on the CPU"):
+        FastLlama(model, engine="numpy")
+    with pytest.raises(ValueError, match="engine 'jax'"):
+        FastLlama(tiny_llama(tokenizer), engine="jax")
+
+
+def test_ngram_draft_follows_the_longest_recent_match():
+    from align2act.llm.draft import NgramDraft
+
+    prev = [1, 2, 3, 4, 5, 9, 2, 3, 7, 8]
+    d = NgramDraft([prev, [20, 21, 22]])
+    assert d.propose([2, 3], 2, position=2) == [4, 5]  # the occurrence nearest to the answer's position
+    assert d.propose([2, 3], 2, position=9) == [7, 8]
+    assert d.propose([0, 9, 2], 3) == [3, 7, 8]  # the 2-gram (9, 2) is the longest that matches
+    assert d.propose([21], 5) == [22]  # the second source (the prompt) when the first has nothing
+    assert d.propose([99], 3) == [] and d.propose([2], 0) == [] and NgramDraft([[], []]).propose([1], 2) == []
 
 
 def test_lora_is_merged_into_a_copy(tokenizer):
@@ -151,6 +194,31 @@ def test_greedy_constrained_answers_are_token_identical_on_builtin_prompts(embed
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("backend", ["fast", "transformers"])
+def test_draft_tokens_leave_greedy_answers_unchanged(embedded, backend):
+    """Consecutive frames of three scenarios, decoded with and without drafts: the same tokens, and most of
+    them accepted from drafts (the forwards they save are the point)."""
+    from align2act.llm.default import EMBEDDED_DIR, load_prompt_config
+    from align2act.llm.prompt import build_prompt
+    from align2act.scenarios.registry import get_scenario
+
+    model, tok = embedded
+    pc = load_prompt_config(EMBEDDED_DIR)
+    prompts = [build_prompt(get_scenario(sid).scene_at(f), pc)
+               for sid in ("builtin/starting_left_turn/3", "builtin/following_lane_with_lead/2")
+               for f in (20, 30, 40)]
+    plain = Generator(model, tok, GenerationConfig(backend=backend, draft_tokens=0), frame_mode=pc.frame_mode)
+    drafted = Generator(model, tok, GenerationConfig(backend=backend, draft_tokens=4), frame_mode=pc.frame_mode)
+    new = accepted = 0
+    for p in prompts:
+        a, b = plain.generate(p.instruction, p.input), drafted.generate(p.instruction, p.input)
+        assert a.token_ids == b.token_ids and a.stopped == b.stopped, (a.text, b.text)
+        assert a.drafted == a.accepted == 0 and b.accepted <= b.drafted
+        new, accepted = new + b.new_tokens, accepted + b.accepted
+    assert accepted > 0.3 * new
+
+
+@pytest.mark.slow
 def test_sampling_stays_seeded_on_the_fast_path(embedded):
     from align2act.llm.default import EMBEDDED_DIR, load_prompt_config
 
@@ -178,6 +246,14 @@ def _exhaustive_allowed(proc: GrammarLogitsProcessor, text: str, scores: np.ndar
             if len(out) >= want:
                 break
     return out or [proc.eos]
+
+
+def test_grammar_text_of_is_incremental_and_exact(tokenizer, samples):
+    proc = GrammarLogitsProcessor(tokenizer)
+    ids = tokenizer(samples[0].output, add_special_tokens=False)["input_ids"][:30]
+    for n in (5, 6, 20, 3, 30, 0, 30):  # growing, shrinking, unrelated
+        assert proc.text_of(ids[:n]) == "".join(proc.strings[i] for i in ids[:n])
+    assert proc.text_of(ids[10:14]) == "".join(proc.strings[i] for i in ids[10:14])
 
 
 @pytest.mark.parametrize("keep", [1, 32])
