@@ -38,6 +38,8 @@ class Blockage:
     s_near: float
     s_far: float
     passable_ids: tuple[int, ...] = ()  # the blockers and what stands beside them along the stretch
+    lat_left: float = 0.0  # m from the route centreline (+ left) to the blockers' leftmost edge...
+    lat_right: float = 0.0  # ... and to their rightmost
 
 
 def standing_still(prep, max_motion: float) -> np.ndarray:
@@ -101,4 +103,25 @@ def find_blockage(prep, cfg) -> Blockage | None:
     lo, hi = near.min() - STRETCH_M, far.max() + STRETCH_M
     along = (s + ext_s > lo) & (s - ext_s < hi)
     return Blockage(tuple(int(i) for i in prep.agent_ids[idx[hit]]), float(near.min()), float(far.max()),
-                    tuple(int(i) for i in prep.agent_ids[idx[hit | along]]))
+                    tuple(int(i) for i in prep.agent_ids[idx[hit | along]]),
+                    float((lat[hit] + ext_lat[hit]).max()), float((lat[hit] - ext_lat[hit]).min()))
+
+
+def straddle_offsets(blockage: Blockage, lane_edges: tuple[float, float], half_width: float, margin: float,
+                     gap: float, min_gap: float, lat0: float = 0.0) -> list[float]:
+    """Offsets from the route centreline (+ left) at which the ego passes `blockage` inside its own lane: its
+    footprint `gap` m beside the blockers' edge, its centre at least `margin` m inside the lane's edge
+    (`lane_edges`: left > 0 > right). A side is left out where the gap that remains is under `min_gap`. An ego
+    already further out than that (`lat0`, its offset now; a tracker overshoots) stays there, up to half the
+    margin from the edge: turning back towards the blocker while beside it swings the front corner in."""
+    left_edge, right_edge = lane_edges
+    out = []
+    want = blockage.lat_left + gap + half_width  # pass on the left
+    off = min(want, left_edge - margin)
+    if off > 0 and off - half_width - blockage.lat_left >= min_gap:
+        out.append(float(max(off, min(lat0, left_edge - 0.5 * margin))))
+    want = blockage.lat_right - gap - half_width  # ... on the right
+    off = max(want, right_edge + margin)
+    if off < 0 and blockage.lat_right - (off + half_width) >= min_gap:
+        out.append(float(min(off, max(lat0, right_edge + 0.5 * margin))))
+    return out

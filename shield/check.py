@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .blockage import Blockage, find_blockage
+from .blockage import Blockage, find_blockage, straddle_offsets
 from .config import ShieldConfig
 from .geometry import FAST_PROJECTION_BUDGET, box_corners, polyline_arclength, project_to_polyline, rear_axle_to_center
 from .motion import Motion, interp_predictions
@@ -103,6 +103,9 @@ class PreparedScene:
             self.route_xy = np.asarray(map_.route.centerline, float)
             self.route_limits = np.asarray(map_.route.speed_limits, float).reshape(-1)
         self.lane_change_offsets = tuple(float(o) for o in map_.lane_change_offsets if np.isfinite(o) and o != 0)
+        edges = map_.lane_edges
+        self.lane_edges = None if edges is None or not (np.isfinite(edges).all() and edges[0] > 0 > edges[1]) else \
+            (float(edges[0]), float(edges[1]))
         self.area = prepare_drivable_area(map_.drivable_area)
         self.segments, self.crossable, self.boundary_index = prepare_boundaries(map_.boundaries)
         self._agents_cache: dict = {}
@@ -127,13 +130,14 @@ class PreparedScene:
         return hit
 
     def blockage(self, cfg: ShieldConfig) -> Blockage | None:
-        """The blockage of the ego's lane (shield.blockage) when `cfg` passes blocked lanes and a parallel lane
-        is there to pass in, else None; computed once per step and setting."""
+        """The blockage of the ego's lane (shield.blockage) when `cfg` passes blocked lanes and there is room to
+        pass (a parallel lane, or the ego lane's edges known), else None; computed once per step and setting."""
         pc = cfg.proposals
-        if not pc.pass_blocked or not self.lane_change_offsets:
+        if not pc.pass_blocked or not (self.lane_change_offsets or self.lane_edges):
             return None
-        return self._once(find_blockage, cfg, pc.blocker_max_motion, pc.blocker_lookahead, pc.blocker_clearance,
-                          pc.blocker_skew, pc.blocker_offcentre, pc.corridor_margin)
+        return self._once(_passable_blockage, cfg, pc.blocker_max_motion, pc.blocker_lookahead,
+                          pc.blocker_clearance, pc.blocker_skew, pc.blocker_offcentre, pc.corridor_margin,
+                          pc.straddle_margin, pc.pass_gap, cfg.parallel_min_lateral_gap)
 
     def occluders(self, cfg: ShieldConfig) -> OccluderCaps | None:
         """The occluders beside the ego's path (shield.rules.occlusion) when `cfg` is cautious of them, else
@@ -210,6 +214,17 @@ class CheckResult:
                 excess += abs(v.value - v.threshold) / max(abs(v.threshold), 1.0)
         return (self.count(Level.COLLISION, True), self.count(Level.CRITICAL, True), len(self.blocking),
                 round(excess, 6))
+
+
+def _passable_blockage(prep: PreparedScene, cfg: ShieldConfig) -> Blockage | None:
+    """find_blockage, kept only where the ego can pass it: in a parallel lane, or inside its own lane
+    (straddle_offsets). A blockage that cannot be passed is queued behind like any other standing vehicle."""
+    b = find_blockage(prep, cfg)
+    if b is None or prep.lane_change_offsets:
+        return b
+    pc = cfg.proposals
+    return b if straddle_offsets(b, prep.lane_edges, 0.5 * prep.ego.width, pc.straddle_margin, pc.pass_gap,
+                                 cfg.parallel_min_lateral_gap) else None
 
 
 def check_trajectory(prep: PreparedScene, times, poses, maneuver=Maneuver.FOLLOW_LANE,

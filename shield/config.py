@@ -87,6 +87,12 @@ class ProposalConfig:
     blocker_offcentre: float = setting(0.7, ge=0)  # ...or m off the lane's centre: double parked
     blocker_gap: float = setting(10.0, ge=0)  # m, front bumper to a blocker when waiting to pass: room to swing out
     pass_blend_min: float = setting(16.0, ge=0)  # m over which a lane change (to pass, or back) is made at least
+    # Where no parallel lane of the same direction is there (one lane each way: a double-parked truck), the ego
+    # passes inside its own lane, over the centre line with part of the car: its centre stays straddle_margin m
+    # inside its lane (Map.lane_edges), so it never drives in the oncoming lane, and its footprint pass_gap m
+    # from the blocker (at least parallel_min_lateral_gap, which the collision rule asks of a blocker passed)
+    straddle_margin: float = setting(0.3, ge=0)
+    pass_gap: float = setting(0.6, ge=0)
     # Occluders: a long vehicle standing beside the ego's path (a parked van or bus) hides whoever may step out
     # in front of it; the ego passes its front end at no more than occluder_speed, slowing at
     # vru_caution_decel. Off here (the `rules` baseline); the pipeline turns it on.

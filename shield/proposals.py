@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .blockage import straddle_offsets
 from .check import PreparedScene
 from .config import ShieldConfig
 from .geometry import (
@@ -203,17 +204,17 @@ def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray |
     steps = int(round(pc.horizon / pc.rollout_dt))
     offs = np.asarray(pc.lateral_offsets, float)
     fracs = np.asarray(pc.speed_fractions, float)
-    passing = _pass_offsets(prep, cfgs)
+    vmax = max(prep.v0, 1.0)
+    length = vmax * pc.horizon + 0.5 * cfg.accel_max * pc.horizon ** 2 + 40.0
+    length = min(length, cfg.speed_max * pc.horizon + 40.0)
+    gs, gxy, gh, glim, lat0 = _base_route(prep, length, cfg)
+    passing = _pass_offsets(prep, cfgs, lat0)
     offs_c = [np.concatenate([offs, passing]) if c.proposals.pass_blocked else offs for c in cfgs]  # per set
     first = np.cumsum([0] + [o.size for o in offs_c])
     group = np.concatenate([np.repeat(np.arange(o.size), fracs.size) + first[i] for i, o in enumerate(offs_c)])
     d = np.concatenate([np.repeat(o, fracs.size) for o in offs_c])      # candidate -> its offset...
     f = np.concatenate([np.tile(fracs, o.size) for o in offs_c])       # ... its speed fraction
     edges = np.cumsum([0] + [o.size * fracs.size for o in offs_c])   # candidate rows of each set
-    vmax = max(prep.v0, 1.0)
-    length = vmax * pc.horizon + 0.5 * cfg.accel_max * pc.horizon ** 2 + 40.0
-    length = min(length, cfg.speed_max * pc.horizon + 40.0)
-    gs, gxy, gh, glim, lat0 = _base_route(prep, length, cfg)
     slope0 = float(np.clip(np.tan(wrap_angle(prep.pose0[2] - gh[0])), -0.5, 0.5))
     s_blend = np.concatenate([_blend_lengths(o, lat0, prep.v0, c.proposals, slope0)
                               for o, c in zip(offs_c, cfgs)])                                       # (G,)
@@ -250,12 +251,21 @@ def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray |
     return out
 
 
-def _pass_offsets(prep: PreparedScene, cfgs: list[ShieldConfig]) -> np.ndarray:
-    """The parallel lanes' offsets when a config passes blocked lanes and the ego's lane is blocked, else none."""
+def _pass_offsets(prep: PreparedScene, cfgs: list[ShieldConfig], lat0: float = 0.0) -> np.ndarray:
+    """When a config passes blocked lanes and the ego's lane is blocked: the parallel lanes' offsets, or, where
+    there is none, the offsets that pass inside the ego's lane (blockage.straddle_offsets; `lat0`, the ego's
+    offset now, keeps the ego from turning back towards the blocker when it is already further out); else
+    none."""
     passing = [c for c in cfgs if c.proposals.pass_blocked]
-    if not passing or prep.blockage(passing[0]) is None:
+    blocked = prep.blockage(passing[0]) if passing else None
+    if blocked is None:
         return np.zeros(0)
-    return np.asarray(prep.lane_change_offsets, float)
+    if prep.lane_change_offsets:
+        return np.asarray(prep.lane_change_offsets, float)
+    c = passing[0]
+    offs = straddle_offsets(blocked, prep.lane_edges, 0.5 * prep.ego.width, c.proposals.straddle_margin,
+                            c.proposals.pass_gap, c.parallel_min_lateral_gap, lat0)
+    return np.asarray([o for o in offs if np.abs(np.asarray(c.proposals.lateral_offsets) - o).min() > 0.1], float)
 
 
 def _drivable_gate(prep: PreparedScene, corners: np.ndarray, tol: float) -> np.ndarray:

@@ -173,6 +173,9 @@ class Map:
     # m from the route centreline (+ left) to the centrelines of the parallel lanes in the same direction
     # beside the ego, where it may change lanes to pass a blocked one (ProposalConfig.pass_blocked)
     lane_change_offsets: tuple[float, ...] = ()
+    # m from the route centreline (+ left) to the left and right edges of the ego's lane beside the ego (left > 0 >
+    # right), None when unknown: how far the ego may swing out inside its lane to pass a blocker
+    lane_edges: tuple[float, float] | None = None
 
 
 # ------------------------------------------------------------------------------------------ outputs

@@ -41,6 +41,7 @@ class _StaticMap:
     boundary_radius: np.ndarray  # (B,)
     drivable: shapely.Geometry
     neighbour_offsets: np.ndarray | None = None  # (P, 2) m to the left / right parallel lane's centreline, nan: none
+    lane_edges: np.ndarray | None = None  # (P, 2) m to the route lane's left / right boundary, nan: none
     map_data: MapData | None = None  # the objects this entry was built from: keeps their ids from being reused
     route: Route | None = None
     crops: dict | None = None  # kept-boundary index tuple -> the list passed to the shield (one object per crop)
@@ -62,10 +63,12 @@ def _route_limits(map_data: MapData, route: Route, points: np.ndarray) -> np.nda
     return limits
 
 
-def _neighbour_offsets(map_data: MapData, route: Route, points: np.ndarray) -> np.ndarray:
-    """(P, 2): at each route point, the signed lateral offset (left +) of the centreline of the route lane's left
-    and right neighbour (parallel lanes in the same direction), nan where there is none or it is not beside."""
+def _neighbour_offsets(map_data: MapData, route: Route, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two (P, 2) arrays: at each route point, the signed lateral offset (left +) of the centreline of the route
+    lane's left and right neighbour (parallel lanes in the same direction), nan where there is none or it is
+    not beside; and of the route lane's own left and right boundary (nan where it has none)."""
     out = np.full((len(points), 2), np.nan)
+    edges = np.full((len(points), 2), np.nan)
     dist = np.full(len(points), np.inf)
     for lane_id in route.lane_ids:
         lane = map_data.lanes.get(lane_id)
@@ -75,6 +78,11 @@ def _neighbour_offsets(map_data: MapData, route: Route, points: np.ndarray) -> n
         rows = np.nonzero(d < dist)[0]
         dist[rows] = d[rows]
         out[rows] = np.nan
+        for col, line in enumerate((lane.left_boundary, lane.right_boundary)):
+            edges[rows, col] = np.nan
+            if len(line) >= 2 and rows.size:
+                _, lat, _ = project_to_polyline(points[rows], line, ends="clamp", lateral="foot")
+                edges[rows, col] = -lat
         for col, nb in enumerate((lane.left_neighbor, lane.right_neighbor)):
             other = map_data.lanes.get(nb) if nb is not None else None
             if other is None or rows.size == 0:
@@ -85,7 +93,7 @@ def _neighbour_offsets(map_data: MapData, route: Route, points: np.ndarray) -> n
             beside = (np.abs(off) >= lo) & (np.abs(off) <= hi) & (np.sign(off) == (1 if col == 0 else -1)) & \
                 (s_nb > 0) & (s_nb < polyline_arclength(other.centerline)[-1])
             out[rows, col] = np.where(beside, off, np.nan)
-    return out
+    return out, edges
 
 
 def _static(map_data: MapData, route: Route) -> _StaticMap:
@@ -107,9 +115,10 @@ def _static(map_data: MapData, route: Route) -> _StaticMap:
             mid = 0.5 * (line.min(axis=0) + line.max(axis=0))
             centers.append(mid)
             radius.append(float(np.max(np.linalg.norm(line - mid, axis=1))))
+    neighbours, edges = _neighbour_offsets(map_data, route, pts)
     static = _StaticMap(pts, grid, _route_limits(map_data, route, pts), bounds,
                         np.array(centers).reshape(-1, 2), np.array(radius), map_data.drivable_geometry,
-                        _neighbour_offsets(map_data, route, pts), map_data, route, {})
+                        neighbours, edges, map_data, route, {})
     if len(_CACHE) > 64:
         _CACHE.clear()
     _CACHE[key] = static
@@ -172,5 +181,8 @@ def scene_to_shield(scene: Scene, crop_radius_m: float = 120.0) -> ShieldInputs:
         boundaries = static.crops[kept] = [static.boundaries[i] for i in kept]
     i0 = int(np.clip(np.searchsorted(static.route_s, s0), 0, len(static.route_s) - 1))
     offsets = tuple(float(o) for o in static.neighbour_offsets[i0] if np.isfinite(o))
+    left, right = static.lane_edges[i0]
+    edges = (float(left), float(right)) if np.isfinite(left) and np.isfinite(right) and left > 0 > right else None
     return ShieldInputs(ego, agents, _lights(scene, horizon),
-                        shield.Map(route, boundaries, static.drivable, lane_change_offsets=offsets))
+                        shield.Map(route, boundaries, static.drivable, lane_change_offsets=offsets,
+                                   lane_edges=edges))

@@ -114,3 +114,73 @@ def test_a_passable_blocker_ahead_of_the_front_is_advisory_when_kept_clear():
     assert plain.violations[0].level == Level.CRITICAL and plain.violations[0].detail == "front"
     assert not plain.violations[0].advisory
     assert collision_rule(*args, passable=np.array([True]), **kw).violations[0].advisory
+
+
+# -- one lane each way: passing inside the ego's own lane, over the centre line with part of the car -----------
+
+TRUCK = (10.0, 2.5)
+EDGES = (1.75, -1.75)  # road_map: the ego lane's edges; the oncoming lane beyond +1.75
+
+
+def truck_row(x=40.0, intrusion=1.4):
+    """A truck standing on the kerb side, `intrusion` m into the ego's lane from its right edge."""
+    return (x, -1.75 + intrusion - TRUCK[1] / 2, 0.0, 0.0, VEH, TRUCK)
+
+
+def two_way(rows, edges=EDGES, v=10.0):
+    m = dataclasses.replace(road_map(), lane_change_offsets=(), lane_edges=edges)
+    return PreparedScene(ego_spec(0.0, v), moving_agents(rows), None, m)
+
+
+def test_straddle_offsets_keep_the_gap_and_the_centre_in_the_lane():
+    from shield.blockage import Blockage, straddle_offsets
+
+    half = 1.15
+    b = Blockage((1,), 30.0, 40.0, (1,), lat_left=-0.35, lat_right=-2.85)
+    # the footprint 0.6 m left of the truck's edge; the right side has no room (the kerb)
+    assert straddle_offsets(b, EDGES, half, 0.3, 0.6, 0.5) == [pytest.approx(-0.35 + 0.6 + half)]
+    # deeper: capped 0.3 m inside the lane edge, which still leaves 0.5 m
+    deep = dataclasses.replace(b, lat_left=-0.2)
+    assert straddle_offsets(deep, EDGES, half, 0.3, 0.6, 0.5) == [pytest.approx(1.45)]
+    # deeper still: 0.4 m would be left at the cap, under the 0.5 m the collision rule asks of a blocker passed
+    assert straddle_offsets(dataclasses.replace(b, lat_left=-0.1), EDGES, half, 0.3, 0.6, 0.5) == []
+    # an ego already further out stays there (up to half the margin from the edge), not back towards the truck
+    assert straddle_offsets(b, EDGES, half, 0.3, 0.6, 0.5, lat0=1.55) == [pytest.approx(1.55)]
+    assert straddle_offsets(b, EDGES, half, 0.3, 0.6, 0.5, lat0=1.74) == [pytest.approx(1.6)]
+    # a blocker on the left is passed on the right
+    mirror = Blockage((1,), 30.0, 40.0, (1,), lat_left=2.85, lat_right=0.35)
+    assert straddle_offsets(mirror, EDGES, half, 0.3, 0.6, 0.5) == [pytest.approx(0.35 - 0.6 - half)]
+
+
+def test_a_truck_half_in_the_lane_of_a_two_way_road_is_passed_inside_the_lane():
+    p = two_way([truck_row()])
+    b = p.blockage(PASS)
+    assert b is not None and b.lat_left == pytest.approx(-0.35)
+    plan = shield.plan_with_rules(p.ego, None, None, None, PASS, prep=p)
+    assert plan.lateral_offset == pytest.approx(-0.35 + 0.6 + 0.5 * p.ego.width)
+    assert plan.lane_change is None  # not a lane change: the ego's centre stays in its lane
+    assert plan.poses[:, 0].max() > 60.0 and plan.poses[:, 1].max() < EDGES[0] - 0.25
+    fresh = two_way([truck_row()])
+    centre = shield.plan_with_rules(fresh.ego, None, None, None, ShieldConfig(), prep=fresh)
+    assert centre.poses[:, 0].max() < 40.0 - TRUCK[0] / 2  # the `rules` baseline stops behind it
+
+
+def test_no_straddle_pass_without_room_or_without_the_lane_edges():
+    # too deep into the lane to pass with 0.5 m inside it: not a blockage at all, queued behind like a car
+    deep = two_way([truck_row(intrusion=1.75)])
+    assert deep.blockage(PASS) is None
+    assert two_way([truck_row()], edges=None).blockage(PASS) is None  # the lane's edges unknown
+
+
+def test_the_straddle_waits_for_oncoming_traffic_beside_the_truck():
+    # an oncoming car in its lane (+3.5 m) reaches the truck as the ego would: the pass must wait for it
+    onc = (75.0, 3.5, np.pi, -10.0, VEH, CAR)
+    p = two_way([truck_row(), onc])
+    plan = shield.plan_with_rules(p.ego, None, None, None, PASS, prep=p)
+    gap = []
+    for k, t in enumerate(plan.times):
+        car_x = 75.0 - 10.0 * t
+        ego_x, ego_y = plan.poses[k, 0], plan.poses[k, 1]
+        if abs(car_x - ego_x) < 6.0:  # side by side with the oncoming car
+            gap.append((3.5 - CAR[1] / 2) - (ego_y + 0.5 * p.ego.width))
+    assert not gap or min(gap) >= 0.5
