@@ -13,7 +13,9 @@ def register(subparsers) -> None:
     data = subparsers.add_parser("data", help="build LLM training data")
     dsub = data.add_subparsers(dest="data_command", required=True)
     b = dsub.add_parser("build", help="prompt/answer pairs (Alpaca JSONL) from a scenario split")
-    b.add_argument("--split", default="builtin-train")
+    b.add_argument("--split", nargs="+", default=["builtin-train"],
+                   help="one or more splits, read one scenario of each in turn (e.g. builtin-train "
+                        "builtin-longtail-train: the long-tail types mixed in; samples are stratified by type)")
     b.add_argument("--include", nargs="+", default=[], metavar="PATH",
                    help="real logs read before the split: ScenarioNet .pkl files, .a2a.npz files (e.g. from "
                         "`align2act scenarios import`) or folders of them")
@@ -104,7 +106,7 @@ def _data_build(args: argparse.Namespace) -> int:
         DataConfig,
         build_samples,
         scenarios_from_paths,
-        scenarios_from_split,
+        scenarios_from_splits,
         write_dataset,
     )
     from ..llm.prompt import PromptConfig
@@ -117,7 +119,7 @@ def _data_build(args: argparse.Namespace) -> int:
         from ..importers import nuplan_from_paths
         nuplan = nuplan_from_paths(args.nuplan, args.nuplan_map_root)
     source = itertools.chain(nuplan, scenarios_from_paths(args.include),
-                             scenarios_from_split(args.split, seed=args.seed, train_size=_train_size(args)))
+                             scenarios_from_splits(args.split, seed=args.seed, train_size=_train_size(args)))
     samples, card = build_samples(source, args.n, length,
                                   PromptConfig(max_agents=args.max_agents, frame_mode=args.frame_mode,
                                                instruction_style=args.instruction_style),

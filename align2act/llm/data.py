@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import random
 from collections import defaultdict
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -188,12 +188,29 @@ def scenarios_from_paths(paths: Iterable[str | Path]) -> Iterable[Scenario]:
 def scenarios_from_split(split: str, limit: int | None = None, seed: int = 0,
                          train_size: int | None = None) -> Iterable[Scenario]:
     """Scenarios of a registry split (shuffled with `seed`), loaded lazily one by one. `train_size`:
-    how many scenarios the open-ended `builtin-train` split should hold (its default otherwise)."""
+    how many scenarios an open-ended split (`builtin-train`, `builtin-longtail-train`) should hold (its
+    default otherwise)."""
     from ..scenarios.registry import get_scenario, list_scenarios
 
-    ids = list(list_scenarios(split, n=train_size) if split == "builtin-train" else list_scenarios(split))
+    open_ended = split in ("builtin-train", "builtin-longtail-train")
+    ids = list(list_scenarios(split, n=train_size) if open_ended else list_scenarios(split))
     if not ids:
         raise ValueError(f"split: {split!r} has no scenarios")
     random.Random(seed).shuffle(ids)
     for sid in ids[:limit]:
         yield get_scenario(sid)
+
+
+def scenarios_from_splits(splits: Sequence[str], seed: int = 0, train_size: int | None = None) -> Iterable[Scenario]:
+    """Several splits, one scenario of each in turn (each shuffled with `seed`): a reader that stops once it has
+    enough candidates per type (build_samples) has then seen the types of every split, e.g. `builtin-train`
+    mixed with `builtin-longtail-train`."""
+    if not splits:
+        raise ValueError("split: give at least one split")
+    sources = [iter(scenarios_from_split(s, seed=seed, train_size=train_size)) for s in splits]
+    while sources:
+        for src in list(sources):
+            try:
+                yield next(src)
+            except StopIteration:
+                sources.remove(src)

@@ -133,7 +133,9 @@ def test_cli_registers_commands():
     parser = argparse.ArgumentParser()
     cmd.register(parser.add_subparsers(dest="command"))
     a = parser.parse_args(["data", "build", "--split", "builtin-train", "--n", "5", "--out", "x.jsonl"])
-    assert a.func is cmd._data_build and a.n == 5
+    assert a.func is cmd._data_build and a.n == 5 and a.split == ["builtin-train"]
+    mixed = parser.parse_args(["data", "build", "--split", "builtin-train", "builtin-longtail-train", "--out", "x"])
+    assert mixed.split == ["builtin-train", "builtin-longtail-train"]
     assert parser.parse_args(["train", "--config", "c.yaml"]).func is cmd._train
     assert parser.parse_args(["llm", "convert-smollm2"]).func is cmd._convert
     assert parser.parse_args(["llm", "generate", "--scenario", "handbuilt/x"]).func is cmd._generate
@@ -180,3 +182,25 @@ def test_data_build_includes_scenarionet_logs(tokenizer, tmp_path):
     (tmp_path / "x.txt").write_text("x")
     with pytest.raises(ValueError, match="expected a .a2a.npz"):
         list(scenarios_from_paths([tmp_path / "x.txt"]))
+
+
+def test_long_tail_train_scenarios_mix_into_the_data():
+    """Two splits read one scenario of each in turn: samples of both splits' types, stratified by type, and
+    none of the long-tail test seeds (the train seeds are disjoint)."""
+    from align2act.llm.data import scenarios_from_splits
+    from align2act.scenarios.kinds.longtail import LONGTAIL_TYPES
+    from align2act.scenarios.registry import list_scenarios
+
+    source = scenarios_from_splits(["builtin-train", "builtin-longtail-train"], seed=1, train_size=28)
+    first = [next(source) for _ in range(6)]
+    kinds = [sc.scenario_type in LONGTAIL_TYPES for sc in first]
+    assert kinds == [False, True] * 3  # in turn
+    samples, card = build_samples(scenarios_from_splits(["builtin-train", "builtin-longtail-train"], seed=1,
+                                                        train_size=28), 48, len, config=DataConfig(1))
+    types = {s.scenario_type for s in samples}
+    assert types & set(LONGTAIL_TYPES) and types - set(LONGTAIL_TYPES)
+    test_seeds = {int(sid.rsplit("/", 1)[1]) for sid in list_scenarios("builtin-longtail")}
+    seeds = {int(s.scenario_token.rsplit("-", 1)[1]) for s in samples if s.scenario_type in LONGTAIL_TYPES}
+    assert seeds and not seeds & test_seeds  # tokens are builtin-<type>-<seed>
+    with pytest.raises(ValueError, match="unknown split"):
+        list(scenarios_from_splits(["builtin-train", "builtin-nope"]))
