@@ -251,6 +251,13 @@ def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray |
     return out
 
 
+def pass_offsets(prep: PreparedScene, cfg: ShieldConfig) -> np.ndarray:
+    """The offsets from the route centreline (+ left) at which `cfg`'s rule proposals pass the blockage of this
+    step (a parallel lane's, or inside the ego's lane); empty when the lane is not blocked or `cfg` does not
+    pass."""
+    return _pass_offsets(prep, [cfg])
+
+
 def _pass_offsets(prep: PreparedScene, cfgs: list[ShieldConfig], lat0: float = 0.0) -> np.ndarray:
     """When a config passes blocked lanes and the ego's lane is blocked: the parallel lanes' offsets, or, where
     there is none, the offsets that pass inside the ego's lane (blockage.straddle_offsets; `lat0`, the ego's

@@ -38,7 +38,11 @@ POSE_DT = 0.5
 POSE_TIMES = POSE_DT * np.arange(1, NUM_POSES + 1)  # (16,) s
 MAX_HAZARDS = 4
 
-MANEUVERS = ("follow_lane", "change_lane_left", "change_lane_right", "turn_left", "turn_right", "stop", "start")
+# pass_*: round a blocker in the ego's lane (into the next lane, or over the centre line with part of the car);
+# nudge_*: sideways within the lane round a blocker (cones); both only where something blocks the lane
+MANEUVERS = ("follow_lane", "change_lane_left", "change_lane_right", "turn_left", "turn_right", "stop", "start",
+             "pass_left", "pass_right", "nudge_left", "nudge_right")
+PASS_MANEUVERS = ("pass_left", "pass_right", "nudge_left", "nudge_right")
 SPEED_INTENTS = ("accelerate", "keep", "decelerate", "stop")
 SIDES = ("front", "rear", "left", "right")
 LEVELS = ("hazard", "critical", "collision")
@@ -46,7 +50,11 @@ LIGHTS = ("none", "green", "yellow", "red", "unknown")
 SPEED_STATES = ("below", "at", "above")
 LANE_STATES = ("keep", "cross_left", "cross_right")
 ACTIONS = ("proceed", "follow", "yield", "slow_down", "stop", "stop_at_line", "start",
-           "change_lane_left", "change_lane_right", "turn_left", "turn_right")
+           "change_lane_left", "change_lane_right", "turn_left", "turn_right",
+           "pass_left", "pass_right", "nudge_left", "nudge_right", "wait_for_gap")
+# what the shield is told of a chain maneuver (it knows lane changes and turns): a pass may cross the lane line
+SHIELD_MANEUVER = {"pass_left": "change_lane_left", "pass_right": "change_lane_right",
+                   "nudge_left": "follow_lane", "nudge_right": "follow_lane"}
 FRAME_MODES = ("ego", "route", "route_delta")
 FrameMode = Literal["ego", "route", "route_delta"]
 

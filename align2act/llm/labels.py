@@ -32,6 +32,12 @@ class LabelConfig:
     stopped_mps: float = 0.3
     start_moved_m: float = 2.0
     lane_change_m: float = 2.0  # lateral shift against the route that counts as a lane change
+    # where something blocks the ego's lane (shield.blockage): the expert's largest sideways move over the
+    # horizon that counts as a nudge round it, and as a pass (over the lane line with part of the car, or more)
+    nudge_m: float = 0.5
+    pass_m: float = 1.0
+    out_m: float = 0.25  # ... reached by moving at least this much further out than it is now
+    wait_mps: float = 1.5  # slowing to a crawl (or stopping) behind such a blocker is waiting for a gap
     turn_rad: float = 0.5  # heading change over 8 s that counts as a turn
     intent_mps: float = 0.8  # mean speed change over 0.5-4 s that counts as accelerating / decelerating
     at_limit_mps: float = 0.5
@@ -96,7 +102,13 @@ def chain_labels(scene: Scene, prompt: Prompt, future_poses: np.ndarray, future_
     moved = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
     dheading = float(wrap_angle(future_poses[-1, 2]))
     ctx = route_context(scene, prompt_config)
-    dlat = _lateral_shift(scene, ctx.lane_id, future_poses[-1])
+    shifts = _lateral_shifts(scene, ctx.lane_id, future_poses)
+    dlat = float(shifts[-1])
+    # the furthest the expert gets from the route's centreline over the horizon (a pass or nudge moves out; the
+    # way back moves in, and is not one)
+    route_lat = _route_offsets(scene, future_poses)
+    peak = float(route_lat[1:][np.argmax(np.abs(route_lat[1:]))])
+    out = abs(peak) >= config.nudge_m and abs(peak) > abs(route_lat[0]) + config.out_m
 
     if v0 < config.moving_mps and moved > config.start_moved_m:
         maneuver = "start"
@@ -109,6 +121,13 @@ def chain_labels(scene: Scene, prompt: Prompt, future_poses: np.ndarray, future_
         maneuver = "turn_left" if dheading > 0 else "turn_right"
     else:
         maneuver = "follow_lane"
+    # round a blocker: the expert's sideways move where the lane is blocked (checked only when it could matter)
+    crawls = float(np.min(future_speeds)) < config.wait_mps
+    blocked = (maneuver in ("stop", "follow_lane", "change_lane_left", "change_lane_right")
+               and (maneuver == "stop" or out or crawls) and lane_blocked(scene))
+    if blocked and maneuver != "stop" and out:
+        side = "left" if peak > 0 else "right"
+        maneuver = f"pass_{side}" if abs(peak) >= config.pass_m else f"nudge_{side}"
 
     early = float(np.mean(future_speeds[: int(round(4.0 / POSE_DT))]))
     if maneuver == "stop":
@@ -124,12 +143,16 @@ def chain_labels(scene: Scene, prompt: Prompt, future_poses: np.ndarray, future_
     limit = scene.speed_limit
     speed_state = ("above" if v0 > limit + config.at_limit_mps else
                    "at" if v0 >= limit - config.at_limit_mps else "below")
-    lane = {"change_lane_left": "cross_left", "change_lane_right": "cross_right"}.get(maneuver, "keep")
+    lane = {"change_lane_left": "cross_left", "change_lane_right": "cross_right", "pass_left": "cross_left",
+            "pass_right": "cross_right"}.get(maneuver, "keep")
 
     stops = maneuver == "stop"
     if stops and ctx.light in ("red", "yellow") and ctx.stop_line is not None and ctx.stop_line <= moved + 8.0:
         action = "stop_at_line"
-    elif maneuver in ("stop", "start", "change_lane_left", "change_lane_right", "turn_left", "turn_right"):
+    elif blocked and (stops or crawls):
+        action = "wait_for_gap"  # standing behind a blocker until the way round it is clear (then round it)
+    elif maneuver in ("stop", "start", "change_lane_left", "change_lane_right", "turn_left", "turn_right",
+                      "pass_left", "pass_right", "nudge_left", "nudge_right"):
         action = maneuver
     elif any(h.side == "front" for h in hazards):
         action = "yield" if intent == "decelerate" else "follow"
@@ -140,23 +163,48 @@ def chain_labels(scene: Scene, prompt: Prompt, future_poses: np.ndarray, future_
     return Chain(maneuver, intent, hazards, ctx.light, ctx.stop_line, speed_state, lane, action)
 
 
-def _lateral_shift(scene: Scene, lane_id: int | None, end_pose_ego: np.ndarray) -> float:
-    """Lateral move (m, left +) of the expert over the horizon against the centerline of the lane the ego is
-    in now (the route centerline where the lane is unknown): a lane change shows up even when the route
+def _lateral_shifts(scene: Scene, lane_id: int | None, poses_ego: np.ndarray) -> np.ndarray:
+    """(16,) lateral move (m, left +) of the expert at each future pose against the centerline of the lane the
+    ego is in now (the route centerline where the lane is unknown): a lane change shows up even when the route
     centerline itself switches lanes."""
-    end = _to_global(scene, end_pose_ego)
-    if lane_id is None or lane_id not in scene.map.lanes:
-        return scene.route.project(end)[1] - scene.route.project(scene.ego_pose[:2])[1]
-    line = scene.map.lanes[lane_id].centerline
-    cum = polyline_arclength(line)
-    _, lat, _ = project_to_polyline(np.stack([scene.ego_pose[:2], end]), line, cum)
-    return float(lat[1] - lat[0])
+    pts = np.vstack([scene.ego_pose[None, :2], _to_global(scene, poses_ego)])
+    if lane_id is None or lane_id not in scene.map.lanes:  # as Route.project does
+        line, how = scene.route.centerline[:, :2], {"ends": "clamp", "lateral": "foot"}
+    else:
+        line, how = scene.map.lanes[lane_id].centerline, {}
+    _, lat, _ = project_to_polyline(pts, line, polyline_arclength(line), **how)
+    return lat[1:] - lat[0]
 
 
-def _to_global(scene: Scene, pose_ego: np.ndarray) -> np.ndarray:
+def _route_offsets(scene: Scene, poses_ego: np.ndarray) -> np.ndarray:
+    """(17,) offsets (m, left +) from the route centreline of the ego now and of each future pose."""
+    pts = np.vstack([scene.ego_pose[None, :2], _to_global(scene, poses_ego)])
+    _, lat, _ = project_to_polyline(pts, scene.route.centerline[:, :2], scene.route.arclength, ends="clamp",
+                                    lateral="foot")
+    return lat
+
+
+def lane_blocked(scene: Scene) -> bool:
+    """Whether something that will not move blocks the ego's lane and there is room to pass it, as the
+    pipeline's rule proposals see it (shield.blockage with passing on)."""
+    import dataclasses
+
+    import shield
+
+    from ..pipeline.shield_adapter import scene_to_shield  # here: the pipeline imports this module
+
+    base = shield.ShieldConfig()
+    cfg = dataclasses.replace(base, proposals=dataclasses.replace(base.proposals, pass_blocked=True))
+    inp = scene_to_shield(scene)
+    return shield.PreparedScene(inp.ego, inp.agents, inp.lights, inp.map).blockage(cfg) is not None
+
+
+def _to_global(scene: Scene, poses_ego: np.ndarray) -> np.ndarray:
+    """(P, 2) global positions of poses (P, >=2) in the ego frame."""
     o = scene.ego_pose
     c, s = np.cos(o[2]), np.sin(o[2])
-    return np.array([o[0] + c * pose_ego[0] - s * pose_ego[1], o[1] + s * pose_ego[0] + c * pose_ego[1]])
+    p = np.asarray(poses_ego, float).reshape(-1, np.shape(poses_ego)[-1])
+    return np.column_stack([o[0] + c * p[:, 0] - s * p[:, 1], o[1] + s * p[:, 0] + c * p[:, 1]])
 
 
 def expert_future(scenario: Scenario, frame: int) -> tuple[np.ndarray, np.ndarray] | None:

@@ -18,6 +18,7 @@ import mpc
 import shield
 
 from ..frames import poses_from_frame, poses_to_frame
+from ..llm.chain import SHIELD_MANEUVER
 from ..planning import FALLBACK_COUNTERS, PLAN_DT, PLAN_HORIZON_S, Plan, Planner
 from ..scene import Scene
 from .config import PipelineConfig, load_pipeline_config
@@ -138,7 +139,8 @@ class Align2ActPlanner(Planner):
             self.stats["chain_claims_false"] += len(verification.mismatches)
             self.stats["unsupported_caution"] += int(verification.unsupported)
         # the model's maneuver is a token of the chain's closed vocabulary (chain.MANEUVERS), checked by its parser
-        return _Anchored(scene.time_s + np.asarray(p.times), poses, shield.Maneuver.parse(p.maneuver),
+        maneuver = shield.Maneuver.parse(SHIELD_MANEUVER.get(p.maneuver, p.maneuver))
+        return _Anchored(scene.time_s + np.asarray(p.times), poses, maneuver,
                          result.generation.text, "llm", verification)
 
     def _proposal(self, scene: Scene, inputs) -> _Anchored:
@@ -161,12 +163,18 @@ class Align2ActPlanner(Planner):
         return self._rules_proposal(scene, inputs)
 
     def _passing_lane_changes(self, inputs) -> tuple[str, ...]:
-        """The lane changes that pass a blocked lane at this step (chain maneuver names), when the shield's
-        rule says the lane is blocked and a parallel lane is there."""
+        """The chain maneuvers that pass a blocked lane at this step, when the shield's rule says the lane is
+        blocked and there is room to pass: into a parallel lane (change_lane_*, pass_*), or inside the ego's
+        lane (pass_*, nudge_*), on the side the rule proposals pass on."""
         prep = self._prepared(inputs)
         if self.shield is None or prep.blockage(self.rules_config) is None:
             return ()
-        return tuple("change_lane_left" if o > 0 else "change_lane_right" for o in prep.lane_change_offsets)
+        lanes = set(prep.lane_change_offsets)
+        out: list[str] = []
+        for o in shield.pass_offsets(prep, self.rules_config):
+            side = "left" if o > 0 else "right"
+            out += [f"change_lane_{side}", f"pass_{side}"] if float(o) in lanes else [f"pass_{side}", f"nudge_{side}"]
+        return tuple(dict.fromkeys(out))
 
     def _prepared(self, inputs) -> shield.PreparedScene:
         """The step's scene in the shield's array form, built once and shared by the rule proposals and the

@@ -20,15 +20,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.polyline import interpolate_polyline, polyline_arclength, project_to_polyline
-from ..llm.chain import POSE_TIMES, Chain
+from ..llm.chain import PASS_MANEUVERS, POSE_TIMES, Chain
 from ..llm.labels import LabelConfig, hazards_for
 from ..llm.prompt import PromptConfig, route_centerline_ego, route_context
 from ..scene import Scene
 
-CAUTIOUS_ACTIONS = frozenset({"stop", "stop_at_line", "slow_down", "yield"})
+CAUTIOUS_ACTIONS = frozenset({"stop", "stop_at_line", "slow_down", "yield", "wait_for_gap"})
 # what the final action says the trajectory does; follow / yield / slow_down may rightly end moving or standing
 STOPPING_ACTIONS = frozenset({"stop", "stop_at_line"})
-MOVING_ACTIONS = frozenset({"proceed", "start", "change_lane_left", "change_lane_right", "turn_left", "turn_right"})
+MOVING_ACTIONS = frozenset({"proceed", "start", "change_lane_left", "change_lane_right", "turn_left", "turn_right",
+                            "pass_left", "pass_right", "nudge_left", "nudge_right"})
 ROUTE_MANEUVERS = frozenset({"follow_lane", "change_lane_left", "change_lane_right", "turn_left", "turn_right"})
 
 
@@ -163,6 +164,9 @@ def verify_chain(scene: Scene, chain: Chain, agent_ids: np.ndarray, poses: np.nd
         allowed = route if chain.maneuver not in lane_changes else f"{route} or {chain.maneuver} (lane blocked)"
         checks.append(ClaimCheck("maneuver", chain.maneuver, allowed,
                                  chain.maneuver == route or chain.maneuver in lane_changes))
+    elif chain.maneuver in PASS_MANEUVERS:  # true only where the lane is blocked and passable on that side
+        allowed = " or ".join(m for m in lane_changes if m in PASS_MANEUVERS) or f"{route} (lane not blocked)"
+        checks.append(ClaimCheck("maneuver", chain.maneuver, allowed, chain.maneuver in lane_changes))
 
     reasons = []
     if ctx.light in ("red", "yellow") and ctx.stop_line is not None and ctx.stop_line <= config.light_relevant_m:
@@ -171,6 +175,8 @@ def verify_chain(scene: Scene, chain: Chain, agent_ids: np.ndarray, poses: np.nd
         reasons.append("hazard")
     if actual_speed == "above":
         reasons.append("speed")
+    if lane_changes:  # a blocked lane: waiting for a gap to pass it is a reason to slow or stop
+        reasons.append("blockage")
     cautious = (chain.action in CAUTIOUS_ACTIONS or chain.maneuver == "stop"
                 or chain.speed_intent in ("decelerate", "stop"))
     ids = [int(i) for i in np.asarray(agent_ids).reshape(-1)]

@@ -163,7 +163,9 @@ def test_grammar_processor_allows_only_grammar_continuations(tokenizer):
     texts = [proc.strings[i] for i in allowed]
     assert texts and all(any(m.startswith(t) or t.startswith(m) for m in
                              ("follow_lane", "change_lane_left", "change_lane_right", "turn_left", "turn_right",
-                              "stop", "start")) for t in texts)
+                              "stop", "start", "pass_left", "pass_right", "nudge_left", "nudge_right"))
+                         for t in texts)
+    assert not any(t.startswith(("x", "go", "Plan")) for t in texts)
     assert tokenizer.eos_token_id not in allowed
     ids = tokenizer("Plan: stop stop", add_special_tokens=False)["input_ids"]
     assert not proc.is_complete(ids) and proc.can_continue(ids)

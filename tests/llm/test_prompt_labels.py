@@ -130,3 +130,35 @@ def test_route_delta_instruction_states_the_frame():
     assert instruction_text(PromptConfig(frame_mode="route")) != full
     with pytest.raises(ValueError, match="frame_mode"):
         PromptConfig(frame_mode="delta")
+
+
+def _chain(sid: str, frame: int):
+    from align2act.scenarios.registry import get_scenario
+
+    s = sample_from_scenario(get_scenario(sid), frame, PromptConfig(frame_mode="route_delta"))
+    assert s is not None, (sid, frame)
+    return s.chain
+
+
+@pytest.mark.slow
+def test_pass_nudge_and_wait_labels_come_from_the_expert_round_a_blocker():
+    """The long-tail vocabulary, labelled from what the logged expert does where the lane is blocked
+    (shield.blockage): out round the blocker is a pass (a nudge when under 1 m), the way back is not, and
+    slowing to a crawl behind it is waiting for a gap."""
+    # a truck double-parked on a two-way road ("clear" variant): the expert swings out over the centre line...
+    out = _chain("builtin/double_parked_truck_oncoming/100003", 20)
+    assert (out.maneuver, out.action, out.lane) == ("pass_left", "pass_left", "cross_left")
+    assert _chain("builtin/double_parked_truck_oncoming/100003", 120).maneuver == "follow_lane"  # ...and back
+    # a stalled car, a free lane beside it: out is a pass, the way back a lane change (the lane is free again)
+    assert _chain("builtin/stalled_vehicle_blocking_lane/100002", 20).maneuver == "pass_left"
+    assert _chain("builtin/stalled_vehicle_blocking_lane/100002", 60).maneuver == "change_lane_right"
+    # the "wait for a gap" variant: the expert crawls behind the stalled car before it pulls out
+    wait = _chain("builtin/stalled_vehicle_blocking_lane/100001", 20)
+    assert wait.action == "wait_for_gap" and wait.maneuver == "follow_lane"
+    # a lane change with nothing blocking stays a lane change
+    from align2act.llm.data import candidate_frames
+    from align2act.scenarios.registry import get_scenario
+
+    sc = get_scenario("builtin/changing_lane/0")
+    kinds = {sample_from_scenario(sc, f, PromptConfig()).chain.maneuver for f in candidate_frames(sc, 4)}
+    assert not kinds & {"pass_left", "pass_right", "nudge_left", "nudge_right"}

@@ -67,7 +67,7 @@ def _cfg(dataset, tmp_path, **kw):
 
 @pytest.mark.slow
 def test_lora_run_loss_down_save_load_plan(dataset, tmp_path, scenarios):
-    res = train(_cfg(dataset, tmp_path, lora={}, lr=2e-2, epochs=3))
+    res = train(_cfg(dataset, tmp_path, lora={}, lr=2e-2, epochs=4))
     first, last = sum(res.losses[:3]) / 3, sum(res.losses[-3:]) / 3
     assert last < first - 0.3, res.losses
     assert (res.output_dir / "adapter_model.safetensors").exists() and (tmp_path / "run" / "loss.png").exists()
@@ -196,7 +196,8 @@ def test_long_tail_train_scenarios_mix_into_the_data():
     kinds = [sc.scenario_type in LONGTAIL_TYPES for sc in first]
     assert kinds == [False, True] * 3  # in turn
     samples, card = build_samples(scenarios_from_splits(["builtin-train", "builtin-longtail-train"], seed=1,
-                                                        train_size=28), 48, len, config=DataConfig(1))
+                                                        train_size=28), 48, lambda t: len(t.split()),
+                                  config=DataConfig(1))  # words for tokens: no sample is dropped as too long
     types = {s.scenario_type for s in samples}
     assert types & set(LONGTAIL_TYPES) and types - set(LONGTAIL_TYPES)
     test_seeds = {int(sid.rsplit("/", 1)[1]) for sid in list_scenarios("builtin-longtail")}

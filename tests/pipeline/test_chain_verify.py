@@ -100,3 +100,25 @@ def test_a_lane_change_that_passes_a_blocked_lane_is_not_against_the_route():
     right = verify_chain(scene, dataclasses.replace(change, maneuver="change_lane_right"), ids,
                          _straight(scene, 5.0), lane_changes=("change_lane_left",))
     assert not next(c for c in right.checks if c.field == "maneuver").ok
+
+
+def test_a_pass_or_nudge_is_true_only_where_the_lane_is_blocked_on_that_side():
+    scene, ids = _scene("handbuilt/red_light_intersection")
+    passing = Chain(maneuver="pass_left", action="pass_left")
+    free = verify_chain(scene, passing, ids, _straight(scene, 5.0))
+    check = next(c for c in free.checks if c.field == "maneuver")
+    assert not check.ok and "not blocked" in check.actual
+    blocked = verify_chain(scene, passing, ids, _straight(scene, 5.0), lane_changes=("pass_left", "nudge_left"))
+    assert next(c for c in blocked.checks if c.field == "maneuver").ok
+    right = verify_chain(scene, dataclasses.replace(passing, maneuver="nudge_right"), ids, _straight(scene, 5.0),
+                         lane_changes=("pass_left", "nudge_left"))
+    assert not next(c for c in right.checks if c.field == "maneuver").ok
+
+
+def test_waiting_for_a_gap_rests_on_the_blockage():
+    scene, ids = _scene("handbuilt/red_light_intersection", -10)  # far from the light: no light reason
+    wait = Chain(maneuver="follow_lane", speed_intent="decelerate", action="wait_for_gap")
+    plain = verify_chain(scene, wait, ids, _straight(scene, 2.0))
+    blocked = verify_chain(scene, wait, ids, _straight(scene, 2.0), lane_changes=("pass_left",))
+    assert "blockage" not in plain.reasons and "blockage" in blocked.reasons
+    assert plain.cautious and blocked.cautious and not blocked.unsupported
