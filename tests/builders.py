@@ -349,3 +349,15 @@ def npy_bytes(arr: np.ndarray) -> bytes:
     buf = io.BytesIO()
     np.lib.format.write_array(buf, arr, allow_pickle=False)
     return buf.getvalue()
+
+
+def rules_and_no_llm_runs(sc, mode: str = "nonreactive"):
+    """(sc, {"rules": history, "no_llm": history}): the centre-line baseline and the pipeline without the LLM,
+    each simulated on `sc` (the comparison the long-tail pipeline tests make)."""
+    import align2act.pipeline  # noqa: F401  (registers the planners)
+    from align2act.pipeline import Align2ActPlanner
+    from align2act.sim.planners import get_planner
+    from align2act.sim.simulator import simulate
+
+    return sc, {name: simulate(sc, planner, mode=mode) for name, planner in
+                (("rules", get_planner("rules")), ("no_llm", Align2ActPlanner("no_llm")))}

@@ -7,11 +7,8 @@ import pytest
 
 import align2act.pipeline  # noqa: F401  (registers the planners)
 from align2act.metrics import evaluate
-from align2act.pipeline import Align2ActPlanner
-from align2act.sim.planners import get_planner
-from align2act.sim.simulator import simulate
 from align2act.types import AgentType
-from tests.builders import DT, START, ego_log_from_speeds, make_scenario, straight_lane
+from tests.builders import DT, START, ego_log_from_speeds, make_scenario, rules_and_no_llm_runs, straight_lane
 
 pytestmark = pytest.mark.slow
 
@@ -37,9 +34,7 @@ def occluded_pedestrian_scenario(num_iterations: int = 150):
 
 @pytest.fixture(scope="module")
 def runs():
-    sc = occluded_pedestrian_scenario()
-    return sc, {name: simulate(sc, planner, mode="nonreactive") for name, planner in
-                (("rules", get_planner("rules")), ("no_llm", Align2ActPlanner("no_llm")))}
+    return rules_and_no_llm_runs(occluded_pedestrian_scenario())
 
 
 def speed_at_van_front(h):

@@ -12,10 +12,15 @@ from align2act.map import BoundaryType, Lane
 from align2act.metrics import evaluate
 from align2act.pipeline import Align2ActPlanner
 from align2act.pipeline.shield_adapter import scene_to_shield
-from align2act.sim.planners import get_planner
-from align2act.sim.simulator import simulate
 from align2act.types import AgentType
-from tests.builders import START, ego_log_from_speeds, make_scenario, straight_lane, straight_lead_scenario
+from tests.builders import (
+    START,
+    ego_log_from_speeds,
+    make_scenario,
+    rules_and_no_llm_runs,
+    straight_lane,
+    straight_lead_scenario,
+)
 
 pytestmark = pytest.mark.slow
 
@@ -34,9 +39,7 @@ def stalled_car_scenario(num_iterations: int = 150):
 
 @pytest.fixture(scope="module")
 def runs():
-    sc = stalled_car_scenario()
-    return sc, {name: simulate(sc, planner, mode="nonreactive") for name, planner in
-                (("rules", get_planner("rules")), ("no_llm", Align2ActPlanner("no_llm")))}
+    return rules_and_no_llm_runs(stalled_car_scenario())
 
 
 def test_the_pipeline_passes_the_stalled_car_and_comes_back(runs):
@@ -77,9 +80,7 @@ def double_parked_truck_scenario(num_iterations: int = 150):
 
 @pytest.fixture(scope="module")
 def truck_runs():
-    sc = double_parked_truck_scenario()
-    return sc, {name: simulate(sc, planner, mode="nonreactive") for name, planner in
-                (("rules", get_planner("rules")), ("no_llm", Align2ActPlanner("no_llm")))}
+    return rules_and_no_llm_runs(double_parked_truck_scenario())
 
 
 def test_the_pipeline_passes_the_double_parked_truck_inside_its_lane(truck_runs):
