@@ -8,6 +8,7 @@ is called; switch it if the shield grows a dedicated collision function.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -187,16 +188,23 @@ def _route_offsets(scene: Scene, poses_ego: np.ndarray) -> np.ndarray:
 def lane_blocked(scene: Scene) -> bool:
     """Whether something that will not move blocks the ego's lane and there is room to pass it, as the
     pipeline's rule proposals see it (shield.blockage with passing on)."""
-    import dataclasses
-
     import shield
 
     from ..pipeline.shield_adapter import scene_to_shield  # here: the pipeline imports this module
 
-    base = shield.ShieldConfig()
-    cfg = dataclasses.replace(base, proposals=dataclasses.replace(base.proposals, pass_blocked=True))
     inp = scene_to_shield(scene)
-    return shield.PreparedScene(inp.ego, inp.agents, inp.lights, inp.map).blockage(cfg) is not None
+    return shield.PreparedScene(inp.ego, inp.agents, inp.lights, inp.map).blockage(_passing_config()) is not None
+
+
+@functools.cache
+def _passing_config():
+    """The shield's default config with passing on (built once: labels ask per frame)."""
+    import dataclasses
+
+    import shield
+
+    base = shield.ShieldConfig()
+    return dataclasses.replace(base, proposals=dataclasses.replace(base.proposals, pass_blocked=True))
 
 
 def _to_global(scene: Scene, poses_ego: np.ndarray) -> np.ndarray:

@@ -183,4 +183,4 @@ def test_the_straddle_waits_for_oncoming_traffic_beside_the_truck():
         ego_x, ego_y = plan.poses[k, 0], plan.poses[k, 1]
         if abs(car_x - ego_x) < 6.0:  # side by side with the oncoming car
             gap.append((3.5 - CAR[1] / 2) - (ego_y + 0.5 * p.ego.width))
-    assert not gap or min(gap) >= 0.5
+    assert gap and min(gap) >= 0.5  # they do meet (the car passes the ego's whole stretch), never closer
