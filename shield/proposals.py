@@ -282,6 +282,17 @@ def _drivable_gate(prep: PreparedScene, corners: np.ndarray, tol: float) -> np.n
     return np.where((d > tol).reshape(k, -1).any(axis=1), 0.0, 1.0)
 
 
+STOPPED_SPEED = 5e-2  # m/s, nuPlan's threshold for a stopped track
+
+
+def _stopped(centres: np.ndarray, valid: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """(N, T) whether each agent is stopped at each time: its predicted centre moves at most STOPPED_SPEED."""
+    if centres.shape[1] < 2:
+        return np.zeros(centres.shape[:2], bool)
+    speed = np.hypot(*np.moveaxis(np.gradient(centres[..., :2], times, axis=1), -1, 0))
+    return valid & (speed <= STOPPED_SPEED)
+
+
 def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
                     cfg: ShieldConfig | None = None, reference_progress: float | None = None,
                     limits: np.ndarray | None = None, progress: np.ndarray | None = None,
@@ -320,7 +331,9 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
         ry = ac[None, :, :, 1] - centers[:, None, :, 1]
         lon = rx * c + ry * s
         latd = np.abs(ry * c - rx * s)
-        not_behind = lon > -0.5 * ego.length                                     # rear-end hits are not ours
+        # rear-end hits are not ours, but any hit of a stopped agent is (nuPlan's stopped-track collision):
+        # the centre of a long truck beside the ego can be behind the ego's centre
+        not_behind = (lon > -0.5 * ego.length) | _stopped(ac, av, times)[None]
         # ahead in the ego's path: the agent's lateral half extent (for its heading relative to the ego's) overlaps
         # the ego's half width plus a small margin; a car in the next lane (3.5 m over) is not in the path
         dh = ac[None, :, :, 2] - centers[:, None, :, 2]

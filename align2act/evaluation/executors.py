@@ -14,7 +14,7 @@ import sys
 from collections.abc import Iterator
 
 from .jobs import Job
-from .worker import init_worker, registry_entries, run_job
+from .worker import THREAD_VARS, init_worker, registry_entries, run_job
 
 EXECUTORS = ("process", "ray")
 
@@ -74,6 +74,11 @@ class ProcessExecutor:
         from concurrent.futures import ProcessPoolExecutor
 
         threads = max(1, cpu_count() // self.workers)
+        # A spawned worker imports the parent's main module (the CLI, and numpy with it) before its
+        # initializer runs, so the thread limits must be in the environment it starts with: OpenBLAS reads
+        # them once, at import. Kept while the pool may spawn workers, restored after.
+        self._saved_env = {var: os.environ.get(var) for var in THREAD_VARS}
+        os.environ.update({var: str(threads) for var in THREAD_VARS})
         self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
                                          initializer=init_worker, initargs=(registry_entries(), threads, True))
         return self
@@ -94,7 +99,18 @@ class ProcessExecutor:
         pool, self._pool = self._pool, None
         if pool is None:
             return
-        if exc_type is None:
+        try:
+            self._stop(pool, exc_type is None)
+        finally:
+            for var, value in self._saved_env.items():
+                if value is None:
+                    os.environ.pop(var, None)
+                else:
+                    os.environ[var] = value
+
+    @staticmethod
+    def _stop(pool, finished: bool) -> None:
+        if finished:
             pool.shutdown(wait=True)
             return
         # Stopped early: what is queued is dropped and what is running is ended now (its result would be

@@ -21,6 +21,7 @@ from .jobs import Job
 from .store import FORMAT
 
 _REGISTERED: set[str] = set()
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")  # the math libraries' thread counts
 TRACE_SETTING = "keep_trace"  # in the settings a job runs with: also return a trace for the report (row["trace"])
 
 
@@ -126,7 +127,9 @@ def init_worker(entries: dict | None, threads: int | None, ignore_sigint: bool) 
     if ignore_sigint:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     if threads:
-        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        # the process executor starts its workers with these set; a worker started otherwise gets them here,
+        # in time for what it imports later (torch)
+        for var in THREAD_VARS:
             os.environ.setdefault(var, str(threads))
     register_entries(entries)
 

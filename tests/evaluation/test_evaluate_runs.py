@@ -36,6 +36,24 @@ def _stored(out):
             if not p.name.startswith(".") and not p.name.endswith(".trace.json")}
 
 
+@pytest.mark.skipif(not Path("/proc/self/environ").exists(), reason="reads a process's start-up environment")
+def test_pool_workers_start_with_the_thread_limits(monkeypatch):
+    # a spawned worker imports the CLI (and numpy, whose OpenBLAS reads its thread count once) before any
+    # initializer runs: two workers each using every core ran the LLM 4x slower
+    from align2act.evaluation.executors import ProcessExecutor, cpu_count
+    from align2act.evaluation.worker import THREAD_VARS
+
+    for var in THREAD_VARS:
+        monkeypatch.delenv(var, raising=False)
+    with ProcessExecutor({}, workers=2) as ex:
+        pids = {ex._pool.submit(os.getpid).result() for _ in range(4)}  # noqa: SLF001 - a probe, not a job
+        start_env = {pid: Path(f"/proc/{pid}/environ").read_bytes().split(b"\0") for pid in pids}
+    threads = max(1, cpu_count() // 2)
+    for env in start_env.values():
+        assert all(f"{var}={threads}".encode() in env for var in THREAD_VARS)
+    assert not any(var in os.environ for var in THREAD_VARS)  # the parent's environment is restored
+
+
 def test_interrupted_then_resumed(short_scenarios, tmp_path, capsys):
     marker = tmp_path / "interrupt"
     marker.touch()
