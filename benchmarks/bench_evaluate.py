@@ -7,6 +7,7 @@ caches done), which is what a long evaluation sees; `cold` includes starting the
 checked to be identical across executors.
 
     .venv/bin/python benchmarks/bench_evaluate.py [--scenarios 8] [--planners constant_velocity idm rules]
+    .venv/bin/python benchmarks/bench_evaluate.py --scenarios 6 --planners align2act:llm_only   # the LLM's
 """
 
 from __future__ import annotations
