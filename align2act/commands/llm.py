@@ -35,13 +35,15 @@ def register(subparsers) -> None:
     b.add_argument("--max-agents", type=positive_int, default=32)
     b.add_argument("--instruction-style", choices=("full", "short"), default="full",
                    help="short: ~60-token instruction for models trained from scratch")
+    b.add_argument("--no-chain", action="store_true",
+                   help="answers without the chain, the trajectory only (the paper's chain ablation)")
     b.add_argument("--seed", type=int, default=0)
     b.set_defaults(func=_data_build)
 
     t = subparsers.add_parser("train", help="train / fine-tune the LLM from a YAML config")
     t.add_argument("--config", required=True, metavar="NAME_OR_PATH",
-                   help="a YAML file, or a named config: embedded_cpu, embedded_cpu_phase2, paper_llama2_7b, "
-                        "smollm2_lora_cpu")
+                   help="a YAML file, or a named config: embedded_cpu, embedded_cpu_phase2, embedded_cpu_no_chain, "
+                        "embedded_cpu_no_chain_phase2 (the chain ablation), paper_llama2_7b, smollm2_lora_cpu")
     t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, nested with dots (lora.rank=8); the value is YAML")
     t.set_defaults(func=_train)
@@ -122,7 +124,7 @@ def _data_build(args: argparse.Namespace) -> int:
                              scenarios_from_splits(args.split, seed=args.seed, train_size=_train_size(args)))
     samples, card = build_samples(source, args.n, length,
                                   PromptConfig(max_agents=args.max_agents, frame_mode=args.frame_mode,
-                                               instruction_style=args.instruction_style),
+                                               instruction_style=args.instruction_style, chain=not args.no_chain),
                                   config=DataConfig(args.frames_per_scenario, max_tokens=args.max_tokens,
                                                     seed=args.seed), progress=True)
     _, md = write_dataset(samples, card, args.out)
@@ -190,8 +192,9 @@ def _evaluate(args: argparse.Namespace) -> int:
     samples, _ = build_samples(scenarios, args.n, length, pcfg, config=DataConfig(2, seed=args.seed))
     gen = Generator(model, tok, GenerationConfig(constrained=not args.no_constrained,
                                                  tie_stated_facts=not args.no_tie_facts), frame_mode=pcfg.frame_mode)
+    gen.chain = pcfg.chain
     from tqdm import tqdm
-    rep = evaluate(gen, tqdm(samples, desc="evaluate"), pcfg.frame_mode)
+    rep = evaluate(gen, tqdm(samples, desc="evaluate"), pcfg.frame_mode, chain=pcfg.chain)
     print("\n".join(rep.lines()))
     return 0
 

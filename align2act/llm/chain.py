@@ -19,6 +19,9 @@ ego's projection; >= 0 unless reversing) and the lateral offset as in route mode
 number repeated. The parser sums the steps into progress and converts route poses to ego-frame poses given
 the route centerline in the ego frame.
 
+Without the chain (`PromptConfig.chain` False, the paper's ablation: the same model trained to write the
+trajectory only) the answer is the `Trajectory` section alone, and a parsed `Proposal.chain` is None.
+
 `parse` is total: it never raises; it returns a `Proposal` or a `ParseFailure(reason)`.
 """
 
@@ -103,23 +106,23 @@ class Proposal:
     at `times (16,)` = 0.5 ... 8.0 s. `route_poses (16, 2)` [progress, lateral] (m, cumulative progress) when
     written in route or route_delta mode."""
 
-    chain: Chain
+    chain: Chain | None  # None: an answer without the chain (the chain ablation, PromptConfig.chain False)
     poses: np.ndarray
     frame_mode: str = "ego"
     route_poses: np.ndarray | None = None
     times: np.ndarray = field(default_factory=lambda: POSE_TIMES.copy())
 
     @property
-    def maneuver(self) -> str:
-        return self.chain.maneuver
+    def maneuver(self) -> str | None:
+        return None if self.chain is None else self.chain.maneuver
 
     @property
     def hazards(self) -> tuple[Hazard, ...]:
-        return self.chain.hazards
+        return () if self.chain is None else self.chain.hazards
 
     @property
-    def action(self) -> str:
-        return self.chain.action
+    def action(self) -> str | None:
+        return None if self.chain is None else self.chain.action
 
 
 @dataclass(frozen=True)
@@ -189,17 +192,18 @@ def stated_facts(prompt_input: str) -> StatedFacts | None:
     return StatedFacts(m.group(1), int(m.group(2)) if m.group(2) is not None else None)
 
 
-def grammar_regex(frame_mode: str = "ego", num_poses: int = NUM_POSES, facts: StatedFacts | None = None) -> str:
+def grammar_regex(frame_mode: str = "ego", num_poses: int = NUM_POSES, facts: StatedFacts | None = None,
+                  chain: bool = True) -> str:
     """The whole answer as one regular expression (used by constrained decoding). With `facts`, the Traffic
     step must repeat the light and stop line the prompt states: the model still decides the maneuver, the
-    hazards, the action and the trajectory."""
+    hazards, the action and the trajectory. `chain` False: the trajectory alone (the chain ablation)."""
     if frame_mode not in POSE_RES:
         raise ValueError(f"frame_mode: {frame_mode!r} is not one of {FRAME_MODES}")
     pose = POSE_RES[frame_mode]
     # strip capture groups: the decoder only needs acceptance
     plain = lambda r: r.replace("(?:", "\x00").replace("(", "(?:").replace("\x00", "(?:")  # noqa: E731
     traffic = TRAFFIC_RE if facts is None else facts.traffic_re()
-    lines = [PLAN_RE, HAZARDS_RE, traffic, ACTION_RE, f"Trajectory {frame_mode}:"]
+    lines = ([PLAN_RE, HAZARDS_RE, traffic, ACTION_RE] if chain else []) + [f"Trajectory {frame_mode}:"]
     return "\n".join(plain(x) for x in lines) + "\n" + f"(?:{plain(pose)}\n){{{num_poses - 1}}}{plain(pose)}\n?"
 
 
@@ -298,27 +302,30 @@ def _clip(v: int, bound: int) -> int:
     return max(-bound, min(bound, v))
 
 
-def render(chain: Chain, poses: np.ndarray, frame_mode: str = "ego", route_centerline: np.ndarray | None = None) -> str:
-    """The whole answer text."""
-    return render_chain(chain) + "\n" + render_trajectory(poses, frame_mode, route_centerline)
+def render(chain: Chain | None, poses: np.ndarray, frame_mode: str = "ego",
+           route_centerline: np.ndarray | None = None) -> str:
+    """The whole answer text; `chain` None: the trajectory alone (the chain ablation)."""
+    traj = render_trajectory(poses, frame_mode, route_centerline)
+    return traj if chain is None else render_chain(chain) + "\n" + traj
 
 
 # -------------------------------------------------------------------------------------------- parse
 
 
 def parse(text: object, frame_mode: str | None = None, route_centerline: np.ndarray | None = None,
-          num_poses: int = NUM_POSES) -> Proposal | ParseFailure:
+          num_poses: int = NUM_POSES, chain: bool = True) -> Proposal | ParseFailure:
     """Text -> Proposal, or ParseFailure(reason). Never raises.
 
     frame_mode: the mode the caller expects (None = accept the one the header names);
-    route_centerline: (P, 2|3) the route centerline in the ego frame, needed for route mode."""
+    route_centerline: (P, 2|3) the route centerline in the ego frame, needed for route mode;
+    chain: the answer has the four chain steps (False: the trajectory alone, and Proposal.chain is None)."""
     try:
-        return _parse(text, frame_mode, route_centerline, num_poses)
+        return _parse(text, frame_mode, route_centerline, num_poses, chain)
     except Exception as exc:  # noqa: BLE001 - totality is the contract; a bug here must not crash planning
         return ParseFailure(f"internal parser error: {type(exc).__name__}: {exc}")
 
 
-def _parse(text, frame_mode, route_centerline, num_poses) -> Proposal | ParseFailure:
+def _parse(text, frame_mode, route_centerline, num_poses, with_chain=True) -> Proposal | ParseFailure:
     if not isinstance(text, str):
         return ParseFailure(f"not text: {type(text).__name__}")
     # ASCII line breaks and blanks only: str.splitlines/strip also split on U+2028, U+0085, ... and
@@ -333,9 +340,15 @@ def _parse(text, frame_mode, route_centerline, num_poses) -> Proposal | ParseFai
             if head in seen:
                 return ParseFailure(f"repeated section {head!r}")
             seen.append(head)
-    if seen[:5] != list(_SECTIONS):
-        missing = [s for s in _SECTIONS if s not in seen]
+    sections = list(_SECTIONS) if with_chain else ["Trajectory"]
+    if not with_chain and seen != sections:
+        return ParseFailure("an answer without the chain has the trajectory only" if "Trajectory" in seen
+                            else "missing section 'Trajectory'")
+    if seen[:5] != sections:
+        missing = [s for s in sections if s not in seen]
         return ParseFailure(f"missing section {missing[0]!r}" if missing else f"sections out of order: {seen}")
+    if not with_chain:
+        return _parse_trajectory(lines, frame_mode, route_centerline, num_poses, None)
     if len(lines) < 5:
         return ParseFailure("truncated before the trajectory")
     m = re.fullmatch(PLAN_RE, lines[0])
@@ -358,13 +371,20 @@ def _parse(text, frame_mode, route_centerline, num_poses) -> Proposal | ParseFai
     if not m:
         return ParseFailure(f"bad Action line: {lines[3][:80]!r}")
     action = m.group(1)
-    m = re.fullmatch(HEADER_RE, lines[4])
+    chain = Chain(maneuver, intent, tuple(hazards), light, None if stop is None else int(stop) / 10.0,
+                  speed_state, lane, action)
+    return _parse_trajectory(lines[4:], frame_mode, route_centerline, num_poses, chain)
+
+
+def _parse_trajectory(lines, frame_mode, route_centerline, num_poses, chain) -> Proposal | ParseFailure:
+    """The trajectory section (`Trajectory <mode>:` and its pose lines) -> Proposal with `chain`."""
+    m = re.fullmatch(HEADER_RE, lines[0])
     if not m:
-        return ParseFailure(f"bad Trajectory header: {lines[4][:80]!r}")
+        return ParseFailure(f"bad Trajectory header: {lines[0][:80]!r}")
     mode = m.group(1)
     if frame_mode is not None and mode != frame_mode:
         return ParseFailure(f"trajectory in {mode!r} mode, expected {frame_mode!r}")
-    pose_lines = lines[5:]
+    pose_lines = lines[1:]
     if len(pose_lines) != num_poses:
         return ParseFailure(f"expected {num_poses} poses, got {len(pose_lines)}")
     pose_re = POSE_RES[mode]
@@ -375,8 +395,6 @@ def _parse(text, frame_mode, route_centerline, num_poses) -> Proposal | ParseFai
             return ParseFailure(f"bad pose line {i + 1}: {ln[:40]!r}")
         values.append([int(g) for g in pm.groups()])
     arr = np.asarray(values, dtype=np.float64)
-    chain = Chain(maneuver, intent, tuple(hazards), light, None if stop is None else int(stop) / 10.0,
-                  speed_state, lane, action)
     if mode == "ego":
         if np.any(np.abs(arr[:, 2]) > MAX_HEADING_CRAD):
             return ParseFailure("heading outside (-pi, pi]")

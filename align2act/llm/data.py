@@ -136,7 +136,8 @@ def write_dataset(samples: list[Sample], card: dict, out: str | Path) -> tuple[P
     if "answer_tokens" in card:
         pt, at = card["prompt_tokens"], card["answer_tokens"]
         lines += [f"Prompt (template + instruction + input): mean {pt['mean']:.0f}, max {pt['max']}; "
-                  f"answer (chain + trajectory): mean {at['mean']:.0f}, max {at['max']} tokens."]
+                  f"answer ({'chain + ' if card.get('prompt_config', {}).get('chain', True) else ''}trajectory): "
+                  f"mean {at['mean']:.0f}, max {at['max']} tokens."]
     lines += ["",
               "| tokens | samples |", "|---|---|"]
     lines += [f"| {a}-{b} | {c} |" for a, b, c in zip(tl["edges"][:-1], tl["edges"][1:], tl["counts"]) if c]

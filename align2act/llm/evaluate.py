@@ -51,7 +51,8 @@ CHAIN_FIELDS = ("maneuver", "speed_intent", "light", "speed_state", "lane", "act
 
 
 def evaluate(generator: Generator, samples: Iterable[Sample], frame_mode: str = "ego",
-             config: GenerationConfig | None = None) -> EvalReport:
+             config: GenerationConfig | None = None, chain: bool = True) -> EvalReport:
+    """`chain` False: a model that writes the trajectory only (its chain fields are not scored)."""
     rep = EvalReport()
     ade, fde, cv_ade, cv_fde, ms, toks, secs = [], [], [], [], [], 0, 0.0
     tp = fp = fn = 0
@@ -67,7 +68,7 @@ def evaluate(generator: Generator, samples: Iterable[Sample], frame_mode: str = 
         a, f = displacement_errors(constant_velocity_poses(speed), s.poses)
         cv_ade.append(a)
         cv_fde.append(f)
-        p = parse(r.text, frame_mode, s.prompt.route_centerline)
+        p = parse(r.text, frame_mode, s.prompt.route_centerline, chain=chain)
         if isinstance(p, ParseFailure):
             rep.parse_failures += 1
             key = p.reason.split(":")[0][:40]
@@ -77,6 +78,8 @@ def evaluate(generator: Generator, samples: Iterable[Sample], frame_mode: str = 
         a, f = displacement_errors(p.poses, s.poses)
         ade.append(a)
         fde.append(f)
+        if p.chain is None:
+            continue
         t, pos, neg = _hazard_match(p.chain, s.chain)
         tp, fp, fn = tp + t, fp + pos, fn + neg
         for k in CHAIN_FIELDS:
@@ -85,7 +88,7 @@ def evaluate(generator: Generator, samples: Iterable[Sample], frame_mode: str = 
     rep.cv_ade, rep.cv_fde = _mean(cv_ade), _mean(cv_fde)
     rep.hazard_precision = tp / (tp + fp) if tp + fp else float("nan")
     rep.hazard_recall = tp / (tp + fn) if tp + fn else float("nan")
-    rep.accuracy = {k: v / parsed for k, v in hits.items()} if parsed else {}
+    rep.accuracy = {k: v / parsed for k, v in hits.items()} if parsed and chain else {}
     rep.tokens_per_s = toks / secs if secs else float("nan")
     rep.ms_per_plan_p50 = float(np.median(ms)) if ms else float("nan")
     return rep

@@ -254,5 +254,6 @@ def sample_from_scenario(scenario: Scenario, frame: int, prompt_config: PromptCo
     scene = scenario.scene_at(frame, max_agents=prompt_config.max_agents)
     prompt = build_prompt(scene, prompt_config)
     chain = chain_labels(scene, prompt, fut[0], fut[1], label_config, prompt_config)
-    out = render(chain, fut[0], prompt_config.frame_mode, prompt.route_centerline)
+    # the labels are kept either way (the evaluation scores a chain-less model's trajectory against them)
+    out = render(chain if prompt_config.chain else None, fut[0], prompt_config.frame_mode, prompt.route_centerline)
     return Sample(prompt, out, chain, fut[0], scenario.token, scenario.scenario_type, frame)

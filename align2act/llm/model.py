@@ -189,6 +189,7 @@ class Generator:
         self.model, self.tokenizer, self.config = model.eval(), tokenizer, config
         self.fast_engine = fast_engine
         self.frame_mode = frame_mode
+        self.chain = True  # the answer writes the chain before the trajectory (PromptConfig.chain)
         self._prefix_key: tuple[int, ...] | None = None
         self._prefix_cache = None
         self._processor = None
@@ -286,8 +287,8 @@ class Generator:
         t_prefill = time.perf_counter() - t0
         processor = self._grammar() if cfg.constrained else None
         if processor is not None:
-            facts = stated_facts(inp) if cfg.tie_stated_facts else None
-            processor.reset(grammar_regex(self.frame_mode, facts=facts))
+            facts = stated_facts(inp) if cfg.tie_stated_facts and self.chain else None
+            processor.reset(grammar_regex(self.frame_mode, facts=facts, chain=self.chain))
         gen = torch.Generator().manual_seed(cfg.seed)
         eos = self.tokenizer.eos_token_id
         k = cfg.draft_tokens if cfg.temperature == 0 else 0  # a draft is checked against the greedy choice

@@ -46,6 +46,9 @@ class PromptConfig:
     frame_mode: str = setting("route_delta", choices=FRAME_MODES)
     # full (pretrained instruct models) | short (~60 tokens, models trained here)
     instruction_style: str = setting("full", choices=("full", "short"))
+    # the answer writes the four chain steps before the trajectory; False: the trajectory alone (the paper's
+    # chain ablation: the same model and data trained without the chain)
+    chain: bool = True
 
     def __post_init__(self) -> None:
         validate(self)
@@ -90,9 +93,10 @@ def instruction_text(config: PromptConfig = PromptConfig(), vehicle: VehiclePara
         mode = {"ego": "x y heading", "route": "progress lateral",
                 "route_delta": ("step lateral; step = dm progressed along the route in each 0.5 s, "
                                 "lateral = dm from the route, left +")}[config.frame_mode]
+        steps = "Plan, Hazards, Traffic, Action, " if config.chain else ""
         return (f"Ego frame: origin rear axle, x forward, y left, heading counter-clockwise. Integers: dm, "
                 f"centirad, 0.1 m/s. Footprint: {quad}. Agents: aN type x y heading speed length width x1 y1. "
-                f"Answer: Plan, Hazards, Traffic, Action, Trajectory {config.frame_mode} ({mode}, t = 0.5..8 s).")
+                f"Answer: {steps}Trajectory {config.frame_mode} ({mode}, t = 0.5..8 s).")
     if config.frame_mode == "ego":
         traj = "'Trajectory ego:' then 16 lines 'x y heading' (dm, dm, centirad) in the ego frame"
     elif config.frame_mode == "route":
@@ -103,12 +107,16 @@ def instruction_text(config: PromptConfig = PromptConfig(), vehicle: VehiclePara
                 "along the route centerline during that 0.5 s step (the first from the ego's projection on it; "
                 "0 or more, negative only when reversing; the same number repeated at constant speed), lateral = "
                 "the offset from the centerline at the end of the step, positive to the left")
-    return (
+    context = (
         "You are the motion planner of an autonomous car. Frame: origin at the ego rear axle, x forward, "
         "y left, heading counter-clockwise from x, in (-pi, pi]. Units: metres, seconds, radians; every number "
         "is an integer in decimetres (0.1 m), centiradians (0.01 rad), 0.1 m/s or 0.1 m/s2. "
         f"Ego footprint corners x y: {quad}. Agents aN are listed nearest first as "
         "'aN type x y heading speed length width x1 y1' (box centre; x1 y1 = predicted centre in 1 s). "
+    )
+    if not config.chain:
+        return context + f"Answer with {traj}, at t = 0.5 to 8.0 s every 0.5 s."
+    return context + (
         "Answer with: 'Plan: maneuver speed_intent'; 'Hazards:' agents whose footprint comes within 3 m of "
         "yours (critical within 1.5 m) as 'aN side distance time level' or none; 'Traffic: light state "
         "stop_line; speed below|at|above limit; lane keep|cross_left|cross_right'; 'Action: decision'; then "

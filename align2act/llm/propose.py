@@ -36,7 +36,7 @@ class LLMProposer:
 
     def __init__(self, generator: Generator, prompt_config: PromptConfig = PromptConfig()):
         self.generator, self.prompt_config = generator, prompt_config
-        generator.frame_mode = prompt_config.frame_mode
+        generator.frame_mode, generator.chain = prompt_config.frame_mode, prompt_config.chain
 
     def propose(self, scene: Scene, user_instruction: str | None = None,
                 config: GenerationConfig | None = None) -> ProposalResult:
@@ -45,5 +45,6 @@ class LLMProposer:
         t1 = time.perf_counter()
         gen = self.generator.generate(prompt.instruction, prompt.input, config)
         t2 = time.perf_counter()
-        proposal = parse(gen.text, self.prompt_config.frame_mode, prompt.route_centerline)
+        proposal = parse(gen.text, self.prompt_config.frame_mode, prompt.route_centerline,
+                         chain=self.prompt_config.chain)
         return ProposalResult(proposal, prompt, gen, t1 - t0, time.perf_counter() - t2)

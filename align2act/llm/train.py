@@ -279,10 +279,26 @@ def train(cfg: TrainConfig, records: list[dict] | None = None) -> TrainResult:
         else:
             model.save_pretrained(final, safe_serialization=True)
         tok.save_pretrained(final)
+        _save_data_prompt_config(cfg.data, final)
         write_atomic(out / "losses.json", json.dumps(losses))
         _plot_losses(losses, out / "loss.png")
     accel.wait_for_everyone()
     return TrainResult(final, step, losses, time.perf_counter() - t0, trainable, model, tok)
+
+
+def _save_data_prompt_config(data: str | Path | None, model_dir: Path) -> None:
+    """The prompt format the data was built with (its card's prompt_config), beside the trained model: the
+    planner prompts and parses with it (frame, instruction style, with or without the chain)."""
+    card = Path(data).with_suffix(".card.json") if data else None
+    if card is None or not card.is_file():
+        return
+    from ..core.config import from_mapping
+    from .default import save_prompt_config
+    from .prompt import PromptConfig
+
+    data_card = json.loads(card.read_text(encoding="utf-8"))
+    if "prompt_config" in data_card:
+        save_prompt_config(model_dir, from_mapping(PromptConfig, data_card["prompt_config"], source=str(card)))
 
 
 def _plot_losses(losses: list[float], path: Path) -> None:

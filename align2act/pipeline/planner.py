@@ -131,15 +131,17 @@ class Align2ActPlanner(Planner):
         poses = poses_from_frame(p.poses, scene.ego.pose)
         verification = None
         prompt = getattr(result, "prompt", None)
-        if prompt is not None:
+        if prompt is not None and p.chain is not None:  # a model without the chain makes no claims
             verification = verify_chain(scene, p.chain, prompt.agent_ids, p.poses,
                                         lane_changes=self._passing_lane_changes(inputs))
             self._call["verification"] = verification.to_dict()
             self.stats["chain_claims"] += len(verification.checks)
             self.stats["chain_claims_false"] += len(verification.mismatches)
             self.stats["unsupported_caution"] += int(verification.unsupported)
-        # the model's maneuver is a token of the chain's closed vocabulary (chain.MANEUVERS), checked by its parser
-        maneuver = shield.Maneuver.parse(SHIELD_MANEUVER.get(p.maneuver, p.maneuver))
+        # the model's maneuver is a token of the chain's closed vocabulary (chain.MANEUVERS), checked by its
+        # parser; without the chain the shield is told the route's
+        maneuver = scene.route_maneuver.maneuver if p.chain is None else \
+            shield.Maneuver.parse(SHIELD_MANEUVER.get(p.maneuver, p.maneuver))
         return _Anchored(scene.time_s + np.asarray(p.times), poses, maneuver,
                          result.generation.text, "llm", verification)
 
