@@ -296,7 +296,11 @@ def _save_data_prompt_config(data: str | Path | None, model_dir: Path) -> None:
     from .default import save_prompt_config
     from .prompt import PromptConfig
 
-    data_card = json.loads(card.read_text(encoding="utf-8"))
+    try:
+        data_card = json.loads(card.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{card}: the data's card cannot be read as JSON ({exc}); the model is saved in "
+                         f"{model_dir} without its prompt_config.json") from None
     if "prompt_config" in data_card:
         save_prompt_config(model_dir, from_mapping(PromptConfig, data_card["prompt_config"], source=str(card)))
 
