@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from align2act.core.types import STOPPED_SPEED
+
 from .blockage import straddle_offsets
 from .check import PreparedScene
 from .config import ShieldConfig
@@ -280,9 +282,6 @@ def _drivable_gate(prep: PreparedScene, corners: np.ndarray, tol: float) -> np.n
     k = corners.shape[0]
     d = outside_distances(prep.area, corners.reshape(-1, 2), tol)
     return np.where((d > tol).reshape(k, -1).any(axis=1), 0.0, 1.0)
-
-
-STOPPED_SPEED = 5e-2  # m/s, nuPlan's threshold for a stopped track
 
 
 def _stopped(centres: np.ndarray, valid: np.ndarray, times: np.ndarray) -> np.ndarray:

@@ -24,6 +24,8 @@ class EgoIndex(IntEnum):
 
 EGO_STATE_DIM = len(EgoIndex)
 
+STOPPED_SPEED = 5e-2  # m/s at or below which a track counts as stopped (nuPlan's threshold: noise)
+
 
 class AgentIndex(IntEnum):
     """Columns of an agent state array `(..., 5)`: box centre pose and global-frame velocity."""

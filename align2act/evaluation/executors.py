@@ -80,7 +80,7 @@ class ProcessExecutor:
         self._saved_env = {var: os.environ.get(var) for var in THREAD_VARS}
         os.environ.update({var: str(threads) for var in THREAD_VARS})
         self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                         initializer=init_worker, initargs=(registry_entries(), threads, True))
+                                         initializer=init_worker, initargs=(registry_entries(), True))
         return self
 
     def results(self, jobs: list[Job]) -> Iterator[tuple[Job, dict]]:

@@ -6,8 +6,8 @@ LLM proposer and its model, is cached per process by the pipeline planner (`_get
 across scenarios would carry solver state (the MPC's adapted step size, its warm start) from one job into the
 next, and results would then depend on which worker ran which job before.
 
-Only the standard library is imported at module level: a spawned worker imports this module before its
-thread settings (`init_worker`) are made.
+Only the standard library is imported at module level: importing this module (to unpickle a job) costs a
+worker nothing it would not need.
 """
 
 from __future__ import annotations
@@ -120,17 +120,12 @@ def register_entries(entries: dict | None) -> None:
             _REGISTERED.add(name)
 
 
-def init_worker(entries: dict | None, threads: int | None, ignore_sigint: bool) -> None:
-    """Process start-up of a pool worker. `threads`: the math libraries' threads per worker (N workers each
-    using every core would only contend); `ignore_sigint`: Ctrl-C is the parent's to handle (it stops the
-    pool), a worker hit by the terminal's SIGINT mid-job would otherwise break the pool."""
+def init_worker(entries: dict | None, ignore_sigint: bool) -> None:
+    """Process start-up of a pool worker (its math libraries' threads come with the environment the executor
+    spawns it with: THREAD_VARS). `ignore_sigint`: Ctrl-C is the parent's to handle (it stops the pool), a
+    worker hit by the terminal's SIGINT mid-job would otherwise break the pool."""
     if ignore_sigint:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if threads:
-        # the process executor starts its workers with these set; a worker started otherwise gets them here,
-        # in time for what it imports later (torch)
-        for var in THREAD_VARS:
-            os.environ.setdefault(var, str(threads))
     register_entries(entries)
 
 

@@ -340,15 +340,14 @@ def _parse(text, frame_mode, route_centerline, num_poses, with_chain=True) -> Pr
             if head in seen:
                 return ParseFailure(f"repeated section {head!r}")
             seen.append(head)
-    sections = list(_SECTIONS) if with_chain else ["Trajectory"]
-    if not with_chain and seen != sections:
-        return ParseFailure("an answer without the chain has the trajectory only" if "Trajectory" in seen
-                            else "missing section 'Trajectory'")
-    if seen[:5] != sections:
-        missing = [s for s in sections if s not in seen]
-        return ParseFailure(f"missing section {missing[0]!r}" if missing else f"sections out of order: {seen}")
     if not with_chain:
+        if seen != ["Trajectory"]:
+            return ParseFailure("an answer without the chain has the trajectory only" if "Trajectory" in seen
+                                else "missing section 'Trajectory'")
         return _parse_trajectory(lines, frame_mode, route_centerline, num_poses, None)
+    if seen[:5] != list(_SECTIONS):
+        missing = [s for s in _SECTIONS if s not in seen]
+        return ParseFailure(f"missing section {missing[0]!r}" if missing else f"sections out of order: {seen}")
     if len(lines) < 5:
         return ParseFailure("truncated before the trajectory")
     m = re.fullmatch(PLAN_RE, lines[0])

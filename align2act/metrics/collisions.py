@@ -21,6 +21,7 @@ from enum import IntEnum
 
 import numpy as np
 
+from ..core.types import STOPPED_SPEED
 from ..types import AgentIndex, AgentType, EgoIndex
 from ..vehicle import PACIFICA, VehicleParameters
 from .geometry import (
@@ -34,7 +35,6 @@ from .geometry import (
     relative_angle,
 )
 
-STOPPED_SPEED = 5e-2  # m/s, nuPlan's threshold for "stopped" (noise)
 REAR_ANGLE_DEG = 150.0
 
 
