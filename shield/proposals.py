@@ -297,10 +297,9 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
                     limits: np.ndarray | None = None, progress: np.ndarray | None = None,
                     groups: np.ndarray | None = None, route_s: np.ndarray | None = None) -> Scores:
     """Score K trajectories (poses (K, T, 3) at times (T,)) with the shield's rules, nuPlan-style, all at once:
-    gates (an at-fault collision — the agent not behind the ego — with a vehicle/VRU -> 0, with a static object
-    -> 0.5; closer than the critical distance to an agent ahead in the ego's path, or to a pedestrian or cyclist
-    not behind -> 0.5; drivable area; red
-    light) x (w_p progress + w_t TTC + w_s speed limit + w_c comfort) / sum(w).
+    gates (an at-fault collision — the agent not behind the ego, or stopped — with a vehicle/VRU -> 0, with a
+    static object -> 0.5; closer than the critical distance to an agent ahead in the ego's path, or to a
+    pedestrian or cyclist not behind -> 0.5; drivable area; red light) x (w_p progress + w_t TTC + w_s speed limit + w_c comfort) / sum(w).
     TTC: 1 unless, within the first 3 s, the gap to an agent ahead in the path over its closing rate falls below
     ttc_threshold (nuPlan's TTC bound). progress = distance / reference_progress (default: the best gated
     candidate's distance), where distance is the progress along the route centerline (as nuPlan measures it:
@@ -330,16 +329,20 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
         ry = ac[None, :, :, 1] - centers[:, None, :, 1]
         lon = rx * c + ry * s
         latd = np.abs(ry * c - rx * s)
-        # rear-end hits are not ours, but any hit of a stopped agent is (nuPlan's stopped-track collision):
-        # the centre of a long truck beside the ego can be behind the ego's centre
-        not_behind = (lon > -0.5 * ego.length) | _stopped(ac, av, times)[None]
+        not_behind = lon > -0.5 * ego.length                                     # rear-end hits are not ours
         # ahead in the ego's path: the agent's lateral half extent (for its heading relative to the ego's) overlaps
         # the ego's half width plus a small margin; a car in the next lane (3.5 m over) is not in the path
         dh = ac[None, :, :, 2] - centers[:, None, :, 2]
         ext = 0.5 * (prep.agent_sizes[None, :, 0, None] * np.abs(np.sin(dh)) +
                      prep.agent_sizes[None, :, 1, None] * np.abs(np.cos(dh)))
         in_path = (lon > 0.5 * ego.length) & (latd < 0.5 * ego.width + ext + cfg.proposals.corridor_margin)
-        hit = (dist <= 0.0) & not_behind
+        touch = dist <= 0.0
+        hit = touch & not_behind
+        behind = touch & ~not_behind
+        if behind.any():
+            # ... but any hit of a stopped agent is (nuPlan's stopped-track collision): the centre of a long
+            # truck beside the ego can be behind the ego's
+            hit |= behind & _stopped(ac, av, times)[None]
         static = prep.agent_types == AgentType.STATIC_OBJECT
         gate *= np.where(hit[:, ~static].any(axis=(1, 2)), 0.0, 1.0)
         gate *= np.where(hit[:, static].any(axis=(1, 2)), 0.5, 1.0)
