@@ -299,7 +299,8 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
     """Score K trajectories (poses (K, T, 3) at times (T,)) with the shield's rules, nuPlan-style, all at once:
     gates (an at-fault collision — the agent not behind the ego, or stopped — with a vehicle/VRU -> 0, with a
     static object -> 0.5; closer than the critical distance to an agent ahead in the ego's path, or to a
-    pedestrian or cyclist not behind -> 0.5; drivable area; red light) x (w_p progress + w_t TTC + w_s speed limit + w_c comfort) / sum(w).
+    pedestrian or cyclist not behind -> 0.5; drivable area; red light) x (w_p progress + w_t TTC + w_s speed
+    limit + w_c comfort) / sum(w).
     TTC: 1 unless, within the first 3 s, the gap to an agent ahead in the path over its closing rate falls below
     ttc_threshold (nuPlan's TTC bound). progress = distance / reference_progress (default: the best gated
     candidate's distance), where distance is the progress along the route centerline (as nuPlan measures it:
