@@ -8,7 +8,7 @@ import numpy as np
 from .check import PreparedScene
 from .config import ShieldConfig
 from .geometry import interpolate_polyline, project_to_polyline, wrap_angle
-from .longitudinal import rollout_along, sample_rollout
+from .longitudinal import SpeedTarget, rollout_along, sample_rollout
 from .motion import Motion, PathFrame, stop_profile
 
 
@@ -31,11 +31,8 @@ def retime(prep: PreparedScene, times: np.ndarray, poses: np.ndarray, motion: Mo
     dt = cfg.proposals.rollout_dt
     steps = int(np.ceil(times[-1] / dt - 1e-9))
 
-    def v_target(i, s):
-        # look 3 m ahead so that a proposal starting from standstill can start
-        v_own = np.maximum(np.interp(s, s_knots, v_knots), np.interp(s + 3.0, s_knots, v_knots))
-        return np.minimum(factors * v_own, np.interp(s, path.cum_s, lim_path))
-
+    # look 3 m ahead so that a proposal starting from standstill can start
+    v_target = SpeedTarget(factors, s_knots, v_knots, 3.0, path.cum_s, lim_path)
     end = float(motion.s[-1]) if stops else None
     s, v, a = rollout_along(prep, path, v_target, steps, dt, cfg, end_stop=end,
                             s_max=None if end is None else np.full(factors.size, end))

@@ -3,13 +3,16 @@
 Everything that does not depend on the ego's own rollout is computed once per path, vectorised over agents and
 steps: the agents' projections onto the path (at 0.5 s samples, interpolated to the rollout steps), their
 corridor occupancy for each lateral offset of the ego, and the light state of each stop line at each step. The
-IDM loop itself then costs a few small array operations per step for all K candidates at once."""
+IDM loop itself is a compiled scalar loop over steps and candidates (`align2act.core.jit`)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from align2act.core.idm import IDMParams, free_road_accel, interaction_accel
+from align2act.core.idm import IDMParams
+from align2act.core.jit import jit
 
 from .geometry import FAST_PROJECTION_BUDGET, project_to_polyline
 from .motion import PathFrame
@@ -20,6 +23,7 @@ _LINE_BACK_M = 1.5           # a red line up to this far behind the front bumper
 _PROJECT_EVERY_S = 0.5       # project agents onto the path every 0.5 s, interpolate between
 _END_MARGIN_M = 0.3          # the rear axle stops this far beyond end_stop at most (IDM standstill gap)
 _OCCLUDER_LEAD_M = 5.0       # m ahead at which a rollout reads an occluder's speed cap
+_RED, _YELLOW = int(LightState.RED), int(LightState.YELLOW)   # plain ints for the compiled loop
 
 
 def _any_within(mask: np.ndarray, w: int) -> np.ndarray:
@@ -169,11 +173,25 @@ class PathObstacles:
         self.n = n
 
 
+@dataclass(frozen=True)
+class SpeedTarget:
+    """A rollout's target speed at arc length s for candidate k (when it is not a constant per candidate):
+    min(factors[k] * max(own(s), own(s + own_lead)), limit(s)), own and limit piecewise linear over their knots
+    (`np.interp`: held beyond the ends)."""
+
+    factors: np.ndarray          # (K,)
+    own_s: np.ndarray            # knots of own(s)
+    own_v: np.ndarray
+    own_lead: float              # m: also read own this far ahead (a proposal starting from standstill starts)
+    limit_s: np.ndarray          # knots of limit(s)
+    limit_v: np.ndarray
+
+
 def rollout_along(prep, path: PathFrame, v_target, steps: int, dt: float, cfg, group_lateral=None, group_of=None,
                   s_max=None, hard: bool = False, end_stop=None, obstacles: PathObstacles | None = None):
     """IDM rollout along `path` for K candidates at once.
 
-    v_target: (K,) constant target speeds, or callable(step, s (K,)) -> (K,); group_lateral (G, S) and
+    v_target: (K,) constant target speeds, or a SpeedTarget (speeds along the path); group_lateral (G, S) and
     group_of (K,) ints: which lateral offset (see PathObstacles) each candidate drives at; s_max (K,): the ego
     never moves beyond it; end_stop: rear-axle arc length at which the path ends and the ego must stop.
     Comfortable decelerations are jerk-limited; when an obstacle asks for more than the comfort deceleration,
@@ -181,86 +199,126 @@ def rollout_along(prep, path: PathFrame, v_target, steps: int, dt: float, cfg, g
     Returns s, v, a: (K, steps + 1), index 0 = now."""
     pc = cfg.proposals
     obs = obstacles if obstacles is not None else PathObstacles(prep, path, dt, steps, cfg, group_lateral)
-    const_target = not callable(v_target)
-    cap = obs.cap_s
-    if const_target:
+    table = isinstance(v_target, SpeedTarget)
+    if table:
+        k = v_target.factors.size
+        vt_c = np.zeros(k)
+    else:
         vt_c = np.maximum(np.asarray(v_target, float).reshape(-1), 0.05)
         k = vt_c.size
-    else:
-        k = np.asarray(v_target(0, np.zeros(1)), float).size
+        v_target = SpeedTarget(np.ones(k), np.zeros(1), np.ones(1), 0.0, np.zeros(1), np.full(1, np.inf))
     gk = np.zeros(k, int) if group_of is None else np.asarray(group_of, int)
     idm = shield_idm(cfg)
-    accel_max, decel = idm.accel_max, idm.decel_max
     hard_decel = cfg.hard_emergency_decel if hard else -cfg.accel_min
-    a_floor = max(cfg.accel_min, -hard_decel)
     # jerk allowance per step; it grows from 0 over the first idm_jerk_ramp_in s, so that the plan first
     # continues the current acceleration: the tracker then sees no step change in the demanded acceleration
     ramp = np.clip(dt * np.arange(1, steps + 1) / max(pc.idm_jerk_ramp_in, 1e-6), 0.0, 1.0)
     dj_steps = min(pc.idm_jerk, cfg.jerk_max) * dt * (ramp if pc.idm_jerk_ramp_in > 0 else np.ones(steps))
-    s0_line = cfg.stop_line_margin
     s = np.zeros((k, steps + 1))
     v = np.zeros((k, steps + 1))
     a = np.zeros((k, steps + 1))
     v[:, 0] = max(prep.v0, 0.0)
     a[:, 0] = prep.a0
-    rows = np.arange(k)
-    has_agents = obs.n > 0
+    # loop-invariant pieces: per step and candidate, the obstacles' near edges as gaps from the rear axle
+    # (front bumper offset taken out once)
+    if obs.n:
+        lo_g, c_g, lead_v = obs.lead_lo[gk] - obs.front, obs.lead_c[gk], obs.lead_v
+    else:
+        lo_g, c_g, lead_v = np.zeros((k, steps + 1, 0)), np.zeros((k, steps + 1, 0)), np.zeros((steps + 1, 0))
     lines = obs.line_s.size > 0 and not obs.lines_merged
-    committed = np.zeros((k, obs.line_s.size), bool)
-    smax = None if s_max is None else np.asarray(s_max, float)
-    # loop-invariant pieces, so that each step is a handful of array operations: per step and candidate,
-    # the obstacles' near edges as gaps from the rear axle (front bumper offset taken out once)
-    lo_g = obs.lead_lo[gk] - obs.front if has_agents else None                     # (K, F, N)
-    c_g = obs.lead_c[gk] if has_agents else None
-    red = obs.red
-    half_dt = 0.5 * dt
-    for i in range(steps):
-        si, vi, ai = s[:, i], v[:, i], a[:, i]
-        dj = dj_steps[i]
-        vt = vt_c if const_target else np.maximum(v_target(i, si), 0.05)
-        if cap is not None:
-            vt = np.minimum(vt, np.interp(si, path.cum_s, cap))
-        a_free = free_road_accel(vi, vt, idm)
-        push = None                   # the strongest braking any obstacle asks for (IDM interaction term)
-        if has_agents:
-            g = np.where(c_g[:, i] > si[:, None], lo_g[:, i], np.inf)
-            j = np.argmin(g, axis=1)
-            gap = g[rows, j] - si
-            if np.isfinite(gap).any():
-                push = interaction_accel(vi, vi - obs.lead_v[i, j], gap, idm)           # inf gap -> 0
-        if lines:
-            gl = obs.line_s[None, :] - si[:, None]                                 # front bumper to each line
-            if obs.any_yellow:
-                yel = (obs.line_states[i] == LightState.YELLOW)[None, :]
-                stoppable = vi[:, None] ** 2 <= 2.0 * decel * np.maximum(gl - s0_line, 1e-6)
-                committed |= yel & ~stoppable & (gl > 0)
-                act = (red[i][None, :] | yel) & ~committed & (gl > -_LINE_BACK_M)
-            else:
-                act = red[i][None, :] & (gl > -_LINE_BACK_M)
-            if act.any():
-                pl = interaction_accel(vi, vi, np.where(act, gl, np.inf).min(axis=1), idm, min_gap=s0_line)
-                push = pl if push is None else np.maximum(push, pl)
-        if end_stop is not None:
-            pe = interaction_accel(vi, vi, max(end_stop, 0.0) - si + _END_MARGIN_M, idm, min_gap=_END_MARGIN_M)
-            push = pe if push is None else np.maximum(push, pe)
-        if push is None:
-            acc = np.minimum(a_free, accel_max)
-            low = np.maximum(ai - dj, a_floor)
-        else:
-            acc = np.minimum(a_free - push, accel_max)
-            # the jerk limit is lifted only when an obstacle demands more than the comfort deceleration
-            low = np.where(push > decel, -hard_decel, np.maximum(ai - dj, a_floor))
-        acc = np.minimum(np.maximum(acc, low), ai + dj)
-        # advance (speed floored at 0, trapezoidal distance, never beyond s_max)
-        vn = np.maximum(vi + acc * dt, 0.0)
-        ds = (vi + vn) * half_dt
-        if smax is not None:
-            ds = np.minimum(ds, np.maximum(smax - si, 0.0))
-            vn = np.where(si + ds >= smax - 1e-9, np.minimum(vn, ds / dt), vn)
-        s[:, i + 1] = si + ds
-        v[:, i + 1] = vn
-        a[:, i + 1] = (vn - vi) / dt
+    cap = obs.cap_s
+    params = np.array([idm.accel_max, idm.decel_max, idm.min_gap, idm.headway, idm.root, idm.delta,
+                       idm.gap_floor, hard_decel, max(cfg.accel_min, -hard_decel), cfg.stop_line_margin, dt,
+                       -1.0 if end_stop is None else max(float(end_stop), 0.0)])
+    _idm_loop(s, v, a, vt_c, table, v_target.factors, v_target.own_s, v_target.own_v, v_target.own_lead,
+              v_target.limit_s, v_target.limit_v, cap is not None, path.cum_s,
+              np.zeros(path.cum_s.size) if cap is None else cap, np.ascontiguousarray(lo_g),
+              np.ascontiguousarray(c_g), np.ascontiguousarray(lead_v), obs.line_s if lines else np.zeros(0),
+              np.ascontiguousarray(obs.line_states, np.int64), obs.any_yellow, end_stop is not None,
+              np.full(k, np.inf) if s_max is None else np.asarray(s_max, float), s_max is not None, dj_steps,
+              params)
     return s, v, a
+
+
+@jit
+def _idm_loop(s, v, a, vt_c, table, factors, own_s, own_v, own_lead, limit_s, limit_v, has_cap, cap_s, cap_v,
+              lo_g, c_g, lead_v, line_s, line_states, any_yellow, has_end, s_max, has_smax, dj_steps, params):
+    """The IDM rollout of every candidate, step by step (a sequential recurrence: a compiled scalar loop,
+    numba; this function is also its reference). s, v, a (K, F) are filled from their column 0."""
+    accel_max, decel, min_gap, headway, root, delta, gap_floor = (params[0], params[1], params[2], params[3],
+                                                                  params[4], params[5], params[6])
+    hard_decel, a_floor, s0_line, dt, end_stop = params[7], params[8], params[9], params[10], params[11]
+    half_dt = 0.5 * dt
+    k_n, f_n = s.shape
+    n_obs = lo_g.shape[2]
+    n_lines = line_s.size
+    committed = np.zeros((k_n, n_lines), np.bool_)
+
+    def interaction(v, dv, gap, s0):
+        # core.idm.interaction_accel for the shield's IDM (Treiber's clamped desired gap), one pair
+        q = (s0 + max(v * headway + v * dv / root, 0.0)) / max(gap, gap_floor)
+        return accel_max * (q * q)
+
+    for i in range(f_n - 1):
+        dj = dj_steps[i]
+        for k in range(k_n):
+            si, vi, ai = s[k, i], v[k, i], a[k, i]
+            if table:
+                own = np.interp(si, own_s, own_v)
+                if own_lead != 0.0:
+                    own = max(own, np.interp(si + own_lead, own_s, own_v))
+                vt = max(min(factors[k] * own, np.interp(si, limit_s, limit_v)), 0.05)
+            else:
+                vt = vt_c[k]
+            if has_cap:
+                vt = min(vt, np.interp(si, cap_s, cap_v))
+            r = (vi / vt) ** delta       # free road, gentle above the target (core.idm.free_road_accel)
+            a_free = accel_max - accel_max * r if r <= 1.0 else decel / max(r, 1.0) - decel
+            # the strongest braking any obstacle asks for (IDM interaction term; 0 without one)
+            push = 0.0
+            if n_obs:
+                gap = np.inf
+                j = 0
+                for n in range(n_obs):
+                    g = lo_g[k, i, n] if c_g[k, i, n] > si else np.inf
+                    if g < gap:
+                        gap, j = g, n
+                gap -= si
+                if gap < np.inf:
+                    push = interaction(vi, vi - lead_v[i, j], gap, min_gap)
+            if n_lines:
+                nearest = np.inf
+                for n in range(n_lines):
+                    gl = line_s[n] - si                                            # front bumper to the line
+                    state = line_states[i, n]
+                    if any_yellow:
+                        yel = state == _YELLOW
+                        stoppable = vi ** 2 <= 2.0 * decel * max(gl - s0_line, 1e-6)
+                        if yel and not stoppable and gl > 0:
+                            committed[k, n] = True
+                        act = (state == _RED or yel) and not committed[k, n] and gl > -_LINE_BACK_M
+                    else:
+                        act = state == _RED and gl > -_LINE_BACK_M
+                    if act and gl < nearest:
+                        nearest = gl
+                if nearest < np.inf:
+                    push = max(push, interaction(vi, vi, nearest, s0_line))
+            if has_end:
+                push = max(push, interaction(vi, vi, end_stop - si + _END_MARGIN_M, _END_MARGIN_M))
+            acc = min(a_free - push, accel_max)
+            # the jerk limit is lifted only when an obstacle demands more than the comfort deceleration
+            low = -hard_decel if push > decel else max(ai - dj, a_floor)
+            acc = min(max(acc, low), ai + dj)
+            # advance (speed floored at 0, trapezoidal distance, never beyond s_max)
+            vn = max(vi + acc * dt, 0.0)
+            ds = (vi + vn) * half_dt
+            if has_smax:
+                ds = min(ds, max(s_max[k] - si, 0.0))
+                if si + ds >= s_max[k] - 1e-9:
+                    vn = min(vn, ds / dt)
+            s[k, i + 1] = si + ds
+            v[k, i + 1] = vn
+            a[k, i + 1] = (vn - vi) / dt
 
 
 def shield_idm(cfg) -> IDMParams:

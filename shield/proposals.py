@@ -24,7 +24,7 @@ from .geometry import (
     rear_axle_to_center,
     wrap_angle,
 )
-from .longitudinal import rollout_along, sample_rollout
+from .longitudinal import SpeedTarget, rollout_along, sample_rollout
 from .motion import PathFrame, derive_motion_batch
 from .rules import pair_distances, traffic_light_rule
 from .rules.drivable_area import outside_distances
@@ -228,10 +228,8 @@ def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray |
     target = np.minimum(glim, vcap)
     if np.all(glim == glim[0]) and not np.isfinite(vcap).any():
         v_target = f * glim[0]
-    else:
-        def v_target(i, s):
-            # fractions of the legal limit, never above what the curvature ahead allows
-            return np.minimum(f * np.interp(s, gs, glim), np.interp(s, gs, target))
+    else:  # fractions of the legal limit, never above what the curvature ahead allows
+        v_target = SpeedTarget(f, gs, glim, 0.0, gs, target)
     s, v, a = rollout_along(prep, base, v_target, steps, pc.rollout_dt, cfg, group_lateral=group_lat,
                             group_of=group)
     n_out = int(round(pc.horizon / pc.dt))

@@ -18,6 +18,7 @@ import math
 import numpy as np
 
 from ..core.frames import wrap_angle
+from ..core.jit import jit
 from ..types import EGO_STATE_DIM, EgoIndex
 from ..vehicle import PACIFICA, VehicleParameters
 from .controller import BicycleParameters, LQRParameters, fit_curvature_profile, fit_velocity_profiles
@@ -42,6 +43,51 @@ def _lookahead_sums(curvature: np.ndarray, steps: int, horizon: int, dt: float) 
     p1 = -(window * (later_sum + j * later)).sum(-1) * dt ** 3
     p2 = -(window * (j * later_sum)).sum(-1) * dt ** 4
     return s0, s1, p0, p1, p2
+
+
+@jit
+def _track_loop(x0, ref, sin_ref, cos_ref, v_ref, s0, s1, p0, p1, p2, coef, rec):
+    """The tracker and bicycle, step by step for each plan, into `rec (K, steps + 1, 7)`: a sequential
+    recurrence over a handful of plans, so a compiled scalar loop (numba; this function is also its reference)."""
+    (gain_lon, c_a01_0, c_a01_1, c_a02_0, c_a02_1, c_a02_2, c_u0_0, c_u0_1, c_u0_2, c_u1_0, c_u1_1, q0, q1, q2, u2,
+     r, c_acc, c_steer, smax, v_stop, k_stop, dt, length) = (coef[0], coef[1], coef[2], coef[3], coef[4], coef[5],
+                                                              coef[6], coef[7], coef[8], coef[9], coef[10],
+                                                              coef[11], coef[12], coef[13], coef[14], coef[15],
+                                                              coef[16], coef[17], coef[18], coef[19], coef[20],
+                                                              coef[21], coef[22])
+    pi = math.pi
+    two_pi = 2.0 * math.pi
+    for c in range(rec.shape[0]):
+        x, y, h, v, a, st = x0[0], x0[1], x0[2], x0[3], x0[4], x0[5]
+        for col in range(7):
+            rec[c, 0, col] = x0[col]
+        for i in range(rec.shape[1] - 1):
+            heading_err = (h - ref[c, i, 2] + pi) % two_pi - pi
+            lateral = (y - ref[c, i, 1]) * cos_ref[c, i] - (x - ref[c, i, 0]) * sin_ref[c, i]
+            vr = v_ref[c, i]
+            if vr <= v_stop and v <= v_stop:
+                accel, steering_rate = -k_stop * (v - vr), 0.0
+            else:  # controller.LQRTracker.track
+                accel = gain_lon * (vr - v)
+                vv, va, aa = v * v, v * accel, accel * accel
+                a01 = c_a01_0 * v + c_a01_1 * accel
+                e0 = (lateral + a01 * heading_err + (c_a02_0 * vv + c_a02_1 * va + c_a02_2 * aa) * st
+                      + p0[c, i] * vv + p1[c, i] * va + p2[c, i] * aa)
+                e1 = (heading_err + a01 / length * st - s0[c, i] * v - s1[c, i] * accel + pi) % two_pi - pi
+                u0 = c_u0_0 * vv + c_u0_1 * va + c_u0_2 * aa
+                u1 = c_u1_0 * v + c_u1_1 * accel
+                steering_rate = -(q0 * u0 * e0 + q1 * u1 * e1 + q2 * u2 * st) / (q0 * u0 * u0 + q1 * u1 * u1 + r)
+            # kinematic bicycle with first-order actuator lags, forward Euler (KinematicBicycle.propagate)
+            a += c_acc * (accel - a)
+            rate = c_steer * steering_rate
+            step = dt * v
+            x += step * math.cos(h)
+            y += step * math.sin(h)
+            h = (h + step * math.tan(st) / length + pi) % two_pi - pi
+            v += dt * a
+            st = min(max(st + dt * rate, -smax), smax)
+            row = rec[c, i + 1]
+            row[0], row[1], row[2], row[3], row[4], row[5], row[6] = x, y, h, v, a, st, rate
 
 
 def track_plans(state: np.ndarray, poses: np.ndarray, steps: int, lqr: LQRParameters | None = None,
@@ -84,44 +130,13 @@ def track_plans(state: np.ndarray, poses: np.ndarray, steps: int, lqr: LQRParame
     c_acc = dt / (dt + bp.accel_time_constant)
     c_steer = dt / (dt + bp.steering_time_constant)
     smax, v_stop, k_stop = bp.max_steering_angle, p.stopping_velocity, p.stopping_proportional_gain
-    pi, two_pi = math.pi, 2.0 * math.pi
-    # A scalar loop per plan: the selection hands over a handful of plans, and on so few numpy's per-call
-    # overhead costs more than the arithmetic (measured: 4x for 4 plans); the per-step inputs are arrays.
+    x0 = np.array([state[i] for i in (EgoIndex.X, EgoIndex.Y, EgoIndex.HEADING, EgoIndex.VELOCITY_X,
+                                      EgoIndex.ACCELERATION_X, EgoIndex.STEERING_ANGLE, EgoIndex.STEERING_RATE)],
+                  np.float64)
+    coef = np.array([gain_lon, *c_a01, *c_a02, *c_u0, *c_u1, q0, q1, q2, u2, r, c_acc, c_steer, smax, v_stop,
+                     k_stop, dt, length])
     rec = np.empty((k, steps + 1, 7))                         # x, y, heading, v, accel, steering, steering rate
-    x0 = tuple(float(state[i]) for i in (EgoIndex.X, EgoIndex.Y, EgoIndex.HEADING, EgoIndex.VELOCITY_X,
-                                          EgoIndex.ACCELERATION_X, EgoIndex.STEERING_ANGLE, EgoIndex.STEERING_RATE))
-    for c in range(k):
-        x, y, h, v, a, st, _ = x0
-        rows = [x0]
-        rx, ry, rh = ref[c, :, 0].tolist(), ref[c, :, 1].tolist(), ref[c, :, 2].tolist()
-        sh, ch, vr = sin_ref[c].tolist(), cos_ref[c].tolist(), v_ref[c].tolist()
-        ks0, ks1, kp0, kp1, kp2 = (z[c].tolist() for z in (s0, s1, p0, p1, p2))
-        for i in range(steps):
-            heading_err = (h - rh[i] + pi) % two_pi - pi
-            lateral = (y - ry[i]) * ch[i] - (x - rx[i]) * sh[i]
-            if vr[i] <= v_stop and v <= v_stop:
-                accel, steering_rate = -k_stop * (v - vr[i]), 0.0
-            else:  # controller.LQRTracker.track
-                accel = gain_lon * (vr[i] - v)
-                vv, va, aa = v * v, v * accel, accel * accel
-                a01 = c_a01[0] * v + c_a01[1] * accel
-                e0 = (lateral + a01 * heading_err + (c_a02[0] * vv + c_a02[1] * va + c_a02[2] * aa) * st
-                      + kp0[i] * vv + kp1[i] * va + kp2[i] * aa)
-                e1 = (heading_err + a01 / length * st - ks0[i] * v - ks1[i] * accel + pi) % two_pi - pi
-                u0 = c_u0[0] * vv + c_u0[1] * va + c_u0[2] * aa
-                u1 = c_u1[0] * v + c_u1[1] * accel
-                steering_rate = -(q0 * u0 * e0 + q1 * u1 * e1 + q2 * u2 * st) / (q0 * u0 * u0 + q1 * u1 * u1 + r)
-            # kinematic bicycle with first-order actuator lags, forward Euler (KinematicBicycle.propagate)
-            a += c_acc * (accel - a)
-            rate = c_steer * steering_rate
-            step = dt * v
-            x += step * math.cos(h)
-            y += step * math.sin(h)
-            h = (h + step * math.tan(st) / length + pi) % two_pi - pi
-            v += dt * a
-            st = min(max(st + dt * rate, -smax), smax)
-            rows.append((x, y, h, v, a, st, rate))
-        rec[c] = rows
+    _track_loop(x0, np.ascontiguousarray(ref), sin_ref, cos_ref, v_ref, s0, s1, p0, p1, p2, coef, rec)
     out = np.zeros((k, steps + 1, EGO_STATE_DIM))
     for col, idx in enumerate((EgoIndex.X, EgoIndex.Y, EgoIndex.HEADING, EgoIndex.VELOCITY_X,
                                EgoIndex.ACCELERATION_X, EgoIndex.STEERING_ANGLE, EgoIndex.STEERING_RATE)):

@@ -1,0 +1,89 @@
+"""The compiled loops (align2act.core.jit) give what their own Python source gives, run as plain Python."""
+
+import numpy as np
+import pytest
+
+from align2act.core.jit import jit
+from align2act.sim import batch_tracking
+from shield import EgoSpec, Map, RouteCenterline, ShieldConfig, corrections, longitudinal
+from shield.check import PreparedScene
+from shield.motion import derive_motion
+from shield.proposals import generate_rule_proposals
+from shield.types import LightState
+from tests.builders import H, moving_agents, one_agent, red_light, road_map
+from tests.sim.test_batch_tracking import _plans, _state
+
+
+def test_jit_compiles_on_first_call_and_keeps_the_python_function():
+    def f(x, n):
+        total = 0.0
+        for i in range(n):
+            total += x * i
+        return total
+
+    k = jit(f)
+    assert k.py_func is f and k._compiled is None
+    assert k(0.5, 10) == f(0.5, 10) == 22.5
+    assert k._compiled is not None
+
+
+@pytest.mark.parametrize("k", range(6))
+def test_compiled_tracker_equals_its_python_reference(monkeypatch, k):
+    rng = np.random.default_rng(k)
+    plans = _plans() + rng.normal(scale=0.05, size=_plans().shape) * (k > 0)
+    state = _state(v=rng.uniform(0.0, 15.0), steer=rng.uniform(-0.1, 0.1), accel=rng.uniform(-1.0, 1.0))
+    compiled = batch_tracking.track_plans(state, plans, 60)
+    monkeypatch.setattr(batch_tracking, "_track_loop", batch_tracking._track_loop.py_func)
+    np.testing.assert_allclose(batch_tracking.track_plans(state, plans, 60), compiled, rtol=0, atol=1e-10)
+
+
+def _map(name):
+    """The test road; for one scene its limit drops from 13 to 6 m/s at x = 50 m (a target along the path)."""
+    m = road_map()
+    if name != "slower_limit_ahead":
+        return m
+    cl = m.route.centerline
+    return Map(RouteCenterline(cl, np.where(cl[:, 0] < 50.0, 13.0, 6.0)), m.boundaries, m.drivable_area)
+
+
+def _yellow(x=45.0):
+    return red_light(x, states=np.where(H < 3.0, LightState.YELLOW, LightState.RED))
+
+
+SCENES = {  # ego, agents, lights: a free road, a stopped car, a slower leader, a red and a yellow light, a crowd
+    "free": (EgoSpec(np.zeros(3), 8.0, 0.0), None, None),
+    "stopped_car": (EgoSpec(np.zeros(3), 8.0, 0.0), one_agent(40.0), None),
+    "slow_lead": (EgoSpec(np.zeros(3), 10.0, 0.5), one_agent(25.0, vx=5.0), None),
+    "red_light": (EgoSpec(np.zeros(3), 9.0, 0.0), None, red_light(60.0)),
+    "yellow_light": (EgoSpec(np.zeros(3), 11.0, 0.0), one_agent(90.0, vx=3.0), _yellow()),
+    "slower_limit_ahead": (EgoSpec(np.zeros(3), 12.0, 0.0), one_agent(120.0), None),
+    "crowd": (EgoSpec(np.zeros(3), 7.0, -0.3), moving_agents([(30.0, 0.0, 0.0, 2.0, 0, (4.5, 2.0)),
+                                                            (18.0, 3.5, 0.0, 6.0, 0, (4.5, 2.0)),
+                                                            (22.0, 2.6, -1.57, 0.0, 1, (0.6, 0.6))]), None),
+}
+
+
+@pytest.mark.parametrize("name", sorted(SCENES))
+def test_compiled_idm_rollout_equals_its_python_reference(monkeypatch, name):
+    """The rule proposals (constant and along-the-path targets, agents, lines) and a re-timing (a stop at the
+    path's end, s_max), compiled and as Python."""
+    ego, agents, lights = SCENES[name]
+    cfg = ShieldConfig()
+    t = 0.5 * np.arange(1, 17)
+    x = np.minimum(ego.speed * t - 0.5 * t * t, 0.5 * ego.speed ** 2)      # braking at 1 m/s^2 to a stop
+    poses = np.stack([x, np.zeros_like(x), np.zeros_like(x)], axis=1)     # the re-timing stops at its end
+
+    def run():
+        prep = PreparedScene(ego, agents, lights, _map(name))
+        cand = generate_rule_proposals(prep, cfg)
+        motion = derive_motion(prep.pose0, prep.v0, prep.a0, t, poses)
+        return cand, corrections.retime(prep, t, poses, motion, cfg)
+
+    cand, retimed = run()
+    monkeypatch.setattr(longitudinal, "_idm_loop", longitudinal._idm_loop.py_func)
+    ref_cand, ref_retimed = run()
+    np.testing.assert_allclose(cand.poses, ref_cand.poses, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(cand.speeds, ref_cand.speeds, rtol=0, atol=1e-9)
+    for (f, p), (rf, rp) in zip(retimed, ref_retimed, strict=True):
+        assert f == rf
+        np.testing.assert_allclose(p, rp, rtol=0, atol=1e-9)
