@@ -280,5 +280,5 @@ def check_trajectory(prep: PreparedScene, times, poses, maneuver=Maneuver.FOLLOW
     if sw.lane_boundary and prep.segments.shape[0]:
         c_all = np.concatenate([rear_axle_to_center(prep.pose0[None], ego.rear_axle_to_center), centers])
         viol += lane_boundary_rule(times, c_all, prep.segments, prep.crossable, prep.boundary_index,
-                                   Maneuver.parse(maneuver))
+                                   Maneuver.parse(maneuver), prep.route_xy)
     return CheckResult(viol, motion, report, skipped)

@@ -152,8 +152,9 @@ class PathObstacles:
             cap = np.where(path.cum_s[:, None] < s[caution, 0][None, :], vru_cap, np.inf).min(axis=1)
         occluders = prep.occluders(self.cfg)
         if occluders is not None:  # along the path as along the route: the paths here start at the ego
-            # read _OCCLUDER_LEAD_M ahead: the IDM lags a falling target, and the cap is a bound, not a target
-            cap = np.minimum(cap, occluders.cap(path.cum_s + _OCCLUDER_LEAD_M))
+            # read _OCCLUDER_LEAD_M ahead (the IDM lags a falling target, and the cap is a bound, not a target),
+            # and here: where the cap ends within that lead, the read-ahead alone would release the speed early
+            cap = np.minimum(cap, np.minimum(occluders.cap(path.cum_s), occluders.cap(path.cum_s + _OCCLUDER_LEAD_M)))
         self.cap_s = cap if np.isfinite(cap).any() else None
         if group_lateral is None:
             lat_e = np.zeros((1, n, f))

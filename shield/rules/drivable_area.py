@@ -152,10 +152,13 @@ _ALLOWED = {Maneuver.CHANGE_LANE_LEFT: (True, False), Maneuver.CHANGE_LANE_RIGHT
 
 
 def lane_boundary_rule(times: np.ndarray, centers: np.ndarray, segments: np.ndarray, crossable: np.ndarray,
-                       boundary_index: np.ndarray, maneuver: Maneuver = Maneuver.FOLLOW_LANE) -> list:
+                       boundary_index: np.ndarray, maneuver: Maneuver = Maneuver.FOLLOW_LANE,
+                       route_xy: np.ndarray | None = None) -> list:
     """times: (T,); centers: (T+1, 3) footprint centres, index 0 = now; segments (Q, 2, 2) from
     prepare_boundaries. The footprint centre crossing a road edge -> CRITICAL 'road_edge'; crossing a lane
-    divider in a direction the maneuver did not announce -> HAZARD 'unannounced_crossing_left/right'."""
+    divider in a direction the maneuver did not announce -> HAZARD 'unannounced_crossing_left/right', unless
+    the route's own centreline `route_xy` (P, 2) crosses that divider segment too: the route goes there (a merge,
+    a junction's painted lines), and following the route is announced by the route."""
     if segments.shape[0] == 0 or times.size == 0:
         return []
     c = centers[:, :2]
@@ -187,7 +190,15 @@ def lane_boundary_rule(times: np.ndarray, centers: np.ndarray, segments: np.ndar
         if not crossable[j]:
             out.append(Violation(LANE_RULE, Level.CRITICAL, float(times[k]), -1, float(boundary_index[j]), -1.0,
                                  f"road_edge_{side}"))
-        elif not (left_ok if left else right_ok):
+        elif not (left_ok if left else right_ok) and not _route_crosses(route_xy, sg[q]):
             out.append(Violation(LANE_RULE, Level.HAZARD, float(times[k]), -1, float(boundary_index[j]), -1.0,
                                  f"unannounced_crossing_{side}"))
     return out
+
+
+def _route_crosses(route_xy: np.ndarray | None, segment: np.ndarray) -> bool:
+    """Whether the polyline route_xy (P, 2) crosses segment (2, 2) (checked only for the rare hit)."""
+    if route_xy is None or len(route_xy) < 2:
+        return False
+    hit, _ = segment_crossings(route_xy[:-1], route_xy[1:], segment[None, 0], segment[None, 1])
+    return bool(hit.any())

@@ -77,3 +77,15 @@ def test_rule_proposals_and_the_shield_slow_down_past_a_van():
                                                        moving_agents([(50.0, -3.0, 0.0, 0.0, VEH, VAN)]), None,
                                                        road_map())
     assert result.changed and "occlusion" in result.chain_step
+
+
+@pytest.mark.parametrize("x", [15.0, 20.0, 25.0])
+def test_no_cautious_rule_candidate_is_over_the_cap_where_it_ends(x):
+    """The rollout reads the cap ahead of the ego (the IDM lags), but not past where the cap ends: every
+    candidate passes the occlusion rule, also as it leaves the van behind."""
+    p = prep([(x, -3.0, 0.0, 0.0, VEH, VAN)], v=6.0)     # slow enough to keep under the cap from the start
+    cand = shield.generate_rule_proposals(p, CAUTIOUS)
+    caps = find_occluders(p, CAUTIOUS)
+    assert (cand.route_s[:, -1] > caps.front_s[0] + PAST_M).any()      # some candidates get past the window
+    for k in range(cand.poses.shape[0]):
+        assert occlusion_rule(cand.times, cand.speeds[k], cand.route_s[k], caps) == [], k

@@ -124,6 +124,26 @@ def test_unannounced_lane_change_and_road_edge():
     assert "road_edge_left" in [x.detail for x in lane_boundary_rule(t, c2, *segs, Maneuver.CHANGE_LANE_LEFT)]
 
 
+
+def test_a_divider_the_route_itself_crosses_is_no_finding_but_a_road_edge_stays_one():
+    """A merge: the route's centreline runs from y = 0 over a painted divider at y = 1.75 into the lane beside.
+    Following it is announced by the route; the same path over a divider the route does not cross is not,
+    and a road edge is critical whatever the route does."""
+    divider = LaneBoundary(np.array([[-10, 1.75], [100, 1.75]]), True)
+    other = LaneBoundary(np.array([[-10, -1.75], [100, -1.75]]), True)
+    edge = LaneBoundary(np.array([[-10, 1.75], [100, 1.75]]), False)
+    t = 0.5 * np.arange(1, 17)
+    c = np.column_stack([np.concatenate([[0], 10 * t]), np.linspace(0, 3.5, 17), np.zeros(17)])
+    route = np.column_stack([np.linspace(-10, 100, 45), np.clip(np.linspace(-10, 100, 45) * 0.05, 0, 3.5)])
+    mirrored = c * [1, -1, 1]
+    assert lane_boundary_rule(t, c, *prepare_boundaries([divider]), Maneuver.FOLLOW_LANE, route) == []
+    assert [x.detail for x in lane_boundary_rule(t, c, *prepare_boundaries([divider]), Maneuver.FOLLOW_LANE)] == \
+        ["unannounced_crossing_left"]
+    assert [x.detail for x in lane_boundary_rule(t, mirrored, *prepare_boundaries([divider, other]),
+                                                 Maneuver.FOLLOW_LANE, route)] == ["unannounced_crossing_right"]
+    assert [x.detail for x in lane_boundary_rule(t, c, *prepare_boundaries([edge]), Maneuver.FOLLOW_LANE, route)] == \
+        ["road_edge_left"]
+
 @pytest.mark.parametrize("mutate,detail", [
     (lambda t, p: (t, np.where(np.arange(16)[:, None] == 3, np.nan, p)), "non_finite"),
     (lambda t, p: (t[:5], p[:5]), "pose_count"),
