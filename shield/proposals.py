@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from align2act.core.jit import jit
 from align2act.core.types import STOPPED_SPEED
 
 from .blockage import straddle_offsets
@@ -26,7 +27,7 @@ from .geometry import (
 )
 from .longitudinal import SpeedTarget, rollout_along, sample_rollout
 from .motion import PathFrame, derive_motion_batch
-from .rules import pair_distances, traffic_light_rule
+from .rules import traffic_light_rule
 from .rules.drivable_area import outside_distances
 from .rules.occlusion import TOLERANCE as OCCLUDER_TOLERANCE
 from .rules.traffic_light import red_crossings
@@ -282,12 +283,111 @@ def _drivable_gate(prep: PreparedScene, corners: np.ndarray, tol: float) -> np.n
     return np.where((d > tol).reshape(k, -1).any(axis=1), 0.0, 1.0)
 
 
-def _stopped(centres: np.ndarray, valid: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """(N, T) whether each agent is stopped at each time: its predicted centre moves at most STOPPED_SPEED."""
-    if centres.shape[1] < 2:
-        return np.zeros(centres.shape[:2], bool)
-    speed = np.hypot(*np.moveaxis(np.gradient(centres[..., :2], times, axis=1), -1, 0))
-    return valid & (speed <= STOPPED_SPEED)
+@jit
+def _stopped_at(centres, valid, times, uniform, n, t, stopped_speed):
+    """Whether agent n is stopped at time index t: its predicted centre (N, T, 3) moves at most stopped_speed
+    (speed by np.gradient's differences over the times, second order inside, first at the ends; `uniform`: the
+    times are equally spaced, for which numpy takes central differences)."""
+    m = times.size
+    if m < 2 or not valid[n, t]:
+        return False
+    g = np.zeros(2)
+    for j in range(2):
+        if t == 0:
+            g[j] = (centres[n, 1, j] - centres[n, 0, j]) / (times[1] - times[0])
+        elif t == m - 1:
+            g[j] = (centres[n, m - 1, j] - centres[n, m - 2, j]) / (times[m - 1] - times[m - 2])
+        elif uniform:
+            g[j] = (centres[n, t + 1, j] - centres[n, t - 1, j]) / (2.0 * (times[1] - times[0]))
+        else:
+            h1, h2 = times[t] - times[t - 1], times[t + 1] - times[t]
+            a, b, c = -h2 / (h1 * (h1 + h2)), (h2 - h1) / (h1 * h2), h1 / (h2 * (h1 + h2))
+            g[j] = a * centres[n, t - 1, j] + b * centres[n, t, j] + c * centres[n, t + 1, j]
+    return np.hypot(g[0], g[1]) <= stopped_speed
+
+
+@jit
+def _agent_terms(centers, corners, cos_e, sin_e, ego_length, ego_width, ac, agent_corners, cos_a, sin_a, av,
+                 sizes, static, vru, stopped_speed, cutoff, critical, margin, times, uniform, early, ttc_threshold,
+                 out):
+    """The agent terms of score_proposals for each candidate k, into out (K, 4) bool: an at-fault hit of a
+    vehicle or VRU, of a static object, a near miss, a TTC below the threshold within the first `early` times.
+
+    Per (candidate, agent, time) one pass, no (K, N, T) arrays (a compiled loop; this function is also its
+    reference). Footprint distance as shield.rules.pair_distances (exact box distance where the bounding
+    circles are closer than `cutoff`, else that lower bound); at fault: the agent not behind the ego's centre
+    (rear-end hits are not ours), or stopped (nuPlan's stopped-track collision: the centre of a long truck
+    beside the ego can be behind the ego's); a near miss: closer than `critical` to an agent ahead in the
+    ego's path (its lateral half extent, for its heading relative to the ego's, overlaps the ego's half width
+    plus `margin`: a car in the next lane is not in the path), or to a pedestrian/cyclist not behind; TTC:
+    the gap to an agent in the path over its closing rate."""
+    k_n, t_n = centers.shape[0], centers.shape[1]
+    n_n = ac.shape[0]
+    hl_e, hw_e = 0.5 * ego_length, 0.5 * ego_width
+    r_ego = 0.5 * np.hypot(ego_length, ego_width)
+    for k in range(k_n):
+        for n in range(n_n):
+            hl_a, hw_a = 0.5 * sizes[n, 0], 0.5 * sizes[n, 1]
+            r_ag = 0.5 * np.hypot(sizes[n, 0], sizes[n, 1])
+            prev = np.inf
+            for t in range(t_n):
+                if not av[n, t]:
+                    d = np.inf
+                else:
+                    cx, cy = centers[k, t, 0], centers[k, t, 1]
+                    ax, ay = ac[n, t, 0], ac[n, t, 1]
+                    dx, dy = ax - cx, ay - cy
+                    lb = np.sqrt(dx * dx + dy * dy) - r_ego - r_ag
+                    if lb < cutoff:
+                        d = _box_distance(corners[k, t], cx, cy, cos_e[k, t], sin_e[k, t], hl_e, hw_e,
+                                          agent_corners[n, t], ax, ay, cos_a[n, t], sin_a[n, t], hl_a, hw_a)
+                    else:
+                        d = max(lb, 0.0)
+                c, s = cos_e[k, t], sin_e[k, t]
+                rx, ry = ac[n, t, 0] - centers[k, t, 0], ac[n, t, 1] - centers[k, t, 1]
+                lon = rx * c + ry * s
+                not_behind = lon > -hl_e
+                in_path = False
+                if lon > hl_e:
+                    dh = ac[n, t, 2] - centers[k, t, 2]
+                    ext = 0.5 * (sizes[n, 0] * abs(np.sin(dh)) + sizes[n, 1] * abs(np.cos(dh)))
+                    in_path = abs(ry * c - rx * s) < hw_e + ext + margin
+                if d <= 0.0 and (not_behind or _stopped_at(ac, av, times, uniform, n, t, stopped_speed)):
+                    out[k, 1 if static[n] else 0] = True
+                if d < critical and (in_path or (vru[n] and not_behind)):
+                    out[k, 2] = True
+                if 1 <= t < early and in_path and d < np.inf:
+                    closing = -(d - prev) / (times[t] - times[t - 1])
+                    if closing > 1e-3 and d / closing < ttc_threshold:
+                        out[k, 3] = True
+                prev = d
+
+
+@jit
+def _box_distance(pa, ax, ay, ca, sa, hla, hwa, pb, bx, by, cb, sb, hlb, hwb):
+    """shield.geometry.box_distance of one pair of boxes: corners (4, 2), centre, cos/sin of the heading and
+    half sizes of each."""
+    sep_a, d2_a = _local_extent(pa, bx, by, cb, sb, hlb, hwb)     # A's corners in B's frame
+    sep_b, d2_b = _local_extent(pb, ax, ay, ca, sa, hla, hwa)
+    return np.sqrt(min(d2_a, d2_b)) if sep_a or sep_b else 0.0
+
+
+@jit
+def _local_extent(points, cx, cy, c, s, hl, hw):
+    """shield.geometry._local_extent of one box: whether its own axes separate the 4 points from it, and the
+    smallest squared distance of a point to it."""
+    above_x = below_x = above_y = below_y = True
+    d2 = np.inf
+    for i in range(4):
+        rx, ry = points[i, 0] - cx, points[i, 1] - cy
+        x, y = c * rx + s * ry, c * ry - s * rx
+        above_x &= x > hl
+        below_x &= x < -hl
+        above_y &= y > hw
+        below_y &= y < -hw
+        ex, ey = max(abs(x) - hl, 0.0), max(abs(y) - hw, 0.0)
+        d2 = min(d2, ex * ex + ey * ey)
+    return above_x or below_x or above_y or below_y, d2
 
 
 def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
@@ -321,45 +421,21 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
     ttc = np.ones(k)
     ac, av = prep.agents_at(times)
     if ac.shape[0]:
-        dist = pair_distances(centers, ego.length, ego.width, ac, prep.agent_sizes, av, cfg.hazard_distance,
-                              corners)                                             # (K, N, T)
-        c, s = np.cos(centers[..., 2])[:, None], np.sin(centers[..., 2])[:, None]
-        rx = ac[None, :, :, 0] - centers[:, None, :, 0]
-        ry = ac[None, :, :, 1] - centers[:, None, :, 1]
-        lon = rx * c + ry * s
-        latd = np.abs(ry * c - rx * s)
-        not_behind = lon > -0.5 * ego.length                                     # rear-end hits are not ours
-        # ahead in the ego's path: the agent's lateral half extent (for its heading relative to the ego's) overlaps
-        # the ego's half width plus a small margin; a car in the next lane (3.5 m over) is not in the path
-        dh = ac[None, :, :, 2] - centers[:, None, :, 2]
-        ext = 0.5 * (prep.agent_sizes[None, :, 0, None] * np.abs(np.sin(dh)) +
-                     prep.agent_sizes[None, :, 1, None] * np.abs(np.cos(dh)))
-        in_path = (lon > 0.5 * ego.length) & (latd < 0.5 * ego.width + ext + cfg.proposals.corridor_margin)
-        touch = dist <= 0.0
-        hit = touch & not_behind
-        behind = touch & ~not_behind
-        if behind.any():
-            # ... but any hit of a stopped agent is (nuPlan's stopped-track collision): the centre of a long
-            # truck beside the ego can be behind the ego's
-            hit |= behind & _stopped(ac, av, times)[None]
+        sizes = np.abs(prep.agent_sizes)
         static = prep.agent_types == AgentType.STATIC_OBJECT
-        gate *= np.where(hit[:, ~static].any(axis=(1, 2)), 0.0, 1.0)
-        gate *= np.where(hit[:, static].any(axis=(1, 2)), 0.5, 1.0)
-        # closer than critical to an agent ahead in the path, or to a pedestrian/cyclist anywhere not behind
-        # (vehicles in the next lane pass 1-1.5 m away in normal driving: not a near miss)
         vru = (prep.agent_types == AgentType.PEDESTRIAN) | (prep.agent_types == AgentType.BICYCLE)
-        close = in_path | (vru[None, :, None] & not_behind)
-        near_miss = (close & (dist < cfg.critical_distance)).any(axis=(1, 2))
-        gate *= np.where(near_miss, 0.5, 1.0)
-        early = np.nonzero(times <= 3.0 + 1e-9)[0]
-        if early.size >= 2:
-            de = dist[:, :, early]
-            dte = np.diff(times[early])
-            closing = -np.diff(de, axis=2) / dte
-            with np.errstate(invalid="ignore", divide="ignore"):
-                tt = np.where((closing > 1e-3) & np.isfinite(de[:, :, 1:]) & in_path[:, :, early[1:]],
-                              de[:, :, 1:] / closing, np.inf)
-            ttc = np.where((tt < pc.ttc_threshold).any(axis=(1, 2)), 0.0, 1.0)
+        early = int(np.count_nonzero(times <= 3.0 + 1e-9))
+        uniform = times.size < 2 or bool((np.diff(times) == times[1] - times[0]).all())   # as np.gradient sees it
+        terms = np.zeros((k, 4), np.bool_)
+        _agent_terms(centers, corners, np.cos(centers[..., 2]), np.sin(centers[..., 2]), ego.length, ego.width,
+                     ac, box_corners(ac, sizes[:, 0, None], sizes[:, 1, None]), np.cos(ac[..., 2]),
+                     np.sin(ac[..., 2]), av, sizes, static, vru, STOPPED_SPEED, cfg.hazard_distance,
+                     cfg.critical_distance, pc.corridor_margin, times, uniform, early if early >= 2 else 0,
+                     pc.ttc_threshold, terms)
+        gate *= np.where(terms[:, 0], 0.0, 1.0)
+        gate *= np.where(terms[:, 1], 0.5, 1.0)
+        gate *= np.where(terms[:, 2], 0.5, 1.0)
+        ttc = np.where(terms[:, 3], 0.0, 1.0)
     if prep.area is not None:
         gate *= _drivable_gate(prep, corners, cfg.drivable_tolerance)
     m = derive_motion_batch(prep.pose0, prep.v0, prep.a0, times, poses, cfg.min_step_for_curvature)

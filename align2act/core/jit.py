@@ -13,6 +13,7 @@ runs every loop as plain Python (numba's own switch), for debugging.
 
 from __future__ import annotations
 
+import types
 from collections.abc import Callable
 from typing import Any
 
@@ -27,11 +28,23 @@ class _Lazy:
         self.__doc__, self.__name__ = fn.__doc__, fn.__name__
 
     def __call__(self, *args: Any) -> Any:
-        if self._compiled is None:
-            import numba  # deferred: ~0.3 s of import a process pays only if it runs a kernel
+        return (self._compiled or self.dispatcher())(*args)
 
-            self._compiled = numba.njit(cache=True, nogil=True)(self.py_func)
-        return self._compiled(*args)
+    def dispatcher(self) -> Callable[..., Any]:
+        """The compiled function (numba's dispatcher), compiling it now if needed. Kernels it calls by global
+        name are compiled first and handed to it in place of their lazy wrappers (numba can call only
+        compiled functions from compiled code)."""
+        if self._compiled is None:
+            import numba  # deferred: ~0.5 s of import a process pays only if it runs a kernel
+
+            fn = self.py_func
+            deps = {name: dep.dispatcher() for name in fn.__code__.co_names
+                    if isinstance(dep := fn.__globals__.get(name), _Lazy)}
+            if deps:
+                fn = types.FunctionType(fn.__code__, {**fn.__globals__, **deps}, fn.__name__, fn.__defaults__,
+                                        fn.__closure__)
+            self._compiled = numba.njit(cache=True, nogil=True)(fn)
+        return self._compiled
 
 
 def jit(fn: Callable[..., Any]) -> _Lazy:

@@ -3,10 +3,13 @@
 import numpy as np
 import pytest
 
+from align2act.core.geometry import box_corners
 from align2act.core.jit import jit
+from align2act.core.types import STOPPED_SPEED
 from align2act.sim import batch_tracking
-from shield import EgoSpec, Map, RouteCenterline, ShieldConfig, corrections, longitudinal
+from shield import EgoSpec, Map, RouteCenterline, ShieldConfig, corrections, longitudinal, proposals
 from shield.check import PreparedScene
+from shield.geometry import box_distance
 from shield.motion import derive_motion
 from shield.proposals import generate_rule_proposals
 from shield.types import LightState
@@ -87,3 +90,48 @@ def test_compiled_idm_rollout_equals_its_python_reference(monkeypatch, name):
     for (f, p), (rf, rp) in zip(retimed, ref_retimed, strict=True):
         assert f == rf
         np.testing.assert_allclose(p, rp, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", sorted(SCENES))
+def test_compiled_scorer_agent_terms_equal_their_python_reference(monkeypatch, name):
+    ego, agents, lights = SCENES[name]
+    cfg = ShieldConfig()
+    prep = PreparedScene(ego, agents, lights, _map(name))
+    cand = generate_rule_proposals(prep, cfg)
+    # every candidate also shifted towards the agents: hits, near misses and short TTCs happen
+    poses = np.concatenate([cand.poses, cand.poses + [0.0, 2.5, 0.0], cand.poses * [1.6, 1.0, 1.0]])
+    compiled = proposals.score_proposals(prep, cand.times, poses, cfg)
+    monkeypatch.setattr(proposals, "_agent_terms", proposals._agent_terms.py_func)
+    ref = proposals.score_proposals(prep, cand.times, poses, cfg)
+    for field in ("total", "gate", "ttc"):
+        np.testing.assert_array_equal(getattr(compiled, field), getattr(ref, field))
+    if agents is not None and name != "free":
+        assert (compiled.gate < 1).any() or (compiled.ttc < 1).any()     # the shifted candidates are caught
+
+
+def test_compiled_box_distance_equals_the_vectorised_one():
+    rng = np.random.default_rng(3)
+    a = np.column_stack([rng.uniform(-5, 5, 400), rng.uniform(-5, 5, 400), rng.uniform(-np.pi, np.pi, 400)])
+    b = np.column_stack([rng.uniform(-5, 5, 400), rng.uniform(-5, 5, 400), rng.uniform(-np.pi, np.pi, 400)])
+    la, wa, lb, wb = 4.8, 2.0, rng.uniform(0.5, 12.0, 400), rng.uniform(0.5, 3.0, 400)
+    expected = box_distance(a, la, wa, b, lb, wb)
+    pa, pb = box_corners(a, la, wa), box_corners(b, lb, wb)
+    got = [proposals._box_distance(pa[i], a[i, 0], a[i, 1], np.cos(a[i, 2]), np.sin(a[i, 2]), 0.5 * la, 0.5 * wa,
+                                   pb[i], b[i, 0], b[i, 1], np.cos(b[i, 2]), np.sin(b[i, 2]), 0.5 * lb[i], 0.5 * wb[i])
+           for i in range(400)]
+    np.testing.assert_array_equal(got, expected)
+    assert 0 < (expected == 0).sum() < 400                             # overlapping and separate pairs
+
+
+@pytest.mark.parametrize("times", [0.1 * np.arange(1, 41), np.array([0.1, 0.25, 0.3, 0.7, 1.5, 1.6])])
+def test_stopped_at_reads_the_speed_as_np_gradient_does(times):
+    rng = np.random.default_rng(5)
+    dt = np.diff(np.concatenate([[0.0], times]))
+    centres = np.cumsum(rng.uniform(0.0, 0.1, (3, times.size, 3)) * dt[:, None], axis=1)   # 0-0.1 m/s: about the limit
+    valid = rng.uniform(size=(3, times.size)) > 0.1
+    speed = np.hypot(*np.moveaxis(np.gradient(centres[..., :2], times, axis=1), -1, 0))
+    expected = valid & (speed <= STOPPED_SPEED)
+    got = np.array([[proposals._stopped_at(centres, valid, times, bool((np.diff(times) == times[1] - times[0]).all()),
+                                           n, t, STOPPED_SPEED) for t in range(times.size)] for n in range(3)])
+    np.testing.assert_array_equal(got, expected)
+    assert 0 < expected.sum() < expected.size
