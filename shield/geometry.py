@@ -7,6 +7,7 @@ import numpy as np
 
 from align2act.core.frames import wrap_angle  # noqa: F401
 from align2act.core.geometry import box_corners, rear_axle_to_center  # noqa: F401
+from align2act.core.jit import jit
 from align2act.core.polyline import interpolate_polyline, polyline_arclength, polyline_headings, project_to_polyline  # noqa: F401
 
 # Candidate (point, segment) pairs above which the shield's projections search coarse-to-fine (see
@@ -77,3 +78,29 @@ def segment_crossings(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.nda
         v = (qp[..., 0] * r[..., 1] - qp[..., 1] * r[..., 0]) / denom
     hit = (np.abs(denom) > 1e-12) & (u >= 0) & (u <= 1) & (v >= 0) & (v <= 1)
     return hit, np.where(hit, u, np.nan)
+
+
+@jit
+def path_crossings(path: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """hit (T, Q) bool: `segment_crossings` of each step path[t] -> path[t + 1] of a polyline path (T + 1, 2)
+    with each of `segments` (Q, 2, 2), in one compiled pass (a path against every lane line near it: most
+    pairs are far apart, and a bounding-box test skips them before the arithmetic)."""
+    t_n, q_n = path.shape[0] - 1, segments.shape[0]
+    hit = np.zeros((t_n, q_n), np.bool_)
+    for q in range(q_n):
+        q0x, q0y, q1x, q1y = segments[q, 0, 0], segments[q, 0, 1], segments[q, 1, 0], segments[q, 1, 1]
+        sx, sy = q1x - q0x, q1y - q0y
+        lo_x, hi_x, lo_y, hi_y = min(q0x, q1x), max(q0x, q1x), min(q0y, q1y), max(q0y, q1y)
+        for t in range(t_n):
+            p0x, p0y, p1x, p1y = path[t, 0], path[t, 1], path[t + 1, 0], path[t + 1, 1]
+            if max(p0x, p1x) < lo_x or min(p0x, p1x) > hi_x or max(p0y, p1y) < lo_y or min(p0y, p1y) > hi_y:
+                continue    # disjoint bounding boxes cannot cross (segment_crossings then says no too)
+            rx, ry = p1x - p0x, p1y - p0y
+            denom = rx * sy - ry * sx
+            if not abs(denom) > 1e-12:
+                continue
+            qpx, qpy = q0x - p0x, q0y - p0y
+            u = (qpx * sy - qpy * sx) / denom
+            v = (qpx * ry - qpy * rx) / denom
+            hit[t, q] = u >= 0 and u <= 1 and v >= 0 and v <= 1
+    return hit

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 import shapely
 
-from ..geometry import segment_crossings
+from ..geometry import path_crossings, segment_crossings
 from ..types import Level, Maneuver, Violation
 
 RULE = "drivable_area"
@@ -169,7 +169,7 @@ def lane_boundary_rule(times: np.ndarray, centers: np.ndarray, segments: np.ndar
     if keep.size == 0:
         return []
     sg = segments[keep]
-    hit, _ = segment_crossings(c[:-1, None], c[1:, None], sg[None, :, 0], sg[None, :, 1])   # (T, Q')
+    hit = path_crossings(np.ascontiguousarray(c), sg)                                       # (T, Q')
     if not hit.any():
         return []
     left_ok, right_ok = _ALLOWED.get(Maneuver.parse(maneuver), (False, False))

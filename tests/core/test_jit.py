@@ -9,7 +9,7 @@ from align2act.core.types import STOPPED_SPEED
 from align2act.sim import batch_tracking
 from shield import EgoSpec, Map, RouteCenterline, ShieldConfig, corrections, longitudinal, proposals
 from shield.check import PreparedScene
-from shield.geometry import box_distance
+from shield.geometry import box_distance, path_crossings, segment_crossings
 from shield.motion import derive_motion
 from shield.proposals import generate_rule_proposals
 from shield.types import LightState
@@ -134,4 +134,14 @@ def test_stopped_at_reads_the_speed_as_np_gradient_does(times):
     got = np.array([[proposals._stopped_at(centres, valid, times, bool((np.diff(times) == times[1] - times[0]).all()),
                                            n, t, STOPPED_SPEED) for t in range(times.size)] for n in range(3)])
     np.testing.assert_array_equal(got, expected)
+    assert 0 < expected.sum() < expected.size
+
+
+def test_compiled_path_crossings_equal_segment_crossings():
+    rng = np.random.default_rng(11)
+    path = np.cumsum(rng.normal(size=(60, 2)), axis=0)
+    segs = rng.uniform(path.min(0), path.max(0), (300, 2, 2))
+    expected, _ = segment_crossings(path[:-1, None], path[1:, None], segs[None, :, 0], segs[None, :, 1])
+    np.testing.assert_array_equal(path_crossings(path, segs), expected)
+    np.testing.assert_array_equal(path_crossings.py_func(path, segs), expected)
     assert 0 < expected.sum() < expected.size
