@@ -1,8 +1,8 @@
 """The Align2Act planner: proposal (LLM, or the rule fallback) -> shield -> MPC -> Plan.
 
 Each stage can be switched off by config. The LLM replans every `replan_every` steps; in between, the
-last proposal is re-anchored: its poses stay where they are in the world and its times shift by the time
-elapsed, so shield and MPC see a proposal that starts now.
+last proposal is re-anchored: its path stays where it is in the world, sampled on the model's own time grid
+from now (16 poses, 0.5 s apart), so shield and MPC see a proposal of the shape they accept that starts now.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import numpy as np
 import mpc
 import shield
 
+from ..core.frames import wrap_angle
 from ..frames import poses_from_frame, poses_to_frame
 from ..llm.chain import SHIELD_MANEUVER
 from ..planning import FALLBACK_COUNTERS, PLAN_DT, PLAN_HORIZON_S, Plan, Planner
@@ -40,6 +41,23 @@ class _Anchored:
     chain_text: str
     source: str  # llm | rules
     verification: Verification | None = None  # the chain's claims against the scene (LLM proposals)
+    issued_s: float = 0.0  # when it was proposed (its times minus this: the proposer's own time grid)
+
+    def at(self, now: float) -> _Anchored:
+        """The same proposal re-anchored at time `now`: its grid from now, the path interpolated in time and,
+        beyond its last pose, continued at its last velocity (a 16-pose, 8 s proposal issued 0.7 s ago covers
+        only 7.3 s more: the shield takes 16 or 80 poses, not 15)."""
+        t = now + (self.times - self.issued_s)
+        last = self.times[-1]
+        heading = np.unwrap(self.poses[:, 2])
+        inside = np.minimum(t, last)
+        out = np.column_stack([np.interp(inside, self.times, self.poses[:, 0]),
+                               np.interp(inside, self.times, self.poses[:, 1]),
+                               np.interp(inside, self.times, heading)])
+        vel = (self.poses[-1, :2] - self.poses[-2, :2]) / (self.times[-1] - self.times[-2])
+        out[:, :2] += np.maximum(t - last, 0.0)[:, None] * vel
+        out[:, 2] = wrap_angle(out[:, 2])
+        return dataclasses.replace(self, times=t, poses=out, issued_s=now)
 
 
 class Align2ActPlanner(Planner):
@@ -72,6 +90,7 @@ class Align2ActPlanner(Planner):
         self._smoothers: dict[str, object] = {}
         self._proposer = proposer
         self._last: _Anchored | None = None
+        self._llm_anchor: _Anchored | None = None  # the last LLM proposal as it was issued
         self._last_llm_iteration: int | None = None
         self._selected: str | None = None  # the candidate executed at the last step
         self._prep: tuple | None = None  # (the step's shield inputs, their PreparedScene)
@@ -86,7 +105,7 @@ class Align2ActPlanner(Planner):
     def initialize(self, initialization) -> None:
         super().initialize(initialization)
         # a new scenario: nothing of the last one carries over (a reused planner plans as a fresh one)
-        self._last, self._last_llm_iteration, self._selected = None, None, None
+        self._last, self._llm_anchor, self._last_llm_iteration, self._selected = None, None, None, None
         for smoother in self._smoothers.values():  # nor the MPC's warm start
             smoother.reset()
         if self.config.llm.enabled:
@@ -143,7 +162,7 @@ class Align2ActPlanner(Planner):
         maneuver = scene.route_maneuver.maneuver if p.chain is None else \
             shield.Maneuver.parse(SHIELD_MANEUVER.get(p.maneuver, p.maneuver))
         return _Anchored(scene.time_s + np.asarray(p.times), poses, maneuver,
-                         result.generation.text, "llm", verification)
+                         result.generation.text, "llm", verification, scene.time_s)
 
     def _proposal(self, scene: Scene, inputs) -> _Anchored:
         c = self.config.llm
@@ -153,13 +172,13 @@ class Align2ActPlanner(Planner):
         if c.enabled and due:
             proposal = self._llm_proposal(scene, inputs)
             self._last_llm_iteration = scene.iteration
+            self._llm_anchor = proposal     # re-anchored from this one (not from its re-anchored copies)
             if proposal is not None:
                 return proposal
         if c.enabled and not due and self._last is not None and self._last.source == "llm":
-            ahead = self._last.times > scene.time_s + 1e-6
-            if ahead.sum() >= 2:  # re-anchor the last LLM proposal: drop what is past
-                return _Anchored(self._last.times[ahead], self._last.poses[ahead], self._last.maneuver,
-                                 self._last.chain_text, self._last.source, self._last.verification)
+            issued = self._llm_anchor
+            if issued is not None and (issued.times > scene.time_s + 1e-6).sum() >= 2:
+                return issued.at(scene.time_s)   # the last LLM proposal, from now (see _Anchored.at)
         if c.enabled:
             self._count("rule_fallbacks")
         return self._rules_proposal(scene, inputs)
