@@ -29,6 +29,7 @@ from ..types import EGO_STATE_DIM, EgoIndex
 from .agents import IDMParameters, make_agents
 from .controller import EgoController, LogPlaybackController, make_controller
 from .history import PlannerFailure, SimulationHistory
+from .warmup import warm_up_kernels
 
 MODES = ("nonreactive", "reactive", "open_loop")
 FALLBACK_DECEL = 2.5  # m/s^2: comfortable braking when no valid plan is left
@@ -155,6 +156,8 @@ def simulate(scenario: Scenario, planner: Planner, mode: str = "nonreactive",
     if not isinstance(planner, Planner):
         raise ValueError(f"planner: expected an align2act.planning.Planner, got {type(planner).__name__}")
     timer = _StepTimer(step_time_limit_s)
+    if step_time_limit_s is not None:  # compiled loops ready before the first timed step (sim/warmup.py)
+        warm_up_kernels()
     with timer:
         return _run(scenario, planner, mode, controller, max_agents, predictor, progress, idm, timer)
 

@@ -1,5 +1,8 @@
 """The compiled loops (align2act.core.jit) give what their own Python source gives, run as plain Python."""
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -145,3 +148,13 @@ def test_compiled_path_crossings_equal_segment_crossings():
     np.testing.assert_array_equal(path_crossings(path, segs), expected)
     np.testing.assert_array_equal(path_crossings.py_func(path, segs), expected)
     assert 0 < expected.sum() < expected.size
+
+
+def test_warm_up_compiles_every_planner_kernel_in_a_fresh_process():
+    """Before a timed step (simulate with a step time limit), every kernel the planners use is ready."""
+    code = ("from align2act.sim.warmup import warm_up_kernels; warm_up_kernels(); "
+            "from align2act.sim import batch_tracking; from shield import geometry, longitudinal, proposals; "
+            "ks = (batch_tracking._track_loop, longitudinal._idm_loop, proposals._agent_terms, "
+            "geometry.path_crossings); print([k._compiled is not None for k in ks])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
+    assert out.stdout.strip() == "[True, True, True, True]", out.stderr[-2000:]
