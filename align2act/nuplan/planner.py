@@ -37,6 +37,7 @@ from ..core.config import from_mapping
 from ..planning import PLAN_DT, PLAN_HORIZON_S, Plan
 from ..planning import PlannerInitialization as OurInitialization
 from ..sim.simulator import braking_plan
+from ..sim.warmup import warm_up_kernels
 from ..types import EgoIndex
 from .scene import SceneBuilder
 
@@ -130,6 +131,7 @@ class _AdapterPlanner(AbstractPlanner):
         if not self._builder.route_roadblock_ids:
             log.warning("align2act: the scenario gives no route roadblock ids; the ego's lane is followed")
         self._inner = self._build_inner()
+        warm_up_kernels()  # numba's compile or cache load here, not in the first timed step (sim/warmup.py)
 
     def compute_planner_trajectory(self, current_input: PlannerInput) -> InterpolatedTrajectory:
         if self._builder is None:
