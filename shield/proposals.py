@@ -331,20 +331,18 @@ def _agent_terms(centers, corners, cos_e, sin_e, ego_length, ego_width, ac, agen
             r_ag = 0.5 * np.hypot(sizes[n, 0], sizes[n, 1])
             prev = np.inf
             for t in range(t_n):
+                cx, cy, ax, ay = centers[k, t, 0], centers[k, t, 1], ac[n, t, 0], ac[n, t, 1]
+                c, s = cos_e[k, t], sin_e[k, t]
+                rx, ry = ax - cx, ay - cy
                 if not av[n, t]:
                     d = np.inf
                 else:
-                    cx, cy = centers[k, t, 0], centers[k, t, 1]
-                    ax, ay = ac[n, t, 0], ac[n, t, 1]
-                    dx, dy = ax - cx, ay - cy
-                    lb = np.sqrt(dx * dx + dy * dy) - r_ego - r_ag
+                    lb = np.sqrt(rx * rx + ry * ry) - r_ego - r_ag
                     if lb < cutoff:
-                        d = _box_distance(corners[k, t], cx, cy, cos_e[k, t], sin_e[k, t], hl_e, hw_e,
-                                          agent_corners[n, t], ax, ay, cos_a[n, t], sin_a[n, t], hl_a, hw_a)
+                        d = _box_distance(corners[k, t], cx, cy, c, s, hl_e, hw_e, agent_corners[n, t], ax, ay,
+                                          cos_a[n, t], sin_a[n, t], hl_a, hw_a)
                     else:
                         d = max(lb, 0.0)
-                c, s = cos_e[k, t], sin_e[k, t]
-                rx, ry = ac[n, t, 0] - centers[k, t, 0], ac[n, t, 1] - centers[k, t, 1]
                 lon = rx * c + ry * s
                 not_behind = lon > -hl_e
                 in_path = False
