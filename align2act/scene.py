@@ -156,9 +156,79 @@ class ConstantVelocityPredictor:
         return np.stack([x, y, h], axis=-1), np.ones(x.shape, dtype=bool)
 
 
+@dataclass(frozen=True)
+class TurnRatePredictor:
+    """Constant speed along a turn that fades out: each agent's yaw rate is its velocity heading's change
+    over the last `window_s` of its history, dropped below `deadband` and capped at `max_rate`, and it
+    decays with time constant `tau_s`, so a turn in progress ends after at most max_rate * tau_s of heading.
+
+    Why not constant velocity alone: a car turning in from a side road is predicted by it to cross the
+    ego's lane straight, so that stopping short of it looks like a collision and passing in front of it
+    looks safe, the wrong way round (nuscenes-scene-0103, reactive; docs/real_logs.md). Why the deadband:
+    the heading of a real track wanders by a few hundredths of a rad/s, and a 15 m/s car turning at
+    0.04 rad/s for 2 s is predicted 7 m into the next lane after 8 s. Agents without a usable history
+    sample at -window_s (invalid, or slower than `min_speed`) keep constant velocity."""
+
+    window_s: float = 1.0
+    deadband: float = 0.1  # rad/s
+    max_rate: float = 0.6  # rad/s
+    tau_s: float = 2.0
+    min_speed: float = 1.0  # m/s, now and at -window_s: below it a heading is too noisy for a rate
+    min_speed_for_heading: float = 0.5
+    dt: float = 0.05  # s, integration step
+
+    def yaw_rates(self, agents: Agents) -> np.ndarray:
+        """(N,) rad/s, counter-clockwise positive."""
+        n = len(agents)
+        rate = np.zeros(n)
+        if agents.history is None or n == 0 or len(agents.history_times) < 2:
+            return rate
+        ht = agents.history_times
+        j = min(int(np.argmin(np.abs(ht + self.window_s))), len(ht) - 2)  # the sample nearest -window_s
+        span = -float(ht[j])
+        if span < 0.2:
+            return rate
+        s, past = agents.states, agents.history[:, j]
+        v_now = agents.speeds
+        v_past = np.hypot(past[:, AgentIndex.VELOCITY_X], past[:, AgentIndex.VELOCITY_Y])
+        h_now = np.arctan2(s[:, AgentIndex.VELOCITY_Y], s[:, AgentIndex.VELOCITY_X])
+        h_past = np.arctan2(past[:, AgentIndex.VELOCITY_Y], past[:, AgentIndex.VELOCITY_X])
+        rate = wrap_angle(h_now - h_past) / span
+        usable = agents.history_valid[:, j] & (v_now > self.min_speed) & (v_past > self.min_speed)
+        rate = np.where(usable & (np.abs(rate) >= self.deadband), np.clip(rate, -self.max_rate, self.max_rate), 0.0)
+        return rate
+
+    def __call__(self, agents: Agents, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        s = agents.states
+        t = np.asarray(times, dtype=np.float64)
+        n = len(agents)
+        speed = agents.speeds
+        moving = speed > self.min_speed_for_heading
+        h0 = np.where(moving, np.arctan2(s[:, AgentIndex.VELOCITY_Y], s[:, AgentIndex.VELOCITY_X]),
+                      s[:, AgentIndex.HEADING])
+        rate = self.yaw_rates(agents)
+        grid = np.arange(0.0, float(t[-1]) + self.dt, self.dt) if len(t) else np.zeros(1)
+        heading = h0[:, None] + rate[:, None] * self.tau_s * (1.0 - np.exp(-grid[None, :] / self.tau_s))
+        # positions: the velocity integrated over the grid (trapezoid), then sampled at `times`
+        vx, vy = speed[:, None] * np.cos(heading), speed[:, None] * np.sin(heading)
+        dx = np.concatenate([np.zeros((n, 1)), np.cumsum(0.5 * (vx[:, 1:] + vx[:, :-1]) * self.dt, axis=1)], axis=1)
+        dy = np.concatenate([np.zeros((n, 1)), np.cumsum(0.5 * (vy[:, 1:] + vy[:, :-1]) * self.dt, axis=1)], axis=1)
+        i = np.clip(np.searchsorted(grid, t) - 1, 0, len(grid) - 2) if len(grid) > 1 else np.zeros(len(t), int)
+        w = np.clip((t - grid[i]) / self.dt, 0.0, 1.0) if len(grid) > 1 else np.zeros(len(t))
+
+        def at(a):
+            return a[:, i] * (1.0 - w) + a[:, np.minimum(i + 1, len(grid) - 1)] * w
+
+        x = s[:, None, AgentIndex.X] + at(dx)
+        y = s[:, None, AgentIndex.Y] + at(dy)
+        h = np.where(moving[:, None], wrap_angle(at(heading)), s[:, None, AgentIndex.HEADING])
+        return np.stack([x, y, h], axis=-1), np.ones(x.shape, dtype=bool)
+
+
 def predict(agents: Agents, predictor: Predictor | None = None, horizon_s: float = 8.0, dt: float = 0.1) -> Agents:
-    """Return `agents` with predictions at dt..horizon_s filled in by `predictor` (constant velocity)."""
-    predictor = predictor or ConstantVelocityPredictor()
+    """Return `agents` with predictions at dt..horizon_s filled in by `predictor` (TurnRatePredictor: constant
+    velocity for an agent that is not turning)."""
+    predictor = predictor or TurnRatePredictor()
     times = dt * np.arange(1, int(round(horizon_s / dt)) + 1)
     preds, valid = predictor(agents, times)
     return Agents(agents.ids, agents.types, agents.sizes, agents.states, agents.history, agents.history_times,

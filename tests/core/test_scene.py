@@ -61,3 +61,50 @@ def test_lane_and_map_references_checked():
 def test_traffic_light_state_checked():
     with pytest.raises(ValueError, match="unknown light state 9"):
         TrafficLights([1], [9])
+
+
+def _turning(rate: float, speed: float = 8.0, with_history: bool = True, noise: float = 0.0) -> Agents:
+    """One car driving a circle at `rate` rad/s (counter-clockwise), its last 2 s as history."""
+    ht = np.round(np.arange(-2.0, 0.01, 0.1), 10)
+    h = rate * ht + noise * np.sin(7.0 * ht)
+    r = speed / rate if rate else np.inf
+    xy = np.column_stack([r * np.sin(h), r * (1 - np.cos(h))]) if rate else np.column_stack([speed * ht, 0 * ht])
+    hist = np.column_stack([xy, h, speed * np.cos(h), speed * np.sin(h)])[None]
+    kw = dict(history=hist, history_times=ht) if with_history else {}
+    return Agents([7], ["vehicle"], [[4.5, 2.0]], hist[:, -1], **kw)
+
+
+def test_turn_rate_predictor_follows_a_turn_in_progress_and_lets_it_fade():
+    from align2act.scene import TurnRatePredictor
+    p = TurnRatePredictor()
+    a = _turning(0.3)
+    np.testing.assert_allclose(p.yaw_rates(a), [0.3], rtol=1e-9)
+    times = np.array([1.0, 8.0])
+    poses, valid = p(a, times)
+    assert valid.all()
+    # heading: h0 + rate * tau * (1 - exp(-t / tau)), so at most rate * tau (0.6 rad) of turn
+    np.testing.assert_allclose(poses[0, :, 2], 0.3 * 2.0 * (1 - np.exp(-times / 2.0)), atol=1e-12)
+    assert poses[0, 1, 1] > 10.0  # far to the left of the straight line ...
+    cv, _ = ConstantVelocityPredictor()(a, times)
+    assert abs(cv[0, 1, 1]) < 1e-9  # ... where constant velocity keeps it
+    # speed is kept: the path length over 1 s is the speed
+    assert 7.9 < np.hypot(*poses[0, 0, :2]) <= 8.0 + 1e-9
+
+
+@pytest.mark.parametrize("agents", [_turning(0.0), _turning(0.05), _turning(0.3, with_history=False),
+                                    _turning(0.3, speed=0.8)], ids=["straight", "in_deadband", "no_history",
+                                                                    "too_slow"])
+def test_turn_rate_predictor_is_constant_velocity_without_a_clear_turn(agents):
+    from align2act.scene import TurnRatePredictor
+    times = 0.1 * np.arange(1, 81)
+    ours, _ = TurnRatePredictor()(agents, times)
+    cv, _ = ConstantVelocityPredictor()(agents, times)
+    np.testing.assert_allclose(ours, cv, atol=1e-9)
+
+
+def test_predict_defaults_to_the_turn_rate_predictor():
+    from align2act.scene import TurnRatePredictor
+    a = _turning(0.3)
+    ours = predict(a)
+    ref, _ = TurnRatePredictor()(a, ours.prediction_times)
+    np.testing.assert_allclose(ours.predictions, ref)
