@@ -201,27 +201,33 @@ class TurnRatePredictor:
     def __call__(self, agents: Agents, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s = agents.states
         t = np.asarray(times, dtype=np.float64)
-        n = len(agents)
         speed = agents.speeds
         moving = speed > self.min_speed_for_heading
         h0 = np.where(moving, np.arctan2(s[:, AgentIndex.VELOCITY_Y], s[:, AgentIndex.VELOCITY_X]),
                       s[:, AgentIndex.HEADING])
         rate = self.yaw_rates(agents)
-        grid = np.arange(0.0, float(t[-1]) + self.dt, self.dt) if len(t) else np.zeros(1)
-        heading = h0[:, None] + rate[:, None] * self.tau_s * (1.0 - np.exp(-grid[None, :] / self.tau_s))
-        # positions: the velocity integrated over the grid (trapezoid), then sampled at `times`
-        vx, vy = speed[:, None] * np.cos(heading), speed[:, None] * np.sin(heading)
-        dx = np.concatenate([np.zeros((n, 1)), np.cumsum(0.5 * (vx[:, 1:] + vx[:, :-1]) * self.dt, axis=1)], axis=1)
-        dy = np.concatenate([np.zeros((n, 1)), np.cumsum(0.5 * (vy[:, 1:] + vy[:, :-1]) * self.dt, axis=1)], axis=1)
-        i = np.clip(np.searchsorted(grid, t) - 1, 0, len(grid) - 2) if len(grid) > 1 else np.zeros(len(t), int)
-        w = np.clip((t - grid[i]) / self.dt, 0.0, 1.0) if len(grid) > 1 else np.zeros(len(t))
+        # constant velocity for all (exact), then the turning ones integrated on a fine grid
+        x = s[:, None, AgentIndex.X] + s[:, None, AgentIndex.VELOCITY_X] * t[None, :]
+        y = s[:, None, AgentIndex.Y] + s[:, None, AgentIndex.VELOCITY_Y] * t[None, :]
+        h = np.where(moving[:, None], h0[:, None], s[:, None, AgentIndex.HEADING]) + 0.0 * t[None, :]
+        turn = np.flatnonzero(rate)
+        if len(turn) and len(t):
+            grid = np.arange(0.0, float(t[-1]) + self.dt, self.dt)
+            heading = h0[turn, None] + rate[turn, None] * self.tau_s * (1.0 - np.exp(-grid[None, :] / self.tau_s))
+            # positions: the velocity integrated over the grid (trapezoid), then sampled at `times`
+            vx, vy = speed[turn, None] * np.cos(heading), speed[turn, None] * np.sin(heading)
+            zero = np.zeros((len(turn), 1))
+            dx = np.concatenate([zero, np.cumsum(0.5 * (vx[:, 1:] + vx[:, :-1]) * self.dt, axis=1)], axis=1)
+            dy = np.concatenate([zero, np.cumsum(0.5 * (vy[:, 1:] + vy[:, :-1]) * self.dt, axis=1)], axis=1)
+            i = np.clip(np.searchsorted(grid, t) - 1, 0, len(grid) - 2)
+            w = np.clip((t - grid[i]) / self.dt, 0.0, 1.0)
 
-        def at(a):
-            return a[:, i] * (1.0 - w) + a[:, np.minimum(i + 1, len(grid) - 1)] * w
+            def at(a):
+                return a[:, i] * (1.0 - w) + a[:, i + 1] * w
 
-        x = s[:, None, AgentIndex.X] + at(dx)
-        y = s[:, None, AgentIndex.Y] + at(dy)
-        h = np.where(moving[:, None], wrap_angle(at(heading)), s[:, None, AgentIndex.HEADING])
+            x[turn] = s[turn, None, AgentIndex.X] + at(dx)
+            y[turn] = s[turn, None, AgentIndex.Y] + at(dy)
+            h[turn] = wrap_angle(at(heading))  # a turning agent is moving (rate needs speed > min_speed)
         return np.stack([x, y, h], axis=-1), np.ones(x.shape, dtype=bool)
 
 

@@ -91,9 +91,15 @@ def test_turn_rate_predictor_follows_a_turn_in_progress_and_lets_it_fade():
     assert 7.9 < np.hypot(*poses[0, 0, :2]) <= 8.0 + 1e-9
 
 
+def _creeping() -> Agents:
+    """A car creeping sideways (0.3 m/s, velocity across its heading): constant velocity moves it along the
+    velocity, not along the box heading."""
+    return Agents([8], ["vehicle"], [[4.5, 2.0]], [[0.0, 0.0, 0.0, 0.0, 0.3]])
+
+
 @pytest.mark.parametrize("agents", [_turning(0.0), _turning(0.05), _turning(0.3, with_history=False),
-                                    _turning(0.3, speed=0.8)], ids=["straight", "in_deadband", "no_history",
-                                                                    "too_slow"])
+                                    _turning(0.3, speed=0.8), _creeping()],
+                         ids=["straight", "in_deadband", "no_history", "too_slow", "creeping_sideways"])
 def test_turn_rate_predictor_is_constant_velocity_without_a_clear_turn(agents):
     from align2act.scene import TurnRatePredictor
     times = 0.1 * np.arange(1, 81)
