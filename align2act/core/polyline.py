@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .jit import jit
+
 _TINY = 1e-300  # floor on squared segment lengths: a repeated point gives a zero-length segment, never a NaN
 _ENDS = ("extend", "clamp", "lines")
 _LATERAL = ("line", "foot")
@@ -94,12 +96,10 @@ def project_to_polyline(points: np.ndarray, polyline: np.ndarray, cum_s: np.ndar
     Returns s `(K,)` arc length of the foot, lateral `(K,)` signed offset, seg `(K,)` segment index.
     """
     _check(ends, lateral)
-    q = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    line = np.asarray(polyline, dtype=np.float64)
+    q = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+    line = np.ascontiguousarray(polyline, dtype=np.float64)
     n_seg = line.shape[0] - 1
-    cs = polyline_arclength(line) if cum_s is None else cum_s
-    foot = lateral == "foot"
-    k = np.arange(q.shape[0])
+    cs = polyline_arclength(line) if cum_s is None else np.ascontiguousarray(cum_s, dtype=np.float64)
     if near is not None:
         idx = np.clip(np.asarray(near, dtype=np.int64)[:, None] + np.array([-1, 0]), 0, n_seg - 1)
     elif budget is not None and n_seg > 24 and q.shape[0] * n_seg > budget:
@@ -109,41 +109,67 @@ def project_to_polyline(points: np.ndarray, polyline: np.ndarray, cum_s: np.ndar
         lo = np.maximum(knots[np.maximum(cseg - 1, 0)], 0)  # fine window start (K,)
         idx = np.minimum(lo[:, None] + np.arange(3 * m + 1)[None, :], n_seg - 1)  # (K, W) fine segments
     else:
-        idx = None
-    if idx is None:  # every segment, shared by all points
-        a = line[:-1]
-        d = line[1:] - a
-        dd = np.maximum(np.einsum("sd,sd->s", d, d), _TINY)
-        tlo, thi = _bounds(ends, np.arange(n_seg), n_seg)
-        rel, t_raw, t, dist2 = _feet(q, a, d, dd, tlo, thi, foot)
-        j = seg = np.argmin(dist2, axis=1)
-        dv, dd_j = d[seg], dd[seg]
-    else:  # per point candidate segments idx (K, W)
-        a = line[idx]
-        d = line[idx + 1] - a
-        dd = np.maximum(np.einsum("kwd,kwd->kw", d, d), _TINY)
-        tlo, thi = _bounds(ends, idx, n_seg)
-        rel, t_raw, t, dist2 = _feet(q, a, d, dd, tlo, thi, foot)
-        j = np.argmin(dist2, axis=1)
-        seg = idx[k, j]
-        dv, dd_j = d[k, j], dd[k, j]
-    if ends == "extend":
-        tr = t_raw[k, j]
-        tr = np.where((seg == 0) & (tr < 0), tr, np.where((seg == n_seg - 1) & (tr > 1), tr, np.clip(tr, 0, 1)))
-    else:
-        tr = t[k, j]
-    seglen = np.sqrt(dd_j)
-    s = cs[seg] + tr * seglen
-    r = rel[k, j]
-    cross = dv[:, 0] * r[:, 1] - dv[:, 1] * r[:, 0]
-    if not foot:
-        return s, cross / seglen, seg
-    if ends == "extend":  # the foot may have moved onto the extension: measure to where it ended up
-        fd = q - (line[seg] + tr[:, None] * dv)
-        dist = np.sqrt(np.einsum("kd,kd->k", fd, fd))
-    else:
-        dist = np.sqrt(dist2[k, j])
-    return s, np.sign(cross) * dist, seg
+        idx = _ALL  # every segment, for every point
+    s = np.empty(q.shape[0])
+    lat = np.empty(q.shape[0])
+    seg = np.empty(q.shape[0], np.int64)
+    _project_loop(q, line, cs, np.ascontiguousarray(idx, dtype=np.int64), _ENDS.index(ends), lateral == "foot",
+                  s, lat, seg)
+    return s, lat, seg
+
+
+_ALL = np.zeros((0, 0), np.int64)
+
+
+@jit
+def _project_loop(q, line, cs, idx, ends, foot, s_out, lat_out, seg_out):
+    """The nearest foot of each point q[k] (K, 2) among the segments idx[k] (or all, when idx has no columns)
+    of `line` (P, 2); ends: 0 extend, 1 clamp, 2 lines. Writes s, lateral, segment index (a compiled loop:
+    per point and candidate segment, no (K, S) arrays; this function is also its reference)."""
+    n_seg = line.shape[0] - 1
+    every = idx.shape[1] == 0
+    w_n = n_seg if every else idx.shape[1]
+    for k in range(q.shape[0]):
+        qx, qy = q[k, 0], q[k, 1]
+        best, bj, bt_raw, bt = np.inf, 0, 0.0, 0.0
+        for w in range(w_n):
+            j = w if every else idx[k, w]
+            ax, ay = line[j, 0], line[j, 1]
+            dx, dy = line[j + 1, 0] - ax, line[j + 1, 1] - ay
+            dd = max(dx * dx + dy * dy, _TINY)
+            rx, ry = qx - ax, qy - ay
+            t_raw = (rx * dx + ry * dy) / dd
+            lo = -np.inf if (ends == 2 and j == 0) else 0.0
+            hi = np.inf if (ends == 2 and j == n_seg - 1) else 1.0
+            t = min(max(t_raw, lo), hi)
+            # "foot" measures q - foot (as the callers that report that distance always did); "line" rel - t d
+            if foot:
+                ex, ey = qx - (ax + t * dx), qy - (ay + t * dy)
+            else:
+                ex, ey = rx - t * dx, ry - t * dy
+            d2 = ex * ex + ey * ey
+            if w == 0 or d2 < best:  # the first minimum (numpy's argmin; a NaN point keeps its NaN)
+                best, bj, bt_raw, bt = d2, j, t_raw, t
+        ax, ay = line[bj, 0], line[bj, 1]
+        dx, dy = line[bj + 1, 0] - ax, line[bj + 1, 1] - ay
+        dd = max(dx * dx + dy * dy, _TINY)
+        tr = bt
+        if ends == 0:
+            past_end = (bj == 0 and bt_raw < 0) or (bj == n_seg - 1 and bt_raw > 1)
+            tr = bt_raw if past_end else min(max(bt_raw, 0.0), 1.0)
+        seglen = np.sqrt(dd)
+        s_out[k] = cs[bj] + tr * seglen
+        seg_out[k] = bj
+        cross = dx * (qy - ay) - dy * (qx - ax)
+        if not foot:
+            lat_out[k] = cross / seglen
+        else:
+            if ends == 0:  # the foot may have moved onto the extension: measure to where it ended up
+                fx, fy = qx - (ax + tr * dx), qy - (ay + tr * dy)
+                dist = np.sqrt(fx * fx + fy * fy)
+            else:
+                dist = np.sqrt(best)
+            lat_out[k] = np.sign(cross) * dist
 
 
 def project_to_segments(points: np.ndarray, polyline: np.ndarray, cum_s: np.ndarray | None = None, *,

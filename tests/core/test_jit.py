@@ -6,6 +6,7 @@ import sys
 import numpy as np
 import pytest
 
+from align2act.core import polyline
 from align2act.core.geometry import box_corners
 from align2act.core.jit import jit
 from align2act.core.types import STOPPED_SPEED
@@ -150,11 +151,29 @@ def test_compiled_path_crossings_equal_segment_crossings():
     assert 0 < expected.sum() < expected.size
 
 
+@pytest.mark.parametrize("ends", ["extend", "clamp", "lines"])
+@pytest.mark.parametrize("lateral", ["line", "foot"])
+@pytest.mark.parametrize("search", ["all", "budget", "near"])
+def test_compiled_projection_equals_its_python_reference(monkeypatch, ends, lateral, search):
+    rng = np.random.default_rng(5)
+    line = np.cumsum(rng.normal(size=(70, 2)), axis=0)
+    q = line[rng.integers(0, 70, 40)] + rng.normal(scale=3.0, size=(40, 2))
+    q[0] = np.nan  # a NaN point stays NaN, as numpy's argmin leaves it
+    kw = {"all": {}, "budget": {"budget": 100}, "near": {"near": rng.integers(0, 70, 40)}}[search]
+    got = polyline.project_to_polyline(q, line, ends=ends, lateral=lateral, **kw)
+    monkeypatch.setattr(polyline, "_project_loop", polyline._project_loop.py_func)
+    ref = polyline.project_to_polyline(q, line, ends=ends, lateral=lateral, **kw)
+    for a, b in zip(got, ref):
+        np.testing.assert_array_equal(a, b)
+    assert np.isnan(got[0][0]) and np.isfinite(got[0][1:]).all()
+
+
 def test_warm_up_compiles_every_planner_kernel_in_a_fresh_process():
     """Before a timed step (simulate with a step time limit), every kernel the planners use is ready."""
     code = ("from align2act.sim.warmup import warm_up_kernels; warm_up_kernels(); "
             "from align2act.sim import batch_tracking; from shield import geometry, longitudinal, proposals; "
+            "from align2act.core import polyline; "
             "ks = (batch_tracking._track_loop, longitudinal._idm_loop, proposals._agent_terms, "
-            "geometry.path_crossings); print([k._compiled is not None for k in ks])")
+            "geometry.path_crossings, polyline._project_loop); print([k._compiled is not None for k in ks])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
-    assert out.stdout.strip() == "[True, True, True, True]", out.stderr[-2000:]
+    assert out.stdout.strip() == "[True, True, True, True, True]", out.stderr[-2000:]
