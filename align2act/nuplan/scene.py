@@ -7,8 +7,9 @@ Choices:
 - Map: the content within `map_radius` m of the ego, converted once and kept while the ego stays within
   `rebuild_m` of where it was converted (the map is static; converting it is the adapter's largest cost).
 - Agents: by track token, given stable int ids for the planner's life (1, 2, ... in order of first
-  sight); history from the observation buffer; the `max_agents` nearest; constant-velocity predictions
-  (as our simulator gives the planner).
+  sight); history from the observation buffer; the `max_agents` nearest; predictions by
+  `align2act.scene.predict` (a turn in progress kept and fading, else constant velocity), as our simulator
+  gives the planner.
 - Route: the lanes of the route's roadblocks that lead on along the route from the ego's lane
   (`route_lanes`); with no usable route roadblock near the ego, the ego's lane extended by its best-aligned
   successors (a counted, logged fallback).

@@ -154,7 +154,7 @@ def scene_to_shield(scene: Scene, crop_radius_m: float = 120.0) -> ShieldInputs:
     ego = shield.EgoSpec(pose, scene.ego.speed, scene.ego.acceleration, v.length, v.width, v.wheelbase,
                          v.rear_axle_to_center)
     a = scene.agents
-    if len(a) and a.predictions is None:  # the shield needs futures: constant velocity when none were given
+    if len(a) and a.predictions is None:  # the shield needs futures: scene.predict's when none were given
         a = predict(a)
     if len(a) and a.predictions is not None:
         times = np.concatenate([[0.0], a.prediction_times])
