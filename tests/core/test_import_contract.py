@@ -52,6 +52,8 @@ def test_the_core_alone_imports_only_numpy():
     loaded = _modules_after("import align2act.core.frames, align2act.core.geometry, align2act.core.polyline, "
                             "align2act.core.types, align2act.core.vehicle")
     ours = {m for m in loaded if m.split(".")[0] in ("align2act", "shield", "mpc")}
+    # core.jit: the polyline projection is a compiled loop, compiled (and numba imported) on its first call
     assert ours == {"align2act", "align2act.core", "align2act.core.frames", "align2act.core.geometry",
-                    "align2act.core.polyline", "align2act.core.types", "align2act.core.vehicle"}
-    assert not {"scipy", "shapely", "torch"} & {m.split(".")[0] for m in loaded}
+                    "align2act.core.jit", "align2act.core.polyline", "align2act.core.types",
+                    "align2act.core.vehicle"}
+    assert not {"scipy", "shapely", "torch", "numba"} & {m.split(".")[0] for m in loaded}
