@@ -199,23 +199,19 @@ class TurnRatePredictor:
         return rate
 
     def __call__(self, agents: Agents, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        s = agents.states
-        t = np.asarray(times, dtype=np.float64)
-        speed = agents.speeds
-        moving = speed > self.min_speed_for_heading
-        h0 = np.where(moving, np.arctan2(s[:, AgentIndex.VELOCITY_Y], s[:, AgentIndex.VELOCITY_X]),
-                      s[:, AgentIndex.HEADING])
-        rate = self.yaw_rates(agents)
         # constant velocity for all (exact), then the turning ones integrated on a fine grid
-        x = s[:, None, AgentIndex.X] + s[:, None, AgentIndex.VELOCITY_X] * t[None, :]
-        y = s[:, None, AgentIndex.Y] + s[:, None, AgentIndex.VELOCITY_Y] * t[None, :]
-        h = np.where(moving[:, None], h0[:, None], s[:, None, AgentIndex.HEADING]) + 0.0 * t[None, :]
+        poses, valid = ConstantVelocityPredictor(self.min_speed_for_heading)(agents, times)
+        rate = self.yaw_rates(agents)
         turn = np.flatnonzero(rate)
+        t = np.asarray(times, dtype=np.float64)
         if len(turn) and len(t):
+            s, speed, rate = agents.states[turn], agents.speeds[turn], rate[turn]
+            # a turning agent is moving (its rate needs speed > min_speed): its heading is its velocity's
+            h0 = np.arctan2(s[:, AgentIndex.VELOCITY_Y], s[:, AgentIndex.VELOCITY_X])
             grid = np.arange(0.0, float(t[-1]) + self.dt, self.dt)
-            heading = h0[turn, None] + rate[turn, None] * self.tau_s * (1.0 - np.exp(-grid[None, :] / self.tau_s))
+            heading = h0[:, None] + rate[:, None] * self.tau_s * (1.0 - np.exp(-grid[None, :] / self.tau_s))
             # positions: the velocity integrated over the grid (trapezoid), then sampled at `times`
-            vx, vy = speed[turn, None] * np.cos(heading), speed[turn, None] * np.sin(heading)
+            vx, vy = speed[:, None] * np.cos(heading), speed[:, None] * np.sin(heading)
             zero = np.zeros((len(turn), 1))
             dx = np.concatenate([zero, np.cumsum(0.5 * (vx[:, 1:] + vx[:, :-1]) * self.dt, axis=1)], axis=1)
             dy = np.concatenate([zero, np.cumsum(0.5 * (vy[:, 1:] + vy[:, :-1]) * self.dt, axis=1)], axis=1)
@@ -225,10 +221,9 @@ class TurnRatePredictor:
             def at(a):
                 return a[:, i] * (1.0 - w) + a[:, i + 1] * w
 
-            x[turn] = s[turn, None, AgentIndex.X] + at(dx)
-            y[turn] = s[turn, None, AgentIndex.Y] + at(dy)
-            h[turn] = wrap_angle(at(heading))  # a turning agent is moving (rate needs speed > min_speed)
-        return np.stack([x, y, h], axis=-1), np.ones(x.shape, dtype=bool)
+            poses[turn] = np.stack([s[:, None, AgentIndex.X] + at(dx), s[:, None, AgentIndex.Y] + at(dy),
+                                    wrap_angle(at(heading))], axis=-1)
+        return poses, valid
 
 
 def predict(agents: Agents, predictor: Predictor | None = None, horizon_s: float = 8.0, dt: float = 0.1) -> Agents:

@@ -63,10 +63,10 @@ def test_traffic_light_state_checked():
         TrafficLights([1], [9])
 
 
-def _turning(rate: float, speed: float = 8.0, with_history: bool = True, noise: float = 0.0) -> Agents:
+def _turning(rate: float, speed: float = 8.0, with_history: bool = True) -> Agents:
     """One car driving a circle at `rate` rad/s (counter-clockwise), its last 2 s as history."""
     ht = np.round(np.arange(-2.0, 0.01, 0.1), 10)
-    h = rate * ht + noise * np.sin(7.0 * ht)
+    h = rate * ht
     r = speed / rate if rate else np.inf
     xy = np.column_stack([r * np.sin(h), r * (1 - np.cos(h))]) if rate else np.column_stack([speed * ht, 0 * ht])
     hist = np.column_stack([xy, h, speed * np.cos(h), speed * np.sin(h)])[None]
