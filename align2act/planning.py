@@ -15,6 +15,7 @@ from .vehicle import PACIFICA, VehicleParameters
 
 PLAN_DT = 0.1
 PLAN_HORIZON_S = 8.0
+PLAN_TIMES = PLAN_DT * np.arange(int(round(PLAN_HORIZON_S / PLAN_DT)) + 1)  # (81,) 0 .. 8 s: every planner's grid
 
 
 # What a planner counts in its `stats` dict (int per key) when one of its own last-resort paths runs; the

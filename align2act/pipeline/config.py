@@ -50,6 +50,9 @@ class MPCStageConfig(mpc.MPCConfig):
     """The MPC's config, and whether it runs (off: the shield's trajectory is resampled, not smoothed)."""
 
     enabled: bool = True
+    # N = 16 knots at 0.5 s, the plan's own grid (DESIGN §10 budgets the MPC at N = 16): one bicycle step per
+    # 0.5 s is accurate to micrometres, and the planner rolls the held inputs out at 0.1 s for the tracker
+    dt: float = setting(0.5, gt=0)
 
 
 @dataclass

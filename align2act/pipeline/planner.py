@@ -20,14 +20,13 @@ import shield
 from ..core.frames import wrap_angle
 from ..frames import poses_from_frame, poses_to_frame
 from ..llm.chain import SHIELD_MANEUVER
-from ..planning import FALLBACK_COUNTERS, PLAN_DT, PLAN_HORIZON_S, Plan, Planner
+from ..planning import FALLBACK_COUNTERS, PLAN_DT, PLAN_HORIZON_S, PLAN_TIMES, Plan, Planner
 from ..scene import Scene
 from .config import PipelineConfig, load_pipeline_config
 from .select import Candidate, select_candidate
 from .shield_adapter import scene_to_shield
 from .verify import Verification, verify_chain
 
-PLAN_TIMES = PLAN_DT * np.arange(int(round(PLAN_HORIZON_S / PLAN_DT)) + 1)  # 0 .. 8 s
 _PROPOSERS: dict[str, object] = {}  # loaded LLM proposers of this process, by what defines them (_get_proposer)
 
 
@@ -320,8 +319,23 @@ class Align2ActPlanner(Planner):
         if not used:
             self._count("mpc_fallbacks")
             return None
-        out = np.column_stack([np.interp(PLAN_TIMES, res.times, res.states[:, i]) for i in range(4)])
-        return poses_from_frame(out[:, :3], ego.pose), np.maximum(out[:, 3], 0.0)
+        local_poses, speeds = self._on_plan_grid(res)
+        return poses_from_frame(local_poses, ego.pose), speeds
+
+    def _on_plan_grid(self, res) -> tuple[np.ndarray, np.ndarray]:
+        """The MPC's plan (ego frame) on the plan grid: poses (T, 3), speeds (T,). A plan on a coarser grid
+        (e.g. N = 16 knots at 0.5 s) is rolled out with its own held inputs at the plan grid's step (the same
+        bicycle: exact between knots, where a linear interpolation would cut the corners of a curve)."""
+        dt = float(res.times[1] - res.times[0])
+        sub = int(round(dt / PLAN_DT))
+        if sub > 1 and abs(sub * PLAN_DT - dt) < 1e-9:
+            states = mpc.rollout(res.states[0], res.inputs, dt, self.config.mpc.vehicle, substeps=sub)
+            states[:, 2] = wrap_angle(states[:, 2])
+            times = PLAN_DT * np.arange(states.shape[0])
+        else:
+            states, times = res.states, res.times
+        out = np.column_stack([np.interp(PLAN_TIMES, times, states[:, i]) for i in range(4)])
+        return out[:, :3], np.maximum(out[:, 3], 0.0)
 
     @staticmethod
     def _resample(scene: Scene, times: np.ndarray, poses: np.ndarray) -> np.ndarray:

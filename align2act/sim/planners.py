@@ -26,13 +26,12 @@ from ..core.idm import IDMParams, idm_rollout
 from ..core.polyline import project_to_samples
 from ..frames import box_corners
 from ..map import polyline_arclength
-from ..planning import PLAN_DT, PLAN_HORIZON_S, Plan, PlanError, Planner, PlannerInitialization
+from ..planning import PLAN_DT, PLAN_TIMES, Plan, PlanError, Planner, PlannerInitialization
 from ..scenario import Scenario
 from ..scene import Scene
 from ..types import EgoIndex, LightState
 
-NUM_POSES = int(round(PLAN_HORIZON_S / PLAN_DT)) + 1
-PLAN_TIMES = PLAN_DT * np.arange(NUM_POSES)
+NUM_POSES = len(PLAN_TIMES)
 
 
 class LogReplayPlanner(Planner):

@@ -53,7 +53,8 @@ def test_named_ablations_switch_stages_and_keep_the_defaults():
     # the stage configs are the shield's and the MPC's own, with their defaults
     assert isinstance(default.shield, shield.ShieldConfig) and isinstance(default.mpc, mpc.MPCConfig)
     assert dataclasses.asdict(default.shield) == {**dataclasses.asdict(shield.ShieldConfig()), "enabled": True}
-    assert dataclasses.asdict(default.mpc) == {**dataclasses.asdict(mpc.MPCConfig()), "enabled": True}
+    # ... except the knot grid: the pipeline smooths on the plan's 16 knots at 0.5 s (DESIGN §10)
+    assert dataclasses.asdict(default.mpc) == {**dataclasses.asdict(mpc.MPCConfig()), "enabled": True, "dt": 0.5}
 
 
 def test_a_stage_may_name_a_file_or_a_named_config(tmp_path):
@@ -61,7 +62,7 @@ def test_a_stage_may_name_a_file_or_a_named_config(tmp_path):
     (tmp_path / "pipe.yaml").write_text("shield: strict.yaml\nmpc: casadi\n")  # relative to the pipeline file
     c = load_pipeline_config(tmp_path / "pipe.yaml")
     assert c.shield.drivable_tolerance == 0.1 and c.shield.proposals.lateral_offsets == (0.0,)
-    assert c.shield.enabled and c.mpc.backend == "fatrop" and c.mpc.dt == 0.1
+    assert c.shield.enabled and c.mpc.backend == "fatrop" and c.mpc.dt == 0.5
     (tmp_path / "strict.yaml").write_text("proposals:\n  lateral_offsets: []\n")
     with pytest.raises(ConfigError, match=r"strict.yaml: proposals.lateral_offsets: must not be empty"):
         load_pipeline_config(tmp_path / "pipe.yaml")
