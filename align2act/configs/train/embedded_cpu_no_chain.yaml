@@ -1,6 +1,6 @@
 # The chain ablation (the paper's Table: with vs without the chain): the embedded default's model, data and
 # budget, trained to write the trajectory only. The same scenarios and frames as `embedded_cpu`, answers
-# without the four chain steps (~2 min):
+# without the four chain steps (~2 min; SmolLM2 converted first, as in embedded_cpu.yaml):
 #   align2act data build --split builtin-train --n 4000 --frames-per-scenario 5 --instruction-style short \
 #       --frame-mode route_delta --max-agents 8 --no-chain --out data/train_no_chain.jsonl
 # then `align2act train --config embedded_cpu_no_chain` and `align2act train --config embedded_cpu_no_chain_phase2`
