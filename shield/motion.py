@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from align2act.core.jit import jit
+
 from .geometry import polyline_arclength, wrap_angle
 
 
@@ -148,30 +150,63 @@ def stop_profile(v0: float, a0: float, dt: float, steps: int, decel: float, jerk
 def derive_motion_batch(pose0: np.ndarray, v0: float, a0: float, times: np.ndarray, poses: np.ndarray,
                         min_step: float = 0.2) -> Motion:
     """derive_motion for K trajectories at once: poses (K, T, 3) -> Motion with (K, T) arrays (same
-    definitions: signed segment speeds at mid-times interpolated to the pose times, etc.)."""
-    poses = np.asarray(poses, float)
+    definitions: signed segment speeds at mid-times interpolated to the pose times, etc.). One compiled pass
+    (`_motion_batch`): the scorer calls this for every candidate set, where a dozen small numpy calls cost more
+    than their arithmetic."""
+    poses = np.ascontiguousarray(poses, dtype=float)
+    times = np.ascontiguousarray(times, dtype=float)
     k, t_n = poses.shape[:2]
-    t = np.concatenate([[0.0], times])
-    p = np.concatenate([np.broadcast_to(np.asarray(pose0, float)[:3], (k, 1, 3)), poses], axis=1)   # (K, T+1, 3)
-    dt = np.diff(t)
-    dxy = np.diff(p[..., :2], axis=1)
-    dist = np.hypot(dxy[..., 0], dxy[..., 1])
-    dpsi = wrap_angle(np.diff(p[..., 2], axis=1))
-    hmid = p[:, :-1, 2] + 0.5 * dpsi
-    sign = np.where(dxy[..., 0] * np.cos(hmid) + dxy[..., 1] * np.sin(hmid) < 0, -1.0, 1.0)
-    u = sign * dist / dt
-    mid = t[:-1] + 0.5 * dt
-    # linear interpolation from the segment mid-times (with v0 at t = 0) to the pose times, shared weights
-    xs = np.concatenate([[0.0], mid])
-    ys = np.concatenate([np.full((k, 1), float(v0)), u], axis=1)
-    j = np.clip(np.searchsorted(xs, times, side="right") - 1, 0, xs.size - 2)
-    w = np.clip((times - xs[j]) / (xs[j + 1] - xs[j]), 0.0, 1.0)
-    speed = ys[:, j] + w * (ys[:, j + 1] - ys[:, j])
-    v_all = np.concatenate([np.full((k, 1), float(v0)), speed], axis=1)
-    accel = np.diff(v_all, axis=1) / dt
-    jerk = np.diff(np.concatenate([np.full((k, 1), float(a0)), accel], axis=1), axis=1) / dt
-    jerk[:, 0] = np.nan
-    yaw_rate = dpsi / dt
-    with np.errstate(divide="ignore", invalid="ignore"):
-        curvature = np.where(dist >= min_step, dpsi / np.maximum(dist, 1e-12), np.nan)
-    return Motion(np.cumsum(dist, axis=1), speed, accel, jerk, yaw_rate, curvature)
+    out = np.empty((6, k, t_n))
+    _motion_batch(np.asarray(pose0, float)[:3].copy(), float(v0), float(a0), times, poses, float(min_step), out)
+    return Motion(*out)
+
+
+@jit
+def _motion_batch(pose0, v0, a0, times, poses, min_step, out):
+    """derive_motion's definitions for each of K trajectories, into out (6, K, T): s, speed, accel, jerk,
+    yaw rate, curvature (a compiled loop; this function is also its reference)."""
+    k_n, t_n = poses.shape[0], poses.shape[1]
+    dt = np.empty(t_n)
+    xs = np.empty(t_n + 1)        # knots of the speed interpolation: t = 0, then the segment mid-times
+    xs[0] = 0.0
+    prev_t = 0.0
+    for i in range(t_n):
+        dt[i] = times[i] - prev_t
+        xs[i + 1] = prev_t + 0.5 * dt[i]
+        prev_t = times[i]
+    # the interpolation's index and weight per pose time, shared by all trajectories
+    jj = np.empty(t_n, np.int64)
+    ww = np.empty(t_n)
+    for i in range(t_n):
+        j = np.searchsorted(xs, times[i], side="right") - 1
+        j = min(max(j, 0), t_n - 1)
+        jj[i] = j
+        ww[i] = min(max((times[i] - xs[j]) / (xs[j + 1] - xs[j]), 0.0), 1.0)
+    ys = np.empty(t_n + 1)
+    for k in range(k_n):
+        px, py, ph = pose0[0], pose0[1], pose0[2]
+        cum = 0.0
+        ys[0] = v0
+        for i in range(t_n):
+            x, y, h = poses[k, i, 0], poses[k, i, 1], poses[k, i, 2]
+            dx, dy = x - px, y - py
+            dist = np.hypot(dx, dy)
+            d = np.pi - (np.pi - (h - ph)) % (2.0 * np.pi)
+            dpsi = np.pi if d == -np.pi else d
+            hmid = ph + 0.5 * dpsi
+            sign = -1.0 if dx * np.cos(hmid) + dy * np.sin(hmid) < 0 else 1.0
+            ys[i + 1] = sign * dist / dt[i]
+            cum += dist
+            out[0, k, i] = cum
+            out[4, k, i] = dpsi / dt[i]
+            out[5, k, i] = dpsi / max(dist, 1e-12) if dist >= min_step else np.nan
+            px, py, ph = x, y, h
+        v_prev, a_prev = v0, a0
+        for i in range(t_n):
+            j = jj[i]
+            v = ys[j] + ww[i] * (ys[j + 1] - ys[j])
+            acc = (v - v_prev) / dt[i]
+            out[1, k, i] = v
+            out[2, k, i] = acc
+            out[3, k, i] = np.nan if i == 0 else (acc - a_prev) / dt[i]
+            v_prev, a_prev = v, acc

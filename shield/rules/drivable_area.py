@@ -79,9 +79,89 @@ def near_distances(area, pts: np.ndarray, reach: float) -> np.ndarray:
     return shapely.distance(shapely.multilinestrings(shapely.linestrings(segs[keep])), shapely.points(pts))
 
 
+class _CellGrid:
+    """Square cells over the area's bounding box, each classified on first use as certainly inside the area,
+    certainly more than `tolerance` (+ 1 cm) outside it, or near its boundary. A cell is inside when its
+    centre lies in the area eroded by the cell's half diagonal, far when its centre lies outside the area
+    grown by tolerance + half diagonal (both with margins for the buffers' chords), so every point of an
+    inside cell is inside and every point of a far cell is outside `_buffered(area, tolerance)`: the answers
+    of `outside_distances` for those points are known without a query. Most footprint corners of a step fall
+    in cells seen before; only the boundary cells' points are tested exactly."""
+
+    UNKNOWN, INSIDE, FAR, NEAR = 0, 1, 2, 3
+    MAX_CELLS = 4_000_000
+
+    def __init__(self, area, tolerance: float, cell: float = 0.5):
+        x0, y0, x1, y1 = shapely.bounds(area)
+        pad = tolerance + 2.0
+        self.h = cell
+        while ((x1 - x0 + 2 * pad) / self.h) * ((y1 - y0 + 2 * pad) / self.h) > self.MAX_CELLS:
+            self.h *= 2.0
+        self.x0, self.y0 = x0 - pad, y0 - pad
+        self.nx = int(np.ceil((x1 - x0 + 2 * pad) / self.h))
+        self.ny = int(np.ceil((y1 - y0 + 2 * pad) / self.h))
+        self.cls = np.zeros((self.ny, self.nx), np.int8)
+        r = self.h * np.sqrt(0.5)
+        # margins: a buffer's arcs are chords inside the true offset curve (16 per quarter: < 5 mm here)
+        self.eroded = shapely.buffer(area, -(r + 0.02), quad_segs=16)
+        self.grown = shapely.buffer(area, tolerance + r + 0.06, quad_segs=16)
+        shapely.prepare(self.eroded)
+        shapely.prepare(self.grown)
+
+    def classify(self, pts: np.ndarray) -> np.ndarray:
+        """(P,) int8 class of each point's cell (NEAR for points outside the grid)."""
+        ix = np.floor((pts[:, 0] - self.x0) / self.h).astype(np.int64)
+        iy = np.floor((pts[:, 1] - self.y0) / self.h).astype(np.int64)
+        on = (ix >= 0) & (ix < self.nx) & (iy >= 0) & (iy < self.ny)
+        flat = np.where(on, iy * self.nx + ix, 0)
+        cls = self.cls.reshape(-1)
+        out = np.where(on, cls[flat], self.NEAR)
+        new = on & (out == self.UNKNOWN)
+        if new.any():
+            cells = np.unique(flat[new])
+            cx = self.x0 + (cells % self.nx + 0.5) * self.h
+            cy = self.y0 + (cells // self.nx + 0.5) * self.h
+            c = np.full(cells.size, self.NEAR, np.int8)
+            c[shapely.contains_xy(self.eroded, cx, cy)] = self.INSIDE
+            c[~shapely.contains_xy(self.grown, cx, cy)] = self.FAR
+            cls[cells] = c
+            out = np.where(on, cls[flat], self.NEAR)
+        return out
+
+
+_GRIDS: dict = {}
+
+
+def _cell_grid(area, tolerance: float) -> _CellGrid:
+    key = (id(area), round(float(tolerance), 6))
+    hit = _GRIDS.get(key)
+    if hit is None or hit[0] is not area:
+        if len(_GRIDS) > 32:
+            _GRIDS.clear()
+        hit = (area, _CellGrid(area, tolerance))
+        _GRIDS[key] = hit
+    return hit[1]
+
+
 def outside_distances(area, pts: np.ndarray, tolerance: float) -> np.ndarray:
     """(P,) distance outside `area` of points (P, 2): 0 inside; exact where it is near `tolerance`; points far
-    outside get a value > tolerance (their exact distance is not needed)."""
+    outside get a value > tolerance (their exact distance is not needed). Points in cells known to be inside
+    or far outside (`_CellGrid`) are answered without a geometric query; the others as
+    `outside_distances_exact`, with the same values."""
+    pts = np.asarray(pts, float)
+    out = np.zeros(pts.shape[0])
+    if pts.shape[0] == 0:
+        return out
+    cls = _cell_grid(area, tolerance).classify(pts)
+    out[cls == _CellGrid.FAR] = np.inf
+    rest = np.nonzero(cls == _CellGrid.NEAR)[0]
+    if rest.size:
+        out[rest] = outside_distances_exact(area, pts[rest], tolerance)
+    return out
+
+
+def outside_distances_exact(area, pts: np.ndarray, tolerance: float) -> np.ndarray:
+    """outside_distances with a geometric query for every point (the reference)."""
     out = np.zeros(pts.shape[0])
     inside = shapely.contains_xy(area, pts[:, 0], pts[:, 1])
     if inside.all():

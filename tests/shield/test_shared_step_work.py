@@ -127,3 +127,27 @@ def test_near_distances_equal_distance_to_the_whole_area():
     assert np.array_equal(near_distances(area, pts[band], 0.35), exact)
     d = outside_distances(area, pts, 0.3)
     assert np.array_equal(d[band], exact) and (d[~out] == 0).all() and np.isinf(d[out & ~band]).all()
+
+
+def test_cell_grid_answers_as_the_exact_query():
+    """outside_distances with its cell grid (warm and cold) equals the query of every point, on curved areas
+    (arcs of a ring road, a hole, a far part) and points scattered across inside, band and far outside."""
+    import shapely
+
+    from shield.rules.drivable_area import outside_distances, outside_distances_exact
+
+    ring = shapely.Point(0, 0).buffer(60.0, quad_segs=32).difference(shapely.Point(0, 0).buffer(52.0, quad_segs=32))
+    spur = shapely.LineString([(55, 0), (140, 30), (160, 90)]).buffer(3.5)
+    area = shapely.MultiPolygon(list(shapely.get_parts(shapely.union_all([ring, spur]))) +
+                                [shapely.box(300, 300, 310, 320)])
+    shapely.prepare(area)
+    rng = np.random.default_rng(7)
+    edge = shapely.get_coordinates(shapely.get_exterior_ring(shapely.get_parts(area)))
+    for tol in (0.3, 0.0):
+        for _ in range(3):  # the second and third call find their cells classified
+            pts = np.concatenate([edge[rng.integers(0, len(edge), 4000)] + rng.normal(0, 0.6, (4000, 2)),
+                                  rng.uniform(-80, 320, (2000, 2))])
+            fast, exact = outside_distances(area, pts, tol), outside_distances_exact(area, pts, tol)
+            assert np.array_equal(fast, exact)
+            assert (fast == 0).sum() > 1000 and np.isinf(fast).sum() > 1000
+            assert tol == 0 or ((fast > 0) & (fast < 1)).sum() > 200   # the band, answered exactly

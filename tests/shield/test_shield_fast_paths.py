@@ -44,6 +44,25 @@ def test_motion_batch_matches_single():
             np.testing.assert_allclose(getattr(mb, name)[k], getattr(m, name), equal_nan=True, atol=1e-9)
 
 
+def test_motion_kernel_compiled_equals_its_python_loop():
+    """The compiled motion pass and its plain loop agree on uneven times, reversing and turning paths, and on
+    a path that stands still (curvature undefined)."""
+    from shield.motion import _motion_batch
+
+    rng = np.random.default_rng(4)
+    t = np.cumsum(rng.uniform(0.05, 0.3, 40))
+    p = np.stack([np.cumsum(rng.uniform(-0.5, 1.5, (6, 40)), axis=1), rng.normal(0, 0.3, (6, 40)),
+                  rng.uniform(-3.2, 3.2, (6, 40))], axis=-1)
+    p[5] = p[5, :1]
+    a, b = np.empty((6, 6, 40)), np.empty((6, 6, 40))
+    _motion_batch(np.array([0.1, -0.2, 3.1]), 4.0, -0.5, t, p, 0.2, a)
+    _motion_batch.py_func(np.array([0.1, -0.2, 3.1]), 4.0, -0.5, t, p, 0.2, b)
+    np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12, equal_nan=True)
+    m = derive_motion(np.array([0.1, -0.2, 3.1]), 4.0, -0.5, t, p[2])
+    np.testing.assert_allclose(a[1, 2], m.speed, atol=1e-9)
+    np.testing.assert_allclose(a[5, 2], m.curvature, atol=1e-9, equal_nan=True)
+
+
 def test_interp_fast_path_matches_interpolation():
     boxes = np.random.default_rng(2).normal(size=(5, 81, 3))
     pt = 0.1 * np.arange(81)
