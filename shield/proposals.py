@@ -95,17 +95,34 @@ def _smooth(x):
 
 
 def _lateral_profile(s: np.ndarray, s_b: np.ndarray, lat0: float, slope0: float, d: np.ndarray):
-    """Ego lateral offset from the centerline along base arc length s: a cubic Hermite from (lat0, slope0 =
-    tan of the ego's heading error) to the candidate's offset d over s_b, then d (s, s_b, d broadcast).
-    Returns (lat, dlat/ds)."""
-    u = np.clip(s / s_b, 0.0, 1.0)
-    h00 = 2 * u ** 3 - 3 * u ** 2 + 1
-    h10 = u ** 3 - 2 * u ** 2 + u
-    dh00 = (6 * u ** 2 - 6 * u) / s_b
-    dh10 = (3 * u ** 2 - 4 * u + 1) / s_b
-    lat = d + (lat0 - d) * h00 + slope0 * s_b * h10
-    dlat = (lat0 - d) * dh00 + slope0 * s_b * dh10
+    """Ego lateral offset from the centerline along base arc length s (R, C) or (1, C): a cubic Hermite from
+    (lat0, slope0 = tan of the ego's heading error) to row r's offset d (R,) over s_b (R,), then d.
+    Returns (lat, dlat/ds), each (R, C)."""
+    s_b, d = np.asarray(s_b, float).reshape(-1), np.asarray(d, float).reshape(-1)
+    s = np.ascontiguousarray(np.atleast_2d(s), dtype=float)
+    lat = np.empty((s_b.size, s.shape[1]))
+    dlat = np.empty_like(lat)
+    _hermite_rows(s, s_b, float(lat0), float(slope0), d, lat, dlat)
     return lat, dlat
+
+
+@jit
+def _hermite_rows(s, s_b, lat0, slope0, d, lat, dlat):
+    """_lateral_profile's blend for each row r (of s, or its one row shared), into lat, dlat (R, C) (a
+    compiled loop: two (R, C) passes of a dozen numpy operations otherwise; also its own reference)."""
+    shared = s.shape[0] == 1
+    for r in range(lat.shape[0]):
+        sb, dr = s_b[r], d[r]
+        for c in range(lat.shape[1]):
+            u = min(max(s[0 if shared else r, c] / sb, 0.0), 1.0)
+            u2 = u * u
+            u3 = u2 * u
+            h00 = 2 * u3 - 3 * u2 + 1
+            h10 = u3 - 2 * u2 + u
+            dh00 = (6 * u2 - 6 * u) / sb
+            dh10 = (3 * u2 - 4 * u + 1) / sb
+            lat[r, c] = dr + (lat0 - dr) * h00 + slope0 * sb * h10
+            dlat[r, c] = (lat0 - dr) * dh00 + slope0 * sb * dh10
 
 
 def _blend_lengths(offs: np.ndarray, lat0: float, v0: float, pc, slope0: float = 0.0) -> np.ndarray:

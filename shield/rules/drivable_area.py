@@ -7,6 +7,8 @@ from collections.abc import Sequence
 import numpy as np
 import shapely
 
+from align2act.core.jit import jit
+
 from ..geometry import path_crossings, segment_crossings
 from ..types import Level, Maneuver, Violation
 
@@ -90,8 +92,9 @@ class _CellGrid:
 
     UNKNOWN, INSIDE, FAR, NEAR = 0, 1, 2, 3
     MAX_CELLS = 4_000_000
+    BLOCK = 16            # cells per side classified together
 
-    def __init__(self, area, tolerance: float, cell: float = 0.5):
+    def __init__(self, area, tolerance: float, cell: float = 0.25):
         x0, y0, x1, y1 = shapely.bounds(area)
         pad = tolerance + 2.0
         self.h = cell
@@ -110,23 +113,47 @@ class _CellGrid:
 
     def classify(self, pts: np.ndarray) -> np.ndarray:
         """(P,) int8 class of each point's cell (NEAR for points outside the grid)."""
-        ix = np.floor((pts[:, 0] - self.x0) / self.h).astype(np.int64)
-        iy = np.floor((pts[:, 1] - self.y0) / self.h).astype(np.int64)
-        on = (ix >= 0) & (ix < self.nx) & (iy >= 0) & (iy < self.ny)
-        flat = np.where(on, iy * self.nx + ix, 0)
+        pts = np.ascontiguousarray(pts, dtype=float)
         cls = self.cls.reshape(-1)
-        out = np.where(on, cls[flat], self.NEAR)
-        new = on & (out == self.UNKNOWN)
-        if new.any():
-            cells = np.unique(flat[new])
+        out = np.empty(pts.shape[0], np.int8)
+        flat = np.empty(pts.shape[0], np.int64)
+        if _lookup(pts, self.x0, self.y0, self.h, self.nx, self.ny, cls, out, flat):
+            # classify whole blocks of B x B cells at once: the next steps' corners fall in their neighbours
+            new = out == self.UNKNOWN
+            b = self.BLOCK
+            blocks = np.unique((flat[new] // self.nx // b) * self.nx + (flat[new] % self.nx) // b * b)
+            iy, ix = np.divmod(blocks, self.nx)
+            iy = (iy[:, None] * b + np.arange(b)[None, :])[:, :, None]
+            ix = (ix[:, None] + np.arange(b)[None, :])[:, None, :]
+            ok = (iy < self.ny) & (ix < self.nx)
+            cells = np.unique(np.broadcast_to(iy * self.nx + ix, ok.shape)[ok])
+            cells = cells[cls[cells] == self.UNKNOWN]
             cx = self.x0 + (cells % self.nx + 0.5) * self.h
             cy = self.y0 + (cells // self.nx + 0.5) * self.h
             c = np.full(cells.size, self.NEAR, np.int8)
             c[shapely.contains_xy(self.eroded, cx, cy)] = self.INSIDE
             c[~shapely.contains_xy(self.grown, cx, cy)] = self.FAR
             cls[cells] = c
-            out = np.where(on, cls[flat], self.NEAR)
+            out[new] = cls[flat[new]]
         return out
+
+
+@jit
+def _lookup(pts, x0, y0, h, nx, ny, cls, out, flat):
+    """Each point's cell class into out (P,) and its flat cell index into flat (NEAR and -1 off the grid);
+    returns whether any cell is still unclassified (a compiled loop; this function is also its reference)."""
+    unknown = False
+    for i in range(pts.shape[0]):
+        fx, fy = np.floor((pts[i, 0] - x0) / h), np.floor((pts[i, 1] - y0) / h)
+        if fx >= 0 and fx < nx and fy >= 0 and fy < ny:
+            c = int(fy) * nx + int(fx)
+            flat[i] = c
+            out[i] = cls[c]
+            unknown |= cls[c] == 0
+        else:
+            flat[i] = -1
+            out[i] = 3
+    return unknown
 
 
 _GRIDS: dict = {}
@@ -154,7 +181,7 @@ def outside_distances(area, pts: np.ndarray, tolerance: float) -> np.ndarray:
         return out
     cls = _cell_grid(area, tolerance).classify(pts)
     out[cls == _CellGrid.FAR] = np.inf
-    rest = np.nonzero(cls == _CellGrid.NEAR)[0]
+    rest = np.nonzero((cls != _CellGrid.INSIDE) & (cls != _CellGrid.FAR))[0]
     if rest.size:
         out[rest] = outside_distances_exact(area, pts[rest], tolerance)
     return out

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from align2act.core.jit import jit
+
 from ..geometry import polyline_arclength, segment_crossings
 from ..types import Level, LightState, Violation
 
 RULE = "traffic_light"
+_RED = int(LightState.RED)   # a plain int for the compiled loop
 
 
 def state_at(states: np.ndarray, light_times: np.ndarray, t: float) -> int:
@@ -111,27 +114,57 @@ def red_crossings(pose0: np.ndarray, times: np.ndarray, poses: np.ndarray, front
                   half_width: float, stop_lines: np.ndarray, states: np.ndarray, light_times: np.ndarray,
                   on_route: np.ndarray) -> np.ndarray:
     """Vectorised red-light test for K trajectories: poses (K, T, 3) rear axle at times (T,).
-    Returns (K,) bool: the front bumper crosses an on-route stop line while its light is red."""
+    Returns (K,) bool: the front bumper (centre, left and right corner) first crosses an on-route stop line
+    while its light is red (the light's state at the crossing time, interpolated within the step, as
+    `state_at`). One compiled pass (`_red_crossings`): the scorer runs it on every candidate set."""
     k, t_n = poses.shape[:2]
     idx = np.nonzero(np.asarray(on_route, bool))[0]
+    out = np.zeros(k, bool)
     if idx.size == 0 or t_n == 0:
-        return np.zeros(k, bool)
-    lines = stop_lines[idx]
-    p = np.concatenate([np.broadcast_to(np.asarray(pose0, float)[:3], (k, 1, 3)), poses], axis=1)
-    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
-    fx, fy = p[..., 0] + front_offset * c, p[..., 1] + front_offset * s
-    lx, ly = -half_width * s, half_width * c
-    fp = np.stack([np.stack([fx, fy], -1), np.stack([fx + lx, fy + ly], -1), np.stack([fx - lx, fy - ly], -1)],
-                  axis=2)                                                           # (K, T+1, 3, 2)
-    a0, a1 = fp[:, :-1], fp[:, 1:]
-    hit, u = segment_crossings(a0[None], a1[None], lines[:, None, None, None, 0, :], lines[:, None, None, None, 1, :])
-    u = np.where(hit, u, np.inf).min(axis=3)                                        # (L, K, T)
-    crossed = np.isfinite(u)
-    first = np.argmax(crossed, axis=2)                                              # (L, K)
-    any_c = crossed.any(axis=2)
-    t_all = np.concatenate([[0.0], times])
-    uf = np.take_along_axis(u, first[..., None], axis=2)[..., 0]
-    tc = t_all[first] + np.where(any_c, uf, 0.0) * (t_all[first + 1] - t_all[first])
-    st = states_at(states[idx], light_times, tc.reshape(-1))                        # (L, L*K)
-    st = st[np.arange(idx.size)[:, None], np.arange(idx.size * k).reshape(idx.size, k)]
-    return (any_c & (st == LightState.RED)).any(axis=0)
+        return out
+    light_times = np.ascontiguousarray(light_times, dtype=float)
+    st = np.asarray(states)[idx].reshape(idx.size, light_times.size) if light_times.size else \
+        np.full((idx.size, 1), int(LightState.UNKNOWN))
+    _red_crossings(np.asarray(pose0, float)[:3].copy(), np.ascontiguousarray(times, dtype=float),
+                   np.ascontiguousarray(poses, dtype=float), float(front_offset), float(half_width),
+                   np.ascontiguousarray(stop_lines[idx], dtype=float), np.ascontiguousarray(st, dtype=np.int64),
+                   light_times if light_times.size else np.zeros(1), out)
+    return out
+
+
+@jit
+def _red_crossings(pose0, times, poses, front, half_w, lines, states, light_times, out):
+    """red_crossings' test per trajectory and line, into out (K,) (a compiled loop; this function is also its
+    reference). segment_crossings' definition of a hit (proper or touching, |denominator| > 1e-12)."""
+    k_n, t_n = poses.shape[0], poses.shape[1]
+    h_n = light_times.size
+    for k in range(k_n):
+        for ln in range(lines.shape[0]):
+            q0x, q0y, q1x, q1y = lines[ln, 0, 0], lines[ln, 0, 1], lines[ln, 1, 0], lines[ln, 1, 1]
+            sx, sy = q1x - q0x, q1y - q0y
+            px, py, ph, pt = pose0[0], pose0[1], pose0[2], 0.0
+            for t in range(t_n):
+                x, y, h = poses[k, t, 0], poses[k, t, 1], poses[k, t, 2]
+                c0, s0, c1, s1 = np.cos(ph), np.sin(ph), np.cos(h), np.sin(h)
+                u_min = np.inf
+                for side in (0.0, 1.0, -1.0):
+                    a0x = px + front * c0 - side * half_w * s0
+                    a0y = py + front * s0 + side * half_w * c0
+                    a1x = x + front * c1 - side * half_w * s1
+                    a1y = y + front * s1 + side * half_w * c1
+                    rx, ry = a1x - a0x, a1y - a0y
+                    denom = rx * sy - ry * sx
+                    if not abs(denom) > 1e-12:
+                        continue
+                    qpx, qpy = q0x - a0x, q0y - a0y
+                    u = (qpx * sy - qpy * sx) / denom
+                    v = (qpx * ry - qpy * rx) / denom
+                    if 0.0 <= u <= 1.0 and 0.0 <= v <= 1.0 and u < u_min:
+                        u_min = u
+                if u_min < np.inf:
+                    tc = pt + u_min * (times[t] - pt)
+                    i = min(max(np.searchsorted(light_times, tc + 1e-9, side="right") - 1, 0), h_n - 1)
+                    if states[ln, i] == _RED:
+                        out[k] = True
+                    break           # only the first crossing of a line counts
+                px, py, ph, pt = x, y, h, times[t]

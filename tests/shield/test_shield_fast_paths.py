@@ -98,6 +98,55 @@ def test_red_crossings_matches_rule_and_states_at():
     assert got.tolist() == want and want == [False, True, False]
 
 
+def _red_crossings_by_segments(pose0, times, poses, front, half_w, lines, states, light_times):
+    """The red-light test written with segment_crossings over (line, trajectory, step, bumper point)."""
+    from shield.geometry import segment_crossings
+
+    k = poses.shape[0]
+    p = np.concatenate([np.broadcast_to(pose0, (k, 1, 3)), poses], axis=1)
+    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
+    fx, fy = p[..., 0] + front * c, p[..., 1] + front * s
+    fp = np.stack([np.stack([fx + side * -half_w * s, fy + side * half_w * c], -1) for side in (0, 1, -1)], axis=2)
+    hit, u = segment_crossings(fp[None, :, :-1], fp[None, :, 1:], lines[:, None, None, None, 0],
+                               lines[:, None, None, None, 1])
+    u = np.where(hit, u, np.inf).min(axis=3)                                     # (L, K, T)
+    t_all = np.concatenate([[0.0], times])
+    out = np.zeros(k, bool)
+    for ln, kk in zip(*np.nonzero(np.isfinite(u).any(axis=2))):
+        t = int(np.argmax(np.isfinite(u[ln, kk])))
+        tc = t_all[t] + u[ln, kk, t] * (t_all[t + 1] - t_all[t])
+        out[kk] |= states_at(states[ln:ln + 1], light_times, np.array([tc]))[0, 0] == LightState.RED
+    return out
+
+
+def test_red_crossings_kernel_matches_segment_crossings():
+    """Random trajectories (turning, some reversing) across lines whose lights change within the horizon:
+    the compiled test, its Python loop and the same test written with segment_crossings agree."""
+    from shield.rules.traffic_light import _red_crossings
+
+    rng = np.random.default_rng(11)
+    times = 0.2 * np.arange(1, 41)
+    light_times = 0.5 * np.arange(17)
+    reds = 0
+    for trial in range(20):
+        k = 12
+        heading = np.cumsum(rng.normal(0, 0.05, (k, 40)), axis=1)
+        step = rng.uniform(-0.5, 3.0, (k, 40))
+        poses = np.stack([np.cumsum(step * np.cos(heading), 1), np.cumsum(step * np.sin(heading), 1), heading], -1)
+        lines = np.stack([np.stack([rng.uniform(5, 60, 4), rng.uniform(-8, 0, 4)], -1),
+                          np.stack([rng.uniform(5, 60, 4), rng.uniform(0, 8, 4)], -1)], axis=1)
+        states = rng.choice([LightState.GREEN, LightState.RED, LightState.YELLOW], (4, 17)).astype(int)
+        want = _red_crossings_by_segments(np.zeros(3), times, poses, 4.049, 1.15, lines, states, light_times)
+        got = red_crossings(np.zeros(3), times, poses, 4.049, 1.15, lines, states, light_times, np.ones(4, bool))
+        py = np.zeros(k, bool)
+        _red_crossings.py_func(np.zeros(3), times, poses, 4.049, 1.15, lines, states, light_times, py)
+        assert got.tolist() == want.tolist() == py.tolist(), trial
+        reds += int(want.sum())
+    assert 20 < reds < 200   # both answers occur
+    assert not red_crossings(np.zeros(3), times, poses, 4.049, 1.15, lines, states, light_times,
+                             np.zeros(4, bool)).any()
+
+
 def test_speed_limit_tolerates_what_cannot_be_shed_yet():
     t = 0.5 * np.arange(1, 17)
     v = np.maximum(12.0 - 1.5 * np.maximum(t - 0.5, 0), 9.0)      # slowing from 12 to the 9 m/s limit
@@ -187,3 +236,24 @@ def test_error_blend_curvature_bounds_the_correction_path():
         base, proposals=dataclasses.replace(base.proposals, error_blend_curvature=0.1)))
     assert fast > 0.3 and slow < 0.1 * 1.15          # 15 %: finite differences of the sampled poses
     assert abs(end_fast) < 0.01 and abs(end_slow) < 0.01   # both reach the centreline
+
+
+def test_lateral_profile_kernel_is_the_hermite_blend():
+    """The compiled blend equals the Hermite formula written with numpy, for a shared row of arc lengths and
+    per-row ones, and its Python loop equals it compiled."""
+    from shield.proposals import _hermite_rows, _lateral_profile
+
+    rng = np.random.default_rng(5)
+    sb, d = rng.uniform(5, 40, 7), rng.normal(0, 1.5, 7)
+    for s in (np.arange(0.0, 100.0)[None], rng.uniform(-5, 60, (7, 80))):
+        u = np.clip(s / sb[:, None], 0.0, 1.0)
+        h00, h10 = 2 * u ** 3 - 3 * u ** 2 + 1, u ** 3 - 2 * u ** 2 + u
+        want = d[:, None] + (0.3 - d[:, None]) * h00 + 0.1 * sb[:, None] * h10
+        dwant = (0.3 - d[:, None]) * (6 * u ** 2 - 6 * u) / sb[:, None] + 0.1 * (3 * u ** 2 - 4 * u + 1)
+        lat, dlat = _lateral_profile(s, sb[:, None], 0.3, 0.1, d[:, None])
+        np.testing.assert_allclose(lat, want, atol=1e-12)
+        np.testing.assert_allclose(dlat, dwant, atol=1e-12)
+        py, dpy = np.empty_like(lat), np.empty_like(lat)
+        _hermite_rows.py_func(np.ascontiguousarray(s), sb, 0.3, 0.1, d, py, dpy)
+        np.testing.assert_allclose(py, lat, atol=1e-12)
+        np.testing.assert_allclose(dpy, dlat, atol=1e-12)
