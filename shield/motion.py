@@ -80,18 +80,34 @@ def interp_predictions(boxes: np.ndarray, valid: np.ndarray, pred_times: np.ndar
         if qi.size and qi.min() >= 0 and qi.max() < h and np.abs(q - qi).max() < 1e-6 and \
                 np.abs(pred_times[qi] - times).max() < 1e-6 * max(step, 1.0):
             return boxes[:, qi], valid[:, qi]
-    i1 = np.clip(np.searchsorted(pred_times, times, side="left"), 1, h - 1)
-    i0 = i1 - 1
-    span = pred_times[i1] - pred_times[i0]
-    # up to one grid step outside the prediction range is extrapolated linearly (t = 0 before a 0.1 s grid)
-    w = np.clip((times - pred_times[i0]) / np.where(span > 0, span, 1.0), -1.0, 2.0)
-    b0, b1 = boxes[:, i0], boxes[:, i1]
-    out = b0 + w[None, :, None] * (b1 - b0)
-    out[..., 2] = b0[..., 2] + w[None, :] * wrap_angle(b1[..., 2] - b0[..., 2])
     step = float(np.median(np.diff(pred_times)))
-    in_range = (times >= pred_times[0] - step - 1e-9) & (times <= pred_times[-1] + step + 1e-9)
-    ok = valid[:, i0] & valid[:, i1] & in_range[None, :]
+    times = np.ascontiguousarray(times, dtype=float)
+    out = np.empty((n, times.size, 3))
+    ok = np.empty((n, times.size), np.bool_)
+    _interp_boxes(np.ascontiguousarray(boxes, dtype=float), np.ascontiguousarray(valid, dtype=np.bool_),
+                  np.ascontiguousarray(pred_times, dtype=float), times, step, out, ok)
     return out, ok
+
+
+@jit
+def _interp_boxes(boxes, valid, pred_times, times, step, out, ok):
+    """interp_predictions off the grid, into out (N, T, 3) and ok (N, T): between the neighbouring samples
+    (heading along the shorter way round), up to one grid step outside the prediction range extrapolated
+    linearly (t = 0 before a 0.1 s grid) (a compiled loop; this function is also its reference)."""
+    h = pred_times.size
+    for t in range(times.size):
+        q = times[t]
+        i1 = min(max(np.searchsorted(pred_times, q, side="left"), 1), h - 1)
+        i0 = i1 - 1
+        span = pred_times[i1] - pred_times[i0]
+        w = min(max((q - pred_times[i0]) / (span if span > 0 else 1.0), -1.0), 2.0)
+        in_range = q >= pred_times[0] - step - 1e-9 and q <= pred_times[h - 1] + step + 1e-9
+        for n in range(boxes.shape[0]):
+            for j in range(2):
+                out[n, t, j] = boxes[n, i0, j] + w * (boxes[n, i1, j] - boxes[n, i0, j])
+            d = np.pi - (np.pi - (boxes[n, i1, 2] - boxes[n, i0, 2])) % (2.0 * np.pi)
+            out[n, t, 2] = boxes[n, i0, 2] + w * (np.pi if d == -np.pi else d)
+            ok[n, t] = valid[n, i0] and valid[n, i1] and in_range
 
 
 # ------------------------------------------------------------------------------------- paths

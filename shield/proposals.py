@@ -167,20 +167,52 @@ def curve_speed_cap(s: np.ndarray, heading: np.ndarray, lat_accel: float, yaw_ra
                     smooth_m: float = 5.0) -> np.ndarray:
     """Speed cap (S,) along a path sampled at arc lengths s (S,) with unwrapped headings (S,): at most
     sqrt(lat_accel / |curvature|) and yaw_rate / |curvature| in a curve, and before it no faster than what
-    slows down to that at `decel` (v(s)^2 = min over s' >= s of v_c(s')^2 + 2 decel (s' - s)). inf on straights."""
+    slows down to that at `decel` (v(s)^2 = min over s' >= s of v_c(s')^2 + 2 decel (s' - s)). inf on straights.
+    Curvature: np.gradient of the heading over s, averaged over `smooth_m` (a centred moving mean, as
+    np.convolve's "same" mode); one compiled pass (`_curve_cap`)."""
+    s = np.ascontiguousarray(s, dtype=float)
     if s.size < 3:
         return np.full(s.size, np.inf)
-    kappa = np.abs(np.gradient(heading, s))
     w = max(1, int(round(smooth_m / max(float(np.median(np.diff(s))), 1e-3))))
-    if w > 1:
-        kappa = np.convolve(kappa, np.ones(w) / w, mode="same")
-    with np.errstate(divide="ignore"):
-        vc = np.minimum(np.sqrt(lat_accel / kappa), yaw_rate / kappa)
-    if not np.isfinite(vc).any():
-        return vc
-    wv = np.where(np.isfinite(vc), vc * vc + 2.0 * decel * s, np.inf)
-    env = np.minimum.accumulate(wv[::-1])[::-1] - 2.0 * decel * s
-    return np.sqrt(np.maximum(env, 0.0))
+    out = np.empty(s.size)
+    _curve_cap(s, np.ascontiguousarray(heading, dtype=float), float(lat_accel), float(yaw_rate), float(decel),
+               w, out)
+    return out
+
+
+@jit
+def _curve_cap(s, heading, lat_accel, yaw_rate, decel, w, out):
+    """curve_speed_cap into out (S,), S >= 3 (a compiled loop; this function is also its reference)."""
+    n = s.size
+    kappa = np.empty(n)
+    uniform = True
+    for i in range(1, n - 1):
+        uniform &= (s[i + 1] - s[i]) == (s[1] - s[0])
+    kappa[0] = abs((heading[1] - heading[0]) / (s[1] - s[0]))
+    kappa[n - 1] = abs((heading[n - 1] - heading[n - 2]) / (s[n - 1] - s[n - 2]))
+    for i in range(1, n - 1):     # np.gradient: central differences inside (second order where uneven)
+        if uniform:
+            kappa[i] = abs((heading[i + 1] - heading[i - 1]) / (2.0 * (s[1] - s[0])))
+        else:
+            h1, h2 = s[i] - s[i - 1], s[i + 1] - s[i]
+            a, b, c = -h2 / (h1 * (h1 + h2)), (h2 - h1) / (h1 * h2), h1 / (h2 * (h1 + h2))
+            kappa[i] = abs(a * heading[i - 1] + b * heading[i] + c * heading[i + 1])
+    if w > 1:                     # centred moving mean, zeros beyond the ends (np.convolve "same")
+        smooth = np.empty(n)
+        lo_off = (w - 1) // 2
+        for i in range(n):
+            acc = 0.0
+            for j in range(i + lo_off - w + 1, i + lo_off + 1):
+                if 0 <= j < n:
+                    acc += kappa[j]
+            smooth[i] = acc / w
+        kappa = smooth
+    env = np.inf
+    for i in range(n - 1, -1, -1):  # v(s)^2 = min over s' >= s of v_c(s')^2 + 2 decel (s' - s)
+        if kappa[i] > 0:
+            vc = min(np.sqrt(lat_accel / kappa[i]), yaw_rate / kappa[i])
+            env = min(env, vc * vc + 2.0 * decel * s[i])
+        out[i] = np.sqrt(max(env - 2.0 * decel * s[i], 0.0)) if env < np.inf else np.inf
 
 
 def generate_rule_proposals(prep: PreparedScene, cfg: ShieldConfig | None = None,

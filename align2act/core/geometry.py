@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .jit import jit
+
 
 def box_corners(centers: np.ndarray, length: np.ndarray | float, width: np.ndarray | float) -> np.ndarray:
     """Corners `(..., 4, 2)` of oriented boxes with centre poses `(..., 3)`; length, width broadcastable to `(...)`.
@@ -17,6 +19,12 @@ def box_corners(centers: np.ndarray, length: np.ndarray | float, width: np.ndarr
     c = np.asarray(centers, dtype=np.float64)
     hl = 0.5 * np.asarray(length, dtype=np.float64)
     hw = 0.5 * np.asarray(width, dtype=np.float64)
+    if not hl.ndim and not hw.ndim and c.size >= 3 * _COMPILED_FROM:
+        # one size for all (the ego's K candidates x T poses): one compiled pass
+        flat = np.ascontiguousarray(c.reshape(-1, 3))
+        out = np.empty((flat.shape[0], 4, 2))
+        _corners(flat, float(hl), float(hw), out)
+        return out.reshape(c.shape[:-1] + (4, 2))
     cos, sin = np.cos(c[..., 2]), np.sin(c[..., 2])
     fx, fy = hl * cos, hl * sin       # half-length along heading
     lx, ly = -hw * sin, hw * cos      # half-width to the left
@@ -31,6 +39,22 @@ def box_corners(centers: np.ndarray, length: np.ndarray | float, width: np.ndarr
     out[..., 2, 0], out[..., 2, 1] = x - fx - lx, y - fy - ly
     out[..., 3, 0], out[..., 3, 1] = x + fx - lx, y + fy - ly
     return out
+
+
+_COMPILED_FROM = 64  # boxes; below, numpy's few calls cost less than entering the compiled loop
+
+
+@jit
+def _corners(c, hl, hw, out):
+    """box_corners of boxes c (M, 3) of one size, into out (M, 4, 2) (a compiled loop; also its reference)."""
+    for i in range(c.shape[0]):
+        cos, sin = np.cos(c[i, 2]), np.sin(c[i, 2])
+        fx, fy, lx, ly = hl * cos, hl * sin, -hw * sin, hw * cos
+        x, y = c[i, 0], c[i, 1]
+        out[i, 0, 0], out[i, 0, 1] = x + fx + lx, y + fy + ly
+        out[i, 1, 0], out[i, 1, 1] = x - fx + lx, y - fy + ly
+        out[i, 2, 0], out[i, 2, 1] = x - fx - lx, y - fy - ly
+        out[i, 3, 0], out[i, 3, 1] = x + fx - lx, y + fy - ly
 
 
 def rear_axle_to_center(poses: np.ndarray, offset: float) -> np.ndarray:

@@ -6,7 +6,7 @@ import numpy as np
 
 from align2act.core.jit import jit
 
-from ..geometry import polyline_arclength, segment_crossings
+from ..geometry import polyline_arclength
 from ..types import Level, LightState, Violation
 
 RULE = "traffic_light"
@@ -33,38 +33,50 @@ def states_at(states: np.ndarray, light_times: np.ndarray, times: np.ndarray) ->
     return states[:, i].astype(int)
 
 
-def front_points(poses: np.ndarray, front_offset: float, half_width: float) -> np.ndarray:
-    """poses (K, 3) rear axle -> (K, 3, 2) front-centre, front-left, front-right bumper points."""
-    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-    fx, fy = poses[:, 0] + front_offset * c, poses[:, 1] + front_offset * s
-    lx, ly = -half_width * s, half_width * c
-    return np.stack([np.stack([fx, fy], 1), np.stack([fx + lx, fy + ly], 1), np.stack([fx - lx, fy - ly], 1)],
-                    axis=1)
-
-
 def first_crossings(pose0: np.ndarray, times: np.ndarray, poses: np.ndarray, front_offset: float,
                     half_width: float, stop_lines: np.ndarray):
-    """For each stop line (M, 2, 2): time the bumper first crosses it within the horizon (nan if never) and
-    the rear-axle arc length s at which it does. Returns (t_cross (M,), s_cross (M,))."""
+    """For each stop line (M, 2, 2): time the bumper (centre, left and right corner) first crosses it within
+    the horizon (nan if never) and the rear-axle arc length s at which it does. Returns (t_cross (M,),
+    s_cross (M,)). One compiled pass (`_first_crossings`), the hit as segment_crossings defines it."""
     m = stop_lines.shape[0]
-    p = np.concatenate([pose0[None, :3], poses], axis=0)
-    t = np.concatenate([[0.0], times])
-    fp = front_points(p, front_offset, half_width)                                   # (T+1, 3, 2)
-    a0, a1 = fp[:-1], fp[1:]                                                           # (T, 3, 2)
-    q0 = stop_lines[:, None, None, 0, :]
-    q1 = stop_lines[:, None, None, 1, :]
-    hit, u = segment_crossings(a0[None], a1[None], q0, q1)                            # (M, T, 3)
-    u = np.where(hit, u, np.inf).min(axis=2)                                         # (M, T)
-    cum = polyline_arclength(p[:, :2])
-    seg_len = np.diff(cum)
-    tc = np.full(m, np.nan)
-    sc = np.full(m, np.nan)
-    any_hit = np.isfinite(u)
-    for j in np.nonzero(any_hit.any(axis=1))[0]:
-        k = int(np.argmax(any_hit[j]))
-        tc[j] = t[k] + u[j, k] * (t[k + 1] - t[k])
-        sc[j] = cum[k] + u[j, k] * seg_len[k]
+    tc, sc = np.full(m, np.nan), np.full(m, np.nan)
+    if m and len(times):
+        _first_crossings(np.asarray(pose0, float)[:3].copy(), np.ascontiguousarray(times, dtype=float),
+                         np.ascontiguousarray(poses, dtype=float), float(front_offset), float(half_width),
+                         np.ascontiguousarray(stop_lines, dtype=float), tc, sc)
     return tc, sc
+
+
+@jit
+def _first_crossings(pose0, times, poses, front, half_w, lines, tc, sc):
+    """first_crossings into tc, sc (M,) (a compiled loop; this function is also its reference)."""
+    for ln in range(lines.shape[0]):
+        q0x, q0y, q1x, q1y = lines[ln, 0, 0], lines[ln, 0, 1], lines[ln, 1, 0], lines[ln, 1, 1]
+        sx, sy = q1x - q0x, q1y - q0y
+        px, py, ph, pt, cum = pose0[0], pose0[1], pose0[2], 0.0, 0.0
+        for t in range(times.size):
+            x, y, h = poses[t, 0], poses[t, 1], poses[t, 2]
+            c0, s0, c1, s1 = np.cos(ph), np.sin(ph), np.cos(h), np.sin(h)
+            seg = np.hypot(x - px, y - py)
+            u_min = np.inf
+            for side in (0.0, 1.0, -1.0):
+                a0x = px + front * c0 - side * half_w * s0
+                a0y = py + front * s0 + side * half_w * c0
+                rx = x + front * c1 - side * half_w * s1 - a0x
+                ry = y + front * s1 + side * half_w * c1 - a0y
+                denom = rx * sy - ry * sx
+                if not abs(denom) > 1e-12:
+                    continue
+                qpx, qpy = q0x - a0x, q0y - a0y
+                u = (qpx * sy - qpy * sx) / denom
+                v = (qpx * ry - qpy * rx) / denom
+                if 0.0 <= u <= 1.0 and 0.0 <= v <= 1.0 and u < u_min:
+                    u_min = u
+            if u_min < np.inf:
+                tc[ln] = pt + u_min * (times[t] - pt)
+                sc[ln] = cum + u_min * seg
+                break
+            px, py, ph, pt, cum = x, y, h, times[t], cum + seg
 
 
 def traffic_light_rule(pose0: np.ndarray, times: np.ndarray, poses: np.ndarray, speeds: np.ndarray, v0: float,

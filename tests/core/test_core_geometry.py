@@ -115,3 +115,18 @@ def test_one_definition_of_types_vehicle_and_wrap_across_packages():
     ego = shield.EgoSpec(np.zeros(3), 0.0)
     assert (ego.length, ego.width, ego.wheelbase, ego.rear_axle_to_center) == (
         PACIFICA.length, PACIFICA.width, PACIFICA.wheelbase, PACIFICA.rear_axle_to_center)
+
+
+def test_box_corners_compiled_pass_equals_numpy():
+    """Many boxes of one size take the compiled pass; they equal the numpy path (boxes given one by one)."""
+    from align2act.core.geometry import _COMPILED_FROM, _corners
+
+    rng = np.random.default_rng(2)
+    c = np.concatenate([rng.normal(0, 50, (3, 40, 2)), rng.uniform(-4, 4, (3, 40, 1))], axis=-1)
+    assert c.shape[0] * c.shape[1] >= _COMPILED_FROM
+    many = box_corners(c, 4.8, 2.1)
+    one_by_one = np.stack([[box_corners(c[i, j], 4.8, 2.1) for j in range(40)] for i in range(3)])
+    np.testing.assert_allclose(many, one_by_one, atol=1e-12)
+    py = np.empty((120, 4, 2))
+    _corners.py_func(c.reshape(-1, 3), 2.4, 1.05, py)
+    np.testing.assert_allclose(py.reshape(many.shape), many, atol=1e-12)

@@ -257,3 +257,96 @@ def test_lateral_profile_kernel_is_the_hermite_blend():
         _hermite_rows.py_func(np.ascontiguousarray(s), sb, 0.3, 0.1, d, py, dpy)
         np.testing.assert_allclose(py, lat, atol=1e-12)
         np.testing.assert_allclose(dpy, dlat, atol=1e-12)
+
+
+def _curve_cap_with_numpy(s, heading, lat_accel, yaw_rate, decel, smooth_m):
+    kappa = np.abs(np.gradient(heading, s))
+    w = max(1, int(round(smooth_m / max(float(np.median(np.diff(s))), 1e-3))))
+    if w > 1:
+        kappa = np.convolve(kappa, np.ones(w) / w, mode="same")
+    with np.errstate(divide="ignore"):
+        vc = np.minimum(np.sqrt(lat_accel / kappa), yaw_rate / kappa)
+    wv = np.where(np.isfinite(vc), vc * vc + 2.0 * decel * s, np.inf)
+    return np.sqrt(np.maximum(np.minimum.accumulate(wv[::-1])[::-1] - 2.0 * decel * s, 0.0))
+
+
+def test_curve_speed_cap_kernel_matches_numpy():
+    """The compiled cap equals the same definition in numpy (gradient, "same" convolution, backward
+    envelope) on even and uneven grids, odd and even smoothing windows, curves and straights."""
+    from shield.proposals import _curve_cap, curve_speed_cap
+
+    rng = np.random.default_rng(8)
+    for trial in range(120):
+        n = int(rng.integers(3, 150))
+        s = np.arange(n) * 1.0 if trial % 2 else np.cumsum(rng.uniform(0.3, 2.0, n))
+        h = np.cumsum(rng.normal(0, 0.05, n)) * (trial % 3 > 0)
+        smooth = (5.0, 1.0, 4.0, 2.5)[trial % 4]
+        got = curve_speed_cap(s, h, 3.0, 0.5, 2.0, smooth)
+        want = _curve_cap_with_numpy(s, h, 3.0, 0.5, 2.0, smooth)
+        assert np.array_equal(np.isinf(got), np.isinf(want))
+        np.testing.assert_allclose(got[np.isfinite(want)], want[np.isfinite(want)], rtol=1e-12)
+    py = np.empty(n)
+    _curve_cap.py_func(s, h, 3.0, 0.5, 2.0, 3, py)
+    np.testing.assert_allclose(py, curve_speed_cap(s, h, 3.0, 0.5, 2.0, 3 * float(np.median(np.diff(s)))))
+
+
+def test_interp_predictions_kernel_matches_numpy():
+    """Off the grid the compiled interpolation equals the numpy definition: neighbours' linear blend,
+    headings the short way round (across +-pi), extrapolation one step beyond the ends, validity of both."""
+    from shield.geometry import wrap_angle
+    from shield.motion import _interp_boxes
+
+    rng = np.random.default_rng(9)
+    pt = 0.1 * np.arange(1, 41)
+    boxes = rng.normal(0, 5, (6, 40, 3))
+    boxes[..., 2] = rng.uniform(-np.pi, np.pi, (6, 40))
+    valid = rng.random((6, 40)) > 0.1
+    times = np.concatenate([[0.0, 1e-6, 0.05], rng.uniform(0, 4.3, 30), [4.09, 4.2]])
+    got, ok = interp_predictions(boxes, valid, pt, times)
+    i1 = np.clip(np.searchsorted(pt, times, side="left"), 1, 39)
+    i0 = i1 - 1
+    w = np.clip((times - pt[i0]) / (pt[i1] - pt[i0]), -1.0, 2.0)
+    b0, b1 = boxes[:, i0], boxes[:, i1]
+    want = b0 + w[None, :, None] * (b1 - b0)
+    want[..., 2] = b0[..., 2] + w * wrap_angle(b1[..., 2] - b0[..., 2])
+    in_range = (times >= pt[0] - 0.1 - 1e-9) & (times <= pt[-1] + 0.1 + 1e-9)
+    np.testing.assert_allclose(got, want, atol=1e-12)
+    assert np.array_equal(ok, valid[:, i0] & valid[:, i1] & in_range) and not in_range.all()
+    py, pok = np.empty_like(got), np.empty_like(ok)
+    _interp_boxes.py_func(boxes, valid, pt, times, 0.1, py, pok)
+    np.testing.assert_allclose(py, got, atol=1e-12)
+    assert np.array_equal(pok, ok)
+
+
+def test_first_crossings_kernel_matches_segment_crossings():
+    """Time and arc length of each line's first crossing by the bumper's three points: the compiled pass equals
+    the same written with segment_crossings and the path's arc length (lines never crossed: nan)."""
+    from shield.geometry import polyline_arclength, segment_crossings
+    from shield.rules import first_crossings
+
+    rng = np.random.default_rng(12)
+    times = 0.1 * np.arange(1, 81)
+    crossed = 0
+    for _ in range(15):
+        heading = np.cumsum(rng.normal(0, 0.02, 80))
+        step = rng.uniform(0.0, 1.5, 80)
+        poses = np.stack([np.cumsum(step * np.cos(heading)), np.cumsum(step * np.sin(heading)), heading], -1)
+        lines = np.stack([np.stack([rng.uniform(5, 80, 5), rng.uniform(-8, 0, 5)], -1),
+                          np.stack([rng.uniform(5, 80, 5), rng.uniform(0, 8, 5)], -1)], axis=1)
+        tc, sc = first_crossings(np.zeros(3), times, poses, 4.049, 1.15, lines)
+        p = np.concatenate([np.zeros((1, 3)), poses])
+        c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
+        fx, fy = p[:, 0] + 4.049 * c, p[:, 1] + 4.049 * s
+        fp = np.stack([np.stack([fx + side * -1.15 * s, fy + side * 1.15 * c], -1) for side in (0, 1, -1)], 1)
+        hit, u = segment_crossings(fp[None, :-1], fp[None, 1:], lines[:, None, None, 0], lines[:, None, None, 1])
+        u = np.where(hit, u, np.inf).min(axis=2)                                   # (M, T)
+        cum, t_all = polyline_arclength(p[:, :2]), np.concatenate([[0.0], times])
+        for j in range(5):
+            if not np.isfinite(u[j]).any():
+                assert np.isnan(tc[j]) and np.isnan(sc[j])
+                continue
+            k = int(np.argmax(np.isfinite(u[j])))
+            crossed += 1
+            want = [t_all[k] + u[j, k] * 0.1, cum[k] + u[j, k] * (cum[k + 1] - cum[k])]
+            np.testing.assert_allclose([tc[j], sc[j]], want, atol=1e-9)
+    assert 10 < crossed < 75
