@@ -1,6 +1,6 @@
 """MPC smoother: from a proposed trajectory to a dynamically feasible plan (DESIGN §6).
 
-Imports only numpy, scipy, casadi and osqp.
+Imports only numpy, scipy, casadi, osqp and the project's core (align2act.core: its numba loops included).
 """
 from .comfort import comfort_check
 from .config import MPCConfig, VehicleParameters

@@ -7,9 +7,10 @@ from collections.abc import Callable
 import numpy as np
 
 from align2act.core.frames import wrap_angle
+from align2act.core.jit import jit
 
 from .config import MPCConfig
-from .model import chain, lat_accel, yaw_accel, yaw_rate
+from .model import chain
 from .reference import GridReference, prepare
 from .types import InitialState, MPCResult, Reference
 
@@ -18,30 +19,66 @@ HARD_TOL = 1e-6  # violations below this are solver round-off and reported as 0
 
 def v_min_between(states: np.ndarray, inputs: np.ndarray, dt: float) -> float:
     """Exact minimum speed over the plan, knots and between knots (v is quadratic in t per interval)."""
-    v, a, j = states[:-1, 3], states[:-1, 4], inputs[:, 0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ts = np.where(j > 1e-12, -a / j, -1.0)
-    inside = (ts > 0) & (ts < dt)
-    vm = np.where(inside, v + a * ts + 0.5 * j * ts * ts, np.inf)
-    return float(min(states[:, 3].min(), vm.min() if vm.size else np.inf))
+    return _extremes(np.ascontiguousarray(states, dtype=float), np.ascontiguousarray(inputs, dtype=float), float(dt),
+                     1.0)[5]
+
+
+@jit
+def _extremes(states, inputs, dt, L):
+    """One pass over a finite plan (states (N+1, 6), inputs (N, 2)) for `violations`: min and max
+    acceleration, max |jerk|, max |steering|, max |steering rate|, the exact minimum speed (knots, and where
+    v(t) = v + a t + j t^2 / 2 bottoms out inside a step), max |lateral acceleration| and |yaw rate| over the
+    knots and max |yaw acceleration| over the steps (model.lat_accel, yaw_rate, yaw_accel)."""
+    n = inputs.shape[0]
+    a_lo, a_hi, v_lo = states[0, 4], states[0, 4], states[0, 3]
+    d_abs = lat = yr = 0.0
+    for k in range(n + 1):
+        v, a, d = states[k, 3], states[k, 4], states[k, 5]
+        a_lo, a_hi, v_lo, d_abs = min(a_lo, a), max(a_hi, a), min(v_lo, v), max(d_abs, abs(d))
+        tn = np.tan(d)
+        lat, yr = max(lat, abs(v ** 2 * tn / L)), max(yr, abs(v * tn / L))
+    j_abs = r_abs = ya = 0.0
+    for k in range(n):
+        v, a, d = states[k, 3], states[k, 4], states[k, 5]
+        j, r = inputs[k, 0], inputs[k, 1]
+        j_abs, r_abs = max(j_abs, abs(j)), max(r_abs, abs(r))
+        ya = max(ya, abs((a * np.tan(d) + v * r / np.cos(d) ** 2) / L))
+        if j > 1e-12:
+            ts = -a / j
+            if 0.0 < ts < dt:
+                v_lo = min(v_lo, v + a * ts + 0.5 * j * ts * ts)
+    return a_lo, a_hi, j_abs, d_abs, r_abs, v_lo, lat, yr, ya
+
+
+@jit
+def _outside_hard_bounds(states, dt, a_min, a_max, delta_max):
+    """Whether a finite state sequence leaves the acceleration or steering box, has v < 0 at a knot, or
+    v + a dt / 2 < 0 before the last knot (v < 0 between knots: the QP's Bernstein condition)."""
+    n = states.shape[0]
+    for k in range(n):
+        v, a, d = states[k, 3], states[k, 4], states[k, 5]
+        if a < a_min or a > a_max or abs(d) > delta_max or v < 0.0 or (k < n - 1 and v + 0.5 * dt * a < 0.0):
+            return True
+    return False
 
 
 def violations(states: np.ndarray, inputs: np.ndarray, g: GridReference, cfg: MPCConfig) -> dict[str, float]:
-    """Max violation per bound (>= 0; hard bounds below HARD_TOL reported as 0)."""
-    L = cfg.vehicle.wheelbase
-    a, d = states[:, 4], states[:, 5]
+    """Max violation per bound (>= 0; hard bounds below HARD_TOL reported as 0) of a finite plan."""
+    a_lo, a_hi, j_abs, d_abs, r_abs, v_lo, lat, yr, ya = _extremes(
+        np.ascontiguousarray(states, dtype=float), np.ascontiguousarray(inputs, dtype=float), float(cfg.dt),
+        float(cfg.vehicle.wheelbase))
     out = {
-        "a_min": max(0.0, float(cfg.a_min - a.min())),
-        "a_max": max(0.0, float(a.max() - cfg.a_max)),
-        "jerk": max(0.0, float(np.abs(inputs[:, 0]).max() - cfg.jerk_max)),
-        "delta": max(0.0, float(np.abs(d).max() - cfg.delta_max)),
-        "delta_rate": max(0.0, float(np.abs(inputs[:, 1]).max() - cfg.delta_rate_max)),
-        "v_min": max(0.0, float(cfg.v_min - v_min_between(states, inputs, cfg.dt))),
+        "a_min": max(0.0, cfg.a_min - a_lo),
+        "a_max": max(0.0, a_hi - cfg.a_max),
+        "jerk": max(0.0, j_abs - cfg.jerk_max),
+        "delta": max(0.0, d_abs - cfg.delta_max),
+        "delta_rate": max(0.0, r_abs - cfg.delta_rate_max),
+        "v_min": max(0.0, cfg.v_min - v_lo),
     }
     out = {k: (0.0 if v < HARD_TOL else v) for k, v in out.items()}
-    out["lat_accel_soft"] = max(0.0, float(np.abs(lat_accel(states, L)).max() - cfg.lat_accel_max))
-    out["yaw_rate_soft"] = max(0.0, float(np.abs(yaw_rate(states, L)).max() - cfg.yaw_rate_max))
-    out["yaw_accel_soft"] = max(0.0, float(np.abs(yaw_accel(states[:-1], inputs[:, 1], L)).max() - cfg.yaw_accel_max))
+    out["lat_accel_soft"] = max(0.0, lat - cfg.lat_accel_max)
+    out["yaw_rate_soft"] = max(0.0, yr - cfg.yaw_rate_max)
+    out["yaw_accel_soft"] = max(0.0, ya - cfg.yaw_accel_max)
     stop = 0.0
     if g.stop_normal is not None:
         m = g.stop_active
@@ -72,6 +109,7 @@ def stoppable(v: float, a: float, dt: float, jm: float, tol: float = 1e-12) -> b
     return v - a * a / (2.0 * jm) - jm * dt * dt / 8.0 >= -tol
 
 
+@jit
 def _jerk_floor(v: float, a: float, dt: float, jm: float) -> float:
     """Smallest jerk held over one step from (v, a) that keeps v(t) >= 0 on the whole step and lands in the
     `stoppable` set (feasibility is monotone in jerk: more jerk means more speed and less braking). From a
@@ -107,31 +145,39 @@ def project_inputs(x0: np.ndarray, u: np.ndarray, cfg: MPCConfig, target: np.nda
     (two-step deadbeat on speed and acceleration, one step on steering) instead of replaying u, so a forced
     change does not leave a lasting offset (e.g. creeping past a stop line); on the target this reproduces u
     exactly."""
-    dt = cfg.dt
-    jm, rm = cfg.jerk_max, cfg.delta_rate_max
-    v, a, d = float(x0[3]), float(x0[4]), float(x0[5])
+    u = np.ascontiguousarray(u, dtype=float)
+    tgt = np.zeros((0, 3)) if target is None else np.ascontiguousarray(np.asarray(target, float)[:, 3:6])
     out = np.empty_like(u)
-    tgt = None if target is None else np.asarray(target, float)[:, 3:6].tolist()
+    _project_loop(np.ascontiguousarray(x0, dtype=float), u, tgt, float(cfg.dt), float(cfg.jerk_max),
+                  float(cfg.delta_rate_max), float(cfg.a_min), float(cfg.a_max), float(cfg.delta_max), out)
+    return out
+
+
+@jit
+def _project_loop(x0, u, tgt, dt, jm, rm, a_min, a_max, delta_max, out):
+    """`project_inputs` into out (N, 2), a compiled loop over the steps; tgt: the target's (v, a, delta)
+    (N+1, 3), or (0, 3) to replay u."""
+    v, a, d = x0[3], x0[4], x0[5]
     n = u.shape[0]
-    for k, (j, r) in enumerate(u.tolist()):
-        if tgt is not None:
-            r = (tgt[k + 1][2] - d) / dt
+    for k in range(n):
+        j, r = u[k, 0], u[k, 1]
+        if tgt.shape[0] > 0:
+            r = (tgt[k + 1, 2] - d) / dt
             if k + 2 <= n:  # two-step deadbeat on (v, a): exactly u[k] when on the target
-                s_ = (tgt[k + 2][1] - a) / dt  # j_k + j_{k+1}
-                j = (tgt[k + 2][0] - v - 2.0 * a * dt) / (dt * dt) - 0.5 * s_
+                s_ = (tgt[k + 2, 1] - a) / dt  # j_k + j_{k+1}
+                j = (tgt[k + 2, 0] - v - 2.0 * a * dt) / (dt * dt) - 0.5 * s_
             else:
-                j = (tgt[k + 1][1] - a) / dt
-        j_hi = min(jm, (cfg.a_max - a) / dt)
-        j = min(max(j, -jm, (cfg.a_min - a) / dt), j_hi)
+                j = (tgt[k + 1, 1] - a) / dt
+        j_hi = min(jm, (a_max - a) / dt)
+        j = min(max(j, -jm, (a_min - a) / dt), j_hi)
         j_lo = _jerk_floor(v, a, dt, jm)
         if j < j_lo:
             j = min(j_lo, j_hi)
-        r = min(max(r, -rm, (-cfg.delta_max - d) / dt), rm, (cfg.delta_max - d) / dt)
+        r = min(max(r, -rm, (-delta_max - d) / dt), rm, (delta_max - d) / dt)
         v = v + a * dt + 0.5 * j * dt * dt
         a = a + j * dt
         d = d + r * dt
         out[k, 0], out[k, 1] = j, r
-    return out
 
 
 def finalize(x0, inputs, g: GridReference, cfg: MPCConfig, states: np.ndarray | None = None,
@@ -148,13 +194,13 @@ def finalize(x0, inputs, g: GridReference, cfg: MPCConfig, states: np.ndarray | 
         states = chain(x0, u, cfg.dt, cfg.vehicle.wheelbase)
     else:
         states = np.array(states, float)
-    if np.all(np.isfinite(states)):
-        v, a, d = states[:, 3], states[:, 4], states[:, 5]
-        if (a.min() < cfg.a_min or a.max() > cfg.a_max or np.abs(d).max() > cfg.delta_max or v.min() < 0
-                or np.any(v[:-1] + 0.5 * cfg.dt * a[:-1] < 0)):
-            u = project_inputs(x0, u, cfg, target=states if target is None else target)
-            states = chain(x0, u, cfg.dt, cfg.vehicle.wheelbase)
-    if not np.all(np.isfinite(states)):
+    finite = bool(np.isfinite(states).all())
+    if finite and _outside_hard_bounds(states, float(cfg.dt), float(cfg.a_min), float(cfg.a_max),
+                                       float(cfg.delta_max)):
+        u = project_inputs(x0, u, cfg, target=states if target is None else target)
+        states = chain(x0, u, cfg.dt, cfg.vehicle.wheelbase)
+        finite = bool(np.isfinite(states).all())
+    if not finite:
         return fallback(g, cfg, message="non-finite plan", **{k: v for k, v in kw.items() if k != "message"})
     viol = violations(states, u, g, cfg)
     states[:, 2] = wrap_angle(states[:, 2])

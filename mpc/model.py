@@ -4,15 +4,17 @@ With inputs held constant over a step, v, a and delta are exact polynomials in t
 quadrature. One step uses Simpson's rule on the yaw rate and on v*cos(psi), v*sin(psi), with psi at the
 midpoint from the cubic Hermite interpolant: local error O(h^5), so one step per 0.5 s interval is already
 accurate to micrometres at urban speeds. The same formula, written once over an `ops` namespace, serves
-numpy (vectorised, with analytic Jacobians checked against complex steps) and CasADi (the NLP's
-multiple-shooting constraint).
+numpy (the complex-step reference) and CasADi (the NLP's multiple-shooting constraint); the smoother's hot
+paths, `chain` and `step_partials` (analytic Jacobians, checked against complex steps), are compiled loops of
+it (`align2act.core.jit`: on 16 or 80 rows numpy's per-call cost was most of their time).
 """
 from __future__ import annotations
 
-from functools import lru_cache
 from types import SimpleNamespace
 
 import numpy as np
+
+from align2act.core.jit import jit
 
 from .config import VehicleParameters
 from .types import InitialState
@@ -81,62 +83,60 @@ def jac_const(h: float):
             ((4, 4), 1.0), ((4, 6), h), ((5, 5), 1.0), ((5, 7), h))
 
 
-@lru_cache(maxsize=16)
-def _partial_mats(h: float, L: float):
-    gv = np.array([1.0, 0.0, 0.0, 0.0, 0.0])  # d/d[v, a, delta, jerk, delta_rate]
-    gvm = np.array([1.0, 0.5 * h, 0.0, 0.125 * h * h, 0.0])
-    gv1 = np.array([1.0, h, 0.0, 0.5 * h * h, 0.0])
-    gd, gdm, gd1 = (np.array([0.0, 0.0, 1.0, 0.0, c]) for c in (0.0, 0.5 * h, h))
-    # yaw rates w = v tan(delta) / L: d w = (tan * dv + v sec^2 * d delta) / L, coefficients in `coef`
-    W = np.stack([gv, gd, gvm, gdm, gv1, gd1]) / L
-    M1 = (h / 6.0) * W * np.array([1, 1, 4, 4, 1, 1])[:, None]  # d psi1
-    M2 = 0.5 * M1 + (h / 8.0) * W * np.array([1, 1, 0, 0, -1, -1])[:, None]  # d psi_mid
-    G3 = np.stack([gv, 4.0 * gvm, gv1])
-    T = np.zeros((6, 10)); T[:3, :5] = G3; T[3:, 5:] = G3
-    return np.hstack([M1, M2]), T
-
-
 def step_partials(s: np.ndarray, u: np.ndarray, h: float, L: float):
     """`step` over a batch and the varying entries of its Jacobian, analytically.
 
     s: (N, 6), u: (N, 2) -> F (N, 6), D (N, 17) with D[:, i] the derivative JAC_VAR[i]."""
-    psi, v, a, d = s[:, 2], s[:, 3], s[:, 4], s[:, 5]
-    j, r = u[:, 0], u[:, 1]
-    vm = v + a * (0.5 * h) + j * (0.125 * h * h)
-    v1 = v + a * h + j * (0.5 * h * h)
-    dm = d + r * (0.5 * h)
-    d1 = d + r * h
-    tt = np.tan(np.stack([d, dm, d1], 1))
-    vv = np.stack([v, vm, v1], 1)
-    w = vv * tt / L
-    psi1 = psi + (h / 6.0) * (w[:, 0] + 4.0 * w[:, 1] + w[:, 2])
-    psim = 0.5 * (psi + psi1) + (h / 8.0) * (w[:, 0] - w[:, 2])
-    ang = np.stack([psi, psim, psi1], 1)
-    cs, sn = np.cos(ang), np.sin(ang)
-    M, T = _partial_mats(float(h), float(L))
-    coef = np.empty((s.shape[0], 6))
-    coef[:, 0::2] = tt
-    coef[:, 1::2] = vv * (1.0 + tt * tt)
-    G = coef @ M  # [d psi1 | d psi_mid] over [v, a, delta, jerk, delta_rate]
-    trig = np.hstack([cs, sn]) @ T
-    k6 = h / 6.0
-    vc = vv * cs; vs = vv * sn
+    s = np.ascontiguousarray(s, dtype=float)
+    u = np.ascontiguousarray(u, dtype=float)
     F = np.empty((s.shape[0], 6))
-    dx = k6 * (vc[:, 0] + 4.0 * vc[:, 1] + vc[:, 2])
-    dy = k6 * (vs[:, 0] + 4.0 * vs[:, 1] + vs[:, 2])
-    F[:, 0] = s[:, 0] + dx
-    F[:, 1] = s[:, 1] + dy
-    F[:, 2] = psi1
-    F[:, 3] = v1
-    F[:, 4] = a + j * h
-    F[:, 5] = d1
     D = np.empty((s.shape[0], 17))
-    D[:, 0] = -dy
-    D[:, 1:6] = k6 * (trig[:, :5] - (4.0 * vs[:, 1])[:, None] * G[:, 5:] - vs[:, 2:3] * G[:, :5])
-    D[:, 6] = dx
-    D[:, 7:12] = k6 * (trig[:, 5:] + (4.0 * vc[:, 1])[:, None] * G[:, 5:] + vc[:, 2:3] * G[:, :5])
-    D[:, 12:17] = G[:, :5]
+    _partials_loop(s, u, float(h), float(L), F, D)
     return F, D
+
+
+@jit
+def _partials_loop(s, u, h, L, F, D):
+    """`step_partials` into F (N, 6) and D (N, 17), one step at a time (a compiled loop: on the 16 or 80 rows
+    of a plan, numpy's per-call cost was most of the time). The derivatives follow `step` term by term:
+    psi1 and psi_mid through the three yaw rates w = v tan(delta) / L, then x1, y1 through v cos(psi),
+    v sin(psi) at the three Simpson nodes. Columns of the derivatives: [v, a, delta, jerk, delta_rate]."""
+    k6, k8 = h / 6.0, h / 8.0
+    # d v, d v_mid, d v1 and d delta_mid, d delta1 over [v, a, delta, jerk, delta_rate] (d delta = e_delta)
+    gv, gvm, gv1 = (1.0, 0.0, 0.0, 0.0, 0.0), (1.0, 0.5 * h, 0.0, 0.125 * h * h, 0.0), (1.0, h, 0.0, 0.5 * h * h, 0.0)
+    gd, gdm, gd1 = (0.0, 0.0, 1.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0, 0.5 * h), (0.0, 0.0, 1.0, 0.0, h)
+    for n in range(s.shape[0]):
+        psi, v, a, d = s[n, 2], s[n, 3], s[n, 4], s[n, 5]
+        j, r = u[n, 0], u[n, 1]
+        vm = v + a * (0.5 * h) + j * (0.125 * h * h)
+        v1 = v + a * h + j * (0.5 * h * h)
+        t0, tm, t1 = np.tan(d), np.tan(d + r * (0.5 * h)), np.tan(d + r * h)
+        w0, wm, w1 = v * t0 / L, vm * tm / L, v1 * t1 / L
+        psi1 = psi + k6 * (w0 + 4.0 * wm + w1)
+        psim = 0.5 * (psi + psi1) + k8 * (w0 - w1)
+        c0, cm, c1 = np.cos(psi), np.cos(psim), np.cos(psi1)
+        s0, sm, s1 = np.sin(psi), np.sin(psim), np.sin(psi1)
+        # d w = (tan d v + v sec^2 d delta) / L at each node
+        q0, qm, q1 = v * (1.0 + t0 * t0), vm * (1.0 + tm * tm), v1 * (1.0 + t1 * t1)
+        dx = k6 * (v * c0 + 4.0 * vm * cm + v1 * c1)
+        dy = k6 * (v * s0 + 4.0 * vm * sm + v1 * s1)
+        F[n, 0] = s[n, 0] + dx
+        F[n, 1] = s[n, 1] + dy
+        F[n, 2] = psi1
+        F[n, 3] = v1
+        F[n, 4] = a + j * h
+        F[n, 5] = d + r * h
+        D[n, 0] = -dy  # d x1 / d psi (psi_mid and psi1 move one for one with psi)
+        D[n, 6] = dx  # d y1 / d psi
+        for c in range(5):
+            dw0 = (t0 * gv[c] + q0 * gd[c]) / L
+            dwm = (tm * gvm[c] + qm * gdm[c]) / L
+            dw1 = (t1 * gv1[c] + q1 * gd1[c]) / L
+            dpsi1 = k6 * (dw0 + 4.0 * dwm + dw1)
+            dpsim = 0.5 * dpsi1 + k8 * (dw0 - dw1)
+            D[n, 1 + c] = k6 * (gv[c] * c0 + 4.0 * gvm[c] * cm + gv1[c] * c1 - 4.0 * vm * sm * dpsim - v1 * s1 * dpsi1)
+            D[n, 7 + c] = k6 * (gv[c] * s0 + 4.0 * gvm[c] * sm + gv1[c] * s1 + 4.0 * vm * cm * dpsim + v1 * c1 * dpsi1)
+            D[n, 12 + c] = dpsi1
 
 
 def step_jacobian(s: np.ndarray, u: np.ndarray, h: float, L: float):
@@ -163,38 +163,46 @@ def linearize_complex_step(xbar: np.ndarray, ubar: np.ndarray, dt: float, wheelb
 
 
 def chain(x0: np.ndarray, inputs: np.ndarray, h: float, wheelbase: float) -> np.ndarray:
-    """States at every step of a piecewise-constant input sequence, vectorised over time.
-
-    x0: (6,), inputs: (M, 2) each held for h -> (M+1, 6). Same quadrature as `step`, chained with cumsums
-    (written into one output array: this runs twice per smoother call).
-    """
-    inputs = np.asarray(inputs, float).reshape(-1, 2)
-    x0 = np.asarray(x0, float)
-    m = inputs.shape[0]
-    S = np.empty((m + 1, 6))
-    S[0] = x0
-    j, r = inputs[:, 0], inputs[:, 1]
-    np.cumsum(inputs * h, axis=0, out=S[1:, 4:6])  # a, delta
-    S[1:, 4:6] += x0[4:6]
-    a0, d0 = S[:-1, 4], S[:-1, 5]
-    np.cumsum(a0 * h + j * (0.5 * h * h), out=S[1:, 3])
-    S[1:, 3] += x0[3]
-    v = S[:, 3]
-    v0 = v[:-1]
-    vm = v0 + a0 * (0.5 * h) + j * (0.125 * h * h)
-    w = v * np.tan(S[:, 5]) / wheelbase
-    wm = vm * np.tan(d0 + r * (0.5 * h)) / wheelbase
-    np.cumsum((h / 6.0) * (w[:-1] + 4.0 * wm + w[1:]), out=S[1:, 2])
-    S[1:, 2] += x0[2]
-    psi = S[:, 2]
-    ang = np.concatenate([psi, 0.5 * (psi[:-1] + psi[1:]) + (h / 8.0) * (w[:-1] - w[1:])])
-    c, sn = np.cos(ang), np.sin(ang)
-    k = m + 1
-    vc = (h / 6.0) * np.stack([v0 * c[:m] + 4.0 * vm * c[k:] + v[1:] * c[1:k],
-                               v0 * sn[:m] + 4.0 * vm * sn[k:] + v[1:] * sn[1:k]], axis=1)
-    np.cumsum(vc, axis=0, out=S[1:, 0:2])
-    S[1:, 0:2] += x0[0:2]
+    """States at every step of a piecewise-constant input sequence: x0 (6,), inputs (M, 2) each held for h ->
+    (M+1, 6). Same quadrature as `step` (a compiled loop, `_chain_loop`: this runs two or three times per
+    smoother call, and once more per fine rollout)."""
+    inputs = np.ascontiguousarray(inputs, dtype=float).reshape(-1, 2)
+    x0 = np.ascontiguousarray(x0, dtype=float)
+    S = np.empty((inputs.shape[0] + 1, 6))
+    _chain_loop(x0, inputs, float(h), float(wheelbase), S)
     return S
+
+
+@jit
+def _chain_loop(x0, inputs, h, wheelbase, S):
+    """`chain` into S (M+1, 6). Each component is x0 plus the running sum of its increments (the order of
+    the sums of the vectorised form, x0 + cumsum(increments), which this loop replaced)."""
+    for i in range(6):
+        S[0, i] = x0[i]
+    sx = sy = sp = sv = sa = sd = 0.0  # running sums of the increments
+    w0 = x0[3] * np.tan(x0[5]) / wheelbase  # yaw rate at the start of the step
+    for k in range(inputs.shape[0]):
+        j, r = inputs[k, 0], inputs[k, 1]
+        psi0, v0, a0, d0 = S[k, 2], S[k, 3], S[k, 4], S[k, 5]
+        sa += j * h
+        sd += r * h
+        sv += a0 * h + j * (0.5 * h * h)
+        S[k + 1, 4] = sa + x0[4]
+        S[k + 1, 5] = sd + x0[5]
+        v1 = sv + x0[3]
+        S[k + 1, 3] = v1
+        vm = v0 + a0 * (0.5 * h) + j * (0.125 * h * h)
+        w1 = v1 * np.tan(S[k + 1, 5]) / wheelbase
+        wm = vm * np.tan(d0 + r * (0.5 * h)) / wheelbase
+        sp += (h / 6.0) * (w0 + 4.0 * wm + w1)
+        psi1 = sp + x0[2]
+        S[k + 1, 2] = psi1
+        psim = 0.5 * (psi0 + psi1) + (h / 8.0) * (w0 - w1)
+        sx += (h / 6.0) * (v0 * np.cos(psi0) + 4.0 * vm * np.cos(psim) + v1 * np.cos(psi1))
+        sy += (h / 6.0) * (v0 * np.sin(psi0) + 4.0 * vm * np.sin(psim) + v1 * np.sin(psi1))
+        S[k + 1, 0] = sx + x0[0]
+        S[k + 1, 1] = sy + x0[1]
+        w0 = w1
 
 
 def rollout(initial_state, inputs: np.ndarray, dt: float, params: VehicleParameters | None = None,

@@ -8,9 +8,10 @@ linearisation is usually good enough: no second SQP pass); the rollout of a solu
 second pass, run only when the linearisation gap exceeds `sqp_gap_m`.
 
 The sparsity pattern depends only on N: the OSQP problem is set up once, and each solve writes the
-time-varying entries into preallocated CSC data vectors through index maps computed at build time (one
-vectorised scatter for A, one for P), then calls `update` (a numeric refactorisation, no symbolic one).
-Primal and dual warm starts are both shifted in time with precomputed interpolation maps.
+time-varying entries into copies of the CSC data and bound templates through index maps computed at build
+time, then calls `update` (a numeric refactorisation, no symbolic one). The writes are compiled loops over
+the knots (`align2act.core.jit`): on 16 knots the tens of numpy calls of a vectorised form cost more than
+the solve. Primal and dual warm starts are both shifted in time with precomputed interpolation maps.
 """
 from __future__ import annotations
 
@@ -20,10 +21,12 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from .common import fallback, finalize, guarded_solve, nominal_inputs
+from align2act.core.jit import jit
+
+from .common import fallback, finalize, guarded_solve, nominal_inputs, project_inputs
 from .config import MPCConfig
 from .model import JAC_VAR, chain, jac_const, step_partials
-from .reference import GridReference
+from .reference import GridReference, prepare
 from .types import InitialState, MPCResult, Reference
 
 INF = 1e30  # OSQP_INFTY: passing it directly spares the wrapper's clipping
@@ -68,6 +71,93 @@ def _shift_map(count: int, stride: int, base: int, frac: float, first: int = 0):
             (base + stride * (first + k1)[:, None] + c).ravel(), np.repeat(w, stride))
 
 
+@jit
+def _shift_into(src, dest, i0, i1, w, out):
+    """out[dest] = (1 - w) src[i0] + w src[i1]: a block shifted in time by a `_shift_map`."""
+    for n in range(dest.size):
+        out[dest[n]] = (1.0 - w[n]) * src[i0[n]] + w[n] * src[i1[n]]
+
+
+@jit
+def _nominal_rows(xbar, ubar, x0, F, D, h, r_box, r_bern, r_inp, a_dyn, Ax, l, u):
+    """The rows that hold the nominal itself: the linearised dynamics (the step Jacobian's varying entries
+    -D (N, 17) into Ax at `a_dyn` (17, N); right-hand sides x0 - xbar_0 and F_k - xbar_{k+1}, F (N, 6) the
+    step from the nominal), and the box, Bernstein and input bounds shifted by the nominal (the templates
+    l, u hold the absolute box and input bounds)."""
+    n = ubar.shape[0]
+    for i in range(6):
+        l[i] = u[i] = x0[i] - xbar[0, i]
+    for k in range(n):
+        for i in range(6):
+            l[6 * (k + 1) + i] = u[6 * (k + 1) + i] = F[k, i] - xbar[k + 1, i]
+        for i in range(17):
+            Ax[a_dyn[i, k]] = -D[k, i]
+    for k in range(n + 1):
+        for i in range(3):
+            l[r_box + 3 * k + i] -= xbar[k, 3 + i]
+            u[r_box + 3 * k + i] -= xbar[k, 3 + i]
+    l[r_bern] = -INF  # v_0 + a_0 dt/2 is fixed by the initial state
+    for k in range(1, n):
+        l[r_bern + k] = -(xbar[k, 3] + (0.5 * h) * xbar[k, 4])
+    for k in range(n):
+        for j in range(2):
+            l[r_inp + 2 * k + j] -= ubar[k, j]
+            u[r_inp + 2 * k + j] -= ubar[k, j]
+
+
+@jit
+def _soft_rows(xbar, ubar, L, lat_max, yr_max, ya_max, r_lat, r_yr, r_ya, a_lat, a_yr, a_ya, Ax, l, u):
+    """The soft bounds linearised about the nominal, two rows each (g - s <= b, g + s >= -b): lateral
+    acceleration v^2 tan(delta) / L and yaw rate v tan(delta) / L per knot, yaw acceleration
+    (a tan(delta) + v delta_rate sec^2(delta)) / L per step. Gradients into Ax at `a_lat`, `a_yr` (side, [v,
+    delta], K) and `a_ya` (side, [v, a, delta, delta_rate], N); the bounds less g at the nominal into u, l."""
+    n = ubar.shape[0]
+    for k in range(n + 1):
+        v, a, d = xbar[k, 3], xbar[k, 4], xbar[k, 5]
+        tn = np.tan(d)
+        sec2 = 1.0 + tn * tn
+        lat_v, lat_d = 2.0 * v * tn / L, v * v * sec2 / L
+        yr_v, yr_d = tn / L, v * sec2 / L
+        for side in range(2):
+            Ax[a_lat[side, 0, k]], Ax[a_lat[side, 1, k]] = lat_v, lat_d
+            Ax[a_yr[side, 0, k]], Ax[a_yr[side, 1, k]] = yr_v, yr_d
+        lat_g, yr_g = v * v * tn / L, v * tn / L
+        u[r_lat + 2 * k], l[r_lat + 2 * k + 1] = lat_max - lat_g, -lat_max - lat_g
+        u[r_yr + 2 * k], l[r_yr + 2 * k + 1] = yr_max - yr_g, -yr_max - yr_g
+        if k < n:
+            r = ubar[k, 1]
+            grad = (r * sec2 / L, tn / L, (a * sec2 + 2.0 * v * r * sec2 * tn) / L, v * sec2 / L)
+            for side in range(2):
+                for i in range(4):
+                    Ax[a_ya[side, i, k]] = grad[i]
+            ya_g = (a * tn + v * r * sec2) / L
+            u[r_ya + 2 * k], l[r_ya + 2 * k + 1] = ya_max - ya_g, -ya_max - ya_g
+
+
+@jit
+def _cost_terms(xbar, ubar, ref, wk, diag_x, diag_u, w_lon, w_lat, p_pos, Px, q):
+    """The tracking cost about the nominal: per knot the position-error block weighted w_lon along and w_lat
+    across the reference heading (2 M, M = wk R diag(w_lon, w_lat) R^T; into Px at `p_pos` (3, K): xx, yy,
+    xy), and the linear term q = 2 W e of the error e = xbar - ref (acceleration absolute: e_a = a)."""
+    n = ubar.shape[0]
+    for k in range(n + 1):
+        ct, st = np.cos(ref[k, 2]), np.sin(ref[k, 2])
+        mxx = wk[k] * (w_lon * ct * ct + w_lat * st * st)
+        myy = wk[k] * (w_lon * st * st + w_lat * ct * ct)
+        mxy = wk[k] * (w_lon - w_lat) * ct * st
+        Px[p_pos[0, k]], Px[p_pos[1, k]], Px[p_pos[2, k]] = 2.0 * mxx, 2.0 * myy, 2.0 * mxy
+        ex, ey = xbar[k, 0] - ref[k, 0], xbar[k, 1] - ref[k, 1]
+        q[6 * k] = 2.0 * (mxx * ex + mxy * ey)
+        q[6 * k + 1] = 2.0 * (myy * ey + mxy * ex)
+        for i in range(2, 6):
+            e = xbar[k, i] if i == 4 else xbar[k, i] - ref[k, i]
+            q[6 * k + i] = 2.0 * diag_x[k, i] * e
+    o = 6 * (n + 1)
+    for k in range(n):
+        for j in range(2):
+            q[o + 2 * k + j] = 2.0 * (diag_u[k, j] * ubar[k, j])
+
+
 class OsqpSmoother:
     """Persistent, warm-started OSQP LTV-QP smoother."""
 
@@ -92,14 +182,13 @@ class OsqpSmoother:
         iu = lambda k, j: self.nX + 2 * np.asarray(k) + j
 
         A = _Pattern()
-        const, var = [], []  # (block, values) written once / block ids written every solve, in order
+        const = []  # (block, value) written once; the varying blocks are kept by name (their dest arrays)
         # dynamics: rows 0..5 initial condition, rows 6(k+1)+i for step k
         const.append((A.add(np.arange(6), ix(0, np.arange(6))), 1.0))
         const.append((A.add(6 + np.arange(6 * N), 6 + np.arange(6 * N)), 1.0))
-        # step Jacobian: varying entries (model.JAC_VAR, one scatter per solve) and constants (once)
+        # step Jacobian: varying entries (model.JAC_VAR, written every solve) and constants (once)
         col = lambda k, jc: ix(k, jc) if jc < 6 else iu(k, jc - 6)
-        for rr, cc in JAC_VAR:
-            var.append(A.add(6 * (kn + 1) + rr, col(kn, cc)))
+        dyn = [A.add(6 * (kn + 1) + rr, col(kn, cc)) for rr, cc in JAC_VAR]
         for (rr, cc), val in jac_const(c.dt):
             const.append((A.add(6 * (kn + 1) + rr, col(kn, cc)), -val))
         row = 6 * K
@@ -115,23 +204,24 @@ class OsqpSmoother:
         ns = self.nz - self.o_lat
         const.append((A.add(row + np.arange(ns), self.o_lat + np.arange(ns)), 1.0)); row += ns
         self.r_lat = row  # 2 rows per knot: g - s <= b, g + s >= -b
-        for o_s, cnt in ((self.o_lat, K), (self.o_yr, K)):
+        soft = {}  # [side][d/dv, d/d delta] blocks of the lateral-acceleration and yaw-rate rows
+        for name, o_s, cnt in (("lat", self.o_lat, K), ("yr", self.o_yr, K)):
+            soft[name] = []
             for side in (0, 1):
                 rr = row + 2 * np.arange(cnt) + side
-                var.append(A.add(rr, ix(np.arange(cnt), 3)))
-                var.append(A.add(rr, ix(np.arange(cnt), 5)))
+                soft[name].append([A.add(rr, ix(np.arange(cnt), 3)), A.add(rr, ix(np.arange(cnt), 5))])
                 const.append((A.add(rr, o_s + np.arange(cnt)), -1.0 if side == 0 else 1.0))
             row += 2 * cnt
         self.r_yr = self.r_lat + 2 * K
         self.r_ya = row
+        ya = []  # [side][d/dv, d/da, d/d delta, d/d delta_rate]
         for side in (0, 1):
             rr = row + 2 * kn + side
-            for col in (ix(kn, 3), ix(kn, 4), ix(kn, 5), iu(kn, 1)):
-                var.append(A.add(rr, col))
+            ya.append([A.add(rr, col) for col in (ix(kn, 3), ix(kn, 4), ix(kn, 5), iu(kn, 1))])
             const.append((A.add(rr, self.o_ya + kn), -1.0 if side == 0 else 1.0))
         row += 2 * N
         self.r_stop = row  # n . p_k - s_stop <= n . p_stop, k = 1..N
-        var.append(A.add(row + kn, ix(kn + 1, 0))); var.append(A.add(row + kn, ix(kn + 1, 1)))
+        stop = [A.add(row + kn, ix(kn + 1, 0)), A.add(row + kn, ix(kn + 1, 1))]
         const.append((A.add(row + kn, np.full(N, self.o_stop)), -1.0))
         row += N
         self.m = row
@@ -139,7 +229,11 @@ class OsqpSmoother:
         self.Ax0 = np.zeros(self.A.nnz)
         for b, val in const:
             self.Ax0[A.dest[b]] = val
-        self._A_var = np.concatenate([A.dest[b] for b in var])
+        # positions in A's CSC data of the varying entries, by block: (17, N), (2, 2, K) twice, (2, 4, N), (2, N)
+        dest = lambda blocks: np.array([[A.dest[b] for b in side] for side in blocks])
+        self._A_dyn = np.array([A.dest[b] for b in dyn])
+        self._A_lat, self._A_yr, self._A_ya = dest(soft["lat"]), dest(soft["yr"]), dest(ya)
+        self._A_stop = np.array([A.dest[b] for b in stop])
 
         # cost: stage weights scaled by dt so N = 16 and N = 80 weigh the same horizon alike
         P = _Pattern()
@@ -154,18 +248,21 @@ class OsqpSmoother:
         Pd = 2.0 * np.concatenate([self.diagX.ravel(), self.diagU.ravel(), np.full(ns, c.w_slack_l2)])
         self.Px0 = np.zeros(self.P.nnz)
         self.Px0[P.dest[pd]] = Pd
-        self._P_var = np.concatenate([P.dest[pd][ix(kk, 0)], P.dest[pd][ix(kk, 1)], P.dest[pc]])
+        self._P_pos = np.array([P.dest[pd][ix(kk, 0)], P.dest[pd][ix(kk, 1)], P.dest[pc]])  # (3, K): xx, yy, xy
         self.q0 = np.zeros(self.nz)
         self.q0[self.o_lat:self.o_stop] = c.w_slack_l1
         self.q0[self.o_stop] = c.w_stop_l1
 
-        # bound templates: the per-solve parts are overwritten
+        # bound templates: the box and input rows hold the absolute bounds (a solve subtracts the nominal),
+        # the slack rows 0, the rest infinities or overwritten every solve
         self.l0 = np.full(self.m, -INF); self.u0 = np.full(self.m, INF)
-        self.box_l = np.tile([c.v_min, c.a_min, -c.delta_max], (K, 1)); self.box_l[0] = -INF
-        self.box_u = np.tile([INF, c.a_max, c.delta_max], (K, 1)); self.box_u[0] = INF
-        self.inp_l = np.tile([-c.jerk_max, -c.delta_rate_max], (N, 1))
-        self.inp_u = -self.inp_l
+        box_l = np.tile([c.v_min, c.a_min, -c.delta_max], (K, 1)); box_l[0] = -INF
+        box_u = np.tile([INF, c.a_max, c.delta_max], (K, 1)); box_u[0] = INF
+        self.l0[self.r_box:self.r_bern] = box_l.ravel(); self.u0[self.r_box:self.r_bern] = box_u.ravel()
+        self.l0[self.r_inp:self.r_slk] = np.tile([-c.jerk_max, -c.delta_rate_max], N)
+        self.u0[self.r_inp:self.r_slk] = np.tile([c.jerk_max, c.delta_rate_max], N)
         self.l0[self.r_slk:self.r_slk + ns] = 0.0
+        self._u_lo, self._u_hi = np.array([-c.jerk_max, -c.delta_rate_max]), np.array([c.jerk_max, c.delta_rate_max])
 
         # time-shift maps for the warm start (fraction of a knot per call period)
         frac = c.call_period_s / c.dt
@@ -178,8 +275,7 @@ class OsqpSmoother:
               _shift_map(N, 2, self.r_ya, frac), _shift_map(N, 1, self.r_stop, frac)]
         cat = lambda bl: tuple(np.concatenate([b[i] for b in bl]) for i in range(4))
         self._zshift, self._yshift = cat(zb), cat(yb)
-        uk = _shift_map(N, 2, 0, frac)
-        self._ushift = (uk[1], uk[2], uk[3])
+        self._ushift = _shift_map(N, 2, 0, frac)
         self._r_stop_slack = self.r_slk + 2 * K + N  # the stop slack's bound row: not time-indexed, kept
 
         # set up on real numbers (a straight cruise), so the equality rows, the scaling and rho start from
@@ -193,6 +289,20 @@ class OsqpSmoother:
                           time_limit=c.time_limit_s, polishing=c.polish, warm_starting=True, adaptive_rho=True,
                           adaptive_rho_interval=c.osqp_rho_interval, check_termination=c.osqp_check_every,
                           scaling=c.osqp_scaling, rho=c.osqp_rho, scaled_termination=False)
+        self._ready_kernels()
+
+    def _ready_kernels(self):
+        """Compile (or load from numba's cache) the loops that a first, cold solve may not reach: the warm
+        start's time shifts, the projection onto the hard bounds, a reference kept as it is. A planner's
+        warm-up runs one cold step before any timed one (align2act/sim/warmup.py); this makes it cover the
+        rest. The solver and the warm start are left untouched."""
+        c = self.cfg
+        _shift_into(np.zeros(self.nz), *self._zshift, np.zeros(self.nz))
+        g = self._cruise_grid(10.0)
+        u = nominal_inputs(g.states, c)
+        finalize(g.x0, u, g, c, status="", success=True, iterations=0, solve_time_s=0.0, sqp_passes=0)
+        project_inputs(g.x0, u, c, target=g.states)
+        prepare(Reference(g.times[1:], g.states[1:, :3]), InitialState(0.0, 0.0, 0.0, 10.0), c)
 
     def _cruise_grid(self, v: float) -> GridReference:
         t = np.arange(self.N + 1) * self.cfg.dt
@@ -205,60 +315,28 @@ class OsqpSmoother:
 
     # ---------------------------------------------------------------- assembly
     def _assemble(self, g: GridReference, xbar: np.ndarray, ubar: np.ndarray):
-        """QP data (Px, Ax, q, l, u) for deviations from the nominal (xbar (N+1, 6), ubar (N, 2))."""
-        c, N = self.cfg, self.N
-        K = N + 1
+        """QP data (Px, Ax, q, l, u) for deviations from the nominal (xbar (N+1, 6), ubar (N, 2)): copies of
+        the templates with the varying entries written by the compiled loops below (tens of numpy calls on
+        16-row arrays cost most of a solve)."""
+        c = self.cfg
         L = c.vehicle.wheelbase
+        xbar = np.ascontiguousarray(xbar, dtype=float)
+        ubar = np.ascontiguousarray(ubar, dtype=float)
+        ref = np.ascontiguousarray(g.states, dtype=float)
+        x0 = np.ascontiguousarray(g.x0, dtype=float)
         F, D = step_partials(xbar[:-1], ubar, c.dt, L)
-        v, a, d = xbar[:, 3], xbar[:, 4], xbar[:, 5]
-        tn = np.tan(d); sec2 = 1.0 + tn * tn
-        r = ubar[:, 1]
-        vn, an, tnn, s2n = v[:-1], a[:-1], tn[:-1], sec2[:-1]
-        lat_v = 2 * v * tn / L; lat_d = v * v * sec2 / L
-        yr_v = tn / L; yr_d = v * sec2 / L
-        ya_a = tnn / L; ya_v = r * s2n / L; ya_d = (an * s2n + 2 * vn * r * s2n * tnn) / L; ya_r = vn * s2n / L
-        stop_n = g.stop_normal if g.stop_normal is not None else np.zeros(2)
-        ya = (ya_v, ya_a, ya_d, ya_r)
-        Ax = self.Ax0.copy()
-        Ax[self._A_var] = np.concatenate([-D.T.ravel(),
-                                          lat_v, lat_d, lat_v, lat_d, yr_v, yr_d, yr_v, yr_d, *ya, *ya,
-                                          np.full(N, stop_n[0]), np.full(N, stop_n[1])])
-
-        l = self.l0.copy(); u = self.u0.copy()
-        l[:6] = u[:6] = g.x0 - xbar[0]
-        l[6:6 * K] = u[6:6 * K] = (F - xbar[1:]).ravel()
-        l[self.r_box:self.r_box + 3 * K] = (self.box_l - xbar[:, 3:6]).ravel()
-        u[self.r_box:self.r_box + 3 * K] = (self.box_u - xbar[:, 3:6]).ravel()
-        bern = -(xbar[:-1, 3] + 0.5 * c.dt * xbar[:-1, 4])
-        bern[0] = -INF
-        l[self.r_bern:self.r_bern + N] = bern
-        l[self.r_inp:self.r_inp + 2 * N] = (self.inp_l - ubar).ravel()
-        u[self.r_inp:self.r_inp + 2 * N] = (self.inp_u - ubar).ravel()
-        lat_g = v * v * tn / L; yr_g = v * tn / L; ya_g = (an * tnn + vn * r * s2n) / L
-        for r0, gval, b, cnt in ((self.r_lat, lat_g, c.lat_accel_max, K), (self.r_yr, yr_g, c.yaw_rate_max, K),
-                                 (self.r_ya, ya_g, c.yaw_accel_max, N)):
-            u[r0:r0 + 2 * cnt:2] = b - gval
-            l[r0 + 1:r0 + 2 * cnt:2] = -b - gval
+        Ax, l, u = self.Ax0.copy(), self.l0.copy(), self.u0.copy()
+        _nominal_rows(xbar, ubar, x0, F, D, float(c.dt), self.r_box, self.r_bern, self.r_inp, self._A_dyn, Ax, l, u)
+        _soft_rows(xbar, ubar, float(L), float(c.lat_accel_max), float(c.yaw_rate_max), float(c.yaw_accel_max),
+                   self.r_lat, self.r_yr, self.r_ya, self._A_lat, self._A_yr, self._A_ya, Ax, l, u)
         if g.stop_normal is not None:
+            Ax[self._A_stop[0]], Ax[self._A_stop[1]] = g.stop_normal[0], g.stop_normal[1]
             bound = g.stop_point @ g.stop_normal - xbar[1:, :2] @ g.stop_normal
-            u[self.r_stop:self.r_stop + N] = np.where(g.stop_active[1:], bound, INF)
-
-        ref = g.states
-        ct, st = np.cos(ref[:, 2]), np.sin(ref[:, 2])
-        wk = self.wk
-        mxx = wk * (c.w_lon * ct * ct + c.w_lat * st * st)
-        myy = wk * (c.w_lon * st * st + c.w_lat * ct * ct)
-        mxy = wk * (c.w_lon - c.w_lat) * ct * st
-        Px = self.Px0.copy()
-        Px[self._P_var] = 2.0 * np.concatenate([mxx, myy, mxy])
-        e = xbar - ref
-        e[:, 4] = xbar[:, 4]  # acceleration is penalised absolutely (comfort), not against the reference
-        q = self.q0.copy()
-        qX = 2.0 * self.diagX * e
-        qX[:, 0] = 2.0 * (mxx * e[:, 0] + mxy * e[:, 1])
-        qX[:, 1] = 2.0 * (myy * e[:, 1] + mxy * e[:, 0])
-        q[:self.nX] = qX.ravel()
-        q[self.nX:self.o_lat] = 2.0 * (self.diagU * ubar).ravel()
+            u[self.r_stop:self.r_stop + self.N] = np.where(g.stop_active[1:], bound, INF)
+        # (no stop: the stop rows' entries stay 0 and their bounds INF, as in the templates)
+        Px, q = self.Px0.copy(), self.q0.copy()
+        _cost_terms(xbar, ubar, ref, self.wk, self.diagX, self.diagU, float(c.w_lon), float(c.w_lat), self._P_pos,
+                    Px, q)
         return Px, Ax, q, l, u
 
     def _load(self, g, xbar, ubar):
@@ -274,20 +352,19 @@ class OsqpSmoother:
         if not (c.warm_start and self._prev is not None):
             return self._cold_nominal(g) + (None, None)
         U, z, y = self._prev
-        i0, i1, w = self._ushift
-        Uf = U.ravel()
-        ubar = ((1.0 - w) * Uf[i0] + w * Uf[i1]).reshape(-1, 2)
-        np.clip(ubar, [-c.jerk_max, -c.delta_rate_max], [c.jerk_max, c.delta_rate_max], out=ubar)
+        ubar = np.empty_like(U)
+        _shift_into(U.reshape(-1), *self._ushift, ubar.reshape(-1))
+        np.minimum(np.maximum(ubar, self._u_lo, out=ubar), self._u_hi, out=ubar)
         xbar = chain(g.x0, ubar, c.dt, c.vehicle.wheelbase)
         dest, i0, i1, w = self._zshift
         dz = np.zeros(self.nz)
-        dz[dest] = (1.0 - w) * z[i0] + w * z[i1]
+        _shift_into(z, dest, i0, i1, w, dz)
         dz[self.o_stop] = z[self.o_stop]
         dest, i0, i1, w = self._yshift
         y0 = np.zeros(self.m)
-        y0[dest] = (1.0 - w) * y[i0] + w * y[i1]
+        _shift_into(y, dest, i0, i1, w, y0)
         y0[self._r_stop_slack] = y[self._r_stop_slack]
-        if not np.all(np.isfinite(xbar)):
+        if not np.isfinite(xbar).all():
             return self._cold_nominal(g) + (None, None)
         if xbar[:, 3].min() < _V_NOMINAL_MIN:
             # a plan that stops: linearising about a stopped, shifted plan leaves ADMM with many degenerate
@@ -310,7 +387,6 @@ class OsqpSmoother:
         c, N = self.cfg, self.N
         xbar, ubar, dz0, y0 = self._nominal(g)
         iters, passes, status = 0, 0, "unsolved"
-        ulo, uhi = np.array([-c.jerk_max, -c.delta_rate_max]), np.array([c.jerk_max, c.delta_rate_max])
         while True:
             self._load(g, xbar, ubar)
             if dz0 is None:
@@ -321,14 +397,17 @@ class OsqpSmoother:
             iters += int(res.info.iter)
             status = str(res.info.status)
             x = res.x
-            if x is None or not np.all(np.isfinite(x)) or status not in _OK_STATUS:
+            if x is None or not np.isfinite(x).all() or status not in _OK_STATUS:
                 self.reset()
                 return fallback(g, c, status=status, iterations=iters, sqp_passes=passes,
                                 solve_time_s=time.perf_counter() - t0, message=f"OSQP: {status}")
             X = x[:self.nX].reshape(N + 1, 6) + xbar
-            U = np.clip(x[self.nX:self.o_lat].reshape(N, 2) + ubar, ulo, uhi)
+            U = x[self.nX:self.o_lat].reshape(N, 2) + ubar
+            np.minimum(np.maximum(U, self._u_lo, out=U), self._u_hi, out=U)  # np.clip, without its overhead
             roll = chain(g.x0, U, c.dt, c.vehicle.wheelbase)
-            gap = float(np.sqrt(np.max(((roll[:, :2] - X[:, :2]) ** 2).sum(1))))
+            err = roll[:, :2] - X[:, :2]
+            err *= err
+            gap = float(np.sqrt((err[:, 0] + err[:, 1]).max()))
             if gap <= c.sqp_gap_m or passes >= c.sqp_max_passes:
                 break
             # relinearise about the dynamically consistent rollout of this solution: primal deviation 0

@@ -10,9 +10,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from scipy.interpolate import CubicSpline
+
+from align2act.core.jit import jit
 
 from .config import MPCConfig
 from .types import InitialState, Reference
@@ -59,16 +62,33 @@ def sanitize_initial(init: InitialState, cfg: MPCConfig, notes: list[str]) -> np
     return np.array(x)
 
 
-def _unwrap(a: np.ndarray) -> np.ndarray:
-    """np.unwrap for a 1-D angle array, with fewer passes (it runs on every call)."""
-    if a.size < 2:
-        return a.copy()
-    d = np.diff(a)
+@jit
+def _unwrap(a):
+    """np.unwrap of a 1-D angle array (a compiled loop: it runs on every call). Each step's jump is taken
+    modulo 2 pi, and the output is a[0] plus the running sum of the corrected steps (np.unwrap's order)."""
     out = np.empty_like(a)
+    if a.size == 0:
+        return out
     out[0] = a[0]
-    np.cumsum(d - (2.0 * np.pi) * np.round(d / (2.0 * np.pi)), out=out[1:])
-    out[1:] += a[0]
+    acc = 0.0
+    for i in range(1, a.size):
+        d = a[i] - a[i - 1]
+        acc += d - (2.0 * np.pi) * np.rint(d / (2.0 * np.pi))
+        out[i] = acc + a[0]
     return out
+
+
+@jit
+def _rows_clean(t, p):
+    """Whether every reference row is finite with t > 1e-9 and the times increase by more than 1e-6: then
+    `_clean_rows` has nothing to drop or reorder."""
+    for i in range(t.size):
+        if not (np.isfinite(t[i]) and t[i] > 1e-9) or (i > 0 and not t[i] - t[i - 1] > 1e-6):
+            return False
+        for j in range(p.shape[1]):
+            if not np.isfinite(p[i, j]):
+                return False
+    return True
 
 
 def _clean_rows(ref: Reference, notes: list[str]):
@@ -92,6 +112,8 @@ def _clean_rows(ref: Reference, notes: list[str]):
         except (TypeError, ValueError):
             notes.append("reference speeds not numeric; ignored")
             sp = None
+    if sp is None and _rows_clean(np.ascontiguousarray(t), np.ascontiguousarray(p)):
+        return t, p, None  # the usual case: nothing to drop, reorder or clip (the caller's arrays, read only)
     ok = np.isfinite(t) & np.all(np.isfinite(p), axis=1) & (t > 1e-9)
     if not np.all(ok):
         notes.append(f"{int((~ok).sum())} reference rows dropped (non-finite or t <= 0)")
@@ -115,24 +137,35 @@ def _clean_rows(ref: Reference, notes: list[str]):
 class _Path:
     """Positions and headings as functions of reference time (not-a-knot cubic splines through the poses,
     linear extrapolation past the last pose). A spline is linear in its data, so the evaluation matrices
-    for a given set of knot times are computed once and cached: one call is then a few small products."""
+    for a given set of knot times are computed once and cached, stacked so that each query is one product,
+    and a query runs only when asked for: the fine velocity and acceleration always (speed, curvature), the
+    grid values when the reference is kept as it is, the fine positions when it is re-timed or has a stop."""
 
     _cache: dict = {}
 
     def __init__(self, t, xy, psi, t_fine, t_grid):
-        key = (np.round(t, 9).tobytes(), len(t_fine), float(t_fine[-1]), len(t_grid), float(t_grid[-1]))
+        # knot times to 1e-9 (the classes of np.round(t, 9), one ufunc call instead of three)
+        key = (np.rint(t * 1e9).tobytes(), len(t_fine), float(t_fine[-1]), len(t_grid), float(t_grid[-1]))
         ops = self._cache.get(key)
         if ops is None:
             ops = self._operators(t, t_fine, t_grid)
             if len(self._cache) > 64:
                 self._cache.clear()
             self._cache[key] = ops
-        data = np.column_stack([xy, psi])  # (K, 3)
-        self.fine = [m @ data for m in ops[0]]  # pos+psi, vel, acc at t_fine
-        self.grid = [m @ data for m in ops[1]]
+        self._ops = ops
+        self._data = np.empty((len(t), 3))  # (K, 3): x, y, psi
+        self._data[:, :2], self._data[:, 2] = xy, psi
+        self._t_end, self._psi_end = t[-1], psi[-1]
+        self._t_fine, self._t_grid = t_fine, t_grid
+        self._fine_pose = None
+        nf = len(t_fine)
+        va = ops[0] @ self._data[:, :2]
+        self.fine_vel, self.fine_acc = va[:nf], va[nf:]  # (nf, 2) each
 
     @staticmethod
     def _operators(t, t_fine, t_grid):
+        """(velocity; acceleration at t_fine), position at t_fine, (position; velocity; acceleration at
+        t_grid): each a matrix over the K knot values."""
         eye = np.eye(len(t))
         cs = CubicSpline(t, eye, bc_type="not-a-knot", axis=0)
         d1, d2 = cs.derivative(1), cs.derivative(2)
@@ -147,14 +180,86 @@ class _Path:
             return out
 
         mf, mg = mats(t_fine), mats(t_grid)
-        return mf, mg
+        return np.vstack(mf[1:]), mf[0], np.vstack(mg)
 
-    @staticmethod
-    def split(vals, tq, t_end, psi_end):
-        p, v, a = vals
-        psi = p[:, 2].copy()
-        psi[tq > t_end] = psi_end
-        return p[:, :2], v[:, :2], a[:, :2], psi
+    def _heading(self, vals, tq):
+        psi = vals[:, 2].copy()
+        psi[tq > self._t_end] = self._psi_end
+        return psi
+
+    def fine_pose(self):
+        """Positions (nf, 2) and headings (nf,) on the fine grid (computed on the first call)."""
+        if self._fine_pose is None:
+            p = self._ops[1] @ self._data
+            self._fine_pose = p[:, :2], self._heading(p, self._t_fine)
+        return self._fine_pose
+
+    def grid(self):
+        """Positions (ng, 2), velocities, accelerations and headings (ng,) on the plan grid."""
+        ng = len(self._t_grid)
+        g = self._ops[2] @ self._data
+        return g[:ng, :2], g[ng:2 * ng, :2], g[2 * ng:, :2], self._heading(g[:ng], self._t_grid)
+
+
+@jit
+def _fine_geometry(vel, acc, h):
+    """Speed, signed curvature (0 below 0.3 m/s) and arc length (trapezoids) along the fine grid, from the
+    path's velocity and acceleration (nf, 2) there."""
+    n = vel.shape[0]
+    spd, kap, arc = np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        spd[i] = np.hypot(vel[i, 0], vel[i, 1])
+        cross = vel[i, 0] * acc[i, 1] - vel[i, 1] * acc[i, 0]
+        kap[i] = cross / max(spd[i], 0.3) ** 3.0 if spd[i] > 0.3 else 0.0
+    s = 0.0
+    arc[0] = 0.0
+    for i in range(1, n):
+        s += 0.5 * (spd[i] + spd[i - 1]) * h
+        arc[i] = s
+    return spd, kap, arc
+
+
+@jit
+def _speed_and_accel(vel, acc):
+    """Speed |v| and tangential acceleration v.a / |v| (0 below 1e-6 m/s) from velocity and acceleration
+    (n, 2)."""
+    n = vel.shape[0]
+    spd, tan_acc = np.empty(n), np.empty(n)
+    for i in range(n):
+        spd[i] = np.hypot(vel[i, 0], vel[i, 1])
+        dot = vel[i, 0] * acc[i, 0] + vel[i, 1] * acc[i, 1]
+        tan_acc[i] = dot / max(spd[i], 1e-6) if spd[i] > 1e-6 else 0.0
+    return spd, tan_acc
+
+
+@jit
+def _retime_profile(spd, kap, sf, v0, stop, s_stop, lat_max, yaw_max, decel, accel, a_min, vnew):
+    """The speed profile on the fine grid that keeps the curvature limits (lateral acceleration, yaw rate)
+    and stops before arc length s_stop (if `stop`), into vnew: a backward pass on v^2(s) (what braking at
+    `decel` can still reach), then a forward pass from the actual speed v0 (what accelerating at `accel`
+    can reach), held no lower than the hardest braking (a_min) from v0. Returns whether it lowers the
+    reference speed anywhere past the start (beyond a relative 1e-3): then the reference is re-timed.
+    Finite inputs (the spline of cleaned rows); the sums in the order of the vectorised form it replaced."""
+    n = spd.size
+    cd, ca = 2.0 * decel, 2.0 * accel
+    run = np.inf
+    for i in range(n - 1, -1, -1):  # backward: min over j >= i of (v_lim_j^2 + cd s_j), less cd s_i
+        ak = max(abs(kap[i]), 1e-9)
+        vlim = min(min(spd[i], np.sqrt(lat_max / ak)), yaw_max / ak)
+        if stop and sf[i] >= s_stop:
+            vlim = 0.0
+        run = min(run, vlim * vlim + cd * sf[i])
+        vnew[i] = run - cd * sf[i]
+    vnew[0] = v0 * v0
+    run = np.inf
+    retimed = False
+    for i in range(n):  # forward, from the actual speed
+        run = min(run, vnew[i] - ca * sf[i])
+        envelope = v0 * v0 + (2.0 * a_min) * sf[i]
+        vnew[i] = np.sqrt(max(max(run + ca * sf[i], envelope), 0.0))
+        if i > 0 and spd[i] - vnew[i] > 1e-3 * (1.0 + spd[i]):
+            retimed = True
+    return retimed
 
 
 def _stop_reference(x0: np.ndarray, cfg: MPCConfig):
@@ -167,6 +272,17 @@ def _stop_reference(x0: np.ndarray, cfg: MPCConfig):
     return t, poses, np.maximum(x0[3] - d * t, 0.0)
 
 
+@lru_cache(maxsize=8)
+def _grids(n: int, dt: float, horizon_s: float):
+    """The plan grid (n + 1 knots at dt), the fine step and the fine grid over the horizon, on which the
+    path's speed and curvature are evaluated; read-only, shared by every call with the same config."""
+    tk = np.arange(n + 1) * dt
+    hf = min(dt, 0.05)
+    tf = np.arange(int(np.ceil(horizon_s / hf)) + 1) * hf
+    tk.flags.writeable = tf.flags.writeable = False
+    return tk, hf, tf
+
+
 def prepare(ref: Reference, init: InitialState, cfg: MPCConfig) -> GridReference:
     """Sanitise the reference and put it on the plan grid (re-timed where needed). Never raises on bad values."""
     notes: list[str] = []
@@ -175,7 +291,7 @@ def prepare(ref: Reference, init: InitialState, cfg: MPCConfig) -> GridReference
     if t.size == 0:
         notes.append("no usable reference pose: planning a comfortable stop along the current heading")
         t, p, sp = _stop_reference(x0, cfg)
-    psi = _unwrap(p[:, 2])
+    psi = _unwrap(np.ascontiguousarray(p[:, 2]))
     psi += x0[2] + np.arctan2(np.sin(psi[0] - x0[2]), np.cos(psi[0] - x0[2])) - psi[0]
     xy = p[:, :2]
     if t.size == 1:  # a single target: go there from where we are
@@ -189,41 +305,25 @@ def prepare(ref: Reference, init: InitialState, cfg: MPCConfig) -> GridReference
     except (TypeError, ValueError):
         notes.append("stop_s not numeric; ignored"); stop_s = None
 
-    n = cfg.n_steps
-    tk = np.arange(n + 1) * cfg.dt
-    # fine grid along reference time for arc length, curvature and the speed profile
-    hf = min(cfg.dt, 0.05)
-    tf = np.arange(int(np.ceil(cfg.horizon_s / hf)) + 1) * hf
+    tk, hf, tf = _grids(cfg.n_steps, cfg.dt, cfg.horizon_s)
     path = _Path(t, xy, psi, tf, tk)
-    pf, vf, af, psif = _Path.split(path.fine, tf, t[-1], psi[-1])
-    pg, vg, ag, psig = _Path.split(path.grid, tk, t[-1], psi[-1])
+    spd, kap, sf = _fine_geometry(path.fine_vel, path.fine_acc, float(hf))
 
     def at(tq):  # evaluation at arbitrary reference times: linear on the fine grid
+        pf, psif = path.fine_pose()
+        vf = path.fine_vel
         return (np.column_stack([np.interp(tq, tf, pf[:, 0]), np.interp(tq, tf, pf[:, 1])]),
                 np.column_stack([np.interp(tq, tf, vf[:, 0]), np.interp(tq, tf, vf[:, 1])]),
                 np.interp(tq, tf, psif))
-    spd = np.hypot(vf[:, 0], vf[:, 1])
-    cross = vf[:, 0] * af[:, 1] - vf[:, 1] * af[:, 0]
-    kap = np.where(spd > 0.3, cross / np.maximum(spd, 0.3) ** 3, 0.0)
-    sf = np.concatenate([[0.0], np.cumsum(0.5 * (spd[1:] + spd[:-1]) * hf)])
 
     retimed = False
     s_eff = None if stop_s is None else stop_s - cfg.stop_margin_m
     if cfg.retime:
-        ak = np.maximum(np.abs(kap), 1e-9)
-        vlim = np.minimum.reduce([spd, np.sqrt(cfg.retime_lat_accel / ak), cfg.retime_yaw_rate / ak])
-        if s_eff is not None:
-            vlim = np.where(sf >= s_eff, 0.0, vlim)
-        w2 = vlim ** 2
-        # backward pass (braking reachable), then forward pass from the actual speed (acceleration reachable)
-        bwd = np.minimum.accumulate((w2 + 2 * cfg.retime_decel * sf)[::-1])[::-1] - 2 * cfg.retime_decel * sf
-        bwd[0] = x0[3] ** 2
-        fwd = np.minimum.accumulate(bwd - 2 * cfg.retime_accel * sf) + 2 * cfg.retime_accel * sf
-        envelope = x0[3] ** 2 + 2 * cfg.a_min * sf  # hardest braking from the current speed
-        vnew = np.sqrt(np.maximum(np.maximum(fwd, envelope), 0.0))
-        tol = 1e-3 * (1.0 + spd)
-        if np.any(spd[1:] - vnew[1:] > tol[1:]):
-            retimed = True
+        vnew = np.empty_like(spd)
+        retimed = _retime_profile(spd, kap, sf, float(x0[3]), s_eff is not None,
+                                  0.0 if s_eff is None else float(s_eff), float(cfg.retime_lat_accel),
+                                  float(cfg.retime_yaw_rate), float(cfg.retime_decel), float(cfg.retime_accel),
+                                  float(cfg.a_min), vnew)
     if retimed:
         ds = np.diff(sf)
         vs = vnew[1:] + vnew[:-1]
@@ -253,16 +353,17 @@ def prepare(ref: Reference, init: InitialState, cfg: MPCConfig) -> GridReference
         ak_ = np.gradient(vk, tk)
         notes.append("reference re-timed to respect curvature/stop/acceleration limits")
     else:
-        pk, vvk, aak, psik = pg, vg, ag, psig
-        vk = np.hypot(vvk[:, 0], vvk[:, 1])
-        with np.errstate(invalid="ignore", divide="ignore"):
-            ak_ = np.where(vk > 1e-6, (vvk * aak).sum(1) / np.maximum(vk, 1e-6), 0.0)
+        pk, vvk, aak, psik = path.grid()
+        vk, ak_ = _speed_and_accel(vvk, aak)
         if sp is not None:
             vk = np.interp(tk, t, sp)
         kk = np.interp(tk, tf, kap)
     L = cfg.vehicle.wheelbase
-    dk = np.clip(np.arctan(L * kk), -cfg.delta_max, cfg.delta_max)
-    states = np.column_stack([pk, psik, vk, np.clip(ak_, cfg.a_min, cfg.a_max), dk])
+    states = np.empty((tk.size, 6))
+    states[:, :2], states[:, 2], states[:, 3] = pk, psik, vk
+    # np.clip as maximum, then minimum (the same values, NaN included, without np.clip's per-call cost)
+    np.minimum(np.maximum(ak_, cfg.a_min), cfg.a_max, out=states[:, 4])
+    np.minimum(np.maximum(np.arctan(L * kk), -cfg.delta_max), cfg.delta_max, out=states[:, 5])
     states[0] = x0
     g = GridReference(times=tk, states=states, x0=x0, retimed=retimed, notes=notes)
 
