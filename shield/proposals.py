@@ -220,7 +220,7 @@ def generate_rule_proposals(prep: PreparedScene, cfg: ShieldConfig | None = None
     """Candidates along the route centerline at lateral offsets x IDM target speeds (fractions of the limit),
     each rolled out with the lead-agent- and red-light-aware IDM (motion at dt over the horizon, all
     candidates at once), then sampled at `times` (default dt * 1..horizon/dt)."""
-    return _generate(prep, [cfg or ShieldConfig()], times)[0]
+    return _generate(prep, [cfg or ShieldConfig()], times)[0][0]
 
 
 _PER_SET_FIELDS = ("error_blend_curvature", "pass_blocked")  # a config's own, within a shared rollout
@@ -249,8 +249,12 @@ def _same_caution(prep: PreparedScene, a: ShieldConfig, b: ShieldConfig) -> bool
     return all(prep.occluders(c) is None for c in (a, b))
 
 
-def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray | None) -> list[ProposalSet]:
-    """One ProposalSet per config (configs that differ only as `_blend_only` allows), rolled out together."""
+def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray | None
+              ) -> tuple[list[ProposalSet], ProposalSet, list[np.ndarray]]:
+    """One ProposalSet per config (configs that differ only as `_blend_only` allows), rolled out together.
+    A candidate that two sets share (the same offset reached over the same blend length: the usual case when
+    the blend's curvature bound does not bind) is rolled out once. Returns the sets, the distinct candidates
+    (a ProposalSet) and, per set, the rows of the distinct candidates it consists of."""
     cfg = cfgs[0]
     pc = cfg.proposals
     steps = int(round(pc.horizon / pc.rollout_dt))
@@ -262,16 +266,21 @@ def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray |
     gs, gxy, gh, glim, lat0 = _base_route(prep, length, cfg)
     passing = _pass_offsets(prep, cfgs, lat0)
     offs_c = [np.concatenate([offs, passing]) if c.proposals.pass_blocked else offs for c in cfgs]  # per set
-    first = np.cumsum([0] + [o.size for o in offs_c])
-    group = np.concatenate([np.repeat(np.arange(o.size), fracs.size) + first[i] for i, o in enumerate(offs_c)])
-    d = np.concatenate([np.repeat(o, fracs.size) for o in offs_c])      # candidate -> its offset...
-    f = np.concatenate([np.tile(fracs, o.size) for o in offs_c])       # ... its speed fraction
-    edges = np.cumsum([0] + [o.size * fracs.size for o in offs_c])   # candidate rows of each set
     slope0 = float(np.clip(np.tan(wrap_angle(prep.pose0[2] - gh[0])), -0.5, 0.5))
-    s_blend = np.concatenate([_blend_lengths(o, lat0, prep.v0, c.proposals, slope0)
-                              for o, c in zip(offs_c, cfgs)])                                       # (G,)
-    group_lat, _ = _lateral_profile(gs[None, :], s_blend[:, None], lat0, slope0,
-                                    np.concatenate(offs_c)[:, None])                                # (G, S)
+    s_blend_all = np.concatenate([_blend_lengths(o, lat0, prep.v0, c.proposals, slope0)
+                                  for o, c in zip(offs_c, cfgs)])
+    # the distinct groups (offset, blend length) of all sets; a candidate is a group x a speed fraction
+    first = np.cumsum([0] + [o.size for o in offs_c])
+    keys, inv = np.unique(np.stack([np.concatenate(offs_c), s_blend_all], axis=1), axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    offs_u, s_blend = keys[:, 0].copy(), keys[:, 1].copy()                                         # (G,)
+    nf = fracs.size
+    group = np.repeat(np.arange(offs_u.size), nf)
+    d = np.repeat(offs_u, nf)                  # candidate -> its offset...
+    f = np.tile(fracs, offs_u.size)            # ... its speed fraction
+    rows = [(inv[first[i]:first[i + 1]][:, None] * nf + np.arange(nf)[None, :]).reshape(-1)
+            for i in range(len(cfgs))]         # each set's candidates, in its own order (offset, then speed)
+    group_lat, _ = _lateral_profile(gs[None, :], s_blend[:, None], lat0, slope0, offs_u[:, None])  # (G, S)
     base = PathFrame(gxy, gh, gs)
     vcap = curve_speed_cap(gs, gh, pc.curve_lat_accel, cfg.yaw_rate_max * pc.curve_yaw_fraction,
                            pc.curve_decel)
@@ -290,15 +299,13 @@ def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray |
     ch = np.interp(s_out, gs, gh)
     poses = np.stack([cx - lat * np.sin(ch), cy + lat * np.cos(ch), wrap_angle(ch + np.arctan(dlat))], axis=-1)
     limits = np.interp(s_out, gs, glim)                # (K, T) the limit where each pose is
-    out = []
-    for i in range(len(cfgs)):
-        r = slice(edges[i], edges[i + 1])
-        p = ProposalSet(out_t, poses[r], v_out[r], a_out[r], d[r], f[r])
-        p.limits = limits[r]
-        p.route_s = s_out[r]                           # (K, T) progress along the route centerline
-        p.lateral_start = lat0
-        out.append(p)
-    return out
+    distinct = ProposalSet(out_t, poses, v_out, a_out, d, f, limits, s_out, lat0)   # route_s: progress
+    return [_rows(distinct, r) for r in rows], distinct, rows
+
+
+def _rows(p: ProposalSet, r: np.ndarray) -> ProposalSet:
+    return ProposalSet(p.times, p.poses[r], p.speeds[r], p.accels[r], p.lateral_offsets[r], p.speed_fractions[r],
+                       p.limits[r], p.route_s[r], p.lateral_start)
 
 
 def pass_offsets(prep: PreparedScene, cfg: ShieldConfig) -> np.ndarray:
@@ -530,6 +537,12 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
         for g in np.unique(groups):
             rows = groups == g
             ref[rows] = max(_reference(distance[rows], gate[rows] > 0), 1.0)
+    return _combine(pc, gate, ttc, speed_score, comfort, distance, ref)
+
+
+def _combine(pc, gate, ttc, speed_score, comfort, distance, ref) -> Scores:
+    """Scores from the terms: gates x the weighted mean of progress (distance / ref, clipped), TTC, speed
+    limit and comfort."""
     progress = np.clip(distance / ref, 0.0, 1.0)
     wsum = pc.weight_progress + pc.weight_ttc + pc.weight_speed_limit + pc.weight_comfort
     total = gate * (pc.weight_progress * progress + pc.weight_ttc * ttc + pc.weight_speed_limit * speed_score
@@ -559,19 +572,16 @@ def plan_with_rules_multi(prep: PreparedScene, cfgs: list[ShieldConfig],
     todo = list(range(len(cfgs)))
     while todo:
         batch = [i for i in todo if _blend_only(cfgs[todo[0]], cfgs[i]) and _same_caution(prep, cfgs[todo[0]], cfgs[i])]
-        sets = _generate(prep, [cfgs[i] for i in batch], times)
-        # the scorer's terms do not depend on the blend either: one call scores every set
-        sub = _score_subset(sets[0].times)
-        k = [c.poses.shape[0] for c in sets]
-        sc = score_proposals(prep, sets[0].times[sub], np.concatenate([c.poses[:, sub] for c in sets]),
-                             cfgs[batch[0]], limits=np.concatenate([c.limits[:, sub] for c in sets]),
-                             progress=np.concatenate([c.route_s[:, -1] for c in sets]),
-                             route_s=np.concatenate([c.route_s[:, sub] for c in sets]),
-                             groups=np.repeat(np.arange(len(sets)), k))
-        edges = np.concatenate([[0], np.cumsum(k)])
-        for j, (i, cand) in enumerate(zip(batch, sets)):
-            r = slice(edges[j], edges[j + 1])
-            part = Scores(*(getattr(sc, f.name)[r] for f in dataclasses.fields(Scores)))
+        sets, distinct, rows = _generate(prep, [cfgs[i] for i in batch], times)
+        # the scorer's terms do not depend on the blend either: the distinct candidates are scored once, and
+        # each set's progress is then taken relative to its own best (as if it were scored alone)
+        sub = _score_subset(distinct.times)
+        sc = score_proposals(prep, distinct.times[sub], distinct.poses[:, sub], cfgs[batch[0]],
+                             limits=distinct.limits[:, sub], progress=distinct.route_s[:, -1],
+                             route_s=distinct.route_s[:, sub], reference_progress=1.0)
+        for i, cand, r in zip(batch, sets, rows):
+            part = _combine(cfgs[batch[0]].proposals, sc.gate[r], sc.ttc[r], sc.speed_limit[r], sc.comfort[r],
+                            sc.distance[r], max(_reference(sc.distance[r], sc.gate[r] > 0), 1.0))
             out[i] = _best(prep, cand, cfgs[i], part)
         todo = [i for i in todo if i not in batch]
     return out
