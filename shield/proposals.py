@@ -227,11 +227,26 @@ _PER_SET_FIELDS = ("error_blend_curvature", "pass_blocked")  # a config's own, w
 _OCCLUDER_FIELDS = ("occluder_caution", "occluder_speed", "occluder_min_length", "occluder_lateral")
 
 
+_BLEND_ONLY: dict[tuple[int, int], tuple[ShieldConfig, ShieldConfig, bool]] = {}
+
+
 def _blend_only(a: ShieldConfig, b: ShieldConfig) -> bool:
     """a and b differ at most in how the lateral error is blended out (error_blend_curvature) and whether they
     pass blocked lanes: their candidates can then share one rollout (each candidate's row of it is computed
     independently).
-    Compared field by field: building a comparison config would run its validation at every step."""
+    Compared field by field (building a comparison config would run its validation), once per pair of config
+    objects (the pipeline asks at every step; the cache holds both, so their ids stay theirs)."""
+    hit = _BLEND_ONLY.get((id(a), id(b)))
+    if hit is not None and hit[0] is a and hit[1] is b:
+        return hit[2]
+    if len(_BLEND_ONLY) > 64:
+        _BLEND_ONLY.clear()
+    same = _fields_blend_only(a, b)
+    _BLEND_ONLY[(id(a), id(b))] = (a, b, same)
+    return same
+
+
+def _fields_blend_only(a: ShieldConfig, b: ShieldConfig) -> bool:
     if a == b:
         return True
     pa, pb = a.proposals, b.proposals
@@ -271,9 +286,10 @@ def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray |
                                   for o, c in zip(offs_c, cfgs)])
     # the distinct groups (offset, blend length) of all sets; a candidate is a group x a speed fraction
     first = np.cumsum([0] + [o.size for o in offs_c])
-    keys, inv = np.unique(np.stack([np.concatenate(offs_c), s_blend_all], axis=1), axis=0, return_inverse=True)
-    inv = inv.reshape(-1)
-    offs_u, s_blend = keys[:, 0].copy(), keys[:, 1].copy()                                         # (G,)
+    index: dict[tuple[float, float], int] = {}
+    inv = np.array([index.setdefault(key, len(index))
+                    for key in zip(np.concatenate(offs_c).tolist(), s_blend_all.tolist())], np.int64)
+    offs_u, s_blend = np.array(list(index), float).reshape(-1, 2).T.copy()                        # (G,)
     nf = fracs.size
     group = np.repeat(np.arange(offs_u.size), nf)
     d = np.repeat(offs_u, nf)                  # candidate -> its offset...
