@@ -28,38 +28,12 @@ class Motion:
 def derive_motion(pose0: np.ndarray, v0: float, a0: float, times: np.ndarray, poses: np.ndarray,
                   min_step: float = 0.2) -> Motion:
     """pose0: (3,) now; times: (T,); poses: (T, 3). Speeds from segment displacement over time (at segment
-    mid-times, then interpolated to the pose times), accelerations and jerks by differences of those."""
-    times = np.asarray(times, float)
-    n = times.size
-    t = np.empty(n + 1)
-    t[0], t[1:] = 0.0, times
-    p = np.empty((n + 1, 3))
-    p[0], p[1:] = np.asarray(pose0, float)[:3], poses
-    dt = t[1:] - t[:-1]
-    dxy = p[1:, :2] - p[:-1, :2]
-    dist = np.hypot(dxy[:, 0], dxy[:, 1])
-    dpsi = wrap_angle(p[1:, 2] - p[:-1, 2])
-    # sign: backward if the displacement points against the mean heading of the step
-    hmid = p[:-1, 2] + 0.5 * dpsi
-    ds = np.where(dxy[:, 0] * np.cos(hmid) + dxy[:, 1] * np.sin(hmid) < 0, -dist, dist)
-    u = ds / dt
-    knots_t = np.empty(n + 1)
-    knots_t[0], knots_t[1:] = 0.0, t[:-1] + 0.5 * dt     # segment mid-times
-    knots_v = np.empty(n + 1)
-    knots_v[0], knots_v[1:] = v0, u
-    v_all = np.empty(n + 1)
-    v_all[0], v_all[1:] = v0, np.interp(times, knots_t, knots_v)
-    speed = v_all[1:]
-    accel = (v_all[1:] - v_all[:-1]) / dt
-    # the first jerk would mix the measured a0 with a finite-difference estimate (off by ~25 % on a 0.1 s
-    # grid): leave it out; continuity with the current state is the reach check's job
-    jerk = np.empty(n)
-    jerk[1:] = (accel[1:] - accel[:-1]) / dt[1:]
-    jerk[:1] = np.nan
-    yaw_rate = dpsi / dt
-    with np.errstate(divide="ignore", invalid="ignore"):
-        curvature = np.where(dist >= min_step, dpsi / np.maximum(dist, 1e-12), np.nan)
-    return Motion(np.cumsum(dist), speed, accel, jerk, yaw_rate, curvature)
+    mid-times, then interpolated to the pose times), accelerations and jerks by differences of those; the
+    first jerk is nan: it would mix the measured a0 with a finite-difference estimate (off by ~25 % on a
+    0.1 s grid), and continuity with the current state is the reach check's job. The one-trajectory case of
+    derive_motion_batch (one compiled pass)."""
+    m = derive_motion_batch(pose0, v0, a0, times, np.asarray(poses, float)[None], min_step)
+    return Motion(m.s[0], m.speed[0], m.accel[0], m.jerk[0], m.yaw_rate[0], m.curvature[0])
 
 
 def interp_predictions(boxes: np.ndarray, valid: np.ndarray, pred_times: np.ndarray, times: np.ndarray):

@@ -32,16 +32,42 @@ def test_fast_projection_matches_exact(radius, sweep, seed):
     assert np.allclose(np.abs(l1[~same]), np.abs(l2[~same]), atol=1e-6)
 
 
-def test_motion_batch_matches_single():
+def _motion_with_numpy(pose0, v0, a0, times, poses, min_step=0.2):
+    """derive_motion's definitions written with numpy, for one trajectory (the reference)."""
+    from shield.geometry import wrap_angle
+
+    t = np.concatenate([[0.0], times])
+    p = np.concatenate([np.asarray(pose0, float)[None], poses])
+    dt = np.diff(t)
+    dxy = np.diff(p[:, :2], axis=0)
+    dist = np.hypot(dxy[:, 0], dxy[:, 1])
+    dpsi = wrap_angle(np.diff(p[:, 2]))
+    hmid = p[:-1, 2] + 0.5 * dpsi
+    ds = np.where(dxy[:, 0] * np.cos(hmid) + dxy[:, 1] * np.sin(hmid) < 0, -dist, dist)
+    speed = np.interp(times, np.concatenate([[0.0], t[:-1] + 0.5 * dt]), np.concatenate([[v0], ds / dt]))
+    accel = np.diff(np.concatenate([[v0], speed])) / dt
+    jerk = np.concatenate([[np.nan], np.diff(accel) / dt[1:]])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        curvature = np.where(dist >= min_step, dpsi / np.maximum(dist, 1e-12), np.nan)
+    return dict(s=np.cumsum(dist), speed=speed, accel=accel, jerk=jerk, yaw_rate=dpsi / dt, curvature=curvature)
+
+
+def test_motion_matches_its_numpy_definition():
+    """Batch and single derivation equal the definition written with numpy (speeds at segment mid-times
+    interpolated to the pose times, differences of those, curvature where the step is long enough), on even
+    and uneven times, forward, reversing and standing."""
     rng = np.random.default_rng(1)
-    t = 0.1 * np.arange(1, 81)
-    p = np.stack([np.cumsum(rng.uniform(0.5, 1.5, (4, 80)), axis=1), rng.normal(0, 0.1, (4, 80)),
-                  rng.normal(0, 0.05, (4, 80))], axis=-1)
-    mb = derive_motion_batch(np.zeros(3), 8.0, 0.3, t, p)
-    for k in range(4):
-        m = derive_motion(np.zeros(3), 8.0, 0.3, t, p[k])
-        for name in ("s", "speed", "accel", "jerk", "yaw_rate", "curvature"):
-            np.testing.assert_allclose(getattr(mb, name)[k], getattr(m, name), equal_nan=True, atol=1e-9)
+    for t in (0.1 * np.arange(1, 81), np.cumsum(rng.uniform(0.05, 0.4, 80))):
+        p = np.stack([np.cumsum(rng.uniform(-0.3, 1.5, (4, 80)), axis=1), rng.normal(0, 0.1, (4, 80)),
+                      rng.normal(0, 0.05, (4, 80))], axis=-1)
+        p[3, 40:] = p[3, 40]
+        mb = derive_motion_batch(np.zeros(3), 8.0, 0.3, t, p)
+        for k in range(4):
+            want = _motion_with_numpy(np.zeros(3), 8.0, 0.3, t, p[k])
+            m = derive_motion(np.zeros(3), 8.0, 0.3, t, p[k])
+            for name, value in want.items():
+                np.testing.assert_allclose(getattr(mb, name)[k], value, equal_nan=True, atol=1e-9)
+                np.testing.assert_allclose(getattr(m, name), value, equal_nan=True, atol=1e-9)
 
 
 def test_motion_kernel_compiled_equals_its_python_loop():
@@ -58,9 +84,6 @@ def test_motion_kernel_compiled_equals_its_python_loop():
     _motion_batch(np.array([0.1, -0.2, 3.1]), 4.0, -0.5, t, p, 0.2, a)
     _motion_batch.py_func(np.array([0.1, -0.2, 3.1]), 4.0, -0.5, t, p, 0.2, b)
     np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12, equal_nan=True)
-    m = derive_motion(np.array([0.1, -0.2, 3.1]), 4.0, -0.5, t, p[2])
-    np.testing.assert_allclose(a[1, 2], m.speed, atol=1e-9)
-    np.testing.assert_allclose(a[5, 2], m.curvature, atol=1e-9, equal_nan=True)
 
 
 def test_interp_fast_path_matches_interpolation():
