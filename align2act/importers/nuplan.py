@@ -39,7 +39,9 @@ Choices (documented defaults):
   marking types), VIRTUAL on lane connectors. Lane connectors inside an intersection polygon are
   `is_intersection`. Speed limits: `speed_limit_mps`; None -> inherited from the lane graph
   (`propagate_speed_limits`), else nan (MapData default 13.41 m/s = 30 mph, as the ScenarioNet importer).
-- Drivable area: the union of roadblocks, roadblock connectors, carparks and lane surfaces.
+- Drivable area: the union of roadblocks, roadblock connectors, carparks and lane surfaces, and of the
+  DRIVABLE_AREA layer's polygons where the map API serves that layer as objects (our map adapter does;
+  nuPlan's own maps do not: there the roadblocks are the drivable area).
 - Lights: one LightTimeline column per lane connector that has a status in some frame (UNKNOWN in
   frames without one); one StopLine per nuPlan stop-line polygon of those connectors (its long axis;
   lane_ids = the connectors it stops), or across the connector's start where it has none. Stop lines
@@ -491,8 +493,14 @@ def _stop_lines(lanes: dict[int, Lane], objs: dict[str, tuple[Any, bool]], id_of
 def _query_map(reader: _Reader, map_api: Any, xy: np.ndarray, radius: float) -> dict[str, dict[str, Any]]:
     """Map objects (layer name -> id -> object) within `radius` of the path `xy (T, 2)`."""
     point2d, layer_enum = _nuplan_types()
-    layers = [layer_enum[name] for name in MAP_LAYERS]
-    found: dict[str, dict[str, Any]] = {name: {} for name in MAP_LAYERS}
+    names = list(MAP_LAYERS)
+    # DRIVABLE_AREA (what nuPlan's drivable_area_compliance reads) where the map serves it as objects: our
+    # map adapter does (shoulders beyond the lanes), nuPlan's own maps do not (there the roadblocks cover it)
+    available = _try(lambda: map_api.get_available_map_objects(), None)
+    if available is not None and layer_enum["DRIVABLE_AREA"] in list(available):
+        names.append("DRIVABLE_AREA")
+    layers = [layer_enum[name] for name in names]
+    found: dict[str, dict[str, Any]] = {name: {} for name in (*MAP_LAYERS, "DRIVABLE_AREA")}
     for p in query_points(xy, 0.5 * radius):
         res = reader.call("map_api.get_proximal_map_objects",
                           lambda p=p: map_api.get_proximal_map_objects(point2d(float(p[0]), float(p[1])), radius,
@@ -568,6 +576,7 @@ def _map_near(reader: _Reader, map_api: Any, xy: np.ndarray, radius: float):
     surfaces = [p for name in ("ROADBLOCK", "ROADBLOCK_CONNECTOR") for o in found[name].values()
                 for p in _polygons(_try(lambda o=o: o.polygon))]
     surfaces += polys["CARPARK_AREA"] + [ln.polygon for ln in lanes.values()]
+    surfaces += [p for o in found["DRIVABLE_AREA"].values() for p in _polygons(_try(lambda o=o: o.polygon))]
     drivable = hole_free_parts(shapely.union_all(surfaces).buffer(0))
     info = {"map_name": str(_try(lambda: map_api.map_name, "unknown")),
             "num_lanes": sum(not c for _, c in objs.values()),

@@ -11,8 +11,13 @@ Choices:
   `align2act.scene.predict` (a turn in progress kept and fading, else constant velocity), as our simulator
   gives the planner.
 - Route: the lanes of the route's roadblocks that lead on along the route from the ego's lane
-  (`route_lanes`); with no usable route roadblock near the ego, the ego's lane extended by its best-aligned
+  (`route_lanes`), chosen at the first step and then kept, start and all, while the ego stays within
+  `route_keep_m` of it (extended at its end; chosen anew, counted in `route_changes`, only when the ego
+  leaves it): our simulator's route is fixed for the whole run, and a chain re-chosen each step would jump
+  to a neighbour lane of the same roadblock whenever the ego cuts a turn; the same Route object while it is
+  unchanged. With no usable route roadblock near the ego, the ego's lane extended by its best-aligned
   successors (a counted, logged fallback).
+- History: the last `history_s` (2 s, 21 states) of nuPlan's buffer, which holds one interval more (2.1 s).
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import shapely
 
 from ..frames import wrap_angle
 from ..importers.common import ScenarioImportError, chain_centerline, extend_chain
@@ -35,11 +41,12 @@ log = logging.getLogger(__name__)
 
 
 def route_lanes(map_data: MapData, roadblock_of: dict[int, str], route_ids: list[str], pose: np.ndarray,
-                extra_m: float = 300.0) -> list[int]:
+                extra_m: float = 300.0, start: int | None = None) -> list[int]:
     """Our lane ids of the route from the ego's pose `(3,)`: a chain along successors through the route's
     roadblocks (in route order), starting at the ego's lane when that lane leads on along the route, else
     at the nearest lane of the ego's roadblock that does (the route then asks for a lane change). Empty
-    when no lane of the route's roadblocks is in the map."""
+    when no lane of the route's roadblocks is in the map. `start`: a route lane to start the chain at
+    instead (to extend a kept chain from its last lane)."""
     order: dict[str, int] = {}
     for rb in route_ids:
         order.setdefault(str(rb), len(order))
@@ -65,9 +72,11 @@ def route_lanes(map_data: MapData, roadblock_of: dict[int, str], route_ids: list
         k = int(np.argmin(d))
         return float(d[k] + 2.0 * abs(wrap_angle(pose[2] - polyline_headings(c)[k])))
 
-    containing = [i for i in map_data.lanes_containing(pose[:2]) if i in lanes]
-    start = min(containing or lanes, key=cost)
-    if not leads_on(start):  # a lane change: the nearest neighbour (either side) that leads on
+    given = start is not None and start in lanes
+    if not given:
+        containing = [i for i in map_data.lanes_containing(pose[:2]) if i in lanes]
+        start = min(containing or lanes, key=cost)
+    if not given and not leads_on(start):  # a lane change: the nearest neighbour (either side) that leads on
         best, best_steps = None, 99
         for side in ("left_neighbor", "right_neighbor"):
             cur, steps = start, 0
@@ -105,13 +114,18 @@ class SceneBuilder:
     map_radius: float = 120.0
     rebuild_m: float = 30.0
     max_agents: int = 32
-    stats: dict[str, int] = field(default_factory=lambda: {"route_fallbacks": 0, "map_builds": 0})
+    history_s: float = 2.0
+    route_keep_m: float = 5.0
+    route_ahead_m: float = 150.0
+    stats: dict[str, int] = field(default_factory=lambda: {"route_fallbacks": 0, "route_changes": 0,
+                                                           "map_builds": 0})
     _nmap: NuplanMap | None = None
     _map_center: np.ndarray | None = None
     _stop_cache: tuple | None = None
     _agent_ids: dict[str, int] = field(default_factory=dict)
     _t0_us: int | None = None
-    _route_cache: tuple | None = None
+    _route_keys: tuple | None = None
+    _route_obj: Route | None = None
 
     # -- pieces ----------------------------------------------------------------------------------
 
@@ -120,7 +134,7 @@ class SceneBuilder:
             self._nmap = map_from_nuplan(self.map_api, xy[None], self.map_radius,
                                          f"nuplan map {getattr(self.map_api, 'map_name', '?')}")
             self._map_center = np.array(xy, dtype=np.float64)
-            self._stop_cache = self._route_cache = None
+            self._stop_cache = None
             self.stats["map_builds"] += 1
         return self._nmap
 
@@ -137,7 +151,16 @@ class SceneBuilder:
         return TrafficLights(np.array(ids, np.int64), np.array(states, np.int64)), self._stop_cache[1]
 
     def route(self, nmap: NuplanMap, map_data: MapData, pose: np.ndarray, history_poses: np.ndarray) -> Route:
-        chain = route_lanes(map_data, nmap.roadblock_of, self.route_roadblock_ids, pose)
+        """The route: the lane chain chosen at the first step, kept while the ego stays within `route_keep_m`
+        of it (its start fixed, extended at its end as the ego nears it), chosen anew by `route_lanes` only
+        when the ego leaves it or a lane of it leaves the converted map. The same Route object while the
+        chain and its lanes' geometry do not change."""
+        chain = self._kept_chain(nmap, map_data, pose)
+        if chain is None:
+            chain = route_lanes(map_data, nmap.roadblock_of, self.route_roadblock_ids, pose)
+            if self._route_keys is not None and chain:
+                self.stats["route_changes"] += 1
+        self._route_keys = None
         if not chain:
             self.stats["route_fallbacks"] += 1
             if self.stats["route_fallbacks"] == 1:
@@ -145,6 +168,9 @@ class SceneBuilder:
                             "following the ego's lane instead (counted in route_fallbacks)",
                             len(self.route_roadblock_ids), self.map_radius)
             chain = extend_chain(map_data, [map_data.nearest_lane(pose)], 300.0)
+        else:  # kept (by nuPlan's lane keys: our ids may differ after the map is converted anew)
+            key_of = {v: k for k, v in nmap.id_of.items()}
+            self._route_keys = tuple(key_of.get(i, i) for i in chain)
         goal = None
         if self.mission_goal is not None:
             g = self.mission_goal
@@ -152,7 +178,36 @@ class SceneBuilder:
         line = chain_centerline(map_data, chain)
         if len(line) < 2:
             line = history_poses[:, :2] if len(history_poses) >= 2 else np.array([pose[:2], pose[:2] + 1.0])
-        return Route(lane_ids=tuple(chain), centerline=line, goal=goal)
+        last = self._route_obj
+        if (last is not None and last.lane_ids == tuple(chain) and last.centerline.shape[0] == len(line)
+                and np.array_equal(last.centerline[:, :2], line[:, :2])
+                and ((goal is None and last.goal is None) or (goal is not None and last.goal is not None
+                                                               and np.array_equal(goal, last.goal)))):
+            return last  # the same object: the planner's per-route caches stay valid
+        self._route_obj = Route(lane_ids=tuple(chain), centerline=line, goal=goal)
+        return self._route_obj
+
+    def _kept_chain(self, nmap: NuplanMap, map_data: MapData, pose: np.ndarray) -> list[int] | None:
+        """The previous step's chain in this map's lane ids when the ego is still on it (within
+        `route_keep_m` of its centerline, not past its end), extended when less than `route_ahead_m` of it
+        is left ahead; None when it has to be chosen anew."""
+        if self._route_keys is None:
+            return None
+        ids = [nmap.id_of.get(k) if isinstance(k, str) else k for k in self._route_keys]
+        while ids and (ids[0] is None or ids[0] not in map_data.lanes):  # behind the ego, out of the crop
+            ids.pop(0)
+        if not ids or any(i is None or i not in map_data.lanes for i in ids):
+            return None
+        line = shapely.LineString(chain_centerline(map_data, ids)[:, :2])
+        ego = shapely.Point(float(pose[0]), float(pose[1]))
+        s = line.project(ego)
+        if line.distance(ego) > self.route_keep_m or s >= line.length - 1e-6:
+            return None
+        if line.length - s < self.route_ahead_m:  # extend from the last lane (the chain's start stays)
+            more = route_lanes(map_data, nmap.roadblock_of, self.route_roadblock_ids, pose, extra_m=300.0,
+                               start=ids[-1])
+            ids += [i for i in more[1:] if i not in ids]
+        return ids
 
     def agents(self, observations: list, times: np.ndarray, reference: np.ndarray) -> Agents:
         """Tracked objects of the buffer's observations -> Agents, the `max_agents` nearest `reference`."""
@@ -208,7 +263,9 @@ class SceneBuilder:
             raise ScenarioImportError(f"nuplan planner input: field 'history.ego_states[-1]' is not finite: "
                                       f"{rows[-1].tolist()}")
         stamps = np.array([int(e.time_point.time_us) for e in egos], dtype=np.int64)
-        keep = np.all(np.isfinite(rows), axis=1)
+        # nuPlan's buffer holds one interval more than its duration (2.1 s for 2 s): the Scene gets the last
+        # `history_s`, as our simulator gives it
+        keep = np.all(np.isfinite(rows), axis=1) & (stamps >= stamps[-1] - int(round(self.history_s * 1e6)) - 1000)
         keep[-1] = True
         rows, stamps = rows[keep], stamps[keep]
         times = (stamps - stamps[-1]) * 1e-6

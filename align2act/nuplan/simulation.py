@@ -52,8 +52,11 @@ def simulate_in_nuplan(scenario: Scenario | NuplanScenarioAdapter, planner: Abst
                        mode: str = "nonreactive") -> tuple[np.ndarray, SimulationHistory]:
     """Run `planner` through the scenario in nuPlan's simulation loop (as its SimulationRunner does).
 
-    Returns the ego states `(S, 11)` (EgoIndex, rear axle) at every iteration and nuPlan's SimulationHistory
-    (the input of nuPlan's metric engine)."""
+    Returns the ego states `(N - 1, 11)` (EgoIndex, rear axle) of iterations 0 .. N-2 of a scenario of N
+    iterations, and nuPlan's SimulationHistory (the input of nuPlan's metric engine, the same states). nuPlan
+    calls the planner at iterations 0 .. N-2 but does not execute the last call's trajectory (its time
+    controller has reached the end): it never simulates an ego state for iteration N-1. Our simulator does
+    (it moves the ego after every call), so compare its first N-1 states with these."""
     adapter = scenario if isinstance(scenario, NuplanScenarioAdapter) else NuplanScenarioAdapter(scenario)
     controller = TwoStageController(adapter, nuplan_lqr_tracker(), KinematicBicycleModel(get_pacifica_parameters()))
     setup = SimulationSetup(time_controller=StepSimulationTimeController(adapter),
@@ -67,5 +70,4 @@ def simulate_in_nuplan(scenario: Scenario | NuplanScenarioAdapter, planner: Abst
         simulation.propagate(trajectory)
     history = simulation.history
     egos = [sample.ego_state for sample in history.data]
-    egos.append(controller.get_state())
     return np.array([ego_state_row(e) for e in egos]), history

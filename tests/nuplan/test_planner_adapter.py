@@ -10,6 +10,7 @@ import pickle
 
 import numpy as np
 import pytest
+import shapely
 
 pytest.importorskip("nuplan")
 
@@ -170,6 +171,18 @@ def test_map_round_trip_through_nuplan_api():
     # the route's roadblocks lead over the route's lanes
     route_rbs = sc.get_route_roadblock_ids()
     assert route_rbs and all(nmap.roadblock_of[i] in route_rbs for i in scenario.route.lane_ids)
+
+
+def test_map_round_trip_keeps_the_drivable_area():
+    # the drivable area beyond the lanes (shoulders) comes back through nuPlan's DRIVABLE_AREA layer
+    scenario = get_scenario("builtin/high_lateral_acceleration/0")
+    sc = NuplanScenarioAdapter(scenario)
+    center = scenario.ego_states[scenario.start_index, :2]
+    back = map_from_nuplan(sc.map_api, center[None], 500.0).map.drivable_geometry
+    ours = scenario.map.drivable_geometry
+    lanes_only = ours.area - back.difference(ours).area
+    assert ours.area > 1.1 * shapely.union_all([ln.polygon for ln in scenario.map.lanes.values()]).area
+    assert ours.symmetric_difference(back).area < 1e-3 * ours.area, (ours.area, back.area, lanes_only)
 
 
 def test_bad_steps_brake_and_are_counted(light_scenario, caplog):
