@@ -26,15 +26,6 @@ _OCCLUDER_LEAD_M = 5.0       # m ahead at which a rollout reads an occluder's sp
 _RED, _YELLOW = int(LightState.RED), int(LightState.YELLOW)   # plain ints for the compiled loop
 
 
-def _any_within(mask: np.ndarray, w: int) -> np.ndarray:
-    """mask (..., F) bool -> (..., F): any of mask[..., i : i + w + 1]."""
-    f = mask.shape[-1]
-    c = np.concatenate([np.zeros(mask.shape[:-1] + (1,), np.int32), np.cumsum(mask, axis=-1, dtype=np.int32)],
-                       axis=-1)
-    hi = np.minimum(np.arange(f) + w + 1, f)
-    return (c[..., hi] - c[..., :f]) > 0
-
-
 class PathObstacles:
     """Agents and stop lines expressed along a path at the rollout steps 0..steps (dt apart).
 
@@ -156,22 +147,46 @@ class PathObstacles:
             # and here: where the cap ends within that lead, the read-ahead alone would release the speed early
             cap = np.minimum(cap, np.minimum(occluders.cap(path.cum_s), occluders.cap(path.cum_s + _OCCLUDER_LEAD_M)))
         self.cap_s = cap if np.isfinite(cap).any() else None
-        if group_lateral is None:
-            lat_e = np.zeros((1, n, f))
-        else:
-            lat_e = np.stack([np.interp(s_f, path.cum_s, gl) for gl in group_lateral])   # (G, n, F)
-        inside = ((np.abs(lat_f[None] - lat_e) - exl_f[None]) < self.half_w) & valid[None]
-        # an agent about to enter the corridor (a crossing pedestrian, a cut-in) is an obstacle already
-        soon = np.where(vru[None, :, None], _any_within(inside, int(round(pc.lookahead_vru / dt))),
-                        _any_within(inside, int(round(pc.lookahead_vehicle / dt)))) & valid[None]
         s_lo = s_f - exs_f
         blocked = prep.blockage(self.cfg)
         if blocked is not None:  # wait for a gap far enough behind a blocker to swing out around it
             extra = max(self.cfg.proposals.blocker_gap - pc.idm_min_gap, 0.0)
             s_lo = s_lo - extra * np.isin(prep.agent_ids[keep], blocked.agent_ids)[:, None]
-        self.lead_lo = np.where(soon, s_lo[None], np.inf).transpose(0, 2, 1).copy()     # (G, F, n)
-        self.lead_c = np.where(soon, s_f[None], -np.inf).transpose(0, 2, 1).copy()
+        gl = np.zeros((1, path.cum_s.size)) if group_lateral is None else np.ascontiguousarray(group_lateral, float)
+        self.lead_lo = np.empty((gl.shape[0], f, n))
+        self.lead_c = np.empty((gl.shape[0], f, n))
+        _corridor_obstacles(np.ascontiguousarray(s_f), np.ascontiguousarray(lat_f), np.ascontiguousarray(exl_f),
+                            np.ascontiguousarray(s_lo), np.ascontiguousarray(valid), np.ascontiguousarray(vru),
+                            path.cum_s, gl, self.half_w, int(round(pc.lookahead_vru / dt)),
+                            int(round(pc.lookahead_vehicle / dt)), self.lead_lo, self.lead_c)
         self.n = n
+
+
+@jit
+def _corridor_obstacles(s_f, lat_f, exl_f, s_lo, valid, vru, cum_s, group_lateral, half_w, w_vru, w_vehicle,
+                        lead_lo, lead_c):
+    """For each candidate group g, agent n and step t (G, F, n): the agent's near edge and centre along the
+    path where it is in the group's corridor (its lateral extent within half_w of the ego's offset there) now
+    or within the next w steps (w_vru for pedestrians and cyclists, else w_vehicle: a crossing pedestrian or a
+    cut-in is an obstacle before it arrives), inf / -inf elsewhere (a compiled loop; also its reference)."""
+    n_n, f_n = s_f.shape
+    inside = np.empty(f_n, np.bool_)
+    for g in range(group_lateral.shape[0]):
+        for n in range(n_n):
+            for t in range(f_n):
+                lat_e = np.interp(s_f[n, t], cum_s, group_lateral[g])
+                inside[t] = (abs(lat_f[n, t] - lat_e) - exl_f[n, t]) < half_w and valid[n, t]
+            w = w_vru if vru[n] else w_vehicle
+            count = 0                      # inside steps within t .. t + w
+            for t in range(min(w + 1, f_n)):
+                count += inside[t]
+            for t in range(f_n):
+                soon = count > 0 and valid[n, t]
+                lead_lo[g, t, n] = s_lo[n, t] if soon else np.inf
+                lead_c[g, t, n] = s_f[n, t] if soon else -np.inf
+                count -= inside[t]
+                if t + w + 1 < f_n:
+                    count += inside[t + w + 1]
 
 
 @dataclass(frozen=True)

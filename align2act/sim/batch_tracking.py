@@ -21,7 +21,7 @@ from ..core.frames import wrap_angle
 from ..core.jit import jit
 from ..types import EGO_STATE_DIM, EgoIndex
 from ..vehicle import PACIFICA, VehicleParameters
-from .controller import BicycleParameters, LQRParameters, fit_curvature_profile, fit_velocity_profiles
+from .controller import BicycleParameters, LQRParameters, fit_velocity_profiles
 
 
 def _lookahead_sums(curvature: np.ndarray, steps: int, horizon: int, dt: float) -> tuple[np.ndarray, ...]:
@@ -43,6 +43,31 @@ def _lookahead_sums(curvature: np.ndarray, steps: int, horizon: int, dt: float) 
     p1 = -(window * (later_sum + j * later)).sum(-1) * dt ** 3
     p2 = -(window * (j * later_sum)).sum(-1) * dt ** 4
     return s0, s1, p0, p1, p2
+
+
+@jit
+def _fit_curvatures(dheading, velocity, dt, w, out):
+    """controller.fit_curvature_profile of each plan (K, M), into out: the same tridiagonal normal equations
+    (diagonal (v dt)^2 + w * [1, 2, ..., 2, 1] + 1e-10 on the first, off-diagonal -w), solved by Gaussian
+    elimination without pivoting (diagonally dominant) in one compiled pass instead of K LAPACK calls (a
+    compiled loop; this function is also its reference)."""
+    m = dheading.shape[1]
+    diag = np.empty(m)
+    rhs = np.empty(m)
+    for k in range(dheading.shape[0]):
+        for i in range(m):
+            g = velocity[k, i] * dt
+            lap = 1.0 if (m >= 2 and (i == 0 or i == m - 1)) else (2.0 if m >= 2 else 0.0)
+            diag[i] = g * g + w * lap
+            rhs[i] = g * dheading[k, i]
+        diag[0] += 1e-10
+        for i in range(1, m):          # forward elimination of the sub-diagonal (-w)
+            f = -w / diag[i - 1]
+            diag[i] -= f * -w
+            rhs[i] -= f * rhs[i - 1]
+        out[k, m - 1] = rhs[m - 1] / diag[m - 1]
+        for i in range(m - 2, -1, -1):
+            out[k, i] = (rhs[i] + w * out[k, i + 1]) / diag[i]
 
 
 @jit
@@ -106,8 +131,9 @@ def track_plans(state: np.ndarray, poses: np.ndarray, steps: int, lqr: LQRParame
     horizon = p.tracking_horizon
     velocity = fit_velocity_profiles(poses, dt, p.jerk_penalty)                # (K, M), M = T - 1
     dheading = wrap_angle(np.diff(poses[..., 2], axis=1))
-    curvature = np.stack([fit_curvature_profile(dheading[i], velocity[i], dt, p.curvature_rate_penalty)[0]
-                          for i in range(k)])                                   # (K, M)
+    curvature = np.empty(dheading.shape)                                      # (K, M)
+    _fit_curvatures(np.ascontiguousarray(dheading), np.ascontiguousarray(velocity), dt,
+                    p.curvature_rate_penalty / dt ** 2, curvature)
     s0, s1, p0, p1, p2 = _lookahead_sums(curvature, steps, horizon, dt)
     n = np.arange(steps)
     v_ref = velocity[:, np.minimum(n + horizon, t - 2)]

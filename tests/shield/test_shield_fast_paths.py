@@ -373,3 +373,37 @@ def test_first_crossings_kernel_matches_segment_crossings():
             want = [t_all[k] + u[j, k] * 0.1, cum[k] + u[j, k] * (cum[k + 1] - cum[k])]
             np.testing.assert_allclose([tc[j], sc[j]], want, atol=1e-9)
     assert 10 < crossed < 75
+
+
+def test_corridor_obstacles_kernel_matches_numpy():
+    """The obstacles' corridor occupancy (now or within the look-ahead, per group offset) equals the numpy
+    definition: lateral gap against each group's offset interpolated at the agent's arc length, a forward
+    window of w steps (w per agent type), inf / -inf where the agent is no obstacle."""
+    from shield.longitudinal import _corridor_obstacles
+
+    rng = np.random.default_rng(13)
+    n, f, g = 7, 41, 3
+    cum_s = np.arange(0.0, 120.0)
+    group_lat = np.stack([np.clip(cum_s / 30.0, 0, 1) * o for o in (-3.5, 0.0, 1.0)])
+    s_f = np.cumsum(rng.uniform(-0.5, 2.0, (n, f)), axis=1) + rng.uniform(0, 60, (n, 1))
+    lat_f = rng.normal(0, 3.0, (n, f))
+    exl_f = rng.uniform(0.3, 1.2, (n, f))
+    s_lo = s_f - rng.uniform(1, 3, (n, f))
+    valid = rng.random((n, f)) > 0.1
+    vru = np.array([True, False, True, False, False, True, False])
+    lo, c = np.empty((g, f, n)), np.empty((g, f, n))
+    _corridor_obstacles(s_f, lat_f, exl_f, s_lo, valid, vru, cum_s, group_lat, 1.35, 15, 5, lo, c)
+    lat_e = np.stack([np.interp(s_f, cum_s, gl) for gl in group_lat])                  # (G, n, F)
+    inside = ((np.abs(lat_f[None] - lat_e) - exl_f[None]) < 1.35) & valid[None]
+
+    def within(mask, w):   # any of mask[..., t : t + w + 1]
+        return np.stack([mask[..., t:t + w + 1].any(axis=-1) for t in range(f)], axis=-1)
+
+    soon = np.where(vru[None, :, None], within(inside, 15), within(inside, 5)) & valid[None]
+    assert 0.1 < soon.mean() < 0.9
+    np.testing.assert_array_equal(lo, np.where(soon, s_lo[None], np.inf).transpose(0, 2, 1))
+    np.testing.assert_array_equal(c, np.where(soon, s_f[None], -np.inf).transpose(0, 2, 1))
+    py_lo, py_c = np.empty_like(lo), np.empty_like(c)
+    _corridor_obstacles.py_func(s_f, lat_f, exl_f, s_lo, valid, vru, cum_s, group_lat, 1.35, 15, 5, py_lo, py_c)
+    np.testing.assert_array_equal(py_lo, lo)
+    np.testing.assert_array_equal(py_c, c)

@@ -106,3 +106,24 @@ def test_stopping_plan_holds_the_ego():
 def test_too_short_a_plan_is_a_clear_error():
     with pytest.raises(ValueError, match=r"track_plans: poses must be \(K, T >= 3, 3\)"):
         track_plans(_state(), np.zeros((1, 2, 3)), 5)
+
+
+def test_curvature_fits_equal_the_trackers_banded_solve():
+    """The batch's compiled curvature fits equal controller.fit_curvature_profile (LAPACK's banded solve) on
+    plans at speed, from standstill, and of two steps."""
+    from align2act.sim.batch_tracking import _fit_curvatures
+    from align2act.sim.controller import fit_curvature_profile
+
+    rng = np.random.default_rng(6)
+    for m in (2, 5, 79):      # track_plans needs T >= 3 poses: M >= 2
+        dh = rng.normal(0, 0.02, (4, m))
+        v = np.abs(rng.normal(8, 4, (4, m)))
+        v[1] = 0.0                                   # standing: only the regularisers hold it
+        out = np.empty((4, m))
+        _fit_curvatures(dh, v, 0.1, 1e-2 / 0.01, out)
+        py = np.empty((4, m))
+        _fit_curvatures.py_func(dh, v, 0.1, 1e-2 / 0.01, py)
+        for k in range(4):
+            want = fit_curvature_profile(dh[k], v[k], 0.1, 1e-2)[0]
+            np.testing.assert_allclose(out[k], want, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(py, out, rtol=1e-12, atol=1e-15)
