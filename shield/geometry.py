@@ -15,24 +15,6 @@ from align2act.core.polyline import interpolate_polyline, polyline_arclength, po
 FAST_PROJECTION_BUDGET = 4000
 
 
-def _local_extent(points: np.ndarray, center: np.ndarray, half_l: np.ndarray, half_w: np.ndarray):
-    """points (K, 4, 2) in the frame of boxes (center (K, 3), half sizes (K,)).
-    Returns (separated (K,): the box's own axes separate the points from it,
-    d2 (K,): smallest squared distance of a point to the box)."""
-    c, s = np.cos(center[:, 2])[:, None], np.sin(center[:, 2])[:, None]
-    rx = points[..., 0] - center[:, 0, None]
-    ry = points[..., 1] - center[:, 1, None]
-    x = c * rx + s * ry
-    y = c * ry - s * rx
-    hl, hw = half_l[:, None], half_w[:, None]
-    ax, ay = np.abs(x), np.abs(y)
-    # the box's own axes separate the points iff all of them lie beyond one of its four sides
-    sep = ((x > hl).all(1) | (x < -hl).all(1) | (y > hw).all(1) | (y < -hw).all(1))
-    ex = np.maximum(ax - hl, 0.0)
-    ey = np.maximum(ay - hw, 0.0)
-    return sep, (ex * ex + ey * ey).min(1)
-
-
 def _half(v, k: int) -> np.ndarray:
     """Half of a length given as a scalar or (K,) array, as a (K,) array."""
     if isinstance(v, (int, float)):
@@ -57,10 +39,47 @@ def box_distance(ca: np.ndarray, la, wa, cb: np.ndarray, lb, wb, corners_a: np.n
     hla, hwa, hlb, hwb = _half(la, k), _half(wa, k), _half(lb, k), _half(wb, k)
     pa = box_corners(ca, 2 * hla, 2 * hwa) if corners_a is None else corners_a
     pb = box_corners(cb, 2 * hlb, 2 * hwb) if corners_b is None else corners_b
-    # both directions in one pass: A's corners in B's frame and B's corners in A's frame, stacked
-    sep, d2 = _local_extent(np.concatenate([pa, pb]), np.concatenate([cb, ca]), np.concatenate([hlb, hla]),
-                            np.concatenate([hwb, hwa]))
-    return np.where(sep[:k] | sep[k:], np.sqrt(np.minimum(d2[:k], d2[k:])), 0.0)
+    out = np.empty(k)
+    _box_distances(np.ascontiguousarray(pa, dtype=float), np.ascontiguousarray(ca), np.ascontiguousarray(hla),
+                   np.ascontiguousarray(hwa), np.ascontiguousarray(pb, dtype=float), np.ascontiguousarray(cb),
+                   np.ascontiguousarray(hlb), np.ascontiguousarray(hwb), out)
+    return out
+
+
+@jit
+def _box_distances(pa, ca, hla, hwa, pb, cb, hlb, hwb, out):
+    """box_distance of each pair k into out (K,) (a compiled loop; this function is also its reference)."""
+    for k in range(out.size):
+        out[k] = _box_distance(pa[k], ca[k, 0], ca[k, 1], np.cos(ca[k, 2]), np.sin(ca[k, 2]), hla[k], hwa[k],
+                               pb[k], cb[k, 0], cb[k, 1], np.cos(cb[k, 2]), np.sin(cb[k, 2]), hlb[k], hwb[k])
+
+
+@jit
+def _box_distance(pa, ax, ay, ca, sa, hla, hwa, pb, bx, by, cb, sb, hlb, hwb):
+    """box_distance of one pair of boxes: corners (4, 2), centre, cos/sin of the heading and half sizes of
+    each."""
+    sep_a, d2_a = _points_extent(pa, bx, by, cb, sb, hlb, hwb)     # A's corners in B's frame
+    sep_b, d2_b = _points_extent(pb, ax, ay, ca, sa, hla, hwa)
+    return np.sqrt(min(d2_a, d2_b)) if sep_a or sep_b else 0.0
+
+
+@jit
+def _points_extent(points, cx, cy, c, s, hl, hw):
+    """4 points against one box (centre, cos/sin of its heading, half sizes): whether the box's own axes
+    separate them from it (all beyond one of its four sides), and the smallest squared distance of a point
+    to it."""
+    above_x = below_x = above_y = below_y = True
+    d2 = np.inf
+    for i in range(4):
+        rx, ry = points[i, 0] - cx, points[i, 1] - cy
+        x, y = c * rx + s * ry, c * ry - s * rx
+        above_x &= x > hl
+        below_x &= x < -hl
+        above_y &= y > hw
+        below_y &= y < -hw
+        ex, ey = max(abs(x) - hl, 0.0), max(abs(y) - hw, 0.0)
+        d2 = min(d2, ex * ex + ey * ey)
+    return above_x or below_x or above_y or below_y, d2
 
 
 # -------------------------------------------------------------------------------------- crossings

@@ -19,6 +19,7 @@ from .check import PreparedScene
 from .config import ShieldConfig
 from .geometry import (
     FAST_PROJECTION_BUDGET,
+    _box_distance,
     box_corners,
     interpolate_polyline,
     project_to_polyline,
@@ -431,33 +432,6 @@ def _agent_terms(centers, corners, cos_e, sin_e, ego_length, ego_width, ac, agen
                     if closing > 1e-3 and d / closing < ttc_threshold:
                         out[k, 3] = True
                 prev = d
-
-
-@jit
-def _box_distance(pa, ax, ay, ca, sa, hla, hwa, pb, bx, by, cb, sb, hlb, hwb):
-    """shield.geometry.box_distance of one pair of boxes: corners (4, 2), centre, cos/sin of the heading and
-    half sizes of each."""
-    sep_a, d2_a = _local_extent(pa, bx, by, cb, sb, hlb, hwb)     # A's corners in B's frame
-    sep_b, d2_b = _local_extent(pb, ax, ay, ca, sa, hla, hwa)
-    return np.sqrt(min(d2_a, d2_b)) if sep_a or sep_b else 0.0
-
-
-@jit
-def _local_extent(points, cx, cy, c, s, hl, hw):
-    """shield.geometry._local_extent of one box: whether its own axes separate the 4 points from it, and the
-    smallest squared distance of a point to it."""
-    above_x = below_x = above_y = below_y = True
-    d2 = np.inf
-    for i in range(4):
-        rx, ry = points[i, 0] - cx, points[i, 1] - cy
-        x, y = c * rx + s * ry, c * ry - s * rx
-        above_x &= x > hl
-        below_x &= x < -hl
-        above_y &= y > hw
-        below_y &= y < -hw
-        ex, ey = max(abs(x) - hl, 0.0), max(abs(y) - hw, 0.0)
-        d2 = min(d2, ex * ex + ey * ey)
-    return above_x or below_x or above_y or below_y, d2
 
 
 def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,

@@ -31,18 +31,35 @@ def _lookahead_sums(curvature: np.ndarray, steps: int, horizon: int, dt: float) 
     alpha the longitudinal command) and the heading error gains -v_j kappa_{n+j} dt per step, which the lateral
     error then integrates. Both sums are polynomials in (v, alpha) whose coefficients depend on the curvature
     window only: `(s0, s1)` give sum_j v_j kappa_j dt = v s0 + alpha s1, and `(p0, p1, p2)` the lateral error's
-    share v^2 p0 + v alpha p1 + alpha^2 p2. Each `(K, steps)`."""
-    m = curvature.shape[1]
-    j = np.arange(horizon, dtype=np.float64)
-    window = curvature[:, np.minimum(np.arange(steps)[:, None] + np.arange(horizon)[None, :], m - 1)]  # (K,S,H)
-    later = horizon - 1 - j                                   # how many steps follow step j
-    later_sum = np.cumsum(j[::-1])[::-1] - j                  # sum of the indices that follow step j
-    s0 = window.sum(-1) * dt
-    s1 = (window * j).sum(-1) * dt ** 2
-    p0 = -(window * later).sum(-1) * dt ** 2
-    p1 = -(window * (later_sum + j * later)).sum(-1) * dt ** 3
-    p2 = -(window * (j * later_sum)).sum(-1) * dt ** 4
-    return s0, s1, p0, p1, p2
+    share v^2 p0 + v alpha p1 + alpha^2 p2. Each `(K, steps)` (one compiled pass, `_window_sums`)."""
+    out = np.empty((5, curvature.shape[0], steps))
+    _window_sums(np.ascontiguousarray(curvature, dtype=np.float64), horizon, dt, out)
+    return out[0], out[1], out[2], out[3], out[4]
+
+
+@jit
+def _window_sums(curvature, horizon, dt, out):
+    """_lookahead_sums into out (5, K, steps): per plan and step, the window kappa_{n+j}, j < H (the last
+    value held beyond the plan's end), weighted by 1, j, the steps after j, and the index sums after j (a
+    compiled loop; this function is also its reference)."""
+    k_n, m = curvature.shape
+    for k in range(k_n):
+        for n in range(out.shape[2]):
+            a0 = a1 = a2 = a3 = a4 = 0.0
+            for j in range(horizon):
+                kap = curvature[k, min(n + j, m - 1)]
+                later = horizon - 1 - j                        # how many steps follow step j
+                later_sum = 0.5 * (horizon - 1 - j) * (horizon + j)   # sum of the indices j+1 .. H-1
+                a0 += kap
+                a1 += kap * j
+                a2 += kap * later
+                a3 += kap * (later_sum + j * later)
+                a4 += kap * (j * later_sum)
+            out[0, k, n] = a0 * dt
+            out[1, k, n] = a1 * dt ** 2
+            out[2, k, n] = -a2 * dt ** 2
+            out[3, k, n] = -a3 * dt ** 3
+            out[4, k, n] = -a4 * dt ** 4
 
 
 @jit

@@ -113,18 +113,29 @@ def test_compiled_scorer_agent_terms_equal_their_python_reference(monkeypatch, n
         assert (compiled.gate < 1).any() or (compiled.ttc < 1).any()     # the shifted candidates are caught
 
 
-def test_compiled_box_distance_equals_the_vectorised_one():
+def test_compiled_box_distance_equals_shapely():
+    """The batch box distance (compiled) and the one-pair kernel the scorer calls equal shapely's distance of
+    the two rectangles, and the batch's Python loop the compiled one."""
+    import shapely
+
+    from shield.geometry import _box_distances
+
     rng = np.random.default_rng(3)
     a = np.column_stack([rng.uniform(-5, 5, 400), rng.uniform(-5, 5, 400), rng.uniform(-np.pi, np.pi, 400)])
     b = np.column_stack([rng.uniform(-5, 5, 400), rng.uniform(-5, 5, 400), rng.uniform(-np.pi, np.pi, 400)])
     la, wa, lb, wb = 4.8, 2.0, rng.uniform(0.5, 12.0, 400), rng.uniform(0.5, 3.0, 400)
-    expected = box_distance(a, la, wa, b, lb, wb)
+    got = box_distance(a, la, wa, b, lb, wb)
     pa, pb = box_corners(a, la, wa), box_corners(b, lb, wb)
-    got = [proposals._box_distance(pa[i], a[i, 0], a[i, 1], np.cos(a[i, 2]), np.sin(a[i, 2]), 0.5 * la, 0.5 * wa,
+    want = shapely.distance(shapely.polygons(pa), shapely.polygons(pb))
+    np.testing.assert_allclose(got, want, atol=1e-9)
+    one = [proposals._box_distance(pa[i], a[i, 0], a[i, 1], np.cos(a[i, 2]), np.sin(a[i, 2]), 0.5 * la, 0.5 * wa,
                                    pb[i], b[i, 0], b[i, 1], np.cos(b[i, 2]), np.sin(b[i, 2]), 0.5 * lb[i], 0.5 * wb[i])
            for i in range(400)]
-    np.testing.assert_array_equal(got, expected)
-    assert 0 < (expected == 0).sum() < 400                             # overlapping and separate pairs
+    np.testing.assert_array_equal(one, got)
+    py = np.empty(400)
+    _box_distances.py_func(pa, a, np.full(400, 2.4), np.full(400, 1.0), pb, b, 0.5 * lb, 0.5 * wb, py)
+    np.testing.assert_allclose(py, got, atol=1e-12)
+    assert 0 < (got == 0).sum() < 400                             # overlapping and separate pairs
 
 
 @pytest.mark.parametrize("times", [0.1 * np.arange(1, 41), np.array([0.1, 0.25, 0.3, 0.7, 1.5, 1.6])])

@@ -127,3 +127,25 @@ def test_curvature_fits_equal_the_trackers_banded_solve():
             want = fit_curvature_profile(dh[k], v[k], 0.1, 1e-2)[0]
             np.testing.assert_allclose(out[k], want, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(py, out, rtol=1e-12, atol=1e-15)
+
+
+def test_window_sums_equal_the_windowed_numpy_sums():
+    """The lateral LQR's curvature window sums, compiled, equal the same sums over numpy windows (the last
+    curvature held beyond the plan's end)."""
+    from align2act.sim.batch_tracking import _lookahead_sums, _window_sums
+
+    rng = np.random.default_rng(3)
+    curv = rng.normal(0, 0.05, (3, 79))
+    steps, horizon, dt = 80, 10, 0.1
+    got = _lookahead_sums(curv, steps, horizon, dt)
+    j = np.arange(horizon, dtype=float)
+    window = curv[:, np.minimum(np.arange(steps)[:, None] + np.arange(horizon)[None, :], 78)]
+    later = horizon - 1 - j
+    later_sum = np.cumsum(j[::-1])[::-1] - j
+    want = (window.sum(-1) * dt, (window * j).sum(-1) * dt ** 2, -(window * later).sum(-1) * dt ** 2,
+            -(window * (later_sum + j * later)).sum(-1) * dt ** 3, -(window * (j * later_sum)).sum(-1) * dt ** 4)
+    for g, w in zip(got, want):
+        np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-15)
+    py = np.empty((5, 3, steps))
+    _window_sums.py_func(curv, horizon, dt, py)
+    np.testing.assert_allclose(py, np.stack(got), rtol=1e-12, atol=1e-15)
