@@ -114,12 +114,18 @@ def path_crossings(path: np.ndarray, segments: np.ndarray) -> np.ndarray:
             p0x, p0y, p1x, p1y = path[t, 0], path[t, 1], path[t + 1, 0], path[t + 1, 1]
             if max(p0x, p1x) < lo_x or min(p0x, p1x) > hi_x or max(p0y, p1y) < lo_y or min(p0y, p1y) > hi_y:
                 continue    # disjoint bounding boxes cannot cross (segment_crossings then says no too)
-            rx, ry = p1x - p0x, p1y - p0y
-            denom = rx * sy - ry * sx
-            if not abs(denom) > 1e-12:
-                continue
-            qpx, qpy = q0x - p0x, q0y - p0y
-            u = (qpx * sy - qpy * sx) / denom
-            v = (qpx * ry - qpy * rx) / denom
-            hit[t, q] = u >= 0 and u <= 1 and v >= 0 and v <= 1
+            hit[t, q] = crossing_fraction(p0x, p0y, p1x - p0x, p1y - p0y, q0x, q0y, sx, sy) < np.inf
     return hit
+
+
+@jit
+def crossing_fraction(p0x, p0y, rx, ry, q0x, q0y, sx, sy):
+    """segment_crossings of one pair, p0 -> p0 + r against q0 -> q0 + s: the fraction along p where they cross
+    (proper or touching, |denominator| > 1e-12), inf where they do not."""
+    denom = rx * sy - ry * sx
+    if not abs(denom) > 1e-12:
+        return np.inf
+    qpx, qpy = q0x - p0x, q0y - p0y
+    u = (qpx * sy - qpy * sx) / denom
+    v = (qpx * ry - qpy * rx) / denom
+    return u if 0.0 <= u <= 1.0 and 0.0 <= v <= 1.0 else np.inf

@@ -6,7 +6,7 @@ import numpy as np
 
 from align2act.core.jit import jit
 
-from ..geometry import polyline_arclength
+from ..geometry import crossing_fraction, polyline_arclength
 from ..types import Level, LightState, Violation
 
 RULE = "traffic_light"
@@ -48,6 +48,22 @@ def first_crossings(pose0: np.ndarray, times: np.ndarray, poses: np.ndarray, fro
 
 
 @jit
+def _bumper_crossing(px, py, ph, x, y, h, front, half_w, q0x, q0y, sx, sy):
+    """Smallest fraction along one rear-axle step (px, py, ph) -> (x, y, h) at which the front bumper's centre,
+    left or right corner crosses the line from (q0x, q0y) along (sx, sy); inf if none does. A hit as
+    segment_crossings defines it: proper or touching, |denominator| > 1e-12."""
+    c0, s0, c1, s1 = np.cos(ph), np.sin(ph), np.cos(h), np.sin(h)
+    u_min = np.inf
+    for side in (0.0, 1.0, -1.0):
+        a0x = px + front * c0 - side * half_w * s0
+        a0y = py + front * s0 + side * half_w * c0
+        rx = x + front * c1 - side * half_w * s1 - a0x
+        ry = y + front * s1 + side * half_w * c1 - a0y
+        u_min = min(u_min, crossing_fraction(a0x, a0y, rx, ry, q0x, q0y, sx, sy))
+    return u_min
+
+
+@jit
 def _first_crossings(pose0, times, poses, front, half_w, lines, tc, sc):
     """first_crossings into tc, sc (M,) (a compiled loop; this function is also its reference)."""
     for ln in range(lines.shape[0]):
@@ -56,22 +72,8 @@ def _first_crossings(pose0, times, poses, front, half_w, lines, tc, sc):
         px, py, ph, pt, cum = pose0[0], pose0[1], pose0[2], 0.0, 0.0
         for t in range(times.size):
             x, y, h = poses[t, 0], poses[t, 1], poses[t, 2]
-            c0, s0, c1, s1 = np.cos(ph), np.sin(ph), np.cos(h), np.sin(h)
             seg = np.hypot(x - px, y - py)
-            u_min = np.inf
-            for side in (0.0, 1.0, -1.0):
-                a0x = px + front * c0 - side * half_w * s0
-                a0y = py + front * s0 + side * half_w * c0
-                rx = x + front * c1 - side * half_w * s1 - a0x
-                ry = y + front * s1 + side * half_w * c1 - a0y
-                denom = rx * sy - ry * sx
-                if not abs(denom) > 1e-12:
-                    continue
-                qpx, qpy = q0x - a0x, q0y - a0y
-                u = (qpx * sy - qpy * sx) / denom
-                v = (qpx * ry - qpy * rx) / denom
-                if 0.0 <= u <= 1.0 and 0.0 <= v <= 1.0 and u < u_min:
-                    u_min = u
+            u_min = _bumper_crossing(px, py, ph, x, y, h, front, half_w, q0x, q0y, sx, sy)
             if u_min < np.inf:
                 tc[ln] = pt + u_min * (times[t] - pt)
                 sc[ln] = cum + u_min * seg
@@ -157,22 +159,7 @@ def _red_crossings(pose0, times, poses, front, half_w, lines, states, light_time
             px, py, ph, pt = pose0[0], pose0[1], pose0[2], 0.0
             for t in range(t_n):
                 x, y, h = poses[k, t, 0], poses[k, t, 1], poses[k, t, 2]
-                c0, s0, c1, s1 = np.cos(ph), np.sin(ph), np.cos(h), np.sin(h)
-                u_min = np.inf
-                for side in (0.0, 1.0, -1.0):
-                    a0x = px + front * c0 - side * half_w * s0
-                    a0y = py + front * s0 + side * half_w * c0
-                    a1x = x + front * c1 - side * half_w * s1
-                    a1y = y + front * s1 + side * half_w * c1
-                    rx, ry = a1x - a0x, a1y - a0y
-                    denom = rx * sy - ry * sx
-                    if not abs(denom) > 1e-12:
-                        continue
-                    qpx, qpy = q0x - a0x, q0y - a0y
-                    u = (qpx * sy - qpy * sx) / denom
-                    v = (qpx * ry - qpy * rx) / denom
-                    if 0.0 <= u <= 1.0 and 0.0 <= v <= 1.0 and u < u_min:
-                        u_min = u
+                u_min = _bumper_crossing(px, py, ph, x, y, h, front, half_w, q0x, q0y, sx, sy)
                 if u_min < np.inf:
                     tc = pt + u_min * (times[t] - pt)
                     i = min(max(np.searchsorted(light_times, tc + 1e-9, side="right") - 1, 0), h_n - 1)
