@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import shapely
 
+from ..importers.common import chain_centerline
 from ..map import MapData
 from ..scenario import AgentTracks, LightTimeline, Scenario
 from ..scene import Route
@@ -205,8 +206,16 @@ def finalize(d: Draft, token: str) -> Scenario:
                            np.stack([d.lights[i] for i in lane_ids], axis=1) if lane_ids
                            else np.zeros((n, 0), np.int64))
     agents = _tracks(d.agents, n)
-    # route centerline from the current ego position on (a little behind), about 1 m apart
-    if d.route_path is None:
+    # The route centerline: where the route is a chain of successive lanes, their centerlines joined (what the
+    # importers build from a log, and what a nuPlan planner rebuilds from the route's roadblocks: the same
+    # scenario then gives the planner the same route in our simulator and in nuPlan's, docs/nuplan.md);
+    # else (a lane change within a roadblock, a long-tail detour) the drawn route path from a little behind
+    # the ego, about 1 m apart.
+    chained = len(d.route_lanes) > 0 and all(b in m.lanes[a].successors
+                                             for a, b in zip(d.route_lanes, d.route_lanes[1:]))
+    if d.route_path is None and chained:
+        route = Route(tuple(d.route_lanes), chain_centerline(m, list(d.route_lanes)), d.instruction)
+    elif d.route_path is None:
         grid = np.arange(max(0.0, d.ego_s0 - 10.0), path.length, 1.0)
         route = Route(tuple(d.route_lanes), path.poses(grid), d.instruction)
     else:

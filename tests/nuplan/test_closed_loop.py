@@ -6,8 +6,6 @@ trajectory), ours N: the first N - 1 are compared. docs/nuplan.md ("Closed-loop 
 
 from __future__ import annotations
 
-import copy
-
 import numpy as np
 import pytest
 
@@ -19,18 +17,7 @@ from align2act.nuplan.scene import SceneBuilder  # noqa: E402
 from align2act.nuplan.simulation import simulate_in_nuplan  # noqa: E402
 from align2act.pipeline.rules_planner import RulesPlanner  # noqa: E402
 from align2act.scenarios.registry import get_scenario  # noqa: E402
-from align2act.scene import Route  # noqa: E402
 from align2act.sim.simulator import simulate  # noqa: E402
-
-
-def lane_chain_route(scenario):
-    """The scenario with its route centerline replaced by its route lanes' centerlines: what the adapter can
-    build from nuPlan's route roadblocks (the built-in generator's route is its own resampled path, which
-    differs from the lanes by up to 2.6 mm in turns)."""
-    out = copy.copy(scenario)
-    r = scenario.route
-    out.route = Route(r.lane_ids, chain_centerline(scenario.map, list(r.lane_ids)), r.instruction, r.goal)
-    return out
 
 
 @pytest.mark.slow
@@ -55,13 +42,9 @@ def test_left_turn_through_nuplan_matches_our_simulator(monkeypatch):
     assert planner.planner_stats["route_changes"] == 0
     assert set(lengths) == {21}  # 2 s of history, as our simulator gives it (nuPlan's buffer holds 2.1 s)
 
-    # identical planner inputs (the route's centerline from the lanes in both engines): the same ego states
-    same = simulate(lane_chain_route(scenario), RulesPlanner(), "nonreactive").ego_states[:n]
-    assert np.abs(ego_np - same).max() < 1e-4, np.abs(ego_np - same).max()
-
-    # the scenario as it is: the planner's route differs by the generator's resampling (up to 1.5 mm here)
+    # the built-in route's centerline is its lanes' centerlines, as the adapter rebuilds it from nuPlan's route
+    # roadblocks: identical planner inputs, the same ego states over the whole run
+    assert np.array_equal(scenario.route.centerline[:, :2], chain_centerline(scenario.map,
+                                                                             list(scenario.route.lane_ids)))
     ours = simulate(scenario, RulesPlanner(), "nonreactive").ego_states[:n]
-    d = np.linalg.norm(ego_np[:, :2] - ours[:, :2], axis=1)
-    assert d[:50].max() < 0.01, d[:50].max()
-    assert d.max() < 1.0, d.max()
-    assert np.abs(ego_np[:, 3] - ours[:, 3]).max() < 0.1
+    assert np.abs(ego_np - ours).max() < 1e-4, np.abs(ego_np - ours).max()
