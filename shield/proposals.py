@@ -437,7 +437,7 @@ def _agent_terms(centers, corners, cos_e, sin_e, ego_length, ego_width, ac, agen
 def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
                     cfg: ShieldConfig | None = None, reference_progress: float | None = None,
                     limits: np.ndarray | None = None, progress: np.ndarray | None = None,
-                    groups: np.ndarray | None = None, route_s: np.ndarray | None = None) -> Scores:
+                    route_s: np.ndarray | None = None) -> Scores:
     """Score K trajectories (poses (K, T, 3) at times (T,)) with the shield's rules, nuPlan-style, all at once:
     gates (an at-fault collision — the agent not behind the ego, or stopped — with a vehicle/VRU -> 0, with a
     static object -> 0.5; closer than the critical distance to an agent ahead in the ego's path, or to a
@@ -448,9 +448,9 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
     candidate's distance), where distance is the progress along the route centerline (as nuPlan measures it:
     an offset path on the outside of a curve is longer but gains nothing), `progress` (K,) when known, else the
     final poses projected on the route (arc length travelled without a route).
-    limits: optional (K, T) speed limit at each pose (else looked up on the route). groups: optional (K,) ints,
-    candidate sets scored in one call as if each were scored alone (the default reference progress is then
-    the best gated distance of the candidate's own group). With `cfg.proposals.occluder_caution`, a candidate
+    limits: optional (K, T) speed limit at each pose (else looked up on the route). Several candidate sets
+    scored in one call, each relative to its own best: `reference_progress=1.0`, then `_combine` per set (as
+    plan_with_rules_multi does). With `cfg.proposals.occluder_caution`, a candidate
     faster than the occluders' cap (shield.rules.occlusion) is gated to 0.5 like a near miss; route_s (K, T):
     each pose's arc length along the route when known (else projected)."""
     cfg = cfg or ShieldConfig()
@@ -520,13 +520,8 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
                     gate[j] = 0.0
     if reference_progress is not None:
         ref = max(reference_progress, 1.0)
-    elif groups is None:
-        ref = max(_reference(distance, gate > 0), 1.0)
     else:
-        ref = np.ones(k)
-        for g in np.unique(groups):
-            rows = groups == g
-            ref[rows] = max(_reference(distance[rows], gate[rows] > 0), 1.0)
+        ref = max(_reference(distance, gate > 0), 1.0)
     return _combine(pc, gate, ttc, speed_score, comfort, distance, ref)
 
 

@@ -18,7 +18,7 @@ from shield import (
     score_proposals,
 )
 from shield.check import PreparedScene
-from shield.proposals import _blend_only, generate_rule_proposals
+from shield.proposals import _blend_only
 from tests.builders import H, red_light, road_map, straight
 
 
@@ -73,24 +73,6 @@ def test_configs_that_differ_elsewhere_are_rolled_out_apart():
     for cfg, got in zip([other, base], plan_with_rules_multi(prep, [other, base])):
         alone = plan_with_rules(ego, map_, agents, lights, cfg)
         assert np.array_equal(got.poses, alone.poses) and got.score == alone.score
-
-
-def test_grouped_scores_equal_scores_of_each_group():
-    ego, agents, lights, map_ = _scene("lead")
-    prep = PreparedScene(ego, agents, lights, map_)
-    cfg = ShieldConfig()
-    a = generate_rule_proposals(prep, cfg)
-    b = generate_rule_proposals(prep, _blended(cfg, 0.15))
-    b.poses = b.poses[:4]   # groups of different sizes, the second with a smaller best progress
-    sa = score_proposals(prep, a.times, a.poses, cfg)
-    sb = score_proposals(prep, b.times, b.poses, cfg)
-    both = score_proposals(prep, a.times, np.concatenate([a.poses, b.poses]), cfg,
-                           groups=np.repeat([0, 1], [a.poses.shape[0], 4]))
-    assert not np.array_equal(sb.progress, score_proposals(prep, a.times, np.concatenate([a.poses, b.poses]),
-                                                           cfg).progress[-4:])
-    for f in dataclasses.fields(sa):
-        got = getattr(both, f.name)
-        assert np.array_equal(got[:-4], getattr(sa, f.name)) and np.array_equal(got[-4:], getattr(sb, f.name))
 
 
 @pytest.mark.parametrize("kind", ["lead", "red"])
