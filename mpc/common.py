@@ -17,12 +17,6 @@ from .types import InitialState, MPCResult, Reference
 HARD_TOL = 1e-6  # violations below this are solver round-off and reported as 0
 
 
-def v_min_between(states: np.ndarray, inputs: np.ndarray, dt: float) -> float:
-    """Exact minimum speed over the plan, knots and between knots (v is quadratic in t per interval)."""
-    return _extremes(np.ascontiguousarray(states, dtype=float), np.ascontiguousarray(inputs, dtype=float), float(dt),
-                     1.0)[5]
-
-
 @jit
 def _extremes(states, inputs, dt, L):
     """One pass over a finite plan (states (N+1, 6), inputs (N, 2)) for `violations`: min and max
