@@ -25,6 +25,7 @@ from .rules import (
 from .rules.occlusion import OccluderCaps, find_occluders, occlusion_rule
 from .types import (
     AgentPredictions,
+    AgentType,
     CollisionReport,
     EgoSpec,
     Level,
@@ -108,6 +109,9 @@ class PreparedScene:
             (float(edges[0]), float(edges[1]))
         self.area = prepare_drivable_area(map_.drivable_area)
         self.segments, self.crossable, self.boundary_index = prepare_boundaries(map_.boundaries)
+        t = self.agent_types
+        self.agent_static = t == int(AgentType.STATIC_OBJECT)                       # (N,) masks read per call
+        self.agent_vru = (t == int(AgentType.PEDESTRIAN)) | (t == int(AgentType.BICYCLE))
         self._agents_cache: dict = {}
         self._found: dict = {}  # (what, settings) -> the blockage or occluders found (see _once)
         self._ego_route_s: float | None = None
@@ -126,6 +130,19 @@ class PreparedScene:
         hit = self._agents_cache.get(key)
         if hit is None:
             hit = interp_predictions(self.agent_boxes, self.agent_valid, self.agent_times, times)
+            self._agents_cache[key] = hit
+        return hit
+
+    def agent_footprints(self, times: np.ndarray):
+        """At the given times (cached per times array, as agents_at): the agents' footprint corners (N, T, 4, 2)
+        and the cosine and sine of their headings (N, T)."""
+        key = ("footprints", times.size, float(times[0]) if times.size else 0.0,
+               float(times[-1]) if times.size else 0.0, float(times.sum()))
+        hit = self._agents_cache.get(key)
+        if hit is None:
+            ac, _ = self.agents_at(times)
+            hit = (box_corners(ac, self.agent_sizes[:, 0, None], self.agent_sizes[:, 1, None]), np.cos(ac[..., 2]),
+                   np.sin(ac[..., 2]))
             self._agents_cache[key] = hit
         return hit
 

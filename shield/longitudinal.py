@@ -7,6 +7,7 @@ IDM loop itself is a compiled scalar loop over steps and candidates (`align2act.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,9 +16,9 @@ from align2act.core.idm import IDMParams
 from align2act.core.jit import jit
 
 from .geometry import FAST_PROJECTION_BUDGET, project_to_polyline
-from .motion import PathFrame
+from .motion import PathFrame, gradient_rows
 from .rules.traffic_light import first_crossings, states_at
-from .types import AgentType, LightState
+from .types import LightState
 
 _LINE_BACK_M = 1.5           # a red line up to this far behind the front bumper still holds the ego
 _PROJECT_EVERY_S = 0.5       # project agents onto the path every 0.5 s, interpolate between
@@ -91,10 +92,8 @@ class PathObstacles:
 
     def _agents(self, prep, path, dt, steps, group_lateral):
         f = self.f
-        stride = max(1, int(round(_PROJECT_EVERY_S / dt)))
-        coarse = np.unique(np.concatenate([np.arange(0, f, stride), [f - 1]]))
-        tc = dt * coarse
-        ac, av = prep.agents_at(np.maximum(tc, 1e-6))                           # (N, C, 3)
+        tc, tq, i0, i1, u = _coarse_steps(f, dt)
+        ac, av = prep.agents_at(tq)                                              # (N, C, 3)
         # agents far from the path's bounding box cannot be obstacles
         lo, hi = path.xy.min(0), path.xy.max(0)
         r = (0.5 * np.hypot(prep.agent_sizes[:, 0], prep.agent_sizes[:, 1]) + self.half_w + 3.0)[:, None]
@@ -105,8 +104,6 @@ class PathObstacles:
         if keep.size == 0:
             return
         ac, av, sizes = ac[keep], av[keep], prep.agent_sizes[keep]
-        types = prep.agent_types[keep] if prep.agent_types.size == prep.agent_sizes.shape[0] else \
-            np.zeros(keep.size, int)
         n, c = ac.shape[:2]
         s, lat, _ = project_to_polyline(ac[..., :2].reshape(-1, 2), path.xy, path.cum_s,
                                        budget=FAST_PROJECTION_BUDGET)
@@ -116,22 +113,17 @@ class PathObstacles:
         hl, hw = 0.5 * sizes[:, 0, None], 0.5 * sizes[:, 1, None]
         ext_s = hl * cth + hw * sth
         ext_lat = hl * sth + hw * cth
-        # to the rollout steps (predictions are piecewise linear: interpolating the projection is close)
-        steps_t = np.arange(f)
-        w = np.interp(steps_t, coarse, np.arange(c))
-        i0 = np.minimum(np.floor(w).astype(int), c - 1)
-        i1 = np.minimum(i0 + 1, c - 1)
-        u = (w - i0)[None, :]
 
+        # to the rollout steps (predictions are piecewise linear: interpolating the projection is close)
         def up(x):
             return x[:, i0] + u * (x[:, i1] - x[:, i0])
 
         s_f, lat_f, exs_f, exl_f = up(s), up(lat), up(ext_s), up(ext_lat)     # (n, F)
         valid = av[:, i0] & av[:, i1] & (s_f > -10.0) & (s_f < path.length + 10.0)
-        v = np.gradient(s, tc, axis=1) if c > 1 else np.zeros_like(s)
+        v = gradient_rows(s, tc) if c > 1 else np.zeros_like(s)
         self.lead_v = np.maximum(up(v), 0.0).T                                 # (F, n)
         pc = self.cfg.proposals
-        vru = (types == AgentType.PEDESTRIAN) | (types == AgentType.BICYCLE)
+        vru = prep.agent_vru[keep]
         # a pedestrian/cyclist standing (or slow along the path) near the corridor ahead: approach at a speed
         # from which a gentle stop is possible, so that it starting to cross is not an emergency
         edge = np.abs(lat[:, 0]) - ext_lat[:, 0] - self.half_w
@@ -160,6 +152,24 @@ class PathObstacles:
                             path.cum_s, gl, self.half_w, int(round(pc.lookahead_vru / dt)),
                             int(round(pc.lookahead_vehicle / dt)), self.lead_lo, self.lead_c)
         self.n = n
+
+
+@functools.lru_cache(maxsize=16)
+def _coarse_steps(f: int, dt: float):
+    """The coarse times at which PathObstacles projects the agents (every _PROJECT_EVERY_S and the last of the
+    f rollout steps): times tc (C,), the query times (t = 0 nudged to 1e-6: the predictions' first sample is
+    the current state), and per rollout step its coarse neighbours i0, i1 (F,) and weight u (1, F). Read-only:
+    shared by every call with these steps."""
+    stride = max(1, int(round(_PROJECT_EVERY_S / dt)))
+    coarse = np.unique(np.concatenate([np.arange(0, f, stride), [f - 1]]))
+    c = coarse.size
+    w = np.interp(np.arange(f), coarse, np.arange(c))
+    i0 = np.minimum(np.floor(w).astype(int), c - 1)
+    i1 = np.minimum(i0 + 1, c - 1)
+    out = (dt * coarse, np.maximum(dt * coarse, 1e-6), i0, i1, (w - i0)[None, :])
+    for a in out:
+        a.flags.writeable = False
+    return out
 
 
 @jit

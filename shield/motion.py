@@ -122,6 +122,37 @@ class PathFrame:
         return np.stack([x, y, wrap_angle(h)], axis=1)
 
 
+def gradient_rows(y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """np.gradient(y, x, axis=1) for y (N, C) over increasing x (C,), C >= 2, with numpy's arithmetic
+    (central differences inside, the uniform form when every spacing is equal, one-sided at the ends) in
+    one compiled pass: numpy's own costs ~0.1 ms of Python per call."""
+    y = np.ascontiguousarray(y, dtype=float)
+    out = np.empty_like(y)
+    _gradient_rows(y, np.ascontiguousarray(x, dtype=float), out)
+    return out
+
+
+@jit
+def _gradient_rows(y, x, out):
+    """gradient_rows into out (a compiled loop; np.gradient is its reference in the tests)."""
+    c = x.size
+    d0 = x[1] - x[0]
+    uniform = True
+    for j in range(1, c - 1):
+        uniform &= (x[j + 1] - x[j]) == d0
+    for i in range(y.shape[0]):
+        for j in range(1, c - 1):
+            if uniform:
+                out[i, j] = (y[i, j + 1] - y[i, j - 1]) / (2.0 * d0)
+            else:
+                h1, h2 = x[j] - x[j - 1], x[j + 1] - x[j]
+                a, b, cc = -h2 / (h1 * (h1 + h2)), (h2 - h1) / (h1 * h2), h1 / (h2 * (h1 + h2))
+                out[i, j] = a * y[i, j - 1] + b * y[i, j] + cc * y[i, j + 1]
+        out[i, 0] = (y[i, 1] - y[i, 0]) / d0
+        out[i, c - 1] = (y[i, c - 1] - y[i, c - 2]) / (d0 if uniform else x[c - 1] - x[c - 2])
+    return out
+
+
 def stop_profile(v0: float, a0: float, dt: float, steps: int, decel: float, jerk_max: float):
     """Deceleration to standstill: jerk-limited ramp from a0 to -decel, then hold until v = 0.
     Returns s, v, a: (steps+1,) with index 0 = now."""

@@ -29,10 +29,10 @@ from .geometry import (
 from .longitudinal import SpeedTarget, rollout_along, sample_rollout
 from .motion import PathFrame, derive_motion_batch
 from .rules import traffic_light_rule
-from .rules.drivable_area import outside_distances
+from .rules.drivable_area import any_beyond
 from .rules.occlusion import TOLERANCE as OCCLUDER_TOLERANCE
 from .rules.traffic_light import red_crossings
-from .types import AgentPredictions, AgentType, EgoSpec, Level, LightState, Maneuver, Map, TrafficLights
+from .types import AgentPredictions, EgoSpec, Level, LightState, Maneuver, Map, TrafficLights
 
 LANE_CHANGE_SHIFT_M = 1.5  # a plan moving this far sideways changes lanes (it must say so to the shield)
 
@@ -351,9 +351,7 @@ def _pass_offsets(prep: PreparedScene, cfgs: list[ShieldConfig], lat0: float = 0
 
 def _drivable_gate(prep: PreparedScene, corners: np.ndarray, tol: float) -> np.ndarray:
     """(K,) 1 where no footprint corner (K, T, 4, 2) is more than `tol` outside the drivable area, else 0."""
-    k = corners.shape[0]
-    d = outside_distances(prep.area, corners.reshape(-1, 2), tol)
-    return np.where((d > tol).reshape(k, -1).any(axis=1), 0.0, 1.0)
+    return np.where(any_beyond(prep.area, corners.reshape(corners.shape[0], -1, 2), tol), 0.0, 1.0)
 
 
 @jit
@@ -465,17 +463,14 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
     ttc = np.ones(k)
     ac, av = prep.agents_at(times)
     if ac.shape[0]:
-        sizes = np.abs(prep.agent_sizes)
-        static = prep.agent_types == AgentType.STATIC_OBJECT
-        vru = (prep.agent_types == AgentType.PEDESTRIAN) | (prep.agent_types == AgentType.BICYCLE)
         early = int(np.count_nonzero(times <= 3.0 + 1e-9))
         uniform = times.size < 2 or bool((np.diff(times) == times[1] - times[0]).all())   # as np.gradient sees it
         terms = np.zeros((k, 4), np.bool_)
+        agent_corners, cos_a, sin_a = prep.agent_footprints(times)
         _agent_terms(centers, corners, np.cos(centers[..., 2]), np.sin(centers[..., 2]), ego.length, ego.width,
-                     ac, box_corners(ac, sizes[:, 0, None], sizes[:, 1, None]), np.cos(ac[..., 2]),
-                     np.sin(ac[..., 2]), av, sizes, static, vru, STOPPED_SPEED, cfg.hazard_distance,
-                     cfg.critical_distance, pc.corridor_margin, times, uniform, early if early >= 2 else 0,
-                     pc.ttc_threshold, terms)
+                     ac, agent_corners, cos_a, sin_a, av, prep.agent_sizes, prep.agent_static, prep.agent_vru,
+                     STOPPED_SPEED, cfg.hazard_distance, cfg.critical_distance, pc.corridor_margin, times, uniform,
+                     early if early >= 2 else 0, pc.ttc_threshold, terms)
         gate *= np.where(terms[:, 0], 0.0, 1.0)
         gate *= np.where(terms[:, 1], 0.5, 1.0)
         gate *= np.where(terms[:, 2], 0.5, 1.0)

@@ -104,6 +104,12 @@ class _CellGrid:
         self.nx = int(np.ceil((x1 - x0 + 2 * pad) / self.h))
         self.ny = int(np.ceil((y1 - y0 + 2 * pad) / self.h))
         self.cls = np.zeros((self.ny, self.nx), np.int8)
+        self.tolerance = float(tolerance)
+        self.area = area
+        # NEAR cells' signed distance to the area at their centre (cm, < 0 inside; filled when classified): a
+        # point at distance e from the centre has its signed distance within e of it (1-Lipschitz), which
+        # decides "more than tolerance outside" for most points of a NEAR cell without a query
+        self.sd_cm = np.zeros((self.ny, self.nx), np.int16)
         r = self.h * np.sqrt(0.5)
         # margins: a buffer's arcs are chords inside the true offset curve (16 per quarter: < 5 mm here)
         self.eroded = shapely.buffer(area, -(r + 0.02), quad_segs=16)
@@ -134,8 +140,57 @@ class _CellGrid:
             c[shapely.contains_xy(self.eroded, cx, cy)] = self.INSIDE
             c[~shapely.contains_xy(self.grown, cx, cy)] = self.FAR
             cls[cells] = c
+            near = c == self.NEAR
+            if near.any():
+                self.sd_cm.reshape(-1)[cells[near]] = _signed_cm(self.area, cx[near], cy[near],
+                                                                 self.tolerance + self.h + 0.1)
             out[new] = cls[flat[new]]
         return out
+
+
+    def beyond(self, pts: np.ndarray) -> np.ndarray:
+        """(P,) int8 per point: 1 certainly more than `tolerance` outside the area, 0 certainly not, 2 unknown
+        (a query decides: on the grid's edge, or within about 1 cm + its distance from its NEAR cell's centre
+        of the tolerance contour)."""
+        pts = np.ascontiguousarray(pts, dtype=float)
+        cls = self.classify(pts)
+        out = np.empty(pts.shape[0], np.int8)
+        _decide(pts, cls, self.x0, self.y0, self.h, self.nx, self.ny, self.sd_cm.reshape(-1), self.tolerance,
+                out)
+        return out
+
+
+# the signed distance's error in the cell table: 0.5 cm of rounding, with room for GEOS's arithmetic
+_SD_SLACK_M = 0.01
+
+
+def _signed_cm(area, x: np.ndarray, y: np.ndarray, reach: float) -> np.ndarray:
+    """Signed distance (cm, int16, < 0 inside) of points to `area`, points within `reach` of its boundary."""
+    pts = np.column_stack([x, y])
+    d = near_distances(area, pts, reach)      # to the nearest ring segment: the boundary, inside or out
+    d = np.where(shapely.contains_xy(area, x, y), -d, d)
+    return np.clip(np.rint(100.0 * d), -32000, 32000).astype(np.int16)
+
+
+@jit
+def _decide(pts, cls, x0, y0, h, nx, ny, sd_cm, tol, out):
+    """_CellGrid.beyond for classified points (a compiled loop; the exact query is its reference)."""
+    for i in range(pts.shape[0]):
+        c = cls[i]
+        if c == 1:
+            out[i] = 0
+        elif c == 2:
+            out[i] = 1
+        else:
+            out[i] = 2
+            fx, fy = np.floor((pts[i, 0] - x0) / h), np.floor((pts[i, 1] - y0) / h)
+            if fx >= 0 and fx < nx and fy >= 0 and fy < ny:
+                e = np.hypot(pts[i, 0] - (x0 + (fx + 0.5) * h), pts[i, 1] - (y0 + (fy + 0.5) * h)) + _SD_SLACK_M
+                sd = 0.01 * sd_cm[int(fy) * nx + int(fx)]
+                if sd - e > tol:
+                    out[i] = 1
+                elif sd + e < tol:
+                    out[i] = 0
 
 
 @jit
@@ -184,6 +239,26 @@ def outside_distances(area, pts: np.ndarray, tolerance: float) -> np.ndarray:
     rest = np.nonzero((cls != _CellGrid.INSIDE) & (cls != _CellGrid.FAR))[0]
     if rest.size:
         out[rest] = outside_distances_exact(area, pts[rest], tolerance)
+    return out
+
+
+def any_beyond(area, pts: np.ndarray, tolerance: float) -> np.ndarray:
+    """pts (K, P, 2) -> (K,) bool: any of a row's points more than `tolerance` outside `area`, equal to
+    `(outside_distances_exact(area, pts, tolerance) > tolerance).any(axis=1)`. The cell grid decides most
+    points (`_CellGrid.beyond`); the rest are queried only in rows that no point has decided yet."""
+    pts = np.asarray(pts, float)
+    k = pts.shape[0]
+    flat = pts.reshape(-1, 2)
+    if flat.shape[0] == 0:
+        return np.zeros(k, bool)
+    dec = _cell_grid(area, tolerance).beyond(flat).reshape(k, -1)
+    out = (dec == 1).any(axis=1)
+    ask = (dec == 2) & ~out[:, None]
+    if ask.any():
+        idx = np.nonzero(ask.reshape(-1))[0]
+        hit = np.zeros(flat.shape[0], bool)
+        hit[idx] = outside_distances_exact(area, flat[idx], tolerance) > tolerance
+        out |= hit.reshape(k, -1).any(axis=1)
     return out
 
 

@@ -133,3 +133,32 @@ def test_cell_grid_answers_as_the_exact_query():
             assert np.array_equal(fast, exact)
             assert (fast == 0).sum() > 1000 and np.isinf(fast).sum() > 1000
             assert tol == 0 or ((fast > 0) & (fast < 1)).sum() > 200   # the band, answered exactly
+
+
+def test_any_beyond_answers_as_the_exact_query():
+    """any_beyond (cell classes, NEAR cells decided by their centre's signed distance, the rest queried) equals
+    the exact query's any-corner-beyond per row, on the ring road of the test above; rows whose points lie
+    along the boundary (most NEAR) and the grid's decisions both occur."""
+    import shapely
+
+    from shield.rules.drivable_area import _cell_grid, any_beyond, outside_distances_exact
+
+    ring = shapely.Point(0, 0).buffer(60.0, quad_segs=32).difference(shapely.Point(0, 0).buffer(52.0, quad_segs=32))
+    spur = shapely.LineString([(55, 0), (140, 30), (160, 90)]).buffer(3.5)
+    area = shapely.union_all([ring, spur])
+    shapely.prepare(area)
+    rng = np.random.default_rng(11)
+    edge = shapely.get_coordinates(shapely.get_exterior_ring(shapely.get_parts(area)))
+    for tol in (0.3, 0.0):
+        decided = 0
+        for _ in range(3):
+            # 400 rows of 16 points: a short walk along / across the boundary
+            start = edge[rng.integers(0, len(edge), 400)] + rng.normal(0, 0.5, (400, 2))
+            pts = start[:, None, :] + np.cumsum(rng.normal(0, 0.08, (400, 16, 2)), axis=1)
+            fast = any_beyond(area, pts, tol)
+            exact = (outside_distances_exact(area, pts.reshape(-1, 2), tol) > tol).reshape(400, -1).any(axis=1)
+            assert np.array_equal(fast, exact)
+            assert 50 < fast.sum() < 350
+            dec = _cell_grid(area, tol).beyond(pts.reshape(-1, 2))
+            decided += int(((dec != 2) & (_cell_grid(area, tol).classify(pts.reshape(-1, 2)) == 3)).sum())
+        assert decided > 1000    # NEAR cells' points answered without a query

@@ -407,3 +407,20 @@ def test_corridor_obstacles_kernel_matches_numpy():
     _corridor_obstacles.py_func(s_f, lat_f, exl_f, s_lo, valid, vru, cum_s, group_lat, 1.35, 15, 5, py_lo, py_c)
     np.testing.assert_array_equal(py_lo, lo)
     np.testing.assert_array_equal(py_c, c)
+
+
+def test_gradient_rows_equal_numpys_gradient():
+    """shield.motion.gradient_rows equals np.gradient(y, x, axis=1) to the bit: uniform and non-uniform
+    spacings (PathObstacles' coarse grid ends in a shorter step), two samples, compiled and as plain Python."""
+    from shield.motion import _gradient_rows, gradient_rows
+
+    rng = np.random.default_rng(5)
+    grids = [0.1 * np.arange(0, 81, 5), 0.1 * np.unique(np.concatenate([np.arange(0, 80, 15), [80]])),
+             np.array([0.0, 1.0]), np.cumsum(rng.random(9))]
+    for x in grids:
+        y = rng.normal(0, 30, (4, x.size))
+        want = np.gradient(y, x, axis=1)
+        assert np.array_equal(gradient_rows(y, x), want)
+        py = np.empty_like(y)
+        _gradient_rows.py_func(y, x, py)
+        assert np.array_equal(py, want)
