@@ -362,8 +362,32 @@ def sample_rollout(dt: float, s: np.ndarray, v: np.ndarray, times: np.ndarray):
     (so a 0.2 s rollout sampled at 0.1 s keeps smooth speeds)."""
     times = np.asarray(times, float)
     n = s.shape[1] - 1
-    j = np.clip(np.floor(times / dt + 1e-9).astype(int), 0, n - 1)
+    j, u = _sample_steps(float(dt), n, times.tobytes())
+    k = s.shape[0]
+    ss, vv, acc = np.empty((k, j.size)), np.empty((k, j.size)), np.empty((k, j.size))
+    _sample(np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(v, dtype=float), j, u, float(dt), ss, vv,
+            acc)
+    return ss, vv, acc
+
+
+@functools.lru_cache(maxsize=16)
+def _sample_steps(dt: float, n: int, key: bytes):
+    """The rollout step j (T,) each of the times (as bytes) falls in and the time u (T,) into it."""
+    times = np.frombuffer(key, dtype=np.float64)
+    j = np.clip(np.floor(times / dt + 1e-9).astype(np.int64), 0, n - 1)
     u = np.clip(times - dt * j, 0.0, dt)
-    acc = (v[:, j + 1] - v[:, j]) / dt
-    ss = np.clip(s[:, j] + v[:, j] * u + 0.5 * acc * u * u, s[:, j], s[:, j + 1])
-    return ss, np.maximum(v[:, j] + acc * u, 0.0), acc
+    j.flags.writeable = u.flags.writeable = False
+    return j, u
+
+
+@jit
+def _sample(s, v, j, u, dt, ss, vv, acc):
+    """sample_rollout's arithmetic per candidate and time, into ss, vv, acc (K, T): acceleration of the step,
+    position clipped to the step's ends, speed >= 0 (a compiled loop; also its reference)."""
+    for k in range(s.shape[0]):
+        for t in range(j.size):
+            i, w = j[t], u[t]
+            a = (v[k, i + 1] - v[k, i]) / dt
+            acc[k, t] = a
+            ss[k, t] = min(max(s[k, i] + v[k, i] * w + 0.5 * a * w * w, s[k, i]), s[k, i + 1])
+            vv[k, t] = max(v[k, i] + a * w, 0.0)

@@ -7,6 +7,7 @@ no LLM this is the `rules` planner; the shield uses it as correction (c)."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,10 +21,9 @@ from .config import ShieldConfig
 from .geometry import (
     FAST_PROJECTION_BUDGET,
     _box_distance,
-    box_corners,
+    ego_footprints,
     interpolate_polyline,
     project_to_polyline,
-    rear_axle_to_center,
     wrap_angle,
 )
 from .longitudinal import SpeedTarget, rollout_along, sample_rollout
@@ -457,20 +457,18 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
     poses = np.asarray(poses, float)
     times = np.asarray(times, float)
     k, t = poses.shape[:2]
-    centers = rear_axle_to_center(poses, ego.rear_axle_to_center)                  # (K, T, 3)
-    corners = box_corners(centers, ego.length, ego.width)                          # (K, T, 4, 2)
+    centers, corners, cos_e, sin_e = ego_footprints(poses, ego.rear_axle_to_center, ego.length, ego.width)
     gate = np.ones(k)
     ttc = np.ones(k)
     ac, av = prep.agents_at(times)
+    dt, early, uniform = _time_terms(times.tobytes())
     if ac.shape[0]:
-        early = int(np.count_nonzero(times <= 3.0 + 1e-9))
-        uniform = times.size < 2 or bool((np.diff(times) == times[1] - times[0]).all())   # as np.gradient sees it
         terms = np.zeros((k, 4), np.bool_)
         agent_corners, cos_a, sin_a = prep.agent_footprints(times)
-        _agent_terms(centers, corners, np.cos(centers[..., 2]), np.sin(centers[..., 2]), ego.length, ego.width,
+        _agent_terms(centers, corners, cos_e, sin_e, ego.length, ego.width,
                      ac, agent_corners, cos_a, sin_a, av, prep.agent_sizes, prep.agent_static, prep.agent_vru,
                      STOPPED_SPEED, cfg.hazard_distance, cfg.critical_distance, pc.corridor_margin, times, uniform,
-                     early if early >= 2 else 0, pc.ttc_threshold, terms)
+                     early, pc.ttc_threshold, terms)
         gate *= np.where(terms[:, 0], 0.0, 1.0)
         gate *= np.where(terms[:, 1], 0.5, 1.0)
         gate *= np.where(terms[:, 2], 0.5, 1.0)
@@ -487,22 +485,20 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
         distance = s_end - s_now[0]
     else:
         distance = m.s[:, -1].copy()
-    dt = np.diff(np.concatenate([[0.0], times]))
     dur = max(float(times[-1]), 1e-3)
     lim = limits if limits is not None else \
         prep.speed_limits_at(poses[..., :2].reshape(-1, 2)).reshape(k, t)
     over = np.where(np.isfinite(lim), np.maximum(m.speed - lim, 0.0), 0.0)
     speed_score = np.maximum(0.0, 1.0 - (over * dt).sum(axis=1) / (2.23 * dur))
     kb = 1.0 + cfg.kinematic_bound_slack
-    with np.errstate(invalid="ignore"):
-        bad = ((m.accel > cfg.accel_max * kb) | (-m.accel > -cfg.accel_min * kb) |
-               (np.abs(m.jerk) > cfg.jerk_max * kb) | (np.abs(m.yaw_rate) > cfg.yaw_rate_max * kb)).any(axis=1)
-    comfort = np.where(bad, 0.0, 1.0)
+    comfort = np.empty(k)
+    _comfort(m.accel, m.jerk, m.yaw_rate, cfg.accel_max * kb, -cfg.accel_min * kb, cfg.jerk_max * kb,
+             cfg.yaw_rate_max * kb, comfort)
     caps = prep.occluders(cfg)
     if caps is not None:
         rs = route_s if route_s is not None else prep.route_progress(poses[..., :2])
         gate *= np.where((m.speed > caps.cap(rs) + OCCLUDER_TOLERANCE).any(axis=1), 0.5, 1.0)
-    if prep.stop_lines.shape[0]:
+    if prep.lights_matter:      # no on-route line is ever red or yellow: nothing to cross
         gate *= np.where(red_crossings(prep.pose0, times, poses, ego.front_offset, 0.5 * ego.width,
                                        prep.stop_lines, prep.light_states, prep.light_times, prep.on_route),
                          0.0, 1.0)
@@ -518,6 +514,31 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
     else:
         ref = max(_reference(distance, gate > 0), 1.0)
     return _combine(pc, gate, ttc, speed_score, comfort, distance, ref)
+
+
+@functools.lru_cache(maxsize=16)
+def _time_terms(key: bytes):
+    """For the score times (T,) (as bytes: the cache key): the steps' durations (T,) from t = 0, how many times
+    lie within the first 3 s (TTC's window; 0 when fewer than 2), and whether they are equally spaced (as
+    np.gradient sees it, for the stopped-agent test)."""
+    times = np.frombuffer(key, dtype=np.float64)
+    dt = np.diff(np.concatenate([[0.0], times]))
+    dt.flags.writeable = False
+    early = int(np.count_nonzero(times <= 3.0 + 1e-9))
+    uniform = times.size < 2 or bool((np.diff(times) == times[1] - times[0]).all())
+    return dt, early if early >= 2 else 0, uniform
+
+
+@jit
+def _comfort(accel, jerk, yaw_rate, accel_max, decel_max, jerk_max, yaw_rate_max, out):
+    """out (K,): 0 where a candidate's acceleration, deceleration, |jerk| or |yaw rate| exceeds its bound
+    (nan: no finding), else 1 (a compiled loop; also its reference)."""
+    for k in range(accel.shape[0]):
+        bad = False
+        for t in range(accel.shape[1]):
+            bad |= accel[k, t] > accel_max or -accel[k, t] > decel_max or abs(jerk[k, t]) > jerk_max or \
+                abs(yaw_rate[k, t]) > yaw_rate_max
+        out[k] = 0.0 if bad else 1.0
 
 
 def _combine(pc, gate, ttc, speed_score, comfort, distance, ref) -> Scores:

@@ -200,7 +200,9 @@ class Shield:
         return self._result(prep, times, poses, level, before, after, interventions, chain, reason)
 
     def _result(self, prep, times, poses, level, before, after, interventions, chain, reason) -> ShieldResult:
-        m = derive_motion(prep.pose0, prep.v0, prep.a0, times, poses, self.cfg.min_step_for_curvature)
+        # `after` is the check of these poses: its motion is theirs (derived as below) unless it was unusable
+        m = after.motion if after.motion is not None else \
+            derive_motion(prep.pose0, prep.v0, prep.a0, times, poses, self.cfg.min_step_for_curvature)
         cfg = self.cfg
         return ShieldResult(times, poses, m.speed, level, before.violations, after.violations, interventions,
                             chain, reason, [],

@@ -57,6 +57,37 @@ def _corners(c, hl, hw, out):
         out[i, 3, 0], out[i, 3, 1] = x + fx - lx, y + fy - ly
 
 
+def ego_footprints(poses: np.ndarray, offset: float, length: float, width: float):
+    """For rear-axle poses `(K, T, 3)` of one vehicle: box centres `(K, T, 3)` (`rear_axle_to_center`), corners
+    `(K, T, 4, 2)` (`box_corners`) and the headings' cosine and sine `(K, T)`, in one compiled pass (the
+    scorer's per-call geometry: each numpy step of it costs more than its arithmetic)."""
+    p = np.ascontiguousarray(poses, dtype=np.float64)
+    k, t = p.shape[:2]
+    centers, corners = np.empty((k, t, 3)), np.empty((k, t, 4, 2))
+    cos, sin = np.empty((k, t)), np.empty((k, t))
+    _footprints(p, float(offset), 0.5 * float(length), 0.5 * float(width), centers, corners, cos, sin)
+    return centers, corners, cos, sin
+
+
+@jit
+def _footprints(p, offset, hl, hw, centers, corners, cos_out, sin_out):
+    """ego_footprints into its outputs, with rear_axle_to_center's and _corners' arithmetic (a compiled loop;
+    those two are its reference)."""
+    for k in range(p.shape[0]):
+        for t in range(p.shape[1]):
+            h = p[k, t, 2]
+            cos, sin = np.cos(h), np.sin(h)
+            x, y = p[k, t, 0] + offset * cos, p[k, t, 1] + offset * sin
+            centers[k, t, 0], centers[k, t, 1], centers[k, t, 2] = x, y, h
+            cos_out[k, t], sin_out[k, t] = cos, sin
+            fx, fy, lx, ly = hl * cos, hl * sin, -hw * sin, hw * cos
+            c = corners[k, t]
+            c[0, 0], c[0, 1] = x + fx + lx, y + fy + ly
+            c[1, 0], c[1, 1] = x - fx + lx, y - fy + ly
+            c[2, 0], c[2, 1] = x - fx - lx, y - fy - ly
+            c[3, 0], c[3, 1] = x + fx - lx, y + fy - ly
+
+
 def rear_axle_to_center(poses: np.ndarray, offset: float) -> np.ndarray:
     """Move rear-axle poses `(..., 3)` forward along heading by `offset` m to the box centre."""
     poses = np.asarray(poses, dtype=np.float64)

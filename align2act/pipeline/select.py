@@ -19,7 +19,7 @@ import numpy as np
 import shield
 
 from ..core.config import setting, validate
-from ..sim.batch_tracking import track_plans
+from ..sim.batch_tracking import track_poses
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,7 @@ def select_candidate(prep: shield.PreparedScene, plan_times: np.ndarray, candida
     idx = np.arange(step, len(plan_times), step)
     poses = np.stack([c.poses for c in candidates])
     if config.forward_simulation and state is not None:
-        poses = track_plans(state, poses, len(plan_times) - 1)[..., :3]
+        poses = track_poses(state, poses, len(plan_times) - 1)
     poses = poses[:, idx]
     scores = shield.score_proposals(prep, plan_times[idx], poses, shield_config)
     total = np.where(np.isfinite(scores.total), scores.total, -1.0)

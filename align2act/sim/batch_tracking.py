@@ -13,6 +13,7 @@ instead of multiplied out at each. The bicycle is `controller.KinematicBicycle`'
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -21,7 +22,7 @@ from ..core.frames import wrap_angle
 from ..core.jit import jit
 from ..types import EGO_STATE_DIM, EgoIndex
 from ..vehicle import PACIFICA, VehicleParameters
-from .controller import BicycleParameters, LQRParameters, fit_velocity_profiles
+from .controller import BicycleParameters, LQRParameters
 
 
 def _lookahead_sums(curvature: np.ndarray, steps: int, horizon: int, dt: float) -> tuple[np.ndarray, ...]:
@@ -88,6 +89,49 @@ def _fit_curvatures(dheading, velocity, dt, w, out):
 
 
 @jit
+def _fit_velocities(poses, dt, w, out):
+    """controller.fit_velocity_profiles of each plan (K, M + 1, 3), into out (K, M): the same pentadiagonal
+    normal equations (diagonal dt^2 + w * [1, 5, 6, ..., 6, 5, 1], first off-diagonal w * [-2, -4, ..., -4,
+    -2], second w; w = jerk_penalty / dt^2; right-hand side dt * the displacement along each pose's heading),
+    solved by an LDL^T factorisation (positive definite: no pivoting) in one compiled pass instead of LAPACK
+    through scipy (a compiled loop; this function is also its reference)."""
+    m = poses.shape[1] - 1
+    d = np.empty(m)      # D of L D L^T
+    l1 = np.zeros(m)     # L[i, i - 1]
+    l2 = np.zeros(m)     # L[i, i - 2]
+    for i in range(m):
+        a = dt * dt
+        e1 = 0.0
+        if m >= 3:
+            a += w * ((1.0 if i <= m - 3 else 0.0) + (4.0 if 1 <= i <= m - 2 else 0.0) + (1.0 if i >= 2 else 0.0))
+            if i >= 1:
+                e1 = w * (-(2.0 if i - 1 <= m - 3 else 0.0) - (2.0 if 1 <= i - 1 <= m - 2 else 0.0))
+        if i >= 2 and m >= 3:
+            l2[i] = w / d[i - 2]
+        if i >= 1:
+            l1[i] = (e1 - (l2[i] * d[i - 2] * l1[i - 1] if i >= 2 else 0.0)) / d[i - 1]
+        d[i] = a - l1[i] * l1[i] * d[i - 1] - (l2[i] * l2[i] * d[i - 2] if i >= 2 else 0.0) if i >= 1 else a
+    z = np.empty(m)
+    for k in range(poses.shape[0]):
+        for i in range(m):
+            h = poses[k, i, 2]
+            b = dt * (np.cos(h) * (poses[k, i + 1, 0] - poses[k, i, 0]) + np.sin(h) * (poses[k, i + 1, 1] -
+                                                                                     poses[k, i, 1]))
+            if i >= 1:
+                b -= l1[i] * z[i - 1]
+            if i >= 2:
+                b -= l2[i] * z[i - 2]
+            z[i] = b
+        for i in range(m - 1, -1, -1):
+            x = z[i] / d[i]
+            if i + 1 < m:
+                x -= l1[i + 1] * out[k, i + 1]
+            if i + 2 < m:
+                x -= l2[i + 2] * out[k, i + 2]
+            out[k, i] = x
+
+
+@jit
 def _track_loop(x0, ref, sin_ref, cos_ref, v_ref, s0, s1, p0, p1, p2, coef, rec):
     """The tracker and bicycle, step by step for each plan, into `rec (K, steps + 1, 7)`: a sequential
     recurrence over a handful of plans, so a compiled scalar loop (numba; this function is also its reference)."""
@@ -138,24 +182,35 @@ def track_plans(state: np.ndarray, poses: np.ndarray, steps: int, lqr: LQRParame
     `poses (K, T, 3)` (global rear-axle poses every `lqr.discretization_time` s from now, T > steps +
     tracking_horizon is best: beyond its end a plan's last values are held) for `steps` steps of that length."""
     p = lqr or LQRParameters()
-    bp = bicycle or BicycleParameters()
-    dt = p.discretization_time
-    poses = np.asarray(poses, np.float64)
-    k, t = poses.shape[:2]
-    if poses.ndim != 3 or poses.shape[2] != 3 or t < 3:
-        raise ValueError(f"track_plans: poses must be (K, T >= 3, 3), got shape {poses.shape}")
+    rec = _track(state, poses, steps, p, bicycle or BicycleParameters(), vehicle)
+    k = rec.shape[0]
     length = vehicle.wheelbase
+    dt = p.discretization_time
+    out = np.zeros((k, steps + 1, EGO_STATE_DIM))
+    for col, idx in enumerate((EgoIndex.X, EgoIndex.Y, EgoIndex.HEADING, EgoIndex.VELOCITY_X,
+                               EgoIndex.ACCELERATION_X, EgoIndex.STEERING_ANGLE, EgoIndex.STEERING_RATE)):
+        out[..., idx] = rec[..., col]
+    yaw_rate = out[..., EgoIndex.VELOCITY_X] * np.tan(out[..., EgoIndex.STEERING_ANGLE]) / length
+    yaw_rate[:, 0] = state[EgoIndex.ANGULAR_VELOCITY]
+    out[..., EgoIndex.ANGULAR_VELOCITY] = yaw_rate
+    out[:, 0, EgoIndex.ANGULAR_ACCELERATION] = state[EgoIndex.ANGULAR_ACCELERATION]
+    out[:, 1:, EgoIndex.ANGULAR_ACCELERATION] = np.diff(yaw_rate, axis=1) / dt
+    out[:, 0, [EgoIndex.VELOCITY_Y, EgoIndex.ACCELERATION_Y]] = state[[EgoIndex.VELOCITY_Y, EgoIndex.ACCELERATION_Y]]
+    return out
+
+
+def track_poses(state: np.ndarray, poses: np.ndarray, steps: int, lqr: LQRParameters | None = None,
+                bicycle: BicycleParameters | None = None, vehicle: VehicleParameters = PACIFICA) -> np.ndarray:
+    """track_plans(...)[..., :3]: the rear-axle poses `(K, steps + 1, 3)` alone (what the selection scores),
+    without assembling the other state columns."""
+    return _track(state, poses, steps, lqr or LQRParameters(), bicycle or BicycleParameters(), vehicle)[..., :3]
+
+
+@functools.lru_cache(maxsize=8)
+def _coefficients(p: LQRParameters, bp: BicycleParameters, length: float) -> np.ndarray:
+    """The tracker's and bicycle's constants for _track_loop (they depend on the parameters only)."""
+    dt = p.discretization_time
     horizon = p.tracking_horizon
-    velocity = fit_velocity_profiles(poses, dt, p.jerk_penalty)                # (K, M), M = T - 1
-    dheading = wrap_angle(np.diff(poses[..., 2], axis=1))
-    curvature = np.empty(dheading.shape)                                      # (K, M)
-    _fit_curvatures(np.ascontiguousarray(dheading), np.ascontiguousarray(velocity), dt,
-                    p.curvature_rate_penalty / dt ** 2, curvature)
-    s0, s1, p0, p1, p2 = _lookahead_sums(curvature, steps, horizon, dt)
-    n = np.arange(steps)
-    v_ref = velocity[:, np.minimum(n + horizon, t - 2)]
-    ref = poses[:, np.minimum(n, t - 1)]
-    sin_ref, cos_ref = np.sin(ref[..., 2]), np.cos(ref[..., 2])
     # The speed-only parts of the chained dynamics (lateral error <- heading error <- steering, and the
     # steering-rate input's reach), also polynomials in (v, alpha): see _lookahead_sums.
     j = np.arange(horizon, dtype=np.float64)
@@ -173,21 +228,36 @@ def track_plans(state: np.ndarray, poses: np.ndarray, steps: int, lqr: LQRParame
     c_acc = dt / (dt + bp.accel_time_constant)
     c_steer = dt / (dt + bp.steering_time_constant)
     smax, v_stop, k_stop = bp.max_steering_angle, p.stopping_velocity, p.stopping_proportional_gain
-    x0 = np.array([state[i] for i in (EgoIndex.X, EgoIndex.Y, EgoIndex.HEADING, EgoIndex.VELOCITY_X,
-                                      EgoIndex.ACCELERATION_X, EgoIndex.STEERING_ANGLE, EgoIndex.STEERING_RATE)],
-                  np.float64)
     coef = np.array([gain_lon, *c_a01, *c_a02, *c_u0, *c_u1, q0, q1, q2, u2, r, c_acc, c_steer, smax, v_stop,
                      k_stop, dt, length])
+    coef.flags.writeable = False
+    return coef
+
+
+_STATE_COLUMNS = np.array([EgoIndex.X, EgoIndex.Y, EgoIndex.HEADING, EgoIndex.VELOCITY_X, EgoIndex.ACCELERATION_X,
+                           EgoIndex.STEERING_ANGLE, EgoIndex.STEERING_RATE])
+
+
+def _track(state, poses, steps: int, p: LQRParameters, bp: BicycleParameters, vehicle: VehicleParameters):
+    """(K, steps + 1, 7): x, y, heading, v, accel, steering, steering rate of the ego tracking each plan."""
+    dt = p.discretization_time
+    poses = np.ascontiguousarray(poses, np.float64)
+    if poses.ndim != 3 or poses.shape[2] != 3 or poses.shape[1] < 3:
+        raise ValueError(f"track_plans: poses must be (K, T >= 3, 3), got shape {poses.shape}")
+    k, t = poses.shape[:2]
+    horizon = p.tracking_horizon
+    velocity = np.empty((k, t - 1))                                           # (K, M), M = T - 1
+    _fit_velocities(poses, dt, p.jerk_penalty / dt ** 2, velocity)
+    dheading = wrap_angle(np.diff(poses[..., 2], axis=1))
+    curvature = np.empty(dheading.shape)                                      # (K, M)
+    _fit_curvatures(dheading, velocity, dt, p.curvature_rate_penalty / dt ** 2, curvature)
+    s0, s1, p0, p1, p2 = _lookahead_sums(curvature, steps, horizon, dt)
+    n = np.arange(steps)
+    v_ref = velocity[:, np.minimum(n + horizon, t - 2)]
+    ref = poses[:, np.minimum(n, t - 1)]
+    sin_ref, cos_ref = np.sin(ref[..., 2]), np.cos(ref[..., 2])
+    x0 = np.asarray(state, np.float64)[_STATE_COLUMNS]
+    coef = _coefficients(p, bp, float(vehicle.wheelbase))
     rec = np.empty((k, steps + 1, 7))                         # x, y, heading, v, accel, steering, steering rate
     _track_loop(x0, np.ascontiguousarray(ref), sin_ref, cos_ref, v_ref, s0, s1, p0, p1, p2, coef, rec)
-    out = np.zeros((k, steps + 1, EGO_STATE_DIM))
-    for col, idx in enumerate((EgoIndex.X, EgoIndex.Y, EgoIndex.HEADING, EgoIndex.VELOCITY_X,
-                               EgoIndex.ACCELERATION_X, EgoIndex.STEERING_ANGLE, EgoIndex.STEERING_RATE)):
-        out[..., idx] = rec[..., col]
-    yaw_rate = out[..., EgoIndex.VELOCITY_X] * np.tan(out[..., EgoIndex.STEERING_ANGLE]) / length
-    yaw_rate[:, 0] = state[EgoIndex.ANGULAR_VELOCITY]
-    out[..., EgoIndex.ANGULAR_VELOCITY] = yaw_rate
-    out[:, 0, EgoIndex.ANGULAR_ACCELERATION] = state[EgoIndex.ANGULAR_ACCELERATION]
-    out[:, 1:, EgoIndex.ANGULAR_ACCELERATION] = np.diff(yaw_rate, axis=1) / dt
-    out[:, 0, [EgoIndex.VELOCITY_Y, EgoIndex.ACCELERATION_Y]] = state[[EgoIndex.VELOCITY_Y, EgoIndex.ACCELERATION_Y]]
-    return out
+    return rec

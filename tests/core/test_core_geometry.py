@@ -130,3 +130,21 @@ def test_box_corners_compiled_pass_equals_numpy():
     py = np.empty((120, 4, 2))
     _corners.py_func(c.reshape(-1, 3), 2.4, 1.05, py)
     np.testing.assert_allclose(py.reshape(many.shape), many, atol=1e-12)
+
+
+def test_ego_footprints_equal_centres_corners_and_headings_by_numpy():
+    """ego_footprints (one compiled pass) equals rear_axle_to_center, box_corners and np.cos / np.sin of the
+    headings to the bit, for a batch of candidates and for a single short one (box_corners' numpy path)."""
+    from align2act.core.geometry import _footprints, ego_footprints
+
+    rng = np.random.default_rng(2)
+    for shape in ((7, 80), (1, 3)):
+        poses = np.concatenate([rng.normal(0, 50, shape + (2,)), rng.uniform(-7, 7, shape + (1,))], axis=-1)
+        centers, corners, cos, sin = ego_footprints(poses, 1.461, 5.176, 2.297)
+        want = rear_axle_to_center(poses, 1.461)
+        assert np.array_equal(centers, want)
+        assert np.array_equal(corners, box_corners(want, 5.176, 2.297))
+        assert np.array_equal(cos, np.cos(poses[..., 2])) and np.array_equal(sin, np.sin(poses[..., 2]))
+        outs = [np.empty_like(a) for a in (centers, corners, cos, sin)]
+        _footprints.py_func(np.ascontiguousarray(poses), 1.461, 0.5 * 5.176, 0.5 * 2.297, *outs)
+        assert all(np.array_equal(a, b) for a, b in zip(outs, (centers, corners, cos, sin)))

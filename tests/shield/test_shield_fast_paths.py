@@ -424,3 +424,42 @@ def test_gradient_rows_equal_numpys_gradient():
         py = np.empty_like(y)
         _gradient_rows.py_func(y, x, py)
         assert np.array_equal(py, want)
+
+
+def test_scorer_comfort_pass_equals_the_numpy_bounds():
+    """The scorer's compiled comfort term equals the bound test written with numpy (nan samples: no finding)."""
+    from shield.proposals import _comfort
+
+    rng = np.random.default_rng(9)
+    a, j, y = (rng.normal(0, s, (300, 80)) for s in (0.6, 1.0, 0.1))
+    for arr in (a, j, y):
+        arr[rng.random(arr.shape) < 0.05] = np.nan
+    with np.errstate(invalid="ignore"):
+        bad = ((a > 2.4) | (-a > 4.0) | (np.abs(j) > 4.1) | (np.abs(y) > 0.6)).any(axis=1)
+    out, py = np.empty(300), np.empty(300)
+    _comfort(a, j, y, 2.4, 4.0, 4.1, 0.6, out)
+    _comfort.py_func(a, j, y, 2.4, 4.0, 4.1, 0.6, py)
+    assert np.array_equal(out, np.where(bad, 0.0, 1.0)) and np.array_equal(py, out)
+    assert 0 < bad.sum() < 300
+
+
+def test_sample_rollout_equals_its_numpy_definition():
+    """sample_rollout's compiled pass equals the constant-acceleration sampling written with numpy, to the bit,
+    on the proposals' 0.1 s grid, the MPC's 0.5 s one and times off the rollout grid and past its end."""
+    from shield.longitudinal import sample_rollout
+
+    def numpy_sample(dt, s, v, times):
+        n = s.shape[1] - 1
+        j = np.clip(np.floor(times / dt + 1e-9).astype(int), 0, n - 1)
+        u = np.clip(times - dt * j, 0.0, dt)
+        acc = (v[:, j + 1] - v[:, j]) / dt
+        ss = np.clip(s[:, j] + v[:, j] * u + 0.5 * acc * u * u, s[:, j], s[:, j + 1])
+        return ss, np.maximum(v[:, j] + acc * u, 0.0), acc
+
+    rng = np.random.default_rng(4)
+    v = np.abs(rng.normal(8, 3, (45, 41)))
+    v[3] = 0.0
+    s = np.cumsum(v * 0.2, axis=1)
+    for times in (0.1 * np.arange(1, 81), 0.5 * np.arange(1, 17), np.array([0.05, 0.3, 7.9, 8.0, 9.0])):
+        got, want = sample_rollout(0.2, s, v, times), numpy_sample(0.2, s, v, times)
+        assert all(np.array_equal(a, b) for a, b in zip(got, want))

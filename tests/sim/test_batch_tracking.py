@@ -129,6 +129,31 @@ def test_curvature_fits_equal_the_trackers_banded_solve():
         np.testing.assert_allclose(py, out, rtol=1e-12, atol=1e-15)
 
 
+def test_velocity_fits_equal_the_trackers_banded_solve():
+    """The batch's compiled velocity fits (LDL^T of the pentadiagonal normal equations) equal
+    controller.fit_velocity_profiles (LAPACK's banded Cholesky) on random plans of 2 .. 120 steps, compiled and
+    as plain Python."""
+    from align2act.sim.batch_tracking import _fit_velocities
+
+    rng = np.random.default_rng(8)
+    for m in (2, 3, 4, 5, 79, 120):
+        plans = np.cumsum(rng.normal(0, 1.0, (3, m + 1, 3)), axis=1)
+        plans[1, :, :2] = 0.0                        # standing: only the jerk regulariser and dt^2 hold it
+        want = fit_velocity_profiles(plans, DT, 1e-4)
+        out, py = np.empty((3, m)), np.empty((3, m))
+        _fit_velocities(plans, DT, 1e-4 / DT ** 2, out)
+        _fit_velocities.py_func(plans, DT, 1e-4 / DT ** 2, py)
+        np.testing.assert_allclose(out, want, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(py, out, rtol=1e-12, atol=1e-13)
+
+
+def test_track_poses_are_the_tracked_states_poses():
+    from align2act.sim.batch_tracking import track_poses
+
+    state = _state(v=6.0, steer=0.02)
+    np.testing.assert_array_equal(track_poses(state, _plans(), 60), track_plans(state, _plans(), 60)[..., :3])
+
+
 def test_window_sums_equal_the_windowed_numpy_sums():
     """The lateral LQR's curvature window sums, compiled, equal the same sums over numpy windows (the last
     curvature held beyond the plan's end)."""
