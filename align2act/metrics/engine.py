@@ -8,6 +8,7 @@ from .collisions import find_collisions
 from .comfort import comfort_from_states, ego_mean_speed
 from .direction import direction_from_states
 from .drivable import drivable_from_states
+from .expert_l2 import ego_expert_l2_metrics
 from .lanes import ego_lane_context
 from .open_loop import open_loop_metrics
 from .progress import ego_progress_along_expert_route
@@ -73,6 +74,7 @@ def _closed_loop(history, scenario) -> ScenarioMetrics:
     progress = ego_progress_along_expert_route(history, scenario)
     speed = speed_limit_from_states(map_data, times, ego, context.driven_lane)
     comfort = comfort_from_states(ego, times, vehicle)
+    l2 = ego_expert_l2_metrics(history, scenario)  # reported, not scored (nuPlan gives them no score)
     terms = {
         "no_ego_at_fault_collisions": collisions.score,
         "drivable_area_compliance": drivable.score,
@@ -97,5 +99,6 @@ def _closed_loop(history, scenario) -> ScenarioMetrics:
         "comfort_max_abs": {k: max(abs(v["max"]), abs(v["min"])) for k, v in comfort.statistics.items()},
         "ego_mean_speed_m_s": ego_mean_speed(ego),
         "steps_between_lanes": int(np.sum(~context.in_lane)),
+        **{name: None if r is None else r.to_dict() for name, r in l2.items()},
     }
     return _base(history, terms, values, cls=cls_score(terms))

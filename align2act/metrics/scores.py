@@ -60,7 +60,8 @@ class ScenarioMetrics:
     """The metrics of one simulated scenario.
 
     terms: the per-term scores that enter the formula (CLS or OLS terms, names as nuPlan's metrics);
-    values: what they were computed from (progress in m, min TTC in s, collisions, comfort extrema, ...);
+    values: what they were computed from (progress in m, min TTC in s, collisions, comfort extrema, ...) and
+    the metrics reported but not scored (closed loop: ego_expert_l2_error[_with_yaw], max / mean / p90);
     cls / ols: the scenario's score in [0, 1] (the one of its mode; the other is None).
     """
 
