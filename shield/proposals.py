@@ -312,12 +312,51 @@ def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray |
     out_t = pc.dt * np.arange(1, n_out + 1) if times is None else np.asarray(times, float)
     s_out, v_out, a_out = sample_rollout(pc.rollout_dt, s, v, out_t)
     lat, dlat = _lateral_profile(s_out, s_blend[group][:, None], lat0, slope0, d[:, None])
-    cx, cy = np.interp(s_out, gs, gxy[:, 0]), np.interp(s_out, gs, gxy[:, 1])
-    ch = np.interp(s_out, gs, gh)
-    poses = np.stack([cx - lat * np.sin(ch), cy + lat * np.cos(ch), wrap_angle(ch + np.arctan(dlat))], axis=-1)
-    limits = np.interp(s_out, gs, glim)                # (K, T) the limit where each pose is
+    poses, limits = np.empty(s_out.shape + (3,)), np.empty(s_out.shape)   # limits: where each pose is
+    _poses_along(s_out, gs, np.ascontiguousarray(gxy[:, 0]), np.ascontiguousarray(gxy[:, 1]), gh, glim, lat, dlat,
+                 poses, limits)
     distinct = ProposalSet(out_t, poses, v_out, a_out, d, f, limits, s_out, lat0)   # route_s: progress
     return [_rows(distinct, r) for r in rows], distinct, rows
+
+
+@jit
+def _interp_at(x, xp, fp, j):
+    """np.interp(x, xp, fp) where j is the index of the last xp <= x (-1 below xp[0]), numpy's arithmetic."""
+    n = xp.size
+    if np.isnan(x):
+        return x
+    if j < 0:
+        return fp[0]
+    if j >= n - 1 or xp[j] == x:
+        return fp[min(j, n - 1)]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    out = slope * (x - xp[j]) + fp[j]
+    if np.isnan(out):
+        out = slope * (x - xp[j + 1]) + fp[j + 1]
+        if np.isnan(out) and fp[j] == fp[j + 1]:
+            out = fp[j]
+    return out
+
+
+@jit
+def _poses_along(s, gs, gx, gy, gh, glim, lat, dlat, poses, limits):
+    """The candidates' poses (K, T, 3) at arc lengths s (K, T) along the base path (gs, gx, gy, gh: its knots)
+    at lateral offsets lat with slopes dlat (heading = the path's + atan(slope), wrapped as
+    frames.wrap_angle), and the speed limit glim there (np.interp's values; a compiled loop: five
+    interpolations and a dozen (K, T) numpy steps otherwise; also its reference)."""
+    two_pi = 2.0 * np.pi
+    for k in range(s.shape[0]):
+        for t in range(s.shape[1]):
+            x = s[k, t]
+            j = np.searchsorted(gs, x, side="right") - 1
+            cx, cy = _interp_at(x, gs, gx, j), _interp_at(x, gs, gy, j)
+            ch = _interp_at(x, gs, gh, j)
+            limits[k, t] = _interp_at(x, gs, glim, j)
+            w = lat[k, t]
+            poses[k, t, 0] = cx - w * np.sin(ch)
+            poses[k, t, 1] = cy + w * np.cos(ch)
+            h = np.pi - np.mod(np.pi - (ch + np.arctan(dlat[k, t])), two_pi)
+            poses[k, t, 2] = np.pi if h == -np.pi else h
 
 
 def _rows(p: ProposalSet, r: np.ndarray) -> ProposalSet:

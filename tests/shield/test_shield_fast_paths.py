@@ -463,3 +463,26 @@ def test_sample_rollout_equals_its_numpy_definition():
     for times in (0.1 * np.arange(1, 81), 0.5 * np.arange(1, 17), np.array([0.05, 0.3, 7.9, 8.0, 9.0])):
         got, want = sample_rollout(0.2, s, v, times), numpy_sample(0.2, s, v, times)
         assert all(np.array_equal(a, b) for a, b in zip(got, want))
+
+
+def test_candidate_poses_along_the_base_path_equal_their_numpy_definition():
+    """_poses_along (one compiled pass) equals the numpy form it replaces to the bit: np.interp of the base
+    path's knots at each candidate's arc length (before, inside, at and past the path's ends), the lateral
+    offset along the normal, the heading wrapped by frames.wrap_angle."""
+    from shield.geometry import wrap_angle
+    from shield.proposals import _poses_along
+
+    rng = np.random.default_rng(12)
+    gs = np.arange(0.0, 121.0, 1.0)
+    gh = np.cumsum(rng.normal(0, 0.05, gs.size)) + 3.0      # unwrapped, past pi
+    gxy = np.cumsum(np.column_stack([np.cos(gh), np.sin(gh)]), axis=0)
+    glim = np.where(gs < 60, 13.4, 8.9)
+    s = np.sort(rng.uniform(-2.0, 125.0, (30, 80)), axis=1)
+    s[0, :3] = [0.0, 60.0, 120.0]
+    lat, dlat = rng.normal(0, 1.5, s.shape), rng.normal(0, 0.2, s.shape)
+    cx, cy, ch = np.interp(s, gs, gxy[:, 0]), np.interp(s, gs, gxy[:, 1]), np.interp(s, gs, gh)
+    want = np.stack([cx - lat * np.sin(ch), cy + lat * np.cos(ch), wrap_angle(ch + np.arctan(dlat))], axis=-1)
+    poses, limits = np.empty(s.shape + (3,)), np.empty(s.shape)
+    _poses_along(s, gs, np.ascontiguousarray(gxy[:, 0]), np.ascontiguousarray(gxy[:, 1]), gh, glim, lat, dlat,
+                 poses, limits)
+    assert np.array_equal(poses, want) and np.array_equal(limits, np.interp(s, gs, glim))
