@@ -73,22 +73,41 @@ def _lane_change(route, map_data: MapData, lane_id: int | None) -> Maneuver:
 
 
 def next_turn(route, map_data: MapData, s_ego: float) -> NextTurn | None:
+    for _lane, s_start, s_end, left, u_turn in _turning_lanes(route, map_data):
+        if s_end < s_ego:
+            continue
+        return NextTurn(Maneuver.TURN_LEFT if left else Maneuver.TURN_RIGHT, max(0.0, s_start - s_ego), u_turn)
+    return None
+
+
+_TURNS: dict = {}
+
+
+def _turning_lanes(route, map_data: MapData) -> list[tuple[int, float, float, bool, bool]]:
+    """The route's turning lanes in route order: (id, route arc length of its start and end, turns left,
+    u-turn). They depend on the route and map only, so they are found once per pair (cached by identity,
+    holding the pair, as the shield adapter's static map is), not at every step."""
+    key = (id(route), id(map_data))
+    hit = _TURNS.get(key)
+    if hit is not None and hit[0] is route and hit[1] is map_data:
+        return hit[2]
+    out = []
     for lid in route.lane_ids:
         lane = map_data.lanes.get(lid)
         if lane is None or lane.turn not in ("left", "right", "u_turn"):
             continue
         s_start, _ = route.project(lane.centerline[0])
         s_end, _ = route.project(lane.centerline[-1])
-        if s_end < s_ego:
-            continue
         if lane.turn == "u_turn":
             h = polyline_headings(lane.centerline)
             left = float(np.sum(wrap_angle(np.diff(h)))) > 0.0
         else:
             left = lane.turn == "left"
-        return NextTurn(Maneuver.TURN_LEFT if left else Maneuver.TURN_RIGHT, max(0.0, s_start - s_ego),
-                        lane.turn == "u_turn")
-    return None
+        out.append((lid, float(s_start), float(s_end), left, lane.turn == "u_turn"))
+    if len(_TURNS) > 64:
+        _TURNS.clear()
+    _TURNS[key] = (route, map_data, out)
+    return out
 
 
 def route_maneuver(route, map_data: MapData, pose: np.ndarray) -> RouteManeuver:

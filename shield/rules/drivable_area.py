@@ -109,7 +109,7 @@ class _CellGrid:
         # NEAR cells' signed distance to the area at their centre (cm, < 0 inside; filled when classified): a
         # point at distance e from the centre has its signed distance within e of it (1-Lipschitz), which
         # decides "more than tolerance outside" for most points of a NEAR cell without a query
-        self.sd_cm = np.zeros((self.ny, self.nx), np.int16)
+        self.sd_cm = np.full((self.ny, self.nx), _SD_UNKNOWN, np.int16)   # filled on a point's first query
         r = self.h * np.sqrt(0.5)
         # margins: a buffer's arcs are chords inside the true offset curve (16 per quarter: < 5 mm here)
         self.eroded = shapely.buffer(area, -(r + 0.02), quad_segs=16)
@@ -140,10 +140,6 @@ class _CellGrid:
             c[shapely.contains_xy(self.eroded, cx, cy)] = self.INSIDE
             c[~shapely.contains_xy(self.grown, cx, cy)] = self.FAR
             cls[cells] = c
-            near = c == self.NEAR
-            if near.any():
-                self.sd_cm.reshape(-1)[cells[near]] = _signed_cm(self.area, cx[near], cy[near],
-                                                                 self.tolerance + self.h + 0.1)
             out[new] = cls[flat[new]]
         return out
 
@@ -155,13 +151,21 @@ class _CellGrid:
         pts = np.ascontiguousarray(pts, dtype=float)
         cls = self.classify(pts)
         out = np.empty(pts.shape[0], np.int8)
-        _decide(pts, cls, self.x0, self.y0, self.h, self.nx, self.ny, self.sd_cm.reshape(-1), self.tolerance,
-                out)
+        sd = self.sd_cm.reshape(-1)
+        missing = np.empty(pts.shape[0], np.int64)
+        n = _decide(pts, cls, self.x0, self.y0, self.h, self.nx, self.ny, sd, self.tolerance, out, missing)
+        if n:   # NEAR cells queried for the first time: their centres' signed distances, then decide again
+            cells = np.unique(missing[:n])
+            cx = self.x0 + (cells % self.nx + 0.5) * self.h
+            cy = self.y0 + (cells // self.nx + 0.5) * self.h
+            sd[cells] = _signed_cm(self.area, cx, cy, self.tolerance + self.h + 0.1)
+            _decide(pts, cls, self.x0, self.y0, self.h, self.nx, self.ny, sd, self.tolerance, out, missing)
         return out
 
 
 # the signed distance's error in the cell table: 0.5 cm of rounding, with room for GEOS's arithmetic
 _SD_SLACK_M = 0.01
+_SD_UNKNOWN = -32768   # int16 sentinel: not computed yet (stored values are within +-32000 cm)
 
 
 def _signed_cm(area, x: np.ndarray, y: np.ndarray, reach: float) -> np.ndarray:
@@ -173,8 +177,11 @@ def _signed_cm(area, x: np.ndarray, y: np.ndarray, reach: float) -> np.ndarray:
 
 
 @jit
-def _decide(pts, cls, x0, y0, h, nx, ny, sd_cm, tol, out):
-    """_CellGrid.beyond for classified points (a compiled loop; the exact query is its reference)."""
+def _decide(pts, cls, x0, y0, h, nx, ny, sd_cm, tol, out, missing):
+    """_CellGrid.beyond for classified points; returns how many NEAR points' cells have no signed distance yet
+    (their cell indices in missing[:n], those points left undecided) (a compiled loop; the exact query is its
+    reference)."""
+    n = 0
     for i in range(pts.shape[0]):
         c = cls[i]
         if c == 1:
@@ -185,12 +192,18 @@ def _decide(pts, cls, x0, y0, h, nx, ny, sd_cm, tol, out):
             out[i] = 2
             fx, fy = np.floor((pts[i, 0] - x0) / h), np.floor((pts[i, 1] - y0) / h)
             if fx >= 0 and fx < nx and fy >= 0 and fy < ny:
+                cell = int(fy) * nx + int(fx)
+                if sd_cm[cell] == _SD_UNKNOWN:
+                    missing[n] = cell
+                    n += 1
+                    continue
                 e = np.hypot(pts[i, 0] - (x0 + (fx + 0.5) * h), pts[i, 1] - (y0 + (fy + 0.5) * h)) + _SD_SLACK_M
-                sd = 0.01 * sd_cm[int(fy) * nx + int(fx)]
+                sd = 0.01 * sd_cm[cell]
                 if sd - e > tol:
                     out[i] = 1
                 elif sd + e < tol:
                     out[i] = 0
+    return n
 
 
 @jit
