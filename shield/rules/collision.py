@@ -6,7 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import box_corners, box_distance
+from align2act.core.jit import jit
+
+from ..geometry import _box_distance, box_corners, box_distance
 from ..types import AgentType, CollisionReport, Level, Side, Violation
 
 RULE = "collision"
@@ -122,12 +124,43 @@ def parallel_traffic(times: np.ndarray, ego_centers: np.ndarray, ego_width: floa
     return ok & (agent_moving | ego_standing)
 
 
+@jit
+def _hazard_distances(ec, ecor, hl_e, hw_e, ac, acor, sizes, valid, hazard, d):
+    """collision_rule's distances (N, T) into d: the exact footprint distance (geometry._box_distance) where
+    the bounding circles come within `hazard`, and, for an agent that never does, at its closest-circle time
+    (the first); inf elsewhere (a compiled loop; also its reference)."""
+    r_ego = 0.5 * np.hypot(2.0 * hl_e, 2.0 * hw_e)
+    for n in range(ac.shape[0]):
+        r_ag = 0.5 * np.hypot(sizes[n, 0], sizes[n, 1])
+        best, kb, near = np.inf, 0, False
+        for t in range(ec.shape[0]):
+            d[n, t] = np.inf
+            if not valid[n, t]:
+                continue
+            dx, dy = ac[n, t, 0] - ec[t, 0], ac[n, t, 1] - ec[t, 1]
+            lb = np.sqrt(dx * dx + dy * dy) - r_ego - r_ag
+            if lb < best:
+                best, kb = lb, t
+            if lb < hazard:
+                near = True
+                d[n, t] = _exact(ec, ecor, hl_e, hw_e, ac, acor, sizes, n, t)
+        if not near and best < np.inf:
+            d[n, kb] = _exact(ec, ecor, hl_e, hw_e, ac, acor, sizes, n, kb)
+
+
+@jit
+def _exact(ec, ecor, hl_e, hw_e, ac, acor, sizes, n, t):
+    return _box_distance(ecor[t], ec[t, 0], ec[t, 1], np.cos(ec[t, 2]), np.sin(ec[t, 2]), hl_e, hw_e, acor[n, t],
+                         ac[n, t, 0], ac[n, t, 1], np.cos(ac[n, t, 2]), np.sin(ac[n, t, 2]), 0.5 * sizes[n, 0],
+                         0.5 * sizes[n, 1])
+
+
 def collision_rule(times: np.ndarray, ego_centers: np.ndarray, ego_length: float, ego_width: float,
                    agent_ids: np.ndarray, agent_sizes: np.ndarray, agent_centers: np.ndarray,
                    agent_valid: np.ndarray, hazard: float = 3.0, critical: float = 1.5,
                    ego_corners: np.ndarray | None = None, agent_types: np.ndarray | None = None,
                    parallel: ParallelTraffic | None = None, ego_speed: np.ndarray | None = None,
-                   passable: np.ndarray | None = None) -> CollisionReport:
+                   passable: np.ndarray | None = None, agent_corners: np.ndarray | None = None) -> CollisionReport:
     """times: (T,); ego_centers: (T, 3) ego box centres; agent_centers: (N, T, 3) agent box centres at the
     same times (interpolate first with motion.interp_predictions); agent_valid: (N, T).
     Per agent: min footprint distance over the horizon, its time, the ego side facing the agent, the level.
@@ -136,7 +169,8 @@ def collision_rule(times: np.ndarray, ego_centers: np.ndarray, ego_length: float
     With `parallel` and `agent_types` (N,) given, a CRITICAL finding on the ego's left/right side that is
     parallel traffic (see parallel_traffic; ego_speed: (T,) m/s, optional) is marked advisory, and so is a
     CRITICAL finding, on any side, with `passable` (N,) bool (the blockers being passed, shield.blockage) whose
-    footprints stay `parallel.min_lateral_gap` apart."""
+    footprints stay `parallel.min_lateral_gap` apart. ego_corners (T, 4, 2), agent_corners (N, T, 4, 2): the
+    footprints' corners when known (box_corners of the centres)."""
     n, t = agent_centers.shape[0], times.shape[0]
     ids = np.asarray(agent_ids).astype(int)
     if n == 0 or t == 0:
@@ -145,22 +179,16 @@ def collision_rule(times: np.ndarray, ego_centers: np.ndarray, ego_length: float
     sizes = np.abs(agent_sizes)
     rows = np.arange(n)
     # bounding-circle lower bound (N, T); exact box distances only where it is below the hazard distance,
-    # and, for an agent never that close, at its closest-circle time (one exact pair) — a single batch
-    r_ego = 0.5 * np.hypot(ego_length, ego_width)
-    r_ag = 0.5 * np.hypot(sizes[:, 0], sizes[:, 1])
-    dx = agent_centers[:, :, 0] - ego_centers[None, :, 0]
-    dy = agent_centers[:, :, 1] - ego_centers[None, :, 1]
-    lb = np.where(agent_valid, np.sqrt(dx * dx + dy * dy) - r_ego - r_ag[:, None], np.inf)
-    need = lb < hazard
-    k_lb = np.argmin(lb, axis=1)
-    lone = ~need.any(axis=1) & np.isfinite(lb[rows, k_lb])
-    need[rows[lone], k_lb[lone]] = True
-    ni, ti = np.nonzero(need)
-    d = np.full((n, t), np.inf)
-    if ni.size:
-        ecor = ego_corners[ti] if ego_corners is not None else None
-        d[ni, ti] = box_distance(ego_centers[ti], ego_length, ego_width, agent_centers[ni, ti], sizes[ni, 0],
-                                 sizes[ni, 1], corners_a=ecor)
+    # and, for an agent never that close, at its closest-circle time (one exact pair); one compiled pass
+    ego_centers = np.ascontiguousarray(ego_centers, dtype=float)
+    agent_centers = np.ascontiguousarray(agent_centers, dtype=float)
+    ecor = box_corners(ego_centers, ego_length, ego_width) if ego_corners is None else ego_corners
+    acor = box_corners(agent_centers, sizes[:, 0, None], sizes[:, 1, None]) if agent_corners is None else \
+        agent_corners
+    d = np.empty((n, t))
+    _hazard_distances(ego_centers, np.ascontiguousarray(ecor, dtype=float), 0.5 * ego_length, 0.5 * ego_width,
+                      agent_centers, np.ascontiguousarray(acor, dtype=float), sizes,
+                      np.ascontiguousarray(agent_valid, dtype=np.bool_), float(hazard), d)
     k = np.argmin(d, axis=1)
     dmin = d[rows, k]
     tmin = np.where(np.isfinite(dmin), times[k], np.nan)

@@ -297,9 +297,9 @@ def drivable_area_rule(times: np.ndarray, corners: np.ndarray, area, tolerance: 
     if area is None or times.size == 0:
         return []
     pts = corners.reshape(-1, 2)
-    d = outside_distances(area, pts, tolerance)
-    if not (d > tolerance).any():
+    if not any_beyond(area, pts[None], tolerance)[0]:      # the usual answer, mostly from the cell grid
         return []
+    d = outside_distances(area, pts, tolerance)
     far = np.isinf(d)
     if far.any():                       # report the true worst distance (rare: only when violated)
         d[far] = shapely.distance(area, shapely.points(pts[far]))

@@ -486,3 +486,37 @@ def test_candidate_poses_along_the_base_path_equal_their_numpy_definition():
     _poses_along(s, gs, np.ascontiguousarray(gxy[:, 0]), np.ascontiguousarray(gxy[:, 1]), gh, glim, lat, dlat,
                  poses, limits)
     assert np.array_equal(poses, want) and np.array_equal(limits, np.interp(s, gs, glim))
+
+
+def test_collision_rule_distances_equal_their_numpy_definition():
+    """collision_rule's compiled distance pass equals the batch written with numpy (bounding-circle bound, exact
+    box distances below the hazard distance, one exact pair at the closest circles of an agent never that close,
+    inf elsewhere and where invalid), to the bit."""
+    from shield.geometry import box_corners, box_distance
+    from shield.rules.collision import _hazard_distances
+
+    rng = np.random.default_rng(13)
+    t, n = 80, 12
+    ego = np.column_stack([np.linspace(0, 60, t), np.zeros(t), np.full(t, 0.05)])
+    agents = np.concatenate([rng.uniform(-5, 70, (n, 1, 2)) + np.cumsum(rng.normal(0, 0.3, (n, t, 2)), axis=1),
+                             rng.uniform(-3, 3, (n, t, 1))], axis=-1)
+    sizes = np.abs(rng.normal(3, 1.5, (n, 2))) + 0.3
+    valid = rng.random((n, t)) > 0.1
+    valid[0] = False
+    hazard, length, width = 3.0, 5.176, 2.297
+    # the numpy form
+    r_ego, r_ag = 0.5 * np.hypot(length, width), 0.5 * np.hypot(sizes[:, 0], sizes[:, 1])
+    dx, dy = agents[:, :, 0] - ego[None, :, 0], agents[:, :, 1] - ego[None, :, 1]
+    lb = np.where(valid, np.sqrt(dx * dx + dy * dy) - r_ego - r_ag[:, None], np.inf)
+    need = lb < hazard
+    k_lb = np.argmin(lb, axis=1)
+    lone = ~need.any(axis=1) & np.isfinite(lb[np.arange(n), k_lb])
+    need[np.arange(n)[lone], k_lb[lone]] = True
+    ni, ti = np.nonzero(need)
+    want = np.full((n, t), np.inf)
+    want[ni, ti] = box_distance(ego[ti], length, width, agents[ni, ti], sizes[ni, 0], sizes[ni, 1])
+    assert need.any(axis=1)[1:].all() and (want < hazard).any() and lone.any()
+    got = np.empty((n, t))
+    _hazard_distances(ego, box_corners(ego, length, width), 0.5 * length, 0.5 * width, agents,
+                      box_corners(agents, sizes[:, 0, None], sizes[:, 1, None]), sizes, valid, hazard, got)
+    assert np.array_equal(got, want)
