@@ -114,7 +114,7 @@ class PreparedScene:
         self.agent_vru = (t == int(AgentType.PEDESTRIAN)) | (t == int(AgentType.BICYCLE))
         self._agents_cache: dict = {}
         self._found: dict = {}  # (what, settings) -> the blockage or occluders found (see _once)
-        self._ego_route_s: float | None = None
+        self._ego_route_s: tuple[float, float] | None = None
 
     @property
     def route_s(self) -> np.ndarray | None:
@@ -175,8 +175,15 @@ class PreparedScene:
     @property
     def ego_route_s(self) -> float:
         """Arc length of the ego's rear axle projected on the route centreline (a route must be there)."""
+        return self.ego_route_projection[0]
+
+    @property
+    def ego_route_projection(self) -> tuple[float, float]:
+        """Arc length and lateral offset (+ left) of the ego's rear axle on the route centreline (a route must
+        be there), projected once per step."""
         if self._ego_route_s is None:
-            self._ego_route_s = float(project_to_polyline(self.pose0[None, :2], self.route_xy, self.route_s)[0][0])
+            s, lat, _ = project_to_polyline(self.pose0[None, :2], self.route_xy, self.route_s)
+            self._ego_route_s = (float(s[0]), float(lat[0]))
         return self._ego_route_s
 
     def route_progress(self, xy: np.ndarray) -> np.ndarray:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,13 +55,19 @@ def interp_predictions(boxes: np.ndarray, valid: np.ndarray, pred_times: np.ndar
         if qi.size and qi.min() >= 0 and qi.max() < h and np.abs(q - qi).max() < 1e-6 and \
                 np.abs(pred_times[qi] - times).max() < 1e-6 * max(step, 1.0):
             return boxes[:, qi], valid[:, qi]
-    step = float(np.median(np.diff(pred_times)))
+    step = _median_step(np.ascontiguousarray(pred_times, dtype=float).tobytes())
     times = np.ascontiguousarray(times, dtype=float)
     out = np.empty((n, times.size, 3))
     ok = np.empty((n, times.size), np.bool_)
     _interp_boxes(np.ascontiguousarray(boxes, dtype=float), np.ascontiguousarray(valid, dtype=np.bool_),
                   np.ascontiguousarray(pred_times, dtype=float), times, step, out, ok)
     return out, ok
+
+
+@functools.lru_cache(maxsize=16)
+def _median_step(key: bytes) -> float:
+    """The median spacing of the prediction times (as bytes): the same grid at every step of a run."""
+    return float(np.median(np.diff(np.frombuffer(key, dtype=np.float64))))
 
 
 @jit

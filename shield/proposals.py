@@ -24,6 +24,7 @@ from .geometry import (
     ego_footprints,
     interpolate_polyline,
     project_to_polyline,
+    unwrap,
     wrap_angle,
 )
 from .longitudinal import SpeedTarget, rollout_along, sample_rollout
@@ -157,11 +158,11 @@ def _base_route(prep: PreparedScene, length: float, cfg: ShieldConfig):
         h = prep.pose0[2]
         xy = prep.pose0[None, :2] + grid[:, None] * np.array([np.cos(h), np.sin(h)])
         return grid, xy, np.full(grid.size, h), np.full(grid.size, default), 0.0
-    s0, lat0, _ = project_to_polyline(prep.pose0[None, :2], prep.route_xy, prep.route_s)
-    xy, hd = interpolate_polyline(prep.route_xy, prep.route_s, s0[0] + grid)
+    s0, lat0 = prep.ego_route_projection
+    xy, hd = interpolate_polyline(prep.route_xy, prep.route_s, s0 + grid)
     lim = prep.speed_limits_at(xy)
     lim = np.where(np.isfinite(lim) & (lim > 0), lim, default)
-    return grid, xy, np.unwrap(hd), lim, float(lat0[0])
+    return grid, xy, unwrap(hd), lim, lat0
 
 
 def curve_speed_cap(s: np.ndarray, heading: np.ndarray, lat_accel: float, yaw_rate: float, decel: float,

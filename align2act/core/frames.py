@@ -11,6 +11,8 @@ import math
 
 import numpy as np
 
+from .jit import jit
+
 _TWO_PI = 2.0 * math.pi
 
 
@@ -27,6 +29,34 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
     # mod can round up to exactly 2 pi, which would give -pi
     edge = wrapped == -np.pi
     return np.where(edge, np.pi, wrapped) if edge.any() else wrapped
+
+
+def unwrap(angles: np.ndarray) -> np.ndarray:
+    """np.unwrap of a 1-D array of radians (period 2 pi), with numpy's arithmetic in one compiled pass (the
+    rule proposals unwrap their base path's headings at every step)."""
+    a = np.ascontiguousarray(angles, dtype=np.float64)
+    out = np.empty_like(a)
+    if a.size:
+        _unwrap(a, out)
+    return out
+
+
+@jit
+def _unwrap(a, out):
+    """unwrap into out (a compiled loop; np.unwrap is its reference in the tests): each step's jump taken to
+    [-pi, pi) (pi for a positive jump that lands on -pi), corrected only where it exceeds pi, the corrections
+    summed in order."""
+    pi = np.pi
+    out[0] = a[0]
+    acc = 0.0
+    for i in range(1, a.size):
+        dd = a[i] - a[i - 1]
+        ddmod = np.mod(dd - -pi, 2.0 * pi) + -pi
+        if ddmod == -pi and dd > 0:
+            ddmod = pi
+        corr = 0.0 if abs(dd) < pi else ddmod - dd
+        acc += corr
+        out[i] = a[i] + acc
 
 
 def rotation(heading: float) -> np.ndarray:

@@ -51,3 +51,19 @@ def test_rear_axle_to_center_and_corners():
     assert np.isclose(corners[:, 0].max(), 4.049) and np.isclose(corners[:, 0].min(), -1.127)
     assert np.isclose(corners[:, 1].max(), 2.297 / 2)
     np.testing.assert_allclose(frames.center_to_rear_axle(center, 1.461), pose, atol=1e-12)
+
+
+def test_unwrap_equals_numpys_unwrap():
+    """frames.unwrap (one compiled pass) equals np.unwrap to the bit: jumps past pi either way, exactly pi,
+    slow drifts, one sample, none."""
+    from align2act.core.frames import _unwrap, unwrap, wrap_angle
+
+    rng = np.random.default_rng(1)
+    cases = [np.cumsum(rng.normal(0, 1.5, 200)), wrap_angle(np.cumsum(rng.normal(0, 0.3, 300))),
+             np.array([0.0, np.pi, 0.0, -np.pi, 2 * np.pi, -3.0, 3.0]), np.array([1.0]), np.zeros(0)]
+    for a in cases:
+        assert np.array_equal(unwrap(a), np.unwrap(a))
+        if a.size:
+            py = np.empty_like(a)
+            _unwrap.py_func(a, py)
+            assert np.array_equal(py, np.unwrap(a))
