@@ -69,7 +69,8 @@ class Scores:
 
 @dataclass
 class RulePlan:
-    """The `rules` planner's output: best candidate over the horizon (T = 80 at 0.1 s by default)."""
+    """The `rules` planner's output: best candidate over the horizon (T = 80 at 0.1 s by default).
+    `candidates`: the set as it was scored (from plan_with_rules_multi: at the scored times only)."""
 
     times: np.ndarray
     poses: np.ndarray
@@ -266,12 +267,14 @@ def _same_caution(prep: PreparedScene, a: ShieldConfig, b: ShieldConfig) -> bool
     return all(prep.occluders(c) is None for c in (a, b))
 
 
-def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray | None
-              ) -> tuple[list[ProposalSet], ProposalSet, list[np.ndarray]]:
+def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray | None, scored_only: bool = False
+              ) -> tuple[list[ProposalSet], ProposalSet, list[np.ndarray], _Placed]:
     """One ProposalSet per config (configs that differ only as `_blend_only` allows), rolled out together.
     A candidate that two sets share (the same offset reached over the same blend length: the usual case when
     the blend's curvature bound does not bind) is rolled out once. Returns the sets, the distinct candidates
-    (a ProposalSet) and, per set, the rows of the distinct candidates it consists of."""
+    (a ProposalSet) and, per set, the rows of the distinct candidates it consists of, and the rollouts at every
+    output time (_Placed). `scored_only`: the sets hold only the times the scorer reads (`_score_subset`); the
+    plan's own poses are then placed from the _Placed rollouts for the chosen candidate alone."""
     cfg = cfgs[0]
     pc = cfg.proposals
     steps = int(round(pc.horizon / pc.rollout_dt))
@@ -312,12 +315,43 @@ def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray |
     n_out = int(round(pc.horizon / pc.dt))
     out_t = pc.dt * np.arange(1, n_out + 1) if times is None else np.asarray(times, float)
     s_out, v_out, a_out = sample_rollout(pc.rollout_dt, s, v, out_t)
-    lat, dlat = _lateral_profile(s_out, s_blend[group][:, None], lat0, slope0, d[:, None])
-    poses, limits = np.empty(s_out.shape + (3,)), np.empty(s_out.shape)   # limits: where each pose is
-    _poses_along(s_out, gs, np.ascontiguousarray(gxy[:, 0]), np.ascontiguousarray(gxy[:, 1]), gh, glim, lat, dlat,
-                 poses, limits)
-    distinct = ProposalSet(out_t, poses, v_out, a_out, d, f, limits, s_out, lat0)   # route_s: progress
-    return [_rows(distinct, r) for r in rows], distinct, rows
+    full = _Placed(out_t, s_out, v_out, a_out, np.ascontiguousarray(s_blend[group]), d, lat0, slope0, gs,
+                   np.ascontiguousarray(gxy[:, 0]), np.ascontiguousarray(gxy[:, 1]), gh, glim)
+    cols = _score_subset(out_t) if scored_only else slice(None)
+    poses, limits = full.place(slice(None), cols)
+    distinct = ProposalSet(out_t[cols], poses, v_out[:, cols], a_out[:, cols], d, f, limits, s_out[:, cols],
+                           lat0)   # route_s: progress
+    return [_rows(distinct, r) for r in rows], distinct, rows, full
+
+
+@dataclass(frozen=True)
+class _Placed:
+    """The distinct candidates' rollouts at the output times (times (T,), s, speeds, accels (K, T)) and what
+    places them in the plane: each one's blend length and offset (K,), the ego's offset and slope now, and the
+    base path's knots. `place` computes poses (and the speed limit where they are) for some of them."""
+
+    times: np.ndarray
+    s: np.ndarray
+    speeds: np.ndarray
+    accels: np.ndarray
+    s_blend: np.ndarray
+    offsets: np.ndarray
+    lat0: float
+    slope0: float
+    gs: np.ndarray
+    gx: np.ndarray
+    gy: np.ndarray
+    gh: np.ndarray
+    glim: np.ndarray
+
+    def place(self, rows, cols) -> tuple[np.ndarray, np.ndarray]:
+        """Poses (R, C, 3) and speed limits (R, C) of candidates `rows` at time columns `cols`."""
+        s = np.ascontiguousarray(self.s[rows][:, cols])
+        lat, dlat = _lateral_profile(s, self.s_blend[rows][:, None], self.lat0, self.slope0,
+                                     self.offsets[rows][:, None])
+        poses, limits = np.empty(s.shape + (3,)), np.empty(s.shape)
+        _poses_along(s, self.gs, self.gx, self.gy, self.gh, self.glim, lat, dlat, poses, limits)
+        return poses, limits
 
 
 @jit
@@ -613,17 +647,20 @@ def plan_with_rules_multi(prep: PreparedScene, cfgs: list[ShieldConfig],
     todo = list(range(len(cfgs)))
     while todo:
         batch = [i for i in todo if _blend_only(cfgs[todo[0]], cfgs[i]) and _same_caution(prep, cfgs[todo[0]], cfgs[i])]
-        sets, distinct, rows = _generate(prep, [cfgs[i] for i in batch], times)
+        # the candidates at the scored times only (half of the plan grid's); each plan's own poses placed after
+        sets, distinct, rows, full = _generate(prep, [cfgs[i] for i in batch], times, scored_only=True)
         # the scorer's terms do not depend on the blend either: the distinct candidates are scored once, and
         # each set's progress is then taken relative to its own best (as if it were scored alone)
-        sub = _score_subset(distinct.times)
-        sc = score_proposals(prep, distinct.times[sub], distinct.poses[:, sub], cfgs[batch[0]],
-                             limits=distinct.limits[:, sub], progress=distinct.route_s[:, -1],
-                             route_s=distinct.route_s[:, sub], reference_progress=1.0)
+        sc = score_proposals(prep, distinct.times, distinct.poses, cfgs[batch[0]], limits=distinct.limits,
+                             progress=distinct.route_s[:, -1], route_s=distinct.route_s, reference_progress=1.0)
         for i, cand, r in zip(batch, sets, rows):
             part = _combine(cfgs[batch[0]].proposals, sc.gate[r], sc.ttc[r], sc.speed_limit[r], sc.comfort[r],
                             sc.distance[r], max(_reference(sc.distance[r], sc.gate[r] > 0), 1.0))
-            out[i] = _best(prep, cand, cfgs[i], part)
+            b = _best_index(cand, cfgs[i], part)
+            k = int(r[b])
+            poses = full.place(slice(k, k + 1), slice(None))[0][0]
+            out[i] = RulePlan(full.times, poses, full.speeds[k], full.accels[k], float(part.total[b]),
+                              float(cand.lateral_offsets[b]), float(cand.speed_fractions[b]), cand, part)
         todo = [i for i in todo if i not in batch]
     return out
 
@@ -634,16 +671,20 @@ def _score_subset(times: np.ndarray) -> np.ndarray:
     return np.arange(times.size - 1, -1, -2)[::-1] if times.size > 40 else np.arange(times.size)
 
 
+def _best_index(cand: ProposalSet, cfg: ShieldConfig, sc: Scores) -> int:
+    # ties (e.g. every candidate gated to 0) go to the slowest centre-lane one: the safest
+    # an offset from the centerline must earn its place: it wins only by more than center_preference
+    key = sc.total - cfg.proposals.center_preference * np.abs(cand.lateral_offsets) - \
+        (sc.total <= 0) * cand.speed_fractions
+    return int(np.argmax(key))
+
+
 def _best(prep: PreparedScene, cand: ProposalSet, cfg: ShieldConfig, sc: Scores | None = None) -> RulePlan:
     if sc is None:
         sub = _score_subset(cand.times)
         sc = score_proposals(prep, cand.times[sub], cand.poses[:, sub], cfg,
                              limits=None if cand.limits is None else cand.limits[:, sub],
                              progress=None if cand.route_s is None else cand.route_s[:, -1])
-    # ties (e.g. every candidate gated to 0) go to the slowest centre-lane one: the safest
-    # an offset from the centerline must earn its place: it wins only by more than center_preference
-    key = sc.total - cfg.proposals.center_preference * np.abs(cand.lateral_offsets) - \
-        (sc.total <= 0) * cand.speed_fractions
-    b = int(np.argmax(key))
+    b = _best_index(cand, cfg, sc)
     return RulePlan(cand.times, cand.poses[b], cand.speeds[b], cand.accels[b], float(sc.total[b]),
                     float(cand.lateral_offsets[b]), float(cand.speed_fractions[b]), cand, sc)
