@@ -398,6 +398,14 @@ class NuplanMapAdapter(AbstractMap):
     def get_map_object(self, object_id: str, layer: SemanticMapLayer):
         return self._layer(layer).get(str(object_id))
 
+    # nuPlan's NuPlanMap has these private lookups and tuplan_garage's PDM planners call them (its roadblock
+    # breadth-first search, when the route has gaps or the ego starts off it): the object, or None.
+    def _get_roadblock(self, roadblock_id: str) -> RoadBlock | None:
+        return self._roadblocks.get(str(roadblock_id))
+
+    def _get_roadblock_connector(self, roadblock_connector_id: str) -> RoadBlock | None:
+        return self._roadblock_connectors.get(str(roadblock_connector_id))
+
     def get_distance_to_nearest_map_object(self, point: Point2D, layer: SemanticMapLayer) -> tuple[str | None, float]:
         tree, objs = self._tree(layer)
         if tree is None:
