@@ -40,6 +40,12 @@ _DEFAULT_TIMES = 0.1 * np.arange(1, 81)
 _EMPTY_MAP = Map()
 
 
+def _times_key(times: np.ndarray) -> tuple:
+    """A query time grid's key in the per-step caches (its size, ends and sum)."""
+    return (times.size, float(times[0]) if times.size else 0.0, float(times[-1]) if times.size else 0.0,
+            float(times.sum()))
+
+
 class PreparedScene:
     """The scene in array form, with per-call caches (interpolated predictions, prepared geometry).
     Build one per planning step; it is cheap to build and reused by every rule and correction."""
@@ -125,8 +131,7 @@ class PreparedScene:
 
     def agents_at(self, times: np.ndarray):
         """Agent box centres (N, T, 3) and validity (N, T) at the given times (cached per times array)."""
-        key = (times.size, float(times[0]) if times.size else 0.0, float(times[-1]) if times.size else 0.0,
-               float(times.sum()))
+        key = _times_key(times)
         hit = self._agents_cache.get(key)
         if hit is None:
             hit = interp_predictions(self.agent_boxes, self.agent_valid, self.agent_times, times)
@@ -136,8 +141,7 @@ class PreparedScene:
     def agent_footprints(self, times: np.ndarray):
         """At the given times (cached per times array, as agents_at): the agents' footprint corners (N, T, 4, 2)
         and the cosine and sine of their headings (N, T)."""
-        key = ("footprints", times.size, float(times[0]) if times.size else 0.0,
-               float(times[-1]) if times.size else 0.0, float(times.sum()))
+        key = ("footprints",) + _times_key(times)
         hit = self._agents_cache.get(key)
         if hit is None:
             ac, _ = self.agents_at(times)

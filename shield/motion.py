@@ -148,16 +148,25 @@ def _gradient_rows(y, x, out):
     for j in range(1, c - 1):
         uniform &= (x[j + 1] - x[j]) == d0
     for i in range(y.shape[0]):
-        for j in range(1, c - 1):
-            if uniform:
-                out[i, j] = (y[i, j + 1] - y[i, j - 1]) / (2.0 * d0)
-            else:
-                h1, h2 = x[j] - x[j - 1], x[j + 1] - x[j]
-                a, b, cc = -h2 / (h1 * (h1 + h2)), (h2 - h1) / (h1 * h2), h1 / (h2 * (h1 + h2))
-                out[i, j] = a * y[i, j - 1] + b * y[i, j] + cc * y[i, j + 1]
-        out[i, 0] = (y[i, 1] - y[i, 0]) / d0
-        out[i, c - 1] = (y[i, c - 1] - y[i, c - 2]) / (d0 if uniform else x[c - 1] - x[c - 2])
+        for j in range(c):
+            out[i, j] = gradient_at(y[i], x, j, uniform)
     return out
+
+
+@jit
+def gradient_at(y, x, j, uniform):
+    """np.gradient(y, x)[j] of one row y (C,) over x (C,), C >= 2, `uniform` when every spacing of x equals
+    x[1] - x[0] (as numpy decides it): numpy's arithmetic, for compiled callers that need one sample."""
+    c = x.size
+    if j == 0:
+        return (y[1] - y[0]) / (x[1] - x[0])
+    if j == c - 1:
+        return (y[c - 1] - y[c - 2]) / ((x[1] - x[0]) if uniform else (x[c - 1] - x[c - 2]))
+    if uniform:
+        return (y[j + 1] - y[j - 1]) / (2.0 * (x[1] - x[0]))
+    h1, h2 = x[j] - x[j - 1], x[j + 1] - x[j]
+    a, b, cc = -h2 / (h1 * (h1 + h2)), (h2 - h1) / (h1 * h2), h1 / (h2 * (h1 + h2))
+    return a * y[j - 1] + b * y[j] + cc * y[j + 1]
 
 
 def stop_profile(v0: float, a0: float, dt: float, steps: int, decel: float, jerk_max: float):

@@ -28,7 +28,7 @@ from .geometry import (
     wrap_angle,
 )
 from .longitudinal import SpeedTarget, rollout_along, sample_rollout
-from .motion import PathFrame, derive_motion_batch
+from .motion import PathFrame, derive_motion_batch, gradient_at
 from .rules import traffic_light_rule
 from .rules.drivable_area import any_beyond
 from .rules.occlusion import TOLERANCE as OCCLUDER_TOLERANCE
@@ -433,22 +433,10 @@ def _stopped_at(centres, valid, times, uniform, n, t, stopped_speed):
     """Whether agent n is stopped at time index t: its predicted centre (N, T, 3) moves at most stopped_speed
     (speed by np.gradient's differences over the times, second order inside, first at the ends; `uniform`: the
     times are equally spaced, for which numpy takes central differences)."""
-    m = times.size
-    if m < 2 or not valid[n, t]:
+    if times.size < 2 or not valid[n, t]:
         return False
-    g = np.zeros(2)
-    for j in range(2):
-        if t == 0:
-            g[j] = (centres[n, 1, j] - centres[n, 0, j]) / (times[1] - times[0])
-        elif t == m - 1:
-            g[j] = (centres[n, m - 1, j] - centres[n, m - 2, j]) / (times[m - 1] - times[m - 2])
-        elif uniform:
-            g[j] = (centres[n, t + 1, j] - centres[n, t - 1, j]) / (2.0 * (times[1] - times[0]))
-        else:
-            h1, h2 = times[t] - times[t - 1], times[t + 1] - times[t]
-            a, b, c = -h2 / (h1 * (h1 + h2)), (h2 - h1) / (h1 * h2), h1 / (h2 * (h1 + h2))
-            g[j] = a * centres[n, t - 1, j] + b * centres[n, t, j] + c * centres[n, t + 1, j]
-    return np.hypot(g[0], g[1]) <= stopped_speed
+    return np.hypot(gradient_at(centres[n, :, 0], times, t, uniform),
+                    gradient_at(centres[n, :, 1], times, t, uniform)) <= stopped_speed
 
 
 @jit

@@ -106,10 +106,10 @@ class _CellGrid:
         self.cls = np.zeros((self.ny, self.nx), np.int8)
         self.tolerance = float(tolerance)
         self.area = area
-        # NEAR cells' signed distance to the area at their centre (cm, < 0 inside; filled when classified): a
-        # point at distance e from the centre has its signed distance within e of it (1-Lipschitz), which
-        # decides "more than tolerance outside" for most points of a NEAR cell without a query
-        self.sd_cm = np.full((self.ny, self.nx), _SD_UNKNOWN, np.int16)   # filled on a point's first query
+        # NEAR cells' signed distance to the area at their centre (cm, < 0 inside; filled on a point's first
+        # query in the cell): a point at distance e from the centre has its signed distance within e of it
+        # (1-Lipschitz), which decides "more than tolerance outside" for most points of a NEAR cell
+        self.sd_cm = np.full((self.ny, self.nx), _SD_UNKNOWN, np.int16)
         r = self.h * np.sqrt(0.5)
         # margins: a buffer's arcs are chords inside the true offset curve (16 per quarter: < 5 mm here)
         self.eroded = shapely.buffer(area, -(r + 0.02), quad_segs=16)
@@ -119,7 +119,10 @@ class _CellGrid:
 
     def classify(self, pts: np.ndarray) -> np.ndarray:
         """(P,) int8 class of each point's cell (NEAR for points outside the grid)."""
-        pts = np.ascontiguousarray(pts, dtype=float)
+        return self._classes(np.ascontiguousarray(pts, dtype=float))[0]
+
+    def _classes(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """classify, and each point's flat cell index (-1 off the grid)."""
         cls = self.cls.reshape(-1)
         out = np.empty(pts.shape[0], np.int8)
         flat = np.empty(pts.shape[0], np.int64)
@@ -141,25 +144,24 @@ class _CellGrid:
             c[~shapely.contains_xy(self.grown, cx, cy)] = self.FAR
             cls[cells] = c
             out[new] = cls[flat[new]]
-        return out
-
+        return out, flat
 
     def beyond(self, pts: np.ndarray) -> np.ndarray:
         """(P,) int8 per point: 1 certainly more than `tolerance` outside the area, 0 certainly not, 2 unknown
         (a query decides: on the grid's edge, or within about 1 cm + its distance from its NEAR cell's centre
         of the tolerance contour)."""
         pts = np.ascontiguousarray(pts, dtype=float)
-        cls = self.classify(pts)
+        cls, flat = self._classes(pts)
         out = np.empty(pts.shape[0], np.int8)
         sd = self.sd_cm.reshape(-1)
         missing = np.empty(pts.shape[0], np.int64)
-        n = _decide(pts, cls, self.x0, self.y0, self.h, self.nx, self.ny, sd, self.tolerance, out, missing)
+        n = _decide(pts, cls, flat, self.x0, self.y0, self.h, self.nx, sd, self.tolerance, out, missing)
         if n:   # NEAR cells queried for the first time: their centres' signed distances, then decide again
             cells = np.unique(missing[:n])
             cx = self.x0 + (cells % self.nx + 0.5) * self.h
             cy = self.y0 + (cells // self.nx + 0.5) * self.h
             sd[cells] = _signed_cm(self.area, cx, cy, self.tolerance + self.h + 0.1)
-            _decide(pts, cls, self.x0, self.y0, self.h, self.nx, self.ny, sd, self.tolerance, out, missing)
+            _decide(pts, cls, flat, self.x0, self.y0, self.h, self.nx, sd, self.tolerance, out, missing)
         return out
 
 
@@ -177,7 +179,7 @@ def _signed_cm(area, x: np.ndarray, y: np.ndarray, reach: float) -> np.ndarray:
 
 
 @jit
-def _decide(pts, cls, x0, y0, h, nx, ny, sd_cm, tol, out, missing):
+def _decide(pts, cls, flat, x0, y0, h, nx, sd_cm, tol, out, missing):
     """_CellGrid.beyond for classified points; returns how many NEAR points' cells have no signed distance yet
     (their cell indices in missing[:n], those points left undecided) (a compiled loop; the exact query is its
     reference)."""
@@ -190,9 +192,9 @@ def _decide(pts, cls, x0, y0, h, nx, ny, sd_cm, tol, out, missing):
             out[i] = 1
         else:
             out[i] = 2
-            fx, fy = np.floor((pts[i, 0] - x0) / h), np.floor((pts[i, 1] - y0) / h)
-            if fx >= 0 and fx < nx and fy >= 0 and fy < ny:
-                cell = int(fy) * nx + int(fx)
+            cell = flat[i]
+            if cell >= 0:
+                fx, fy = cell % nx, cell // nx
                 if sd_cm[cell] == _SD_UNKNOWN:
                     missing[n] = cell
                     n += 1

@@ -412,7 +412,7 @@ def test_corridor_obstacles_kernel_matches_numpy():
 def test_gradient_rows_equal_numpys_gradient():
     """shield.motion.gradient_rows equals np.gradient(y, x, axis=1) to the bit: uniform and non-uniform
     spacings (PathObstacles' coarse grid ends in a shorter step), two samples, compiled and as plain Python."""
-    from shield.motion import _gradient_rows, gradient_rows
+    from shield.motion import _gradient_rows, gradient_at, gradient_rows
 
     rng = np.random.default_rng(5)
     grids = [0.1 * np.arange(0, 81, 5), 0.1 * np.unique(np.concatenate([np.arange(0, 80, 15), [80]])),
@@ -424,6 +424,10 @@ def test_gradient_rows_equal_numpys_gradient():
         py = np.empty_like(y)
         _gradient_rows.py_func(y, x, py)
         assert np.array_equal(py, want)
+        # one sample of a strided row, as the scorer's stopped-agent test reads an agent's centre track
+        track = np.stack([y, y[::-1]], axis=-1)                     # (4, C, 2): row 0's x column is y[0]
+        uniform = bool((np.diff(x) == x[1] - x[0]).all())
+        assert all(gradient_at(track[0, :, 0], x, j, uniform) == want[0, j] for j in range(x.size))
 
 
 def test_scorer_comfort_pass_equals_the_numpy_bounds():
