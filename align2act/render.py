@@ -54,8 +54,7 @@ def _draw_map(ax, scenario: Scenario, frame: int) -> None:
 
 def _has_expert(scenario: Scenario) -> bool:
     """Whether the scenario logs the ego over its simulated frames (CommonRoad planning problems do not)."""
-    lo, hi = scenario.start_index, scenario.end_index + 1
-    return scenario.metadata.get("expert", True) is not False and bool(np.all(scenario.ego_valid[lo:hi]))
+    return scenario.logs_expert()
 
 
 def _draw_goal(ax, scenario: Scenario) -> list[np.ndarray]:

@@ -73,7 +73,7 @@ def _lane_change(route, map_data: MapData, lane_id: int | None) -> Maneuver:
 
 
 def next_turn(route, map_data: MapData, s_ego: float) -> NextTurn | None:
-    for _lane, s_start, s_end, left, u_turn in _turning_lanes(route, map_data):
+    for s_start, s_end, left, u_turn in _turning_lanes(route, map_data):
         if s_end < s_ego:
             continue
         return NextTurn(Maneuver.TURN_LEFT if left else Maneuver.TURN_RIGHT, max(0.0, s_start - s_ego), u_turn)
@@ -83,8 +83,8 @@ def next_turn(route, map_data: MapData, s_ego: float) -> NextTurn | None:
 _TURNS: dict = {}
 
 
-def _turning_lanes(route, map_data: MapData) -> list[tuple[int, float, float, bool, bool]]:
-    """The route's turning lanes in route order: (id, route arc length of its start and end, turns left,
+def _turning_lanes(route, map_data: MapData) -> list[tuple[float, float, bool, bool]]:
+    """The route's turning lanes in route order: (route arc length of the lane's start and end, turns left,
     u-turn). They depend on the route and map only, so they are found once per pair (cached by identity,
     holding the pair, as the shield adapter's static map is), not at every step."""
     key = (id(route), id(map_data))
@@ -103,7 +103,7 @@ def _turning_lanes(route, map_data: MapData) -> list[tuple[int, float, float, bo
             left = float(np.sum(wrap_angle(np.diff(h)))) > 0.0
         else:
             left = lane.turn == "left"
-        out.append((lid, float(s_start), float(s_end), left, lane.turn == "u_turn"))
+        out.append((float(s_start), float(s_end), left, lane.turn == "u_turn"))
     if len(_TURNS) > 64:
         _TURNS.clear()
     _TURNS[key] = (route, map_data, out)

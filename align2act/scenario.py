@@ -153,6 +153,13 @@ class Scenario:
         """The expert ego over the simulated frames `(num_iterations, 11)`."""
         return self.ego_states[self.start_index: self.end_index + 1]
 
+    def logs_expert(self, lo: int | None = None, hi: int | None = None) -> bool:
+        """Whether the scenario logs the expert ego at frames lo .. hi-1 (default: the simulated frames); a
+        CommonRoad planning problem does not (metadata `expert: False`)."""
+        lo = self.start_index if lo is None else lo
+        hi = self.end_index + 1 if hi is None else hi
+        return self.metadata.get("expert", True) is not False and bool(np.all(self.ego_valid[lo:hi]))
+
     def speed_limit_at(self, pose: np.ndarray) -> float:
         """Speed limit of the route lane nearest the pose (map default where unknown)."""
         lanes = [i for i in self.map.lanes_containing(pose[:2]) if i in self.route.lane_ids]

@@ -112,17 +112,11 @@ def ego_expert_l2_error_with_yaw(ego_states: np.ndarray, expert_states: np.ndarr
                                     heading_diff_weight))
 
 
-def has_logged_expert(scenario, lo: int, hi: int) -> bool:
-    """Whether the scenario logs the ego at frames lo .. hi-1 (a CommonRoad planning problem does not)."""
-    metadata = scenario.metadata if isinstance(scenario.metadata, dict) else {}
-    return metadata.get("expert", True) is not False and bool(np.all(scenario.ego_valid[lo:hi]))
-
-
 def ego_expert_l2_metrics(history, scenario) -> dict[str, ExpertL2Result | None]:
     """Both metrics of a SimulationHistory against its scenario's expert over the simulated frames; None for
     each where the scenario has no logged expert there."""
     lo, hi = scenario.start_index, scenario.start_index + len(history.times)
-    if not has_logged_expert(scenario, lo, hi):
+    if not scenario.logs_expert(lo, hi):
         return {L2_ERROR: None, L2_ERROR_WITH_YAW: None}
     expert = scenario.ego_states[lo:hi]
     return {L2_ERROR: ego_expert_l2_error(history.ego_states, expert, scenario.vehicle),

@@ -48,8 +48,7 @@ class LogReplayPlanner(Planner):
     @staticmethod
     def unavailable(scenario: Scenario) -> str | None:
         """Why log replay is undefined on this scenario (no logged expert over its simulated frames), else None."""
-        lo, hi = scenario.start_index, scenario.start_index + scenario.num_iterations
-        if scenario.metadata.get("expert", True) is False or not np.all(scenario.ego_valid[lo:hi]):
+        if not scenario.logs_expert():
             return f"scenario {scenario.token} has no logged expert ego to replay"
         return None
 
