@@ -147,24 +147,53 @@ class MapData:
         ids = [int(i) for i in self.lane_ids_array]
         return shapely.STRtree([self.lanes[i].polygon for i in ids]), ids
 
+    @cached_property
+    def _lane_polygons(self) -> np.ndarray:
+        """The lane surfaces in `_lane_tree` order, prepared for repeated point queries."""
+        polys = np.array(self._lane_tree[0].geometries)
+        shapely.prepare(polys)
+        return polys
+
     def lanes_containing(self, point: np.ndarray) -> list[int]:
-        """Ids of the lanes whose surface contains the point `(2,)`."""
+        """Ids of the lanes whose surface contains the point `(2,)` (touching counts), in the tree's order.
+        The tree's boxes first, then each prepared surface: a predicate query of the tree prepares the
+        query point instead, ~3x slower for one point."""
         tree, ids = self._lane_tree
-        hits = tree.query(shapely.Point(point[0], point[1]), predicate="intersects")
+        hits = tree.query(shapely.Point(point[0], point[1]))
+        if hits.size:
+            hits = hits[shapely.intersects_xy(self._lane_polygons[hits], point[0], point[1])]
         return [ids[i] for i in hits]
 
     def nearest_lane(self, pose: np.ndarray, heading_weight: float = 2.0) -> int:
-        """The lane closest to a pose `(3,)`: lateral distance plus a heading-misalignment penalty (m/rad)."""
-        best, best_cost = -1, np.inf
-        for lane_id, lane in self.lanes.items():
-            d = np.linalg.norm(lane.centerline - pose[:2], axis=1)
-            i = int(np.argmin(d))
-            heading = polyline_headings(lane.centerline)[i]
-            diff = abs(np.arctan2(np.sin(pose[2] - heading), np.cos(pose[2] - heading)))
-            cost = d[i] + heading_weight * diff
-            if cost < best_cost:
-                best, best_cost = lane_id, cost
-        return best
+        """The lane closest to a pose `(3,)`: lateral distance plus a heading-misalignment penalty (m/rad).
+        Per lane, its centerline vertex nearest the pose (the first of equals) and that vertex's heading; ties
+        between lanes go to the first in `lanes` order; -1 when no cost is finite (an empty map, a NaN pose)."""
+        pts, headings, starts, ids = self._centerline_vertices
+        if not ids:
+            return -1
+        d = np.linalg.norm(pts - pose[:2], axis=1)
+        dmin = np.minimum.reduceat(d, starts)                     # (L,) each lane's nearest distance
+        hits = np.flatnonzero(d == np.repeat(dmin, np.diff(np.append(starts, d.size))))
+        first = hits[np.minimum(np.searchsorted(hits, starts), max(hits.size - 1, 0))] if hits.size else starts
+        heading = headings[first]
+        diff = np.abs(np.arctan2(np.sin(pose[2] - heading), np.cos(pose[2] - heading)))
+        cost = dmin + heading_weight * diff
+        cost = np.where(cost < np.inf, cost, np.inf)              # NaN (a NaN pose) never wins
+        best = int(np.argmin(cost))
+        return ids[best] if cost[best] < np.inf else -1
+
+    @cached_property
+    def _centerline_vertices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
+        """Every lane's centerline vertices (M, 2) and their headings (M,) end to end in `lanes` order, each
+        lane's first row (L,), and the lane ids: nearest_lane's one pass over the whole map."""
+        lanes = list(self.lanes.values())
+        if not lanes:
+            return np.zeros((0, 2)), np.zeros(0), np.zeros(0, np.int64), []
+        sizes = [lane.centerline.shape[0] for lane in lanes]
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+        return (np.concatenate([lane.centerline for lane in lanes]),
+                np.concatenate([polyline_headings(lane.centerline) for lane in lanes]), starts,
+                [lane.id for lane in lanes])
 
 
 def lane_roadblocks(map_data: MapData) -> dict[int, str]:

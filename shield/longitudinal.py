@@ -245,21 +245,23 @@ def rollout_along(prep, path: PathFrame, v_target, steps: int, dt: float, cfg, g
     a = np.zeros((k, steps + 1))
     v[:, 0] = max(prep.v0, 0.0)
     a[:, 0] = prep.a0
-    # loop-invariant pieces: per step and candidate, the obstacles' near edges as gaps from the rear axle
-    # (front bumper offset taken out once)
+    # the obstacles per candidate group (G, F, n); the loop reads its candidate's group (gk) and takes the
+    # front bumper offset out of the near edges (no (K, F, n) copies)
     if obs.n:
-        lo_g, c_g, lead_v = obs.lead_lo[gk] - obs.front, obs.lead_c[gk], obs.lead_v
+        lo_g, c_g, lead_v = obs.lead_lo, obs.lead_c, obs.lead_v
     else:
-        lo_g, c_g, lead_v = np.zeros((k, steps + 1, 0)), np.zeros((k, steps + 1, 0)), np.zeros((steps + 1, 0))
+        lo_g, c_g, lead_v = np.zeros((1, steps + 1, 0)), np.zeros((1, steps + 1, 0)), np.zeros((steps + 1, 0))
+        gk = np.zeros(k, int)
     lines = obs.line_s.size > 0 and not obs.lines_merged
     cap = obs.cap_s
     params = np.array([idm.accel_max, idm.decel_max, idm.min_gap, idm.headway, idm.root, idm.delta,
                        idm.gap_floor, hard_decel, max(cfg.accel_min, -hard_decel), cfg.stop_line_margin, dt,
-                       -1.0 if end_stop is None else max(float(end_stop), 0.0)])
+                       -1.0 if end_stop is None else max(float(end_stop), 0.0), float(obs.front)])
     _idm_loop(s, v, a, vt_c, table, v_target.factors, v_target.own_s, v_target.own_v, v_target.own_lead,
               v_target.limit_s, v_target.limit_v, cap is not None, path.cum_s,
               np.zeros(path.cum_s.size) if cap is None else cap, np.ascontiguousarray(lo_g),
-              np.ascontiguousarray(c_g), np.ascontiguousarray(lead_v), obs.line_s if lines else np.zeros(0),
+              np.ascontiguousarray(c_g), np.ascontiguousarray(gk, np.int64), np.ascontiguousarray(lead_v),
+              obs.line_s if lines else np.zeros(0),
               np.ascontiguousarray(obs.line_states, np.int64), obs.any_yellow, end_stop is not None,
               np.full(k, np.inf) if s_max is None else np.asarray(s_max, float), s_max is not None, dj_steps,
               params)
@@ -268,12 +270,14 @@ def rollout_along(prep, path: PathFrame, v_target, steps: int, dt: float, cfg, g
 
 @jit
 def _idm_loop(s, v, a, vt_c, table, factors, own_s, own_v, own_lead, limit_s, limit_v, has_cap, cap_s, cap_v,
-              lo_g, c_g, lead_v, line_s, line_states, any_yellow, has_end, s_max, has_smax, dj_steps, params):
+              lo_g, c_g, group, lead_v, line_s, line_states, any_yellow, has_end, s_max, has_smax, dj_steps, params):
     """The IDM rollout of every candidate, step by step (a sequential recurrence: a compiled scalar loop,
-    numba; this function is also its reference). s, v, a (K, F) are filled from their column 0."""
+    numba; this function is also its reference). s, v, a (K, F) are filled from their column 0; candidate k
+    reads the obstacles lo_g, c_g (G, F, n) of its group[k], the near edges less the front offset params[12]."""
     accel_max, decel, min_gap, headway, root, delta, gap_floor = (params[0], params[1], params[2], params[3],
                                                                   params[4], params[5], params[6])
     hard_decel, a_floor, s0_line, dt, end_stop = params[7], params[8], params[9], params[10], params[11]
+    front = params[12]
     half_dt = 0.5 * dt
     k_n, f_n = s.shape
     n_obs = lo_g.shape[2]
@@ -305,8 +309,9 @@ def _idm_loop(s, v, a, vt_c, table, factors, own_s, own_v, own_lead, limit_s, li
             if n_obs:
                 gap = np.inf
                 j = 0
+                gr = group[k]
                 for n in range(n_obs):
-                    g = lo_g[k, i, n] if c_g[k, i, n] > si else np.inf
+                    g = lo_g[gr, i, n] - front if c_g[gr, i, n] > si else np.inf
                     if g < gap:
                         gap, j = g, n
                 gap -= si

@@ -176,11 +176,17 @@ def curve_speed_cap(s: np.ndarray, heading: np.ndarray, lat_accel: float, yaw_ra
     s = np.ascontiguousarray(s, dtype=float)
     if s.size < 3:
         return np.full(s.size, np.inf)
-    w = max(1, int(round(smooth_m / max(float(np.median(np.diff(s))), 1e-3))))
+    w = max(1, int(round(smooth_m / max(_grid_step(s), 1e-3))))
     out = np.empty(s.size)
     _curve_cap(s, np.ascontiguousarray(heading, dtype=float), float(lat_accel), float(yaw_rate), float(decel),
                w, out)
     return out
+
+
+def _grid_step(s: np.ndarray) -> float:
+    """np.median(np.diff(s)), without the sort where every step is the same (the base path's 1 m grid)."""
+    d = s[1:] - s[:-1]
+    return float(d[0]) if (d == d[0]).all() else float(np.median(d))
 
 
 @jit

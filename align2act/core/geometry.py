@@ -19,12 +19,19 @@ def box_corners(centers: np.ndarray, length: np.ndarray | float, width: np.ndarr
     c = np.asarray(centers, dtype=np.float64)
     hl = 0.5 * np.asarray(length, dtype=np.float64)
     hw = 0.5 * np.asarray(width, dtype=np.float64)
-    if not hl.ndim and not hw.ndim and c.size >= 3 * _COMPILED_FROM:
-        # one size for all (the ego's K candidates x T poses): one compiled pass
+    if c.size >= 3 * _COMPILED_FROM:
         flat = np.ascontiguousarray(c.reshape(-1, 3))
-        out = np.empty((flat.shape[0], 4, 2))
-        _corners(flat, float(hl), float(hw), out)
-        return out.reshape(c.shape[:-1] + (4, 2))
+        if not hl.ndim and not hw.ndim:
+            # one size for all (the ego's K candidates x T poses): one compiled pass
+            out = np.empty((flat.shape[0], 4, 2))
+            _corners(flat, float(hl), float(hw), out)
+            return out.reshape(c.shape[:-1] + (4, 2))
+        if np.broadcast_shapes(c.shape[:-1], hl.shape, hw.shape) == c.shape[:-1]:
+            # a size per box (the agents' N x T predicted boxes)
+            out = np.empty((flat.shape[0], 4, 2))
+            _corners_sized(flat, np.ascontiguousarray(np.broadcast_to(hl, c.shape[:-1])).reshape(-1),
+                           np.ascontiguousarray(np.broadcast_to(hw, c.shape[:-1])).reshape(-1), out)
+            return out.reshape(c.shape[:-1] + (4, 2))
     cos, sin = np.cos(c[..., 2]), np.sin(c[..., 2])
     fx, fy = hl * cos, hl * sin       # half-length along heading
     lx, ly = -hw * sin, hw * cos      # half-width to the left
@@ -50,6 +57,19 @@ def _corners(c, hl, hw, out):
     for i in range(c.shape[0]):
         cos, sin = np.cos(c[i, 2]), np.sin(c[i, 2])
         fx, fy, lx, ly = hl * cos, hl * sin, -hw * sin, hw * cos
+        x, y = c[i, 0], c[i, 1]
+        out[i, 0, 0], out[i, 0, 1] = x + fx + lx, y + fy + ly
+        out[i, 1, 0], out[i, 1, 1] = x - fx + lx, y - fy + ly
+        out[i, 2, 0], out[i, 2, 1] = x - fx - lx, y - fy - ly
+        out[i, 3, 0], out[i, 3, 1] = x + fx - lx, y + fy - ly
+
+
+@jit
+def _corners_sized(c, hl, hw, out):
+    """box_corners of boxes c (M, 3) with half sizes hl, hw (M,), into out (M, 4, 2) (_corners' arithmetic)."""
+    for i in range(c.shape[0]):
+        cos, sin = np.cos(c[i, 2]), np.sin(c[i, 2])
+        fx, fy, lx, ly = hl[i] * cos, hl[i] * sin, -hw[i] * sin, hw[i] * cos
         x, y = c[i, 0], c[i, 1]
         out[i, 0, 0], out[i, 0, 1] = x + fx + lx, y + fy + ly
         out[i, 1, 0], out[i, 1, 1] = x - fx + lx, y - fy + ly

@@ -328,9 +328,12 @@ class Align2ActPlanner(Planner):
         bicycle: exact between knots, where a linear interpolation would cut the corners of a curve)."""
         dt = float(res.times[1] - res.times[0])
         sub = int(round(dt / PLAN_DT))
+        n = PLAN_TIMES.size
         if sub > 1 and abs(sub * PLAN_DT - dt) < 1e-9:
             states = mpc.rollout(res.states[0], res.inputs, dt, self.config.mpc.vehicle, substeps=sub)
             states[:, 2] = wrap_angle(states[:, 2])
+            if states.shape[0] >= n:  # on the plan grid itself (its times are PLAN_TIMES': np.interp's identity)
+                return states[:n, :3].copy(), np.maximum(states[:n, 3], 0.0)
             times = PLAN_DT * np.arange(states.shape[0])
         else:
             states, times = res.states, res.times

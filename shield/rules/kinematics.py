@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+from align2act.core.jit import jit
 
 from ..motion import Motion, derive_motion
 from ..types import Level, Violation
@@ -27,7 +31,7 @@ def structure_violations(times, poses, pose_counts=(16, 80), max_horizon: float 
         return bad("pose_count", p.shape[0], max(pose_counts) if pose_counts else 0)
     if not (np.isfinite(p).all() and np.isfinite(t).all()):
         return bad("non_finite", int((~np.isfinite(p)).any(axis=1).sum() + (~np.isfinite(t)).sum()), 0)
-    if t[0] <= 0 or (np.diff(t) <= 0).any():
+    if t[0] <= 0 or (t[1:] <= t[:-1]).any():      # a step <= 0 (np.diff's sign, without its call)
         return bad("times_not_increasing", float(t[0]), 0.0)
     if t[-1] > max_horizon:
         return bad("horizon_too_long", float(t[-1]), max_horizon)
@@ -56,7 +60,8 @@ def reach_violation(pose0, v0, a0, t1, pose1, accel_min, accel_max, max_curvatur
     if abs(lat) > lat_max:
         out.append(Violation(RULE, Level.CRITICAL, float(t1), -1, float(abs(lat)), float(lat_max),
                              "first_pose_lateral"))
-    dpsi = abs(float(np.angle(np.exp(1j * (pose1[2] - pose0[2])))))
+    d = float(pose1[2] - pose0[2])
+    dpsi = abs(math.atan2(math.sin(d), math.cos(d)))      # the wrapped heading change
     psi_max = yaw_rate_max * t1 + heading_tolerance
     if dpsi > psi_max:
         out.append(Violation(RULE, Level.CRITICAL, float(t1), -1, dpsi, float(psi_max), "first_pose_heading"))
@@ -68,24 +73,42 @@ _BOUNDS = ("speed", "reversing", "accel", "decel", "jerk", "curvature", "yaw_rat
 
 def bounds_violations(times: np.ndarray, motion: Motion, cfg) -> list:
     """Speed, acceleration, jerk, curvature and yaw-rate bounds (x (1 + kinematic_bound_slack)); HAZARD.
-    One violation per bound, at the worst sample (all bounds tested in one array pass)."""
+    One violation per bound, at the worst sample (the first of equals; non-finite samples never count)."""
     k = 1.0 + cfg.kinematic_bound_slack
-    vals = np.stack([motion.speed, motion.speed, motion.accel, motion.accel, motion.jerk, motion.curvature,
-                     motion.yaw_rate])                                              # (7, T) signed values
-    sign = np.array([0.0, -1.0, 1.0, -1.0, 0.0, 0.0, 0.0])                       # 0: absolute value
     bound = np.array([cfg.speed_max * k, cfg.max_reverse_speed, cfg.accel_max * k, -cfg.accel_min * k,
                       cfg.jerk_max * k, cfg.max_curvature * k, cfg.yaw_rate_max * k])
-    mag = np.where(sign[:, None] == 0.0, np.abs(vals), sign[:, None] * vals)
-    mag = np.where(np.isfinite(mag), mag, -np.inf)
     out = []
-    if mag.shape[1] == 0:
+    if motion.speed.shape[0] == 0:
         return out
-    worst = mag.max(axis=1)
+    worst, at = np.empty(7), np.empty(7, np.int64)
+    _worst_samples(*(np.ascontiguousarray(a, dtype=float) for a in (motion.speed, motion.accel, motion.jerk,
+                                                                    motion.curvature, motion.yaw_rate)), worst, at)
     for r in np.nonzero(worst > bound)[0]:
-        i = int(np.argmax(mag[r]))
-        out.append(Violation(RULE, Level.HAZARD, float(times[i]), -1, float(vals[r, i]), float(bound[r]),
-                             _BOUNDS[r]))
+        i = int(at[r])
+        value = (motion.speed, motion.speed, motion.accel, motion.accel, motion.jerk, motion.curvature,
+                 motion.yaw_rate)[r][i]
+        out.append(Violation(RULE, Level.HAZARD, float(times[i]), -1, float(value), float(bound[r]), _BOUNDS[r]))
     return out
+
+
+@jit
+def _worst_samples(speed, accel, jerk, curvature, yaw_rate, worst, at):
+    """Per bound of _BOUNDS, the largest magnitude into worst (7,) and its first index into at (7,): |speed|,
+    -speed (reversing), accel, -accel (deceleration), |jerk|, |curvature|, |yaw rate|; a non-finite sample
+    counts as -inf (a compiled loop in place of seven masked (7, T) array passes; this is also its reference)."""
+    rows = (speed, speed, accel, accel, jerk, curvature, yaw_rate)
+    for r in range(7):
+        worst[r] = -np.inf
+        at[r] = 0
+    for i in range(speed.shape[0]):
+        for r in range(7):
+            v = rows[r][i]
+            m = -v if r == 1 or r == 3 else (v if r == 2 else abs(v))
+            if not np.isfinite(m):
+                m = -np.inf
+            if m > worst[r]:
+                worst[r] = m
+                at[r] = i
 
 
 def kinematics_rule(pose0: np.ndarray, v0: float, a0: float, times: np.ndarray, poses: np.ndarray, cfg,

@@ -132,6 +132,25 @@ def test_box_corners_compiled_pass_equals_numpy():
     np.testing.assert_allclose(py.reshape(many.shape), many, atol=1e-12)
 
 
+def test_box_corners_sized_compiled_pass_equals_numpy_to_the_bit():
+    """Many boxes with a size each (the agents' predicted boxes, sizes broadcast over time) take the compiled
+    pass; it equals the numpy path (boxes given one by one) to the bit."""
+    from align2act.core.geometry import _COMPILED_FROM, _corners_sized
+
+    rng = np.random.default_rng(3)
+    c = np.concatenate([rng.normal(0, 50, (6, 30, 2)), rng.uniform(-4, 4, (6, 30, 1))], axis=-1)
+    lengths, widths = rng.uniform(0.5, 12.0, (6, 1)), rng.uniform(0.5, 3.0, (6, 1))
+    assert c.shape[0] * c.shape[1] >= _COMPILED_FROM
+    many = box_corners(c, lengths, widths)
+    one_by_one = np.stack([[box_corners(c[i, j], lengths[i, 0], widths[i, 0]) for j in range(30)] for i in range(6)])
+    np.testing.assert_array_equal(many, one_by_one)
+    py = np.empty((180, 4, 2))
+    _corners_sized.py_func(c.reshape(-1, 3), np.repeat(0.5 * lengths[:, 0], 30), np.repeat(0.5 * widths[:, 0], 30), py)
+    np.testing.assert_array_equal(py.reshape(many.shape), many)
+    # sizes that broadcast to more boxes than the centres give take the numpy path
+    assert box_corners(c[0, 0], rng.uniform(1, 2, (70,)), 2.0).shape == (70, 4, 2)
+
+
 def test_ego_footprints_equal_centres_corners_and_headings_by_numpy():
     """ego_footprints (one compiled pass) equals rear_axle_to_center, box_corners and np.cos / np.sin of the
     headings to the bit, for a batch of candidates and for a single short one (box_corners' numpy path)."""

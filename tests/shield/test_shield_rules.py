@@ -191,3 +191,49 @@ def test_check_trajectory_all_rules_on_scene(ego, cfg):
     prep = PreparedScene(ego, None, None, road_map(limit=9.0))
     r = check_trajectory(prep, t, p, "follow_lane", cfg)
     assert {v.detail for v in r.violations} == {"overspeed"}
+
+
+def _bounds_by_arrays(times, motion, cfg):
+    """bounds_violations' definition as (7, T) array passes: magnitude per bound, non-finite as -inf, one
+    finding per bound above it at its first worst sample."""
+    from shield.rules.kinematics import _BOUNDS
+
+    k = 1.0 + cfg.kinematic_bound_slack
+    vals = np.stack([motion.speed, motion.speed, motion.accel, motion.accel, motion.jerk, motion.curvature,
+                     motion.yaw_rate])
+    sign = np.array([0.0, -1.0, 1.0, -1.0, 0.0, 0.0, 0.0])
+    bound = np.array([cfg.speed_max * k, cfg.max_reverse_speed, cfg.accel_max * k, -cfg.accel_min * k,
+                      cfg.jerk_max * k, cfg.max_curvature * k, cfg.yaw_rate_max * k])
+    mag = np.where(sign[:, None] == 0.0, np.abs(vals), sign[:, None] * vals)
+    mag = np.where(np.isfinite(mag), mag, -np.inf)
+    worst = mag.max(axis=1)
+    return [(_BOUNDS[r], float(times[int(np.argmax(mag[r]))]), float(vals[r, int(np.argmax(mag[r]))]), float(bound[r]))
+            for r in np.nonzero(worst > bound)[0]]
+
+
+def test_bounds_violations_equal_their_array_definition():
+    """The compiled worst-sample pass finds the same bound, time, value and threshold as the (7, T) array
+    form, with NaN curvatures, ties and signs of every kind."""
+    from shield import ShieldConfig
+    from shield.motion import Motion
+    from shield.rules.kinematics import _worst_samples, bounds_violations
+
+    cfg = ShieldConfig()
+    rng = np.random.default_rng(5)
+    times = 0.5 * np.arange(1, 17)
+    for trial in range(300):
+        scale = rng.uniform(0.1, 40.0)
+        arrays = [rng.normal(0.0, scale, 16) for _ in range(6)]
+        arrays[5][rng.random(16) < 0.3] = np.nan                     # curvature: NaN where steps are short
+        if trial % 7 == 0:
+            arrays[0][3] = arrays[0][9] = -arrays[0].min() + 100.0   # a tie: the first worst is reported
+        m = Motion(*arrays)
+        got = [(v.detail, v.time, v.value, v.threshold) for v in bounds_violations(times, m, cfg)]
+        assert got == _bounds_by_arrays(times, m, cfg)
+    worst, at = np.empty(7), np.empty(7, np.int64)
+    m = Motion(*[rng.normal(0.0, 5.0, 16) for _ in range(6)])
+    _worst_samples.py_func(m.speed, m.accel, m.jerk, m.curvature, m.yaw_rate, worst, at)
+    w2, a2 = np.empty(7), np.empty(7, np.int64)
+    _worst_samples(m.speed, m.accel, m.jerk, m.curvature, m.yaw_rate, w2, a2)
+    np.testing.assert_array_equal(worst, w2)
+    np.testing.assert_array_equal(at, a2)
