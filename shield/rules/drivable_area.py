@@ -68,17 +68,49 @@ def _segments(area):
     return hit[1:]
 
 
-def near_distances(area, pts: np.ndarray, reach: float) -> np.ndarray:
+def near_distances(area, pts: np.ndarray, reach: float, compiled: bool = False) -> np.ndarray:
     """(P,) distance to `area` of points (P, 2) outside it and within `reach` of it: GEOS's distance to only
     the ring segments near the points (a point's nearest segment is among those within `reach` of the
     points' bounding box), the same point-to-segment values as the distance to the whole area at a
-    fraction of its cost on a large map."""
+    fraction of its cost on a large map. `compiled`: the same minimum over the same segments by GEOS's
+    point-to-segment formula in a compiled loop, without building geometries (equal to within rounding;
+    for the cell table's centimetres, which carry a margin for it)."""
     segs, lo, hi = _segments(area)
     qlo, qhi = pts.min(axis=0) - reach, pts.max(axis=0) + reach
     keep = (hi[:, 0] >= qlo[0]) & (lo[:, 0] <= qhi[0]) & (hi[:, 1] >= qlo[1]) & (lo[:, 1] <= qhi[1])
     if not keep.any():
         return shapely.distance(area, shapely.points(pts))
+    if compiled:
+        out = np.empty(pts.shape[0])
+        _segment_distances(np.ascontiguousarray(pts, dtype=float), np.ascontiguousarray(segs[keep]), out)
+        return out
     return shapely.distance(shapely.multilinestrings(shapely.linestrings(segs[keep])), shapely.points(pts))
+
+
+@jit
+def _segment_distances(pts, segs, out):
+    """Each point's (P, 2) distance to the nearest of the segments (M, 2, 2), into out (P,), by GEOS's
+    point-to-segment formula (a compiled loop; GEOS's distance to their multilinestring is its reference)."""
+    for i in range(pts.shape[0]):
+        px, py = pts[i, 0], pts[i, 1]
+        best = np.inf
+        for m in range(segs.shape[0]):
+            ax, ay, bx, by = segs[m, 0, 0], segs[m, 0, 1], segs[m, 1, 0], segs[m, 1, 1]
+            dx, dy = bx - ax, by - ay
+            len2 = dx * dx + dy * dy
+            if len2 == 0.0:
+                d = np.sqrt((px - ax) * (px - ax) + (py - ay) * (py - ay))
+            else:
+                r = ((px - ax) * dx + (py - ay) * dy) / len2
+                if r <= 0.0:
+                    d = np.sqrt((px - ax) * (px - ax) + (py - ay) * (py - ay))
+                elif r >= 1.0:
+                    d = np.sqrt((px - bx) * (px - bx) + (py - by) * (py - by))
+                else:
+                    d = abs(((ay - py) * dx - (ax - px) * dy) / len2) * np.sqrt(len2)
+            if d < best:
+                best = d
+        out[i] = best
 
 
 class _CellGrid:
@@ -173,7 +205,7 @@ _SD_UNKNOWN = -32768   # int16 sentinel: not computed yet (stored values are wit
 def _signed_cm(area, x: np.ndarray, y: np.ndarray, reach: float) -> np.ndarray:
     """Signed distance (cm, int16, < 0 inside) of points to `area`, points within `reach` of its boundary."""
     pts = np.column_stack([x, y])
-    d = near_distances(area, pts, reach)      # to the nearest ring segment: the boundary, inside or out
+    d = near_distances(area, pts, reach, compiled=True)   # to the nearest ring segment: inside or out
     d = np.where(shapely.contains_xy(area, x, y), -d, d)
     return np.clip(np.rint(100.0 * d), -32000, 32000).astype(np.int16)
 

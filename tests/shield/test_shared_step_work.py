@@ -107,6 +107,22 @@ def test_near_distances_equal_distance_to_the_whole_area():
     assert band.sum() > 50
     exact = shapely.distance(area, shapely.points(pts[band]))
     assert np.array_equal(near_distances(area, pts[band], 0.35), exact)
+    # the compiled minimum over the same segments (GEOS's point-to-segment formula) equals GEOS's distance to
+    # the kept segments, outside the area and inside it (the distance to the ring there), and its reference
+    # loop equals it over all segments
+    from shield.rules.drivable_area import _segment_distances, _segments
+
+    near = np.abs(shapely.distance(shapely.boundary(area), shapely.points(pts))) < 0.35
+    assert near.sum() > 100 and (near & ~out).sum() > 20
+    np.testing.assert_allclose(near_distances(area, pts[near], 0.35, compiled=True),
+                               near_distances(area, pts[near], 0.35), rtol=0, atol=1e-12)
+    segs = _segments(area)[0]
+    ref, fast = np.empty(40), np.empty(40)
+    _segment_distances.py_func(pts[:40], segs, ref)
+    _segment_distances(pts[:40], segs, fast)
+    np.testing.assert_allclose(ref, shapely.distance(shapely.boundary(area), shapely.points(pts[:40])), rtol=0,
+                               atol=1e-12)
+    np.testing.assert_array_equal(ref, fast)
     d = outside_distances(area, pts, 0.3)
     assert np.array_equal(d[band], exact) and (d[~out] == 0).all() and np.isinf(d[out & ~band]).all()
 
@@ -162,3 +178,29 @@ def test_any_beyond_answers_as_the_exact_query():
             dec = _cell_grid(area, tol).beyond(pts.reshape(-1, 2))
             decided += int(((dec != 2) & (_cell_grid(area, tol).classify(pts.reshape(-1, 2)) == 3)).sum())
         assert decided > 1000    # NEAR cells' points answered without a query
+
+
+def test_cell_grid_blocks_classify_every_cell_by_its_centre():
+    """Cells are classified a block at a time around the queried points; every classified cell (queried or
+    not) has the class its own centre's tests give, and all three classes occur."""
+    import shapely
+
+    from shield.rules.drivable_area import _CellGrid
+
+    ring = shapely.Point(0, 0).buffer(60.0, quad_segs=32).difference(shapely.Point(0, 0).buffer(52.0, quad_segs=32))
+    spur = shapely.LineString([(55, 0), (140, 30), (160, 90)]).buffer(3.5)
+    area = shapely.union_all([ring, spur, shapely.box(-70, -70, 70, -62)])
+    shapely.prepare(area)
+    grid = _CellGrid(area, 0.3)
+    rng = np.random.default_rng(5)
+    grid.classify(np.concatenate([rng.uniform(-80, 170, (3000, 2)), [[grid.x0 + 1e-3, grid.y0 + 1e-3]]]))
+    cls = grid.cls.reshape(-1)
+    cells = np.flatnonzero(cls != _CellGrid.UNKNOWN)
+    cx = grid.x0 + (cells % grid.nx + 0.5) * grid.h
+    cy = grid.y0 + (cells // grid.nx + 0.5) * grid.h
+    want = np.full(cells.size, _CellGrid.NEAR, np.int8)
+    want[shapely.contains_xy(grid.eroded, cx, cy)] = _CellGrid.INSIDE
+    want[~shapely.contains_xy(grid.grown, cx, cy)] = _CellGrid.FAR
+    np.testing.assert_array_equal(cls[cells], want)
+    for kind in (_CellGrid.INSIDE, _CellGrid.FAR, _CellGrid.NEAR):
+        assert (want == kind).sum() > 1000
