@@ -12,6 +12,7 @@ import numpy as np
 
 from shield.types import Maneuver
 
+from .core.cache import IdentityCache
 from .frames import wrap_angle
 from .map import MapData, polyline_headings
 
@@ -80,17 +81,16 @@ def next_turn(route, map_data: MapData, s_ego: float) -> NextTurn | None:
     return None
 
 
-_TURNS: dict = {}
+_TURNS = IdentityCache(64)
 
 
 def _turning_lanes(route, map_data: MapData) -> list[tuple[float, float, bool, bool]]:
     """The route's turning lanes in route order: (route arc length of the lane's start and end, turns left,
-    u-turn). They depend on the route and map only, so they are found once per pair (cached by identity,
-    holding the pair, as the shield adapter's static map is), not at every step."""
-    key = (id(route), id(map_data))
-    hit = _TURNS.get(key)
-    if hit is not None and hit[0] is route and hit[1] is map_data:
-        return hit[2]
+    u-turn). They depend on the route and map only, so they are found once per pair, not at every step."""
+    return _TURNS.get((route, map_data), lambda: _find_turning_lanes(route, map_data))
+
+
+def _find_turning_lanes(route, map_data: MapData) -> list[tuple[float, float, bool, bool]]:
     out = []
     for lid in route.lane_ids:
         lane = map_data.lanes.get(lid)
@@ -104,9 +104,6 @@ def _turning_lanes(route, map_data: MapData) -> list[tuple[float, float, bool, b
         else:
             left = lane.turn == "left"
         out.append((float(s_start), float(s_end), left, lane.turn == "u_turn"))
-    if len(_TURNS) > 64:
-        _TURNS.clear()
-    _TURNS[key] = (route, map_data, out)
     return out
 
 

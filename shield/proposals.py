@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from align2act.core.cache import IdentityCache
 from align2act.core.jit import jit
 from align2act.core.types import STOPPED_SPEED
 
@@ -90,11 +91,6 @@ class RulePlan:
         if abs(shift) < LANE_CHANGE_SHIFT_M:
             return None
         return Maneuver.CHANGE_LANE_LEFT if shift > 0 else Maneuver.CHANGE_LANE_RIGHT
-
-
-def _smooth(x):
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3 - 2 * x), 6 * x * (1 - x)
 
 
 def _lateral_profile(s: np.ndarray, s_b: np.ndarray, lat0: float, slope0: float, d: np.ndarray):
@@ -236,7 +232,7 @@ _PER_SET_FIELDS = ("error_blend_curvature", "pass_blocked")  # a config's own, w
 _OCCLUDER_FIELDS = ("occluder_caution", "occluder_speed", "occluder_min_length", "occluder_lateral")
 
 
-_BLEND_ONLY: dict[tuple[int, int], tuple[ShieldConfig, ShieldConfig, bool]] = {}
+_BLEND_ONLY = IdentityCache(64)
 
 
 def _blend_only(a: ShieldConfig, b: ShieldConfig) -> bool:
@@ -244,15 +240,8 @@ def _blend_only(a: ShieldConfig, b: ShieldConfig) -> bool:
     pass blocked lanes: their candidates can then share one rollout (each candidate's row of it is computed
     independently).
     Compared field by field (building a comparison config would run its validation), once per pair of config
-    objects (the pipeline asks at every step; the cache holds both, so their ids stay theirs)."""
-    hit = _BLEND_ONLY.get((id(a), id(b)))
-    if hit is not None and hit[0] is a and hit[1] is b:
-        return hit[2]
-    if len(_BLEND_ONLY) > 64:
-        _BLEND_ONLY.clear()
-    same = _fields_blend_only(a, b)
-    _BLEND_ONLY[(id(a), id(b))] = (a, b, same)
-    return same
+    objects (the pipeline asks at every step)."""
+    return _BLEND_ONLY.get((a, b), lambda: _fields_blend_only(a, b))
 
 
 def _fields_blend_only(a: ShieldConfig, b: ShieldConfig) -> bool:

@@ -10,6 +10,7 @@ import shapely
 
 import shield
 
+from ..core.cache import IdentityCache
 from ..core.polyline import project_to_polyline
 from ..map import MapData, polyline_arclength
 from ..scene import Route, Scene, predict
@@ -47,7 +48,7 @@ class _StaticMap:
     crops: dict | None = None  # kept-boundary index tuple -> the list passed to the shield (one object per crop)
 
 
-_CACHE: dict[tuple[int, int], _StaticMap] = {}
+_STATIC = IdentityCache(64)
 
 
 def _route_limits(map_data: MapData, route: Route, points: np.ndarray) -> np.ndarray:
@@ -97,10 +98,11 @@ def _neighbour_offsets(map_data: MapData, route: Route, points: np.ndarray) -> t
 
 
 def _static(map_data: MapData, route: Route) -> _StaticMap:
-    key = (id(map_data), id(route))
-    hit = _CACHE.get(key)
-    if hit is not None and hit.map_data is map_data and hit.route is route:
-        return hit
+    """The scene's static part in the shield's form, once per (map, route) pair."""
+    return _STATIC.get((map_data, route), lambda: _build_static(map_data, route))
+
+
+def _build_static(map_data: MapData, route: Route) -> _StaticMap:
     c = route.centerline[:, :2]
     s = polyline_arclength(c)
     grid = np.arange(0.0, s[-1] + 1e-9, ROUTE_SPACING_M)
@@ -119,9 +121,6 @@ def _static(map_data: MapData, route: Route) -> _StaticMap:
     static = _StaticMap(pts, grid, _route_limits(map_data, route, pts), bounds,
                         np.array(centers).reshape(-1, 2), np.array(radius), map_data.drivable_geometry,
                         neighbours, edges, map_data, route, {})
-    if len(_CACHE) > 64:
-        _CACHE.clear()
-    _CACHE[key] = static
     return static
 
 

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 import shapely
 
+from align2act.core.cache import IdentityCache
 from align2act.core.jit import jit
 
 from ..geometry import path_crossings, segment_crossings
@@ -31,41 +32,34 @@ def prepare_drivable_area(area) -> shapely.Geometry | None:
     return geom
 
 
-_BUFFERED: dict = {}
+_BUFFERED = IdentityCache(32)
 
 
 def _buffered(area, tolerance: float):
     """The area grown by `tolerance` + 1 cm (prepared), cached per geometry object: points outside it are
     certainly farther than `tolerance` outside, so the exact distance is needed only in the thin band."""
-    key = (id(area), round(float(tolerance), 6))
-    hit = _BUFFERED.get(key)
-    if hit is None or hit[0] is not area:
+    def grow():
         grown = shapely.buffer(area, tolerance + 0.01, quad_segs=4)
         shapely.prepare(grown)
-        if len(_BUFFERED) > 32:
-            _BUFFERED.clear()
-        hit = (area, grown)
-        _BUFFERED[key] = hit
-    return hit[1]
+        return grown
+    return _BUFFERED.get((area,), grow, (round(float(tolerance), 6),))
 
 
-_SEGMENTS: dict = {}
+_SEGMENTS = IdentityCache(32)
 
 
 def _segments(area):
     """The area's ring segments (M, 2, 2) and their bounding boxes (M, 2) lo, hi, cached per geometry."""
-    hit = _SEGMENTS.get(id(area))
-    if hit is None or hit[0] is not area:
-        parts = []
-        for ring in shapely.get_rings(shapely.get_parts(area)):
-            c = shapely.get_coordinates(ring)
-            parts.append(np.stack([c[:-1], c[1:]], axis=1))
-        segs = np.concatenate(parts) if parts else np.zeros((0, 2, 2))
-        if len(_SEGMENTS) > 32:
-            _SEGMENTS.clear()
-        hit = (area, segs, segs.min(axis=1), segs.max(axis=1))
-        _SEGMENTS[id(area)] = hit
-    return hit[1:]
+    return _SEGMENTS.get((area,), lambda: _ring_segments(area))
+
+
+def _ring_segments(area):
+    parts = []
+    for ring in shapely.get_rings(shapely.get_parts(area)):
+        c = shapely.get_coordinates(ring)
+        parts.append(np.stack([c[:-1], c[1:]], axis=1))
+    segs = np.concatenate(parts) if parts else np.zeros((0, 2, 2))
+    return segs, segs.min(axis=1), segs.max(axis=1)
 
 
 def near_distances(area, pts: np.ndarray, reach: float, compiled: bool = False) -> np.ndarray:
@@ -258,18 +252,11 @@ def _lookup(pts, x0, y0, h, nx, ny, cls, out, flat):
     return unknown
 
 
-_GRIDS: dict = {}
+_GRIDS = IdentityCache(32)
 
 
 def _cell_grid(area, tolerance: float) -> _CellGrid:
-    key = (id(area), round(float(tolerance), 6))
-    hit = _GRIDS.get(key)
-    if hit is None or hit[0] is not area:
-        if len(_GRIDS) > 32:
-            _GRIDS.clear()
-        hit = (area, _CellGrid(area, tolerance))
-        _GRIDS[key] = hit
-    return hit[1]
+    return _GRIDS.get((area,), lambda: _CellGrid(area, tolerance), (round(float(tolerance), 6),))
 
 
 def outside_distances(area, pts: np.ndarray, tolerance: float) -> np.ndarray:
@@ -343,23 +330,16 @@ def drivable_area_rule(times: np.ndarray, corners: np.ndarray, area, tolerance: 
                       f"corner_outside corner={w % 4}")]
 
 
-_PREPARED_BOUNDARIES: dict = {}
+_PREPARED_BOUNDARIES = IdentityCache(16)
 
 
 def prepare_boundaries(boundaries: Sequence) -> tuple:
     """List of LaneBoundary -> (segments (Q, 2, 2), crossable (Q,) bool, boundary index (Q,)).
-    Cached per list object (the pipeline passes the same list while the ego stays in the same map crop);
-    the cache holds the list, so an id is never reused while cached. Do not mutate a list once passed."""
-    key = id(boundaries)
-    hit = _PREPARED_BOUNDARIES.get(key)
-    if hit is not None and hit[0] is boundaries and hit[1] == len(boundaries or []):
-        return hit[2]
-    out = _prepare_boundaries(boundaries)
-    if boundaries is not None and not isinstance(boundaries, tuple):
-        if len(_PREPARED_BOUNDARIES) > 16:
-            _PREPARED_BOUNDARIES.clear()
-        _PREPARED_BOUNDARIES[key] = (boundaries, len(boundaries), out)
-    return out
+    Cached per list object (the pipeline passes the same list while the ego stays in the same map crop),
+    and its length; do not mutate a list once passed."""
+    if boundaries is None or isinstance(boundaries, tuple):
+        return _prepare_boundaries(boundaries)
+    return _PREPARED_BOUNDARIES.get((boundaries,), lambda: _prepare_boundaries(boundaries), (len(boundaries),))
 
 
 def _prepare_boundaries(boundaries: Sequence) -> tuple:
