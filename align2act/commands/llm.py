@@ -69,8 +69,10 @@ def register(subparsers) -> None:
     g.add_argument("--max-new-tokens", type=positive_int, default=400)
     g.add_argument("--dtype", default="fp32")
     g.set_defaults(func=_generate)
-    e = lsub.add_parser("evaluate", help="open-loop ADE/FDE (with constant velocity beside it), chain accuracy, "
-                                         "parse failures on held-out scenarios")
+    e = lsub.add_parser("evaluate", help="open-loop ADE/FDE (with constant velocity beside it), chain accuracy "
+                                         "against the labels and against the scene (confusion of light and "
+                                         "maneuver, hazards against the shield's check), parse failures on "
+                                         "held-out scenarios")
     e.add_argument("--split", default="builtin-test14")
     e.add_argument("--n", type=positive_int, default=100)
     e.add_argument("--model", default="embedded")
@@ -184,17 +186,25 @@ def _evaluate(args: argparse.Namespace) -> int:
     from ..llm.data import DataConfig, build_samples, scenarios_from_split
     from ..llm.evaluate import evaluate
     from ..llm.model import GenerationConfig, Generator, load_model
+    from ..pipeline.faithfulness import SceneChecker
 
     model, tok = load_model(_model_path(args.model), adapter=args.adapter)
     length = lambda s: len(tok(s, add_special_tokens=False)["input_ids"])  # noqa: E731
     pcfg = _prompt_config(args)
-    scenarios = scenarios_from_split(args.split, seed=args.seed, train_size=_train_size(args))
-    samples, _ = build_samples(scenarios, args.n, length, pcfg, config=DataConfig(2, seed=args.seed))
+    seen = {}  # token -> scenario: the scene check rebuilds each sample's scene
+
+    def scenarios():
+        for sc in scenarios_from_split(args.split, seed=args.seed, train_size=_train_size(args)):
+            seen[sc.token] = sc
+            yield sc
+
+    samples, _ = build_samples(scenarios(), args.n, length, pcfg, config=DataConfig(2, seed=args.seed))
     gen = Generator(model, tok, GenerationConfig(constrained=not args.no_constrained,
                                                  tie_stated_facts=not args.no_tie_facts), frame_mode=pcfg.frame_mode)
     gen.chain = pcfg.chain
     from tqdm import tqdm
-    rep = evaluate(gen, tqdm(samples, desc="evaluate"), pcfg.frame_mode, chain=pcfg.chain)
+    check = SceneChecker(seen, pcfg) if pcfg.chain else None
+    rep = evaluate(gen, tqdm(samples, desc="evaluate"), pcfg.frame_mode, chain=pcfg.chain, check=check)
     print("\n".join(rep.lines()))
     return 0
 

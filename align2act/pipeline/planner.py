@@ -25,7 +25,7 @@ from ..scene import Scene
 from .config import PipelineConfig, load_pipeline_config
 from .select import Candidate, select_candidate
 from .shield_adapter import scene_to_shield
-from .verify import Verification, verify_chain
+from .verify import Verification, passing_lane_changes, verify_chain
 
 _PROPOSERS: dict[str, object] = {}  # loaded LLM proposers of this process, by what defines them (_get_proposer)
 
@@ -183,18 +183,10 @@ class Align2ActPlanner(Planner):
         return self._rules_proposal(scene, inputs)
 
     def _passing_lane_changes(self, inputs) -> tuple[str, ...]:
-        """The chain maneuvers that pass a blocked lane at this step, when the shield's rule says the lane is
-        blocked and there is room to pass: into a parallel lane (change_lane_*, pass_*), or inside the ego's
-        lane (pass_*, nudge_*), on the side the rule proposals pass on."""
-        prep = self._prepared(inputs)
-        if self.shield is None or prep.blockage(self.rules_config) is None:
+        """passing_lane_changes at this step (none without the shield)."""
+        if self.shield is None:
             return ()
-        lanes = set(prep.lane_change_offsets)
-        out: list[str] = []
-        for o in shield.pass_offsets(prep, self.rules_config):
-            side = "left" if o > 0 else "right"
-            out += [f"change_lane_{side}", f"pass_{side}"] if float(o) in lanes else [f"pass_{side}", f"nudge_{side}"]
-        return tuple(dict.fromkeys(out))
+        return passing_lane_changes(self._prepared(inputs), self.rules_config)
 
     def _prepared(self, inputs) -> shield.PreparedScene:
         """The step's scene in the shield's array form, built once and shared by the rule proposals and the

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+import shield
+
 from ..core.polyline import interpolate_polyline, polyline_arclength, project_to_polyline
 from ..llm.chain import PASS_MANEUVERS, POSE_TIMES, Chain
 from ..llm.labels import LabelConfig, hazards_for
@@ -186,6 +188,20 @@ def verify_chain(scene: Scene, chain: Chain, agent_ids: np.ndarray, poses: np.nd
     action = check_action(chain.action, np.concatenate([[0.0], POSE_TIMES[:len(own)]]),
                           np.vstack([np.zeros((1, 2)), own[:, :2]]), config.stopped_speed)
     return Verification(tuple(checks), tuple(reasons), cautious, route, claimed, actual, action)
+
+
+def passing_lane_changes(prep: shield.PreparedScene, rules_config: shield.ShieldConfig) -> tuple[str, ...]:
+    """The chain maneuvers that pass a blocked lane at this step, when the shield's rule says the lane is
+    blocked and there is room to pass: into a parallel lane (change_lane_*, pass_*), or inside the ego's lane
+    (pass_*, nudge_*), on the side the rule proposals (`rules_config`) pass on; () where nothing is blocked."""
+    if prep.blockage(rules_config) is None:
+        return ()
+    lanes = set(prep.lane_change_offsets)
+    out: list[str] = []
+    for o in shield.pass_offsets(prep, rules_config):
+        side = "left" if o > 0 else "right"
+        out += [f"change_lane_{side}", f"pass_{side}"] if float(o) in lanes else [f"pass_{side}", f"nudge_{side}"]
+    return tuple(dict.fromkeys(out))
 
 
 def _route_maneuver(scene: Scene, prompt_config: PromptConfig) -> str:
