@@ -20,7 +20,6 @@ import shapely
 
 from ..core.frames import wrap_angle
 from ..core.idm import IDMParams, idm_accel
-from ..core.polyline import project_to_samples
 from ..frames import box_corners, rear_axle_to_center
 from ..map import MapData, polyline_arclength, polyline_headings
 from ..scenario import Scenario
@@ -35,8 +34,7 @@ class IDMParameters:
     """nuPlan's IDM agent defaults: the IDM itself and how the agents' paths and leaders are found."""
 
     idm: IDMParams = NUPLAN_AGENT_IDM
-    path_spacing: float = 0.5  # m, resampling of the lane paths
-    lookahead: float = 60.0  # m of path ahead searched for a leading obstacle
+    min_path_length: float = 20.0  # m: the route is extended while less than this + target * headway is left
     range_radius: float = 100.0  # m: agents farther than this from the ego are removed (nuPlan)
 
 
@@ -151,27 +149,26 @@ def _chain_polyline(map_: MapData, chain: list[int]) -> tuple[np.ndarray, np.nda
     return np.concatenate(pts), np.concatenate(ids)
 
 
-def _resample(points: np.ndarray, lane_of_point: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    """Poses `(K, 3)` every `spacing` m along a polyline and the lane id at each `(K,)`."""
-    s = polyline_arclength(points)
-    keep = np.concatenate([[True], np.diff(s) > 1e-9])
-    points, lane_of_point, s = points[keep], lane_of_point[keep], s[keep]
-    n = max(2, int(np.floor(s[-1] / spacing)) + 1)
-    q = spacing * np.arange(n)
-    x = np.interp(q, s, points[:, 0])
-    y = np.interp(q, s, points[:, 1])
-    h = np.unwrap(polyline_headings(points))
-    heading = np.interp(q, s, h)
-    idx = np.clip(np.searchsorted(s, q, side="right") - 1, 0, len(s) - 1)
-    return np.column_stack([x, y, heading]), lane_of_point[idx]
+def _box(pose: np.ndarray, length: float, width: float) -> shapely.Polygon:
+    return shapely.Polygon(box_corners(pose, length, width))
 
 
-def _boxes_overlap(c1: np.ndarray, c2: np.ndarray) -> bool:
-    return shapely.Polygon(c1).intersects(shapely.Polygon(c2))
+def _boxes(poses: np.ndarray, lengths: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """Oriented boxes `(K,)` of shapely polygons from centre poses `(K, 3)`."""
+    if not len(poses):
+        return np.empty(0, dtype=object)
+    return shapely.polygons(box_corners(poses, lengths, widths))
 
 
 class IDMAgents:
-    """Reactive agents: IDM vehicles on lane paths, everything else replayed. See the module docstring."""
+    """Reactive agents: IDM vehicles on lane paths, everything else replayed. See the module docstring.
+
+    Per IDM agent (rows, in track order, which is nuPlan's update order) the path is the centreline of its
+    lane chain, kept as its vertices: a pose at progress s interpolates position and heading linearly between
+    the vertices around s, as nuPlan's interpolated path does. nuPlan's agent knows only a route of lanes
+    that it extends as it drives; what it sees of its path ends there. `_route_c` is the chain index of that
+    route's last lane, `_end` the path's end (that lane's second-to-last vertex: nuPlan's path drops the last
+    one), `_start` where nuPlan last rebuilt the path (it clamps to it)."""
 
     reactive = True
 
@@ -184,15 +181,14 @@ class IDMAgents:
         n = len(tracks.ids)
         ego = scenario.ego_states[k0]
         veh = scenario.vehicle
-        ego_box = box_corners(rear_axle_to_center(ego[:3], veh.rear_axle_to_center), veh.length, veh.width)
+        ego_box = _box(rear_axle_to_center(ego[:3], veh.rear_axle_to_center), veh.length, veh.width)
 
         self.idm_mask = np.zeros(n, bool)  # agents driven by IDM
         valid0 = tracks.valid[k0]
         open_loop = valid0 & (tracks.types != AgentType.VEHICLE)
-        occupied = [ego_box] + [box_corners(tracks.states[k0, j, :3], *tracks.sizes[j])
-                                for j in np.nonzero(open_loop)[0]]
+        occupied = [ego_box] + [_box(tracks.states[k0, j, :3], *tracks.sizes[j]) for j in np.nonzero(open_loop)[0]]
         horizon = (scenario.num_frames - k0) * scenario.dt
-        paths, path_lanes, starts = {}, {}, {}
+        chains, starts = {}, {}
         lanes_geo = _LaneSegments(map_)
         # vehicles the scenario marks as parked (a stalled car, a double-parked truck) replay their log, as
         # vehicles off the lanes do, instead of being driven off by IDM (a departure from nuPlan's agents)
@@ -213,104 +209,128 @@ class IDMAgents:
                     visited.append(lid)
             speed0 = float(np.hypot(*tracks.states[k0, j, 3:5]))
             chain = _lane_chain(map_, lane, visited, min_length=60.0 + horizon * max(speed0, 15.0))
-            pts, lane_ids = _chain_polyline(map_, chain)
-            poses, lane_at = _resample(pts, lane_ids, p.path_spacing)
-            # Progress of the agent along its path; snapped onto the centreline.
-            d = np.linalg.norm(poses[:, :2] - pose[:2], axis=1)
-            i0 = int(np.argmin(d[: max(2, int(map_.lanes[lane].length / p.path_spacing) + 2)]))
-            box = box_corners(poses[i0], *tracks.sizes[j])
-            if any(_boxes_overlap(box, o) for o in occupied):
+            # Snapped onto the start lane's centreline at the nearest point (nuPlan's projection); the box
+            # takes the heading of the segment there.
+            c = map_.lanes[lane].centerline
+            line = shapely.LineString(c)
+            s0 = float(line.project(shapely.Point(pose[:2])))
+            at = line.interpolate(s0)
+            cs = polyline_arclength(c)
+            k = int(np.clip(np.searchsorted(cs, s0, side="right") - 1, 0, len(c) - 2))
+            d = c[k + 1] - c[k]
+            box = _box(np.array([at.x, at.y, np.arctan2(d[1], d[0])]), *tracks.sizes[j])
+            if any(box.intersects(o) for o in occupied):
                 continue  # nuPlan drops agents whose snapped box collides at the start; we replay them
             occupied.append(box)
             self.idm_mask[j] = True
-            paths[j], path_lanes[j], starts[j] = poses, lane_at, i0 * p.path_spacing
+            chains[j], starts[j] = chain, s0
 
         self.idm_index = np.nonzero(self.idm_mask)[0]
         m = len(self.idm_index)
-        plen = max((len(paths[j]) for j in self.idm_index), default=2)
-        self.paths = np.zeros((m, plen, 3))
-        self.path_lane = np.full((m, plen), -1, dtype=np.int64)
-        self.path_end = np.zeros(m)  # m of path
-        for r, j in enumerate(self.idm_index):
-            k = len(paths[j])
-            self.paths[r, :k] = paths[j]
-            self.paths[r, k:] = paths[j][-1]
-            self.path_lane[r, :k] = path_lanes[j]
-            self.path_lane[r, k:] = path_lanes[j][-1]
-            self.path_end[r] = (k - 1) * p.path_spacing
+        self._build_paths(map_, [chains[j] for j in self.idm_index])
+        self._build_lights(scenario)
         self.progress = np.array([starts[j] for j in self.idm_index], dtype=np.float64).reshape(m)
         self.speed = np.array([np.hypot(*tracks.states[k0, j, 3:5]) for j in self.idm_index]).reshape(m)
         self.active = np.ones(m, bool)
         self.lengths = tracks.sizes[self.idm_index, 0]
         self.widths = tracks.sizes[self.idm_index, 1]
-        self.speed_limits = np.array([[map_.lanes[int(lid)].speed_limit for lid in row]
-                                      for row in self.path_lane[:, ::20]]) if m else np.zeros((0, 1))
-        self.speed_limits = np.where(np.isfinite(self.speed_limits), self.speed_limits, p.idm.target_speed)
-        self._build_stops(scenario)
+        self._route_c = np.zeros(m, dtype=np.int64)
+        self._end = self._lane_end[np.arange(m), 0]
+        self._start = np.zeros(m)
+        self._target = np.full(m, p.idm.target_speed)  # nuPlan's policy keeps its last speed limit
+        # What the others see of each agent: its box at the start, then its projected footprint.
+        self._geom = _boxes(self.current_states()[:, :3], self.lengths, self.widths)
         # Vehicles valid at the start that could not be put on a lane: they replay.
         is_vehicle = tracks.types == AgentType.VEHICLE
         self._replay_veh = is_vehicle & valid0 & ~self.idm_mask
         # Tracks that replay the log each step (nuPlan keeps only initial vehicles: late ones never appear).
         self._log_mask = ~self.idm_mask & ~(is_vehicle & ~self.idm_mask & ~self._replay_veh)
-        # Obstacle sizes (ego first, then every track) and their bounding radii: fixed for the run.
-        self._obs_size = np.empty((1 + n, 2))
-        self._obs_size[0] = veh.length, veh.width
-        self._obs_size[1:] = tracks.sizes
-        self._obs_radii = 0.5 * np.hypot(self._obs_size[:, 0], self._obs_size[:, 1])
-        self._search_spacing = max(p.path_spacing, 1.0)
-        self._k = int(np.ceil(p.lookahead / self._search_spacing)) + 1
 
-    # --- red lights -------------------------------------------------------------------------------
-    def _build_stops(self, scenario: Scenario) -> None:
-        """Per agent, the path progress of each light-controlled lane's stop (its stop line, else the lane
-        entry) and the light column that governs it: `stop_s (M, S)`, `stop_col (M, S)` (-1 = padding)."""
-        map_ = scenario.map
-        light_cols = {int(l): c for c, l in enumerate(scenario.traffic_lights.lane_ids)}
-        stop_line_of: dict[int, np.ndarray] = {}
-        for sl in map_.stop_lines:
-            for lid in sl.lane_ids:
-                stop_line_of.setdefault(lid, sl.line.mean(axis=0))
-        rows = []
-        for r in range(len(self.idm_index)):
-            lanes = self.path_lane[r]
-            entries = []
-            uniq, first_at = np.unique(lanes, return_index=True)
-            for lid in (int(x) for x in uniq[np.argsort(first_at)]):
-                if lid not in light_cols:
-                    continue
-                first = int(np.argmax(lanes == lid))
-                s_entry = first * self.p.path_spacing
-                s_stop = s_entry
-                if lid in stop_line_of:
-                    mid = stop_line_of[lid]
-                    lo = max(0, first - int(30 / self.p.path_spacing))
-                    d = np.linalg.norm(self.paths[r, lo:first + 1, :2] - mid, axis=1)
-                    if len(d) and d.min() < 4.0:
-                        s_stop = (lo + int(np.argmin(d))) * self.p.path_spacing
-                entries.append((s_stop, light_cols[lid]))
-            rows.append(entries)
-        width = max((len(e) for e in rows), default=0)
-        self.stop_s = np.full((len(rows), max(width, 1)), np.inf)
-        self.stop_col = np.full((len(rows), max(width, 1)), -1, dtype=np.int64)
-        for r, entries in enumerate(rows):
-            for c, (s, col) in enumerate(entries):
-                self.stop_s[r, c], self.stop_col[r, c] = s, col
+    # --- paths ------------------------------------------------------------------------------------
+    def _build_paths(self, map_: MapData, chains: list[list[int]]) -> None:
+        """Padded per-agent vertices `_xy (M, P, 2)`, unwrapped vertex headings `_h`, arc lengths `_s`, vertex
+        counts `_nv`; per chain lane `(M, C)`: its id `_chain` (-1 padding), speed limit `_limit` and the path's
+        end when the route ends with it `_lane_end`."""
+        m = len(chains)
+        polys = [_chain_polyline(map_, ch) for ch in chains]
+        nv = np.array([len(pts) for pts, _ in polys], dtype=np.int64).reshape(m)
+        pmax = int(nv.max()) if m else 2
+        cmax = max((len(ch) for ch in chains), default=1)
+        self._xy = np.zeros((m, pmax, 2))
+        self._h = np.zeros((m, pmax))
+        self._s = np.zeros((m, pmax))
+        self._nv = nv
+        self._chain = np.full((m, cmax), -1, dtype=np.int64)
+        self._limit = np.full((m, cmax), np.nan)
+        self._lane_end = np.full((m, cmax), np.inf)
+        for r, ((pts, ids), ch) in enumerate(zip(polys, chains)):
+            k = len(pts)
+            s = polyline_arclength(pts)
+            self._xy[r, :k], self._xy[r, k:] = pts, pts[-1]
+            self._h[r, :k] = np.unwrap(polyline_headings(pts))
+            self._h[r, k:] = self._h[r, k - 1]
+            self._s[r, :k], self._s[r, k:] = s, s[-1]
+            for c, lid in enumerate(ch):
+                last = int(np.nonzero(ids == lid)[0][-1])
+                self._chain[r, c] = lid
+                self._limit[r, c] = map_.lanes[lid].speed_limit
+                self._lane_end[r, c] = s[max(last - 1, 0)]
+        # One sorted key for every row's vertices: row r's arc lengths shifted by r * span.
+        self._span = float(self._s.max()) + 1.0 if m else 1.0
+        self._keys = (self._s + self._span * np.arange(m)[:, None]).ravel()
 
-    # --- geometry ---------------------------------------------------------------------------------
-    def _poses_at(self, s: np.ndarray) -> np.ndarray:
-        """Poses `(M, 3)` of each agent's path at progress `s (M,)` (clamped to the path)."""
-        sp = self.p.path_spacing
-        s = np.clip(s, 0.0, self.path_end)
-        f = s / sp
-        i = np.minimum(np.floor(f).astype(np.int64), self.paths.shape[1] - 2)
-        w = (f - i)[:, None]
-        r = np.arange(len(s))
-        a, b = self.paths[r, i], self.paths[r, i + 1]
-        return a + w * (b - a)
+    def _segment(self, s: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Index of the vertex starting the path segment that holds progress `s` of each row."""
+        i = np.searchsorted(self._keys, s + self._span * rows, side="right") - 1 - rows * self._xy.shape[1]
+        return np.clip(i, 0, self._nv[rows] - 2)
+
+    def _poses_at(self, s: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """Poses `(K, 3)` (heading unwrapped) on the paths of `rows` (default: all) at progress `s (K,)`."""
+        rows = np.arange(len(s)) if rows is None else rows
+        i = self._segment(s, rows)
+        s_a, s_b = self._s[rows, i], self._s[rows, i + 1]
+        w = np.where(s_b > s_a, (s - s_a) / np.where(s_b > s_a, s_b - s_a, 1.0), 0.0)
+        out = np.empty((len(s), 3))
+        out[:, :2] = self._xy[rows, i] + w[:, None] * (self._xy[rows, i + 1] - self._xy[rows, i])
+        out[:, 2] = self._h[rows, i] + w * (self._h[rows, i + 1] - self._h[rows, i])
+        return out
+
+    def _bounded(self, s: np.ndarray, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """Progress clamped to the path nuPlan's agent has (from its last rebuild to its end)."""
+        return np.maximum(self._start[rows], np.minimum(s, self._end[rows]))
+
+    def _stretches(self, a: np.ndarray, b: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Linestrings `(K,)` along each row's path from progress a to b (a <= b): the poses at both ends and
+        the vertices strictly between (nuPlan's trimmed path)."""
+        pa, pb = self._poses_at(a, rows)[:, :2], self._poses_at(b, rows)[:, :2]
+        ia = self._segment(a, rows) + 1  # first vertex beyond a (if before b)
+        ib = self._segment(b, rows)       # last vertex at or before b
+        counts = np.maximum(ib - ia + 1 - (self._s[rows, ib] >= b), 0)
+        total = 2 * len(rows) + int(counts.sum())
+        coords = np.empty((total, 2))
+        owner = np.repeat(np.arange(len(rows)), counts + 2)
+        first = np.concatenate([[0], np.cumsum(counts + 2)[:-1]])
+        coords[first] = pa
+        coords[first + counts + 1] = pb
+        if counts.sum():
+            r_in = np.repeat(np.arange(len(rows)), counts)
+            k_in = np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
+            coords[np.repeat(first + 1, counts) + k_in] = self._xy[rows[r_in], ia[r_in] + k_in]
+        return shapely.linestrings(coords, indices=owner)
+
+    def _footprints(self, rows: np.ndarray, progress: np.ndarray, speed: np.ndarray) -> np.ndarray:
+        """nuPlan's projected footprint: the path from the rear to `speed * headway` beyond the front,
+        buffered by half the width (flat ends), with the box."""
+        half = self.lengths[rows] / 2.0
+        a = self._bounded(progress - half, rows)
+        b = self._bounded(progress + half + speed * self.p.idm.headway, rows)
+        strip = shapely.buffer(self._stretches(a, b, rows), self.widths[rows] / 2.0, cap_style="flat")
+        pose = self._poses_at(self._bounded(progress, rows), rows)
+        return shapely.union(strip, _boxes(pose, self.lengths[rows], self.widths[rows]))
 
     def current_states(self) -> np.ndarray:
         """IDM agents' states `(M, 5)` (box centre pose, global velocity)."""
-        pose = self._poses_at(self.progress)
+        pose = self._poses_at(self._bounded(self.progress)) if len(self.progress) else np.zeros((0, 3))
         out = np.empty((len(pose), 5))
         out[:, :3] = pose
         out[:, 2] = wrap_angle(pose[:, 2])
@@ -318,82 +338,58 @@ class IDMAgents:
         out[:, 4] = self.speed * np.sin(pose[:, 2])
         return out
 
-    def _lead(self, obstacles: np.ndarray, radii: np.ndarray, obstacle_speed: np.ndarray,
-              obstacle_valid: np.ndarray, frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Gap to, speed of and rear-length of the leading obstacle for every IDM agent.
+    # --- red lights -------------------------------------------------------------------------------
+    def _build_lights(self, scenario: Scenario) -> None:
+        """Per chain lane `(M, C)`: the light column of a light-controlled connector (-1: none), and the stop
+        line polygons of connectors (those naming the connector or one of its predecessors, 0.5 m strips, as
+        our nuPlan map gives them)."""
+        map_ = scenario.map
+        cols = {int(l): c for c, l in enumerate(scenario.traffic_lights.lane_ids)
+                if int(l) in map_.lanes and map_.lanes[int(l)].is_intersection}
+        self._light_col = np.vectorize(lambda lid: cols.get(int(lid), -1), otypes=[np.int64])(self._chain) \
+            if self._chain.size else np.full(self._chain.shape, -1, dtype=np.int64)
+        strips = [(set(sl.lane_ids), shapely.buffer(shapely.LineString(sl.line), 0.25, cap_style="flat"))
+                  for sl in map_.stop_lines]
+        self._stop_polys: dict[int, list] = {}
+        for lid in {int(x) for x in self._chain.ravel() if x >= 0 and int(x) in cols}:
+            ids = {lid, *map_.lanes[lid].predecessors}
+            self._stop_polys[lid] = [poly for named, poly in strips if ids & named]
 
-        obstacles: (K, Q, 2) centre (first) and boundary points of the obstacles (ego first, then every
-        track); radii: (K,) their bounding radius; obstacle_speed: (M, K) their speed along each agent's
-        heading; obstacle_valid: (M, K) which obstacles count for which agent (not itself).
-        """
-        p = self.p
+    def _light_states(self, frame: int) -> np.ndarray:
+        tl = self.scenario.traffic_lights
+        if not tl.states.shape[1]:
+            return np.zeros(0, dtype=np.int64)
+        return tl.states[min(frame, len(tl.states) - 1)]
+
+    # --- one step ---------------------------------------------------------------------------------
+    def _plan_routes(self, lights: np.ndarray) -> None:
+        """nuPlan's route planning: while less than min_path_length + target * headway of path is left, take
+        the next lane of the chain, unless it is a light-controlled connector whose light is not green."""
         m = len(self.progress)
-        sp = self._search_spacing
-        # Path samples ahead of each agent's centre: (M, Kp, 3).
-        offs = sp * np.arange(self._k)
-        s_samples = np.minimum(self.progress[:, None] + offs[None, :], self.path_end[:, None])
-        idx = np.minimum(np.round(s_samples / p.path_spacing).astype(np.int64), self.paths.shape[1] - 1)
-        samples = self.paths[np.arange(m)[:, None], idx]  # (M, Kp, 3)
-        ahead_len = np.minimum(self.path_end - self.progress, p.lookahead)  # m of path really ahead
-
-        gap = np.maximum(self.path_end - self.progress, 0.0)  # free road: the end of the path
-        lead_v = np.zeros(m)
-        lead_lr = self.lengths / 2.0
-
-        centres = obstacles[:, 0]  # (K, 2)
-        dist = np.linalg.norm(centres[None] - samples[:, 0, None, :2], axis=-1)
-        ai, oi = np.nonzero(obstacle_valid & (dist < p.lookahead + radii[None, :] + sp))
-        if len(ai):
-            # Pass 1: centres only; keep obstacles whose bounding circle can touch the corridor ahead.
-            along_c, lat_c = project_to_samples(centres[oi][:, None], samples[ai], sp)
-            along_c, lat_c = along_c[:, 0], lat_c[:, 0]
-            r = radii[oi]
-            keep = (np.abs(lat_c) < self.widths[ai] / 2.0 + r) & (along_c > -r) & (along_c - r <= ahead_len[ai] + sp)
-            ai, oi, along_c, r = ai[keep], oi[keep], along_c[keep], r[keep]
-            if len(ai):
-                # Only the nearest few per agent can lead: drop those starting beyond the best upper bound.
-                upper = np.full(m, np.inf)
-                np.minimum.at(upper, ai, along_c + r)
-                keep = along_c - r <= upper[ai]
-                ai, oi = ai[keep], oi[keep]
-                # Pass 2: boundary points of the remaining candidates.
-                along, lat = project_to_samples(obstacles[oi], samples[ai], sp)
-                inside = ((np.abs(lat) < self.widths[ai, None] / 2.0) & (along > 0.0)
-                          & (along <= ahead_len[ai, None] + sp))
-                hit = np.any(inside, axis=1)
-                if np.any(hit):
-                    ai, oi, inside, along = ai[hit], oi[hit], inside[hit], along[hit]
-                    first = np.where(inside, along, np.inf).min(axis=1)
-                    # nuPlan measures from the agent's projected footprint (extended by v * headway).
-                    g = np.maximum(first - self.lengths[ai] / 2.0 - self.speed[ai] * p.idm.headway, 0.0)
-                    order = np.lexsort((g, ai))
-                    agents_hit, first_idx = np.unique(ai[order], return_index=True)
-                    best = order[first_idx]
-                    closer = g[best] < gap[agents_hit] - lead_lr[agents_hit]
-                    a_sel, c_sel = agents_hit[closer], best[closer]
-                    gap[a_sel] = g[c_sel]
-                    lead_v[a_sel] = obstacle_speed[a_sel, oi[c_sel]]
-                    lead_lr[a_sel] = 0.0
-
-        # Red lights on the path ahead: a standing obstacle at the stop.
-        if self.stop_col.size and self.scenario.traffic_lights.states.shape[1]:
-            states = self.scenario.traffic_lights.states[frame]
-            red = (self.stop_col >= 0) & (states[np.maximum(self.stop_col, 0)] == LightState.RED)
-            ahead = self.stop_s - self.progress[:, None]
-            ok = red & (ahead > 0)
-            if np.any(ok):
-                d = np.where(ok, ahead, np.inf).min(axis=1)
-                g = np.maximum(d - self.lengths / 2.0 - self.speed * p.idm.headway, 0.0)
-                closer = np.isfinite(d) & (g < gap - lead_lr)
-                gap = np.where(closer, g, gap)
-                lead_v = np.where(closer, 0.0, lead_v)
-                lead_lr = np.where(closer, 0.0, lead_lr)
-        return gap, lead_v, lead_lr
+        rows = np.arange(m)
+        cmax = self._chain.shape[1]
+        thr = self.p.min_path_length + self._target * self.p.idm.headway
+        while True:
+            nxt = np.minimum(self._route_c + 1, cmax - 1)
+            col = self._light_col[rows, nxt]
+            ok = (col < 0) | (lights[np.maximum(col, 0)] == LightState.GREEN) if len(lights) else col < 0
+            grow = (self.active & (self._end - self.progress < thr) & (self._route_c + 1 < cmax)
+                    & (self._chain[rows, nxt] >= 0) & ok)
+            if not grow.any():
+                return
+            # nuPlan rebuilds the path from where the agent stands: it clamps to that point from now on.
+            self._start = np.where(grow, self._bounded(self.progress), self._start)
+            self._route_c = np.where(grow, nxt, self._route_c)
+            self._end = self._lane_end[rows, self._route_c]
 
     def step(self, frame: int, ego_state: np.ndarray, now_states: np.ndarray, now_valid: np.ndarray,
              out_states: np.ndarray, out_valid: np.ndarray) -> None:
         """Advance every agent from `frame` to `frame + 1` given the ego and the agents (N, 5) / (N,) as
-        simulated at `frame`; write frame + 1 into `out_states` / `out_valid`."""
+        simulated at `frame`; write frame + 1 into `out_states` / `out_valid`.
+
+        As nuPlan: agents move one after the other in track order, each seeing the ones before it where they
+        have just moved to; the replayed objects are seen where the log puts them at `frame + 1`, and so are
+        the lights."""
         p = self.p
         sc = self.scenario
         dt = sc.dt
@@ -409,39 +405,103 @@ class IDMAgents:
         ego_center = rear_axle_to_center(ego_state[:3], veh.rear_axle_to_center)
         # Agents out of range of the ego leave for good (nuPlan's radius filter).
         self.active &= np.linalg.norm(cur[:, :2] - ego_center[:2], axis=1) <= p.range_radius
+        lights = self._light_states(frame + 1)
+        self._plan_routes(lights)
+        rows = np.nonzero(self.active)[0]
+        if not len(rows):
+            out_valid[self.idm_index] = False
+            return
+        cur = self.current_states()
 
-        # Obstacles: ego, then every track (its state at `frame`): (1 + N, 9, 2) boundary points + centre.
-        n = len(tracks.ids)
-        obs_pose = np.empty((1 + n, 3))
-        obs_size = self._obs_size
-        obs_pose[0] = ego_center
-        obs_pose[1:] = np.where(now_valid[:, None], now_states[:, :3], 0.0)  # log gaps may hold NaN
-        corners = box_corners(obs_pose, obs_size[:, 0], obs_size[:, 1])  # (K, 4, 2)
-        mids = 0.5 * (corners + np.roll(corners, -1, axis=1))
-        pts = np.concatenate([obs_pose[:, None, :2], corners, mids], axis=1)
-
-        valid = np.zeros((m, 1 + n), bool)
-        valid[:, 0] = True
-        valid[:, 1:] = now_valid[None, :]
-        valid[np.arange(m), 1 + self.idm_index] = False  # not itself
-        valid &= self.active[:, None]
-        # Speed of each obstacle along each agent's heading: ego and IDM agents, 0 for replayed ones (nuPlan).
-        speed = np.zeros((m, 1 + n))
+        # Fixed obstacles: the ego, the replayed objects at frame + 1, and the stop lines of the red connectors
+        # on each agent's route (its last five lanes, as nuPlan's route deque).
         ego_speed = float(np.hypot(ego_state[EgoIndex.VELOCITY_X], ego_state[EgoIndex.VELOCITY_Y]))
-        speed[:, 0] = ego_speed * np.cos(ego_state[EgoIndex.HEADING] - cur[:, 2])
-        idm_h = cur[:, 2]
-        speed[:, 1 + self.idm_index] = self.speed[None, :] * np.cos(idm_h[None, :] - idm_h[:, None])
+        shown = np.nonzero(out_valid)[0]
+        fixed = np.concatenate([[_box(ego_center, veh.length, veh.width)],
+                                _boxes(out_states[shown, :3], tracks.sizes[shown, 0], tracks.sizes[shown, 1])])
+        fixed_speed = np.zeros(len(fixed))  # along each agent's heading: the ego's, 0 for replayed objects
+        fixed_owner = np.full(len(fixed), -1)  # -1: seen by all; r: only by agent r (its stop lines)
+        if self._stop_polys and len(lights):
+            extra, owner = [], []
+            for r in rows:
+                for c in range(max(0, int(self._route_c[r]) - 4), int(self._route_c[r]) + 1):
+                    col = self._light_col[r, c]
+                    if col >= 0 and lights[col] == LightState.RED:
+                        polys = self._stop_polys.get(int(self._chain[r, c]), [])
+                        extra += polys
+                        owner += [r] * len(polys)
+            if extra:
+                fixed = np.concatenate([fixed, np.array(extra, dtype=object)])
+                fixed_speed = np.concatenate([fixed_speed, np.zeros(len(extra))])
+                fixed_owner = np.concatenate([fixed_owner, owner])
 
-        gap, lead_v, lead_lr = self._lead(pts, self._obs_radii, speed, valid, frame)
+        # What each agent looks along: its path from where it stands to the end, as wide as it is.
+        corridor = shapely.buffer(self._stretches(self._bounded(self.progress[rows], rows), self._end[rows], rows),
+                                  self.widths[rows] / 2.0, cap_style="flat")
+        tree = shapely.STRtree(fixed)
+        ci, fk = tree.query(corridor, predicate="intersects")
+        keep = (fixed_owner[fk] < 0) | (fixed_owner[fk] == rows[ci])
+        ci, fk = ci[keep], fk[keep]
+        fixed_d = shapely.distance(self._geom[rows[ci]], fixed[fk])
+        heading = cur[:, 2]
+        ego_along = ego_speed * np.cos(ego_state[EgoIndex.HEADING] - heading)
 
-        # IDM (nuPlan's forward Euler, velocity clipped to >= 0).
-        seg = np.minimum((self.progress / (20 * p.path_spacing)).astype(np.int64), self.speed_limits.shape[1] - 1)
-        v0 = self.speed_limits[np.arange(m), seg]
-        accel = idm_accel(self.speed, v0, gap - lead_lr, lead_v, p.idm)
-        v = self.speed
-        move = self.active
-        self.progress = np.where(move, np.minimum(self.progress + dt * v, self.path_end), self.progress)
-        self.speed = np.where(move, np.maximum(v + dt * accel, 0.0), self.speed)
+        old_geom, old_speed, old_heading = self._geom.copy(), self.speed.copy(), heading.copy()
+        old_tree = shapely.STRtree(old_geom[rows])
+        oi, oj = old_tree.query(corridor, predicate="intersects")
+        oi, oj = oi, rows[oj]
+        old_d = shapely.distance(self._geom[rows[oi]], old_geom[oj])
+
+        # Each round moves every agent seeing the others before it where the last round moved them: after
+        # round k the first k agents are final, and it stops as soon as a round changes nothing.
+        new_prog, new_speed = self.progress.copy(), self.speed.copy()
+        new_geom, new_heading = old_geom.copy(), old_heading.copy()
+        target = np.where(np.isfinite(self._limit[rows, self._route_c[rows]])
+                          & (self._limit[rows, self._route_c[rows]] > 0),
+                          self._limit[rows, self._route_c[rows]], self._target[rows])
+        for _ in range(len(rows) + 1):
+            # candidates: (agent row, distance, lead speed along its heading, rank for ties)
+            a_idx = [rows[ci]]
+            dist = [fixed_d]
+            lv = [np.where(fk == 0, ego_along[rows[ci]], fixed_speed[fk])]
+            rank = [len(self.progress) + fk]
+            later = oj > rows[oi]  # agents after it in the order: as they were
+            a_idx.append(rows[oi[later]])
+            dist.append(old_d[later])
+            lv.append(old_speed[oj[later]] * np.cos(old_heading[oj[later]] - heading[rows[oi[later]]]))
+            rank.append(oj[later])
+            if len(rows) > 1:
+                new_tree = shapely.STRtree(new_geom[rows])
+                ni, nj = new_tree.query(corridor, predicate="intersects")
+                nj = rows[nj]
+                before = nj < rows[ni]
+                ni, nj = ni[before], nj[before]
+                a_idx.append(rows[ni])
+                dist.append(shapely.distance(self._geom[rows[ni]], new_geom[nj]))
+                lv.append(new_speed[nj] * np.cos(new_heading[nj] - heading[rows[ni]]))
+                rank.append(nj)
+            a_idx, dist, lv, rank = (np.concatenate(x) for x in (a_idx, dist, lv, rank))
+            gap = self._end - self.progress  # free road: the end of the path, less the agent's half length
+            lead_v = np.zeros(len(self.progress))
+            lead_lr = self.lengths / 2.0
+            if len(a_idx):
+                order = np.lexsort((rank, dist, a_idx))
+                hit, first = np.unique(a_idx[order], return_index=True)
+                best = order[first]
+                gap[hit], lead_v[hit], lead_lr[hit] = dist[best], lv[best], 0.0
+            v = self.speed[rows]
+            accel = idm_accel(v, target, gap[rows] - lead_lr[rows], lead_v[rows], p.idm)
+            prog = self.progress[rows] + dt * v
+            spd = np.maximum(v + dt * accel, 0.0)
+            if np.array_equal(prog, new_prog[rows]) and np.array_equal(spd, new_speed[rows]) and _ > 0:
+                break
+            new_prog[rows], new_speed[rows] = prog, spd
+            new_geom[rows] = self._footprints(rows, prog, spd)
+            new_heading[rows] = self._poses_at(self._bounded(prog, rows), rows)[:, 2]
+            if len(rows) == 1:
+                break
+        self._target[rows] = target
+        self.progress, self.speed, self._geom = new_prog, new_speed, new_geom
         new = self.current_states()
         out_states[self.idm_index] = new
         out_valid[self.idm_index] = self.active
