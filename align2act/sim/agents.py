@@ -4,11 +4,13 @@ Reactive mode follows nuPlan's IDM agents: every vehicle present at the first si
 to the centreline of its lane and driven by IDM along a lane path; its leading obstacle is the nearest
 thing intersecting its path ahead (the ego, other agents, the stop line of a red light on its path, or the
 path's end); pedestrians, bicycles, static objects — and vehicles that cannot be put on a lane — replay
-the log. Differences from nuPlan: the lane path follows the lanes the agent's own log visits (then the
-straightest successors), bicycles and off-map vehicles replay instead of being dropped.
+the log. Agreement with nuPlan's agents is exact (docs/nuplan.md, "Reactive mode"): its route horizon, gap
+by polygon distance from the projected footprint, update order and timing. Differences from nuPlan: the lane
+path follows the lanes the agent's own log visits (then the straightest successors), bicycles and off-map
+vehicles replay instead of being dropped (and the IDM agents treat them as obstacles).
 
-Everything per step is vectorised over agents: paths are resampled at a fixed spacing into a padded
-`(N, P, 3)` array so that a pose at progress s is an index lookup.
+Everything per step is vectorised over agents: paths are padded `(M, P)` vertex arrays searched with one
+sorted key, the footprints, corridors and distances are shapely array operations.
 """
 
 from __future__ import annotations
@@ -449,7 +451,7 @@ class IDMAgents:
         old_geom, old_speed, old_heading = self._geom.copy(), self.speed.copy(), heading.copy()
         old_tree = shapely.STRtree(old_geom[rows])
         oi, oj = old_tree.query(corridor, predicate="intersects")
-        oi, oj = oi, rows[oj]
+        oj = rows[oj]
         old_d = shapely.distance(self._geom[rows[oi]], old_geom[oj])
 
         # Each round moves every agent seeing the others before it where the last round moved them: after
@@ -459,7 +461,7 @@ class IDMAgents:
         target = np.where(np.isfinite(self._limit[rows, self._route_c[rows]])
                           & (self._limit[rows, self._route_c[rows]] > 0),
                           self._limit[rows, self._route_c[rows]], self._target[rows])
-        for _ in range(len(rows) + 1):
+        for rnd in range(len(rows) + 1):
             # candidates: (agent row, distance, lead speed along its heading, rank for ties)
             a_idx = [rows[ci]]
             dist = [fixed_d]
@@ -493,7 +495,7 @@ class IDMAgents:
             accel = idm_accel(v, target, gap[rows] - lead_lr[rows], lead_v[rows], p.idm)
             prog = self.progress[rows] + dt * v
             spd = np.maximum(v + dt * accel, 0.0)
-            if np.array_equal(prog, new_prog[rows]) and np.array_equal(spd, new_speed[rows]) and _ > 0:
+            if np.array_equal(prog, new_prog[rows]) and np.array_equal(spd, new_speed[rows]) and rnd > 0:
                 break
             new_prog[rows], new_speed[rows] = prog, spd
             new_geom[rows] = self._footprints(rows, prog, spd)
