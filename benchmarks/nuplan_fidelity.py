@@ -9,6 +9,8 @@ CLS term nuPlan (its `metrics/<term>.parquet`, `metric_score`) against ours, and
 per-scenario aggregator `score`, ours `evaluate`'s `cls`). A third column scores nuPlan's own ego states
 with our metric code (our history with its ego states swapped for nuPlan's, N - 1 states): where that agrees
 with nuPlan and ours does not, the difference is the engines' states; where it does not agree, the metrics'.
+A fourth scores our own first N - 1 states the same way (what `evaluate` would give if it scored the states
+nuPlan simulates, not our N).
 
 Targets (issue 13, section 3): ego states within 1 cm over the whole run, every CLS term within 1e-2 per
 scenario, the aggregated CLS within 0.001 (0.1 on the x100 scale).
@@ -133,10 +135,11 @@ def with_ego(history, ego: np.ndarray):
         failures=[f for f in history.failures if f.iteration < n - 1])
 
 
-def on_nuplan_states(history, ego: np.ndarray, scenario):
-    """Our metrics (`evaluate`) on nuPlan's ego states. nuPlan's progress metric measures the expert over all
-    N iterations (`get_expert_ego_trajectory`) and the ego over its N - 1 states; `evaluate` takes the expert
-    over as many frames as the history has, so the two progress terms are recomputed with the expert's N."""
+def score_as_nuplan(history, ego: np.ndarray, scenario):
+    """Our metrics (`evaluate`) on N - 1 ego states `ego` (nuPlan's, or our first N - 1), as nuPlan scores
+    them: its progress metric measures the expert over all N iterations (`get_expert_ego_trajectory`) and the
+    ego over its N - 1 states; `evaluate` takes the expert over as many frames as the history has, so the two
+    progress terms are recomputed with the expert's N."""
     from align2act.metrics import evaluate
     from align2act.metrics.progress import progress_from_states
     from align2act.metrics.scores import cls_score
@@ -167,16 +170,19 @@ def compare_scenario(token: str, nuplan_ego: np.ndarray, nuplan: dict, planner: 
     history = simulate(scenario, make_planner(planner, scenario), mode=mode)
     sim_s = time.perf_counter() - t0
     ours = evaluate(history, scenario)
-    on_theirs = on_nuplan_states(history, nuplan_ego, scenario)
+    on_theirs = score_as_nuplan(history, nuplan_ego, scenario)
+    first = score_as_nuplan(history, history.ego_states[:len(nuplan_ego)], scenario)
     row = {"scenario": sid, "token": token, "type": scenario.scenario_type, "planner": planner, "mode": mode,
            "scenario_as_run": run_scenario is None or same_scenario(run_scenario, scenario),
            **state_diff(history.ego_states, nuplan_ego), "planner_failures_ours": len(history.failures),
            "cls_nuplan": nuplan.get("cls"), "cls_ours": float(ours.cls),
-           "cls_ours_on_nuplan_states": float(on_theirs.cls), "sim_s": sim_s}
+           "cls_ours_on_nuplan_states": float(on_theirs.cls), "cls_ours_first_n1": float(first.cls),
+           "sim_s": sim_s}
     for term in TERMS:
         row[f"{term}:nuplan"] = nuplan.get(term)
         row[f"{term}:ours"] = float(ours.terms[term])
         row[f"{term}:ours_on_nuplan_states"] = float(on_theirs.terms[term])
+        row[f"{term}:ours_first_n1"] = float(first.terms[term])
     return row
 
 
@@ -189,21 +195,25 @@ def _mean(xs) -> float:
     return float(np.mean(xs)) if xs else math.nan
 
 
+def _f(x, digits: int = 4) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
 def summarize(rows: list[dict], final: dict | None = None) -> str:
     """The per-scenario table (every scenario), the per-term mismatch counts, the state-difference
     distribution and the aggregated CLS both sides (all, and without changing_lane)."""
     out = []
     p = out.append
     p("| scenario | max ego xy diff (m) | first > 1 cm | CLS nuPlan | CLS ours | CLS ours on nuPlan's states |"
-      " terms differing > 1e-2 (nuPlan / ours / ours on nuPlan's states) |")
-    p("|---|---|---|---|---|---|---|")
+      " CLS ours, first N - 1 | terms differing > 1e-2 (nuPlan / ours / ours on nuPlan's states) |")
+    p("|---|---|---|---|---|---|---|---|")
     for r in rows:
-        terms = "; ".join(f"{t} {r[f'{t}:nuplan']:.3f} / {r[f'{t}:ours']:.3f} / "
+        terms = "; ".join(f"{t} {_f(r[f'{t}:nuplan'], 3)} / {r[f'{t}:ours']:.3f} / "
                           f"{r[f'{t}:ours_on_nuplan_states']:.3f}"
                           for t in sorted(set(differing_terms(r)) | set(differing_terms(r, "ours_on_nuplan_states"))))
         first = "-" if r["first_above_1cm"] is None else r["first_above_1cm"]
-        p(f"| `{r['scenario']}` | {r['max_xy_m']:.2e} | {first} | {r['cls_nuplan']:.4f} | {r['cls_ours']:.4f} |"
-          f" {r['cls_ours_on_nuplan_states']:.4f} | {terms} |")
+        p(f"| `{r['scenario']}` | {r['max_xy_m']:.2e} | {first} | {_f(r['cls_nuplan'])} | {r['cls_ours']:.4f} |"
+          f" {r['cls_ours_on_nuplan_states']:.4f} | {r['cls_ours_first_n1']:.4f} | {terms} |")
     d = np.array([r["max_xy_m"] for r in rows])
     p("")
     p(f"scenarios: {len(rows)}; scenario data as in the run: {sum(r['scenario_as_run'] for r in rows)}")
@@ -212,27 +222,25 @@ def summarize(rows: list[dict], final: dict | None = None) -> str:
         f", > 1 m: {int(np.sum(d > 1.0))}; median {np.median(d):.2e}, max {d.max():.3g} m")
     p("")
     p("| term | scenarios differing > 1e-2 (ours vs nuPlan) | ours on nuPlan's states vs nuPlan |"
-      " mean nuPlan | mean ours |")
-    p("|---|---|---|---|---|")
-    for t in (*TERMS, "cls"):
-        if t == "cls":
-            a = [r["cls_nuplan"] for r in rows]
-            b, c = [r["cls_ours"] for r in rows], [r["cls_ours_on_nuplan_states"] for r in rows]
-        else:
-            a = [r[f"{t}:nuplan"] for r in rows]
-            b, c = [r[f"{t}:ours"] for r in rows], [r[f"{t}:ours_on_nuplan_states"] for r in rows]
-        n1 = sum(x is None or abs(x - y) > TERM_TOL for x, y in zip(a, b, strict=True))
-        n2 = sum(x is None or abs(x - y) > TERM_TOL for x, y in zip(a, c, strict=True))
-        p(f"| {t} | {n1} | {n2} | {_mean(a):.4f} | {_mean(b):.4f} |")
-    p("")
-    p("| aggregate CLS (0..1; x100 in brackets) | n | nuPlan | ours | ours on nuPlan's states | |nuPlan - ours| |")
+      " ours, first N - 1 states scored as nuPlan, vs nuPlan | mean nuPlan | mean ours |")
     p("|---|---|---|---|---|---|")
+    for t in (*TERMS, "cls"):
+        key = (lambda side: f"cls_{side}") if t == "cls" else (lambda side, t=t: f"{t}:{side}")
+        a = [r[key("nuplan")] for r in rows]
+        counts = [sum(x is None or abs(x - r[key(side)]) > TERM_TOL for x, r in zip(a, rows, strict=True))
+                  for side in ("ours", "ours_on_nuplan_states", "ours_first_n1")]
+        p(f"| {t} | {' | '.join(map(str, counts))} | {_mean(a):.4f} | {_mean(r[key('ours')] for r in rows):.4f} |")
+    p("")
+    p("| aggregate CLS (0..1; x100 in brackets) | n | nuPlan | ours | ours on nuPlan's states |"
+      " ours, first N - 1 scored as nuPlan | |nuPlan - ours| |")
+    p("|---|---|---|---|---|---|---|")
     for label, sel in (("all", rows), ("without changing_lane", [r for r in rows if r["type"] != "changing_lane"])):
         a, b = _mean(r["cls_nuplan"] for r in sel), _mean(r["cls_ours"] for r in sel)
         c = _mean(r["cls_ours_on_nuplan_states"] for r in sel)
+        e = _mean(r["cls_ours_first_n1"] for r in sel)
         ok = "within" if abs(a - b) <= AGG_TOL else "outside"
         p(f"| {label} (mean over scenarios) | {len(sel)} | {a:.4f} ({100 * a:.2f}) | {b:.4f} ({100 * b:.2f}) |"
-          f" {c:.4f} ({100 * c:.2f}) | {abs(a - b):.4f} ({ok} {AGG_TOL:g}) |")
+          f" {c:.4f} ({100 * c:.2f}) | {e:.4f} ({100 * e:.2f}) | {abs(a - b):.4f} ({ok} {AGG_TOL:g}) |")
     if final is not None:
         p(f"nuPlan's aggregator final_score: {float(final['score']):.4f} (num_scenarios "
           f"{int(final['num_scenarios'])})")
@@ -240,7 +248,8 @@ def summarize(rows: list[dict], final: dict | None = None) -> str:
 
 
 FLAT = ("scenario", "type", "max_xy_m", "argmax_xy", "first_above_1cm", "final_xy_m", "max_heading_rad",
-        "max_vx_m_s", "n_compared", "n_ours", "scenario_as_run", "cls_nuplan", "cls_ours", "cls_ours_on_nuplan_states")
+        "max_vx_m_s", "n_compared", "n_ours", "scenario_as_run", "cls_nuplan", "cls_ours", "cls_ours_on_nuplan_states",
+        "cls_ours_first_n1")
 
 
 def write(rows: list[dict], text: str, out: Path) -> None:
@@ -248,7 +257,8 @@ def write(rows: list[dict], text: str, out: Path) -> None:
     with open(out / "rows.jsonl", "w") as f:
         for r in rows:
             f.write(json.dumps(r) + "\n")
-    cols = [*FLAT, *(f"{t}:{s}" for t in TERMS for s in ("nuplan", "ours", "ours_on_nuplan_states"))]
+    cols = [*FLAT, *(f"{t}:{s}" for t in TERMS for s in ("nuplan", "ours", "ours_on_nuplan_states",
+                                                                 "ours_first_n1"))]
     with open(out / "rows.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
         w.writeheader()

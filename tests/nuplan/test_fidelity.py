@@ -60,5 +60,8 @@ def test_one_scenario_through_both_engines(tmp_path):
     assert row["max_xy_m"] < 1e-6 and row["first_above_1cm"] is None
     assert row["ego_progress_along_expert_route:ours_on_nuplan_states"] == pytest.approx(result.metric_score,
                                                                                          abs=1e-9)
+    assert row["ego_progress_along_expert_route:ours_first_n1"] == pytest.approx(result.metric_score, abs=1e-9)
     assert "ego_progress_along_expert_route" not in fidelity.differing_terms(row, "ours_on_nuplan_states")
+    text = fidelity.summarize([row])
+    assert "`builtin/stopping_with_lead/0`" in text and "without changing_lane" in text
     assert "no_ego_at_fault_collisions" in fidelity.differing_terms(row)  # nuPlan's side missing: reported
