@@ -9,8 +9,9 @@ CLS term nuPlan (its `metrics/<term>.parquet`, `metric_score`) against ours, and
 per-scenario aggregator `score`, ours `evaluate`'s `cls`). A third column scores nuPlan's own ego states
 with our metric code (our history with its ego states swapped for nuPlan's, N - 1 states): where that agrees
 with nuPlan and ours does not, the difference is the engines' states; where it does not agree, the metrics'.
-A fourth scores our own first N - 1 states the same way (what `evaluate` would give if it scored the states
-nuPlan simulates, not our N).
+A fourth scores our own first N - 1 states the same way: before `evaluate` scored nuPlan's span (our N states
+then, nuPlan's N - 1; `align2act.metrics.engine.nuplan_span`), it was what `evaluate` would have given; now it
+equals ours.
 
 Targets (issue 13, section 3): ego states within 1 cm over the whole run, every CLS term within 1e-2 per
 scenario, the aggregated CLS within 0.001 (0.1 on the x100 scale).
@@ -124,34 +125,15 @@ def state_diff(ours: np.ndarray, theirs: np.ndarray, tol: float = STATE_TOL_M) -
             "max_vx_m_s": float(dv.max()), "n_compared": n, "n_ours": len(ours)}
 
 
-def with_ego(history, ego: np.ndarray):
-    """Our history cut to len(ego) states with its ego states replaced by `ego` (agents, lights as ours:
-    in nonreactive mode both engines replay the same log)."""
-    n = len(ego)
-    return dataclasses.replace(
-        history, times=history.times[:n], ego_states=ego, agent_states=history.agent_states[:n],
-        agent_valid=history.agent_valid[:n], light_states=history.light_states[:n], plans=history.plans[:n - 1],
-        planner_runtimes_s=history.planner_runtimes_s[:n - 1],
-        failures=[f for f in history.failures if f.iteration < n - 1])
-
-
 def score_as_nuplan(history, ego: np.ndarray, scenario):
-    """Our metrics (`evaluate`) on N - 1 ego states `ego` (nuPlan's, or our first N - 1), as nuPlan scores
-    them: its progress metric measures the expert over all N iterations (`get_expert_ego_trajectory`) and the
-    ego over its N - 1 states; `evaluate` takes the expert over as many frames as the history has, so the two
-    progress terms are recomputed with the expert's N."""
+    """Our metrics (`evaluate`) on our history with its first len(ego) ego states replaced by `ego` (nuPlan's
+    N - 1, or our own first N - 1). `evaluate` scores exactly those, as nuPlan does (the expert over all N for
+    progress; align2act.metrics.engine.nuplan_span): since then the fourth column equals ours."""
     from align2act.metrics import evaluate
-    from align2act.metrics.progress import progress_from_states
-    from align2act.metrics.scores import cls_score
 
-    m = evaluate(with_ego(history, ego), scenario)
-    lo, hi = scenario.start_index, scenario.start_index + len(history.times)
-    goal = scenario.metadata.get("goal") if isinstance(scenario.metadata, dict) else None
-    valid = None if scenario.ego_valid is None else scenario.ego_valid[lo:hi]
-    p = progress_from_states(scenario.map, scenario.route, ego, scenario.ego_states[lo:hi], scenario.vehicle, valid,
-                             goal_polygons=goal.get("polygons") if isinstance(goal, dict) else None)
-    terms = {**m.terms, "ego_progress_along_expert_route": p.score, "ego_is_making_progress": p.making_progress}
-    return dataclasses.replace(m, terms=terms, cls=cls_score(terms))
+    states = history.ego_states.copy()
+    states[:len(ego)] = ego
+    return evaluate(dataclasses.replace(history, ego_states=states), scenario)
 
 
 def compare_scenario(token: str, nuplan_ego: np.ndarray, nuplan: dict, planner: str, mode: str,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from .collisions import find_collisions
@@ -62,7 +64,23 @@ def _open_loop(history, scenario) -> ScenarioMetrics:
     return _base(history, terms, values, ols=ols_score(terms))
 
 
+def nuplan_span(history):
+    """The part of a closed-loop history that nuPlan's metric engine scores: the ego and agents at the
+    iterations where the planner ran (0 .. S-2). nuPlan calls its planner at every iteration but the last and
+    never executes the last call's trajectory, so its history has no state S-1; ours moves the ego after every
+    call (docs/nuplan.md, "Fidelity"). Histories of fewer than 3 states are kept whole."""
+    s = len(history.times)
+    if s < 3:
+        return history
+    n = s - 1
+    return dataclasses.replace(history, times=history.times[:n], ego_states=history.ego_states[:n],
+                               agent_states=history.agent_states[:n], agent_valid=history.agent_valid[:n],
+                               light_states=history.light_states[:n])
+
+
 def _closed_loop(history, scenario) -> ScenarioMetrics:
+    full = history
+    history = nuplan_span(history)
     vehicle, map_data = scenario.vehicle, scenario.map
     times, ego = history.times, history.ego_states
     context = ego_lane_context(map_data, ego, vehicle)
@@ -71,7 +89,8 @@ def _closed_loop(history, scenario) -> ScenarioMetrics:
     ttc = time_to_collision(times, ego, *agents, context.in_lane, context.in_intersection, collisions, vehicle)
     drivable = drivable_from_states(map_data, ego, vehicle, context.driven_lane)
     direction = direction_from_states(map_data, times, ego, context.driven_lane, vehicle)
-    progress = ego_progress_along_expert_route(history, scenario)
+    # nuPlan measures the expert's progress over all the scenario's iterations, the ego's over its states
+    progress = ego_progress_along_expert_route(history, scenario, expert_frames=len(full.times))
     speed = speed_limit_from_states(map_data, times, ego, context.driven_lane)
     comfort = comfort_from_states(ego, times, vehicle)
     l2 = ego_expert_l2_metrics(history, scenario)  # reported, not scored (nuPlan gives them no score)

@@ -337,9 +337,12 @@ def progress_against_expert(map_data: MapData, ego_centers_xy: np.ndarray, exper
     return ProgressResult(ratio, ego_p, exp_p, float(ratio >= min_ratio))
 
 
-def ego_progress_along_expert_route(history, scenario) -> ProgressResult:
-    """Progress metrics of a SimulationHistory against its scenario's expert over the simulated frames."""
-    lo, hi = scenario.start_index, scenario.start_index + len(history.times)
+def ego_progress_along_expert_route(history, scenario, expert_frames: int | None = None) -> ProgressResult:
+    """Progress metrics of a SimulationHistory against its scenario's expert over the simulated frames
+    (`expert_frames` of them from the start when given: nuPlan's expert spans every iteration, its ego one
+    fewer, see engine.nuplan_span)."""
+    lo = scenario.start_index
+    hi = lo + (len(history.times) if expert_frames is None else int(expert_frames))
     goal = scenario.metadata.get("goal") if isinstance(scenario.metadata, dict) else None
     polygons = goal.get("polygons") if isinstance(goal, dict) else None
     return progress_from_states(scenario.map, scenario.route, history.ego_states, scenario.ego_states[lo:hi],

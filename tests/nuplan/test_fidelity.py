@@ -61,6 +61,8 @@ def test_one_scenario_through_both_engines(tmp_path):
     assert row["ego_progress_along_expert_route:ours_on_nuplan_states"] == pytest.approx(result.metric_score,
                                                                                          abs=1e-9)
     assert row["ego_progress_along_expert_route:ours_first_n1"] == pytest.approx(result.metric_score, abs=1e-9)
+    # `evaluate` scores the span nuPlan scores (the iterations where the planner ran): ours is nuPlan's
+    assert row["ego_progress_along_expert_route:ours"] == pytest.approx(result.metric_score, abs=1e-9)
     assert "ego_progress_along_expert_route" not in fidelity.differing_terms(row, "ours_on_nuplan_states")
     text = fidelity.summarize([row])
     assert "`builtin/stopping_with_lead/0`" in text and "without changing_lane" in text

@@ -162,18 +162,21 @@ def test_generation_is_deterministic_by_hash(tmp_path):
 # curves, whatever the speed (measured with benchmarks/bench_scenarios.py), and the distance lost on the
 # wider arc is never made up (the tracker corrects speed, not position). No exemption from the drivable
 # area (or any multiplier) any more: the connectors leave the Pacifica's swept path clear of the kerbs.
-CURVED = {"starting_left_turn", "starting_right_turn", "high_lateral_acceleration"}
 
 
 @pytest.mark.slow
-def test_log_replay_with_perfect_tracking_scores_exactly_100(samples):
+def test_log_replay_with_perfect_tracking_scores_the_scenario_itself(samples):
     # the ego is the logged expert: every metric term scores the scenario itself (collisions, TTC, drivable
-    # area, direction, progress, speed limit, comfort) and each must be 1 on every type
+    # area, direction, speed limit, comfort) and each must be 1 on every type; progress is nuPlan's: the ego
+    # over the iterations the planner ran (one fewer than the expert's, engine.nuplan_span), so a moving
+    # expert's last 0.1 s is missing from the ego's progress on a curved route (nuPlan's own loop gives its
+    # log-future planner the same, docs/nuplan.md "Fidelity")
     from align2act.metrics import evaluate
     from align2act.sim import get_planner, simulate
     for t, s in samples.items():
         m = evaluate(simulate(s, get_planner("log_replay"), mode="nonreactive", controller="perfect"), s)
-        assert m.cls == 1.0, (t, {k: v for k, v in m.terms.items() if v < 1})
+        assert all(v == 1.0 for k, v in m.terms.items() if k != "ego_progress_along_expert_route"), (t, m.terms)
+        assert m.terms["ego_progress_along_expert_route"] > 0.985, (t, m.terms)
 
 
 @pytest.mark.slow
@@ -185,12 +188,11 @@ def test_log_replay_scores_100_and_constant_velocity_lower(samples):
         lr[t] = evaluate(simulate(s, get_planner("log_replay"), mode="nonreactive"), s)
         cv[t] = evaluate(simulate(s, get_planner("constant_velocity"), mode="nonreactive"), s).cls
     for t, m in lr.items():
-        if t in CURVED:
-            assert m.cls > 0.995, (t, m.terms)
-            assert all(v == 1.0 for k, v in m.terms.items() if k != "ego_progress_along_expert_route"), (t, m.terms)
-            assert m.terms["ego_progress_along_expert_route"] > 0.99, (t, m.terms)
-            continue
-        assert m.cls == 1.0, (t, {k: v for k, v in m.terms.items() if v < 1})
+        # every term but progress is 1 through the tracker; progress misses the expert's last 0.1 s (see the
+        # test above) and, in the curves, the tracker's lag
+        assert m.cls > 0.995, (t, m.terms)
+        assert all(v == 1.0 for k, v in m.terms.items() if k != "ego_progress_along_expert_route"), (t, m.terms)
+        assert m.terms["ego_progress_along_expert_route"] > 0.98, (t, m.terms)
     assert np.mean(list(cv.values())) < 0.8 * np.mean([m.cls for m in lr.values()])
 
 
