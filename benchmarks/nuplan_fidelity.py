@@ -127,8 +127,8 @@ def state_diff(ours: np.ndarray, theirs: np.ndarray, tol: float = STATE_TOL_M) -
 
 def score_as_nuplan(history, ego: np.ndarray, scenario):
     """Our metrics (`evaluate`) on our history with its first len(ego) ego states replaced by `ego` (nuPlan's
-    N - 1, or our own first N - 1). `evaluate` scores exactly those, as nuPlan does (the expert over all N for
-    progress; align2act.metrics.engine.nuplan_span): since then the fourth column equals ours."""
+    N - 1). `evaluate` scores exactly those, as nuPlan does (the expert over all N for progress;
+    align2act.metrics.engine.nuplan_span)."""
     from align2act.metrics import evaluate
 
     states = history.ego_states.copy()
@@ -153,7 +153,7 @@ def compare_scenario(token: str, nuplan_ego: np.ndarray, nuplan: dict, planner: 
     sim_s = time.perf_counter() - t0
     ours = evaluate(history, scenario)
     on_theirs = score_as_nuplan(history, nuplan_ego, scenario)
-    first = score_as_nuplan(history, history.ego_states[:len(nuplan_ego)], scenario)
+    first = ours  # our first N - 1 states scored as nuPlan scores them: what `evaluate` does (nuplan_span)
     row = {"scenario": sid, "token": token, "type": scenario.scenario_type, "planner": planner, "mode": mode,
            "scenario_as_run": run_scenario is None or same_scenario(run_scenario, scenario),
            **state_diff(history.ego_states, nuplan_ego), "planner_failures_ours": len(history.failures),

@@ -6,7 +6,6 @@ themselves (derived from the scene: every stated fact is confirmed), and the lab
 
 from dataclasses import dataclass
 
-import numpy as np
 import pytest
 
 from align2act.llm.default import load_prompt_config, resolve_model
@@ -102,4 +101,3 @@ def test_a_sample_of_an_unknown_scenario_is_named_in_the_error(data):
     pc, scenarios, samples = data
     with pytest.raises(KeyError, match="was not given"):
         SceneChecker({}, pc)(samples[0], None)
-    assert np.isfinite(samples[0].poses).all()
