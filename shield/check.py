@@ -283,7 +283,7 @@ def check_trajectory(prep: PreparedScene, times, poses, maneuver=Maneuver.FOLLOW
         report = collision_rule(times, centers, ego.length, ego.width, prep.agent_ids, prep.agent_sizes, ac, av,
                                 cfg.hazard_distance, cfg.critical_distance, ego_corners=corners,
                                 agent_types=prep.agent_types, parallel=par, ego_speed=motion.speed,
-                                passable=passable, agent_corners=prep.agent_footprints(times)[0])
+                                passable=passable)   # the agents' corners where needed only
         viol += report.violations
     if sw.traffic_light and prep.lights_matter:
         viol += traffic_light_rule(prep.pose0, times, poses, motion.speed, prep.v0, ego.front_offset,

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from align2act.core.cache import IdentityCache
 from align2act.core.idm import IDMParams
 from align2act.core.jit import jit
 
@@ -75,8 +76,8 @@ class PathObstacles:
             self.lead_lo, self.lead_c, self.lead_v = self.lead_lo[:, :, used], self.lead_c[:, :, used], \
                 self.lead_v[:, used]
             self.n = int(used.sum())
-        self.any_yellow = bool((self.line_states == LightState.YELLOW).any())
-        self.red = self.line_states == LightState.RED                         # (F, L)
+        self.any_yellow = bool((self.line_states == _YELLOW).any())
+        self.red = self.line_states == _RED                         # (F, L)
         self.lines_merged = False
         if self.line_s.size and not self.any_yellow:
             # red lines become stopped pseudo-agents: same IDM standstill point (front bumper stop_line_margin
@@ -236,10 +237,7 @@ def rollout_along(prep, path: PathFrame, v_target, steps: int, dt: float, cfg, g
     gk = np.zeros(k, int) if group_of is None else np.asarray(group_of, int)
     idm = shield_idm(cfg)
     hard_decel = cfg.hard_emergency_decel if hard else -cfg.accel_min
-    # jerk allowance per step; it grows from 0 over the first idm_jerk_ramp_in s, so that the plan first
-    # continues the current acceleration: the tracker then sees no step change in the demanded acceleration
-    ramp = np.clip(dt * np.arange(1, steps + 1) / max(pc.idm_jerk_ramp_in, 1e-6), 0.0, 1.0)
-    dj_steps = min(pc.idm_jerk, cfg.jerk_max) * dt * (ramp if pc.idm_jerk_ramp_in > 0 else np.ones(steps))
+    dj_steps = _jerk_steps(float(dt), int(steps), float(pc.idm_jerk_ramp_in), float(min(pc.idm_jerk, cfg.jerk_max)))
     s = np.zeros((k, steps + 1))
     v = np.zeros((k, steps + 1))
     a = np.zeros((k, steps + 1))
@@ -352,10 +350,29 @@ def _idm_loop(s, v, a, vt_c, table, factors, own_s, own_v, own_lead, limit_s, li
             a[k, i + 1] = (vn - vi) / dt
 
 
+@functools.lru_cache(maxsize=16)
+def _jerk_steps(dt: float, steps: int, ramp_in: float, jerk: float) -> np.ndarray:
+    """The rollout's jerk allowance per step (steps,), read-only: it grows from 0 over the first `ramp_in` s,
+    so that the plan first continues the current acceleration (the tracker then sees no step change in the
+    demanded acceleration)."""
+    ramp = np.minimum(np.maximum(dt * np.arange(1, steps + 1) / max(ramp_in, 1e-6), 0.0), 1.0)
+    out = jerk * dt * (ramp if ramp_in > 0 else np.ones(steps))
+    out.flags.writeable = False
+    return out
+
+
+_IDM = IdentityCache(16)
+
+
 def shield_idm(cfg) -> IDMParams:
     """The shield's IDM (rule proposals and re-timed corrections): the proposals' gains, the comfort
     deceleration as b, braking gently towards a target below the speed, Treiber's clamped desired gap, and
-    no gap floor but a guard against division by zero (the margins are in the gaps already)."""
+    no gap floor but a guard against division by zero (the margins are in the gaps already). Built once
+    per config object (it is read at every rollout)."""
+    return _IDM.get((cfg,), lambda: _shield_idm(cfg))
+
+
+def _shield_idm(cfg) -> IDMParams:
     pc = cfg.proposals
     return IDMParams(target_speed=pc.default_speed_limit, min_gap=pc.idm_min_gap, headway=pc.idm_headway,
                      accel_max=min(pc.idm_accel_max, cfg.accel_max), decel_max=cfg.comfort_decel,

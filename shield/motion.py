@@ -120,7 +120,7 @@ class PathFrame:
 
     def at(self, s: np.ndarray) -> np.ndarray:
         """Poses (K, 3) at arc lengths s (clamped to [0, length]; a 1-point path repeats its point)."""
-        s = np.clip(np.asarray(s, float), 0.0, self.length)
+        s = np.minimum(np.maximum(np.asarray(s, float), 0.0), self.length)   # np.clip, less overhead
         if self.xy.shape[0] == 1:
             return np.repeat(np.concatenate([self.xy[0], self.headings[:1]])[None], s.size, axis=0)
         x = np.interp(s, self.cum_s, self.xy[:, 0])

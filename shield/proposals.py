@@ -601,7 +601,7 @@ def _comfort(accel, jerk, yaw_rate, accel_max, decel_max, jerk_max, yaw_rate_max
 def _combine(pc, gate, ttc, speed_score, comfort, distance, ref) -> Scores:
     """Scores from the terms: gates x the weighted mean of progress (distance / ref, clipped), TTC, speed
     limit and comfort."""
-    progress = np.clip(distance / ref, 0.0, 1.0)
+    progress = np.minimum(np.maximum(distance / ref, 0.0), 1.0)   # np.clip's values, without its overhead
     wsum = pc.weight_progress + pc.weight_ttc + pc.weight_speed_limit + pc.weight_comfort
     total = gate * (pc.weight_progress * progress + pc.weight_ttc * ttc + pc.weight_speed_limit * speed_score
                     + pc.weight_comfort * comfort) / wsum

@@ -84,20 +84,42 @@ def points_from_frame(points: np.ndarray, origin: np.ndarray) -> np.ndarray:
 
 def poses_to_frame(poses: np.ndarray, origin: np.ndarray) -> np.ndarray:
     """Global poses `(..., 3)` expressed in the frame at global pose `origin (3,)`."""
-    poses = np.asarray(poses, dtype=np.float64)
-    out = np.empty(poses.shape, dtype=np.float64)
-    out[..., :2] = points_to_frame(poses[..., :2], origin)
-    out[..., 2] = wrap_angle(poses[..., 2] - origin[2])
-    return out
+    return _poses_frame(poses, origin, False)
 
 
 def poses_from_frame(poses: np.ndarray, origin: np.ndarray) -> np.ndarray:
     """Frame-local poses `(..., 3)` to global, for a frame at global pose `origin (3,)`."""
+    return _poses_frame(poses, origin, True)
+
+
+def _poses_frame(poses, origin, inverse: bool) -> np.ndarray:
     poses = np.asarray(poses, dtype=np.float64)
+    o = np.asarray(origin, dtype=np.float64).reshape(-1)
     out = np.empty(poses.shape, dtype=np.float64)
-    out[..., :2] = points_from_frame(poses[..., :2], origin)
-    out[..., 2] = wrap_angle(poses[..., 2] + origin[2])
+    if poses.shape[-1] != 3:
+        raise ValueError(f"poses: expected shape (..., 3), got {poses.shape}")
+    # the angle's cosine and sine by numpy (as the point transforms take them); the rest in one compiled pass
+    _transform_poses(np.ascontiguousarray(poses.reshape(-1, 3)), float(o[0]), float(o[1]), float(o[2]),
+                     float(np.cos(o[2])), float(np.sin(o[2])), inverse, out.reshape(-1, 3))
     return out
+
+
+@jit
+def _transform_poses(p, ox, oy, oh, c, s, inverse, out):
+    """poses p (M, 3) into out: to the frame at (ox, oy, oh) with c, s its cosine and sine, or (`inverse`)
+    from it, with the arithmetic of points_to_frame / points_from_frame and wrap_angle (a compiled loop;
+    the numpy forms are its reference in the tests)."""
+    for i in range(p.shape[0]):
+        x, y = p[i, 0], p[i, 1]
+        if inverse:
+            out[i, 0], out[i, 1] = ox + c * x - s * y, oy + s * x + c * y
+            h = p[i, 2] + oh
+        else:
+            dx, dy = x - ox, y - oy
+            out[i, 0], out[i, 1] = c * dx + s * dy, -s * dx + c * dy
+            h = p[i, 2] - oh
+        w = np.pi - np.mod(np.pi - h, _TWO_PI)
+        out[i, 2] = np.pi if w == -np.pi else w
 
 
 def vectors_to_frame(vectors: np.ndarray, origin: np.ndarray) -> np.ndarray:

@@ -38,9 +38,9 @@ class IDMParams:
     def __post_init__(self):
         for name in ("min_gap", "headway", "accel_max", "decel_max", "delta", "target_speed"):
             value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0) and not (name in ("min_gap", "headway") and value == 0):
+            if not (math.isfinite(value) and value > 0) and not (name in ("min_gap", "headway") and value == 0):
                 raise ValueError(f"IDMParams.{name}: expected a finite value > 0, got {value!r}")
-        if self.gap_floor is not None and not (np.isfinite(self.gap_floor) and self.gap_floor > 0):
+        if self.gap_floor is not None and not (math.isfinite(self.gap_floor) and self.gap_floor > 0):
             raise ValueError(f"IDMParams.gap_floor: expected None or a finite value > 0, got {self.gap_floor!r}")
         object.__setattr__(self, "root", 2.0 * math.sqrt(self.accel_max * self.decel_max))
 

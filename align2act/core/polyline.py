@@ -47,13 +47,26 @@ def polyline_headings(points: np.ndarray) -> np.ndarray:
 
 def interpolate_polyline(polyline: np.ndarray, cum_s: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Points `(K, 2)` and segment headings `(K,)` at arc lengths `s (K,)` (linear extrapolation past the ends)."""
-    line = np.asarray(polyline, dtype=np.float64)
-    s = np.asarray(s, dtype=np.float64)
-    seg = np.clip(np.searchsorted(cum_s, s, side="right") - 1, 0, line.shape[0] - 2)
-    d = line[seg + 1] - line[seg]
-    seglen = np.maximum(cum_s[seg + 1] - cum_s[seg], 1e-12)
-    t = (s - cum_s[seg]) / seglen
-    return line[seg] + t[:, None] * d, np.arctan2(d[:, 1], d[:, 0])
+    line = np.ascontiguousarray(polyline, dtype=np.float64)
+    s = np.ascontiguousarray(s, dtype=np.float64).reshape(-1)
+    pts, d = np.empty((s.size, 2)), np.empty((s.size, 2))
+    _interpolate_loop(line, np.ascontiguousarray(cum_s, dtype=np.float64), s, pts, d)
+    # the headings by numpy's arctan2 (a compiled one may round differently)
+    return pts, np.arctan2(d[:, 1], d[:, 0])
+
+
+@jit
+def _interpolate_loop(line, cum_s, s, pts, d):
+    """interpolate_polyline's points into pts (K, 2) and each one's segment vector into d (K, 2): the
+    segment whose start is the last vertex at or before s (the first or last segment beyond the ends), with
+    numpy's arithmetic (a compiled loop: a dozen numpy calls otherwise; this function is also its reference)."""
+    last = line.shape[0] - 2
+    for k in range(s.size):
+        j = min(max(np.searchsorted(cum_s, s[k], side="right") - 1, 0), last)
+        dx, dy = line[j + 1, 0] - line[j, 0], line[j + 1, 1] - line[j, 1]
+        t = (s[k] - cum_s[j]) / max(cum_s[j + 1] - cum_s[j], 1e-12)
+        pts[k, 0], pts[k, 1] = line[j, 0] + t * dx, line[j, 1] + t * dy
+        d[k, 0], d[k, 1] = dx, dy
 
 
 def _bounds(ends: str, seg_index: np.ndarray, n_seg: int):

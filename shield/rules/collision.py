@@ -12,6 +12,7 @@ from ..geometry import _box_distance, box_corners, box_distance
 from ..types import AgentType, CollisionReport, Level, Side, Violation
 
 RULE = "collision"
+_NO_CORNERS = np.zeros((0, 0, 4, 2))
 _LEVELS = tuple(Level)
 _SIDES = tuple(x.name.lower() for x in Side)
 _VEHICLE = int(AgentType.VEHICLE)
@@ -128,8 +129,10 @@ def parallel_traffic(times: np.ndarray, ego_centers: np.ndarray, ego_width: floa
 def _hazard_distances(ec, ecor, hl_e, hw_e, ac, acor, sizes, valid, hazard, d):
     """collision_rule's distances (N, T) into d: the exact footprint distance (geometry._box_distance) where
     the bounding circles come within `hazard`, and, for an agent that never does, at its closest-circle time
-    (the first); inf elsewhere (a compiled loop; also its reference)."""
+    (the first); inf elsewhere (a compiled loop; also its reference). acor (N, T, 4, 2): the agents' corners,
+    or (0, 0, 4, 2): computed here for the pairs that need them (geometry.box_corners' arithmetic)."""
     r_ego = 0.5 * np.hypot(2.0 * hl_e, 2.0 * hw_e)
+    buf = np.empty((4, 2))
     for n in range(ac.shape[0]):
         r_ag = 0.5 * np.hypot(sizes[n, 0], sizes[n, 1])
         best, kb, near = np.inf, 0, False
@@ -143,16 +146,27 @@ def _hazard_distances(ec, ecor, hl_e, hw_e, ac, acor, sizes, valid, hazard, d):
                 best, kb = lb, t
             if lb < hazard:
                 near = True
-                d[n, t] = _exact(ec, ecor, hl_e, hw_e, ac, acor, sizes, n, t)
+                d[n, t] = _exact(ec, ecor, hl_e, hw_e, ac, acor, sizes, n, t, buf)
         if not near and best < np.inf:
-            d[n, kb] = _exact(ec, ecor, hl_e, hw_e, ac, acor, sizes, n, kb)
+            d[n, kb] = _exact(ec, ecor, hl_e, hw_e, ac, acor, sizes, n, kb, buf)
 
 
 @jit
-def _exact(ec, ecor, hl_e, hw_e, ac, acor, sizes, n, t):
-    return _box_distance(ecor[t], ec[t, 0], ec[t, 1], np.cos(ec[t, 2]), np.sin(ec[t, 2]), hl_e, hw_e, acor[n, t],
-                         ac[n, t, 0], ac[n, t, 1], np.cos(ac[n, t, 2]), np.sin(ac[n, t, 2]), 0.5 * sizes[n, 0],
-                         0.5 * sizes[n, 1])
+def _exact(ec, ecor, hl_e, hw_e, ac, acor, sizes, n, t, buf):
+    hl, hw = 0.5 * sizes[n, 0], 0.5 * sizes[n, 1]
+    cos, sin = np.cos(ac[n, t, 2]), np.sin(ac[n, t, 2])
+    if acor.shape[0]:
+        corners = acor[n, t]
+    else:   # as geometry._corners_sized
+        fx, fy, lx, ly = hl * cos, hl * sin, -hw * sin, hw * cos
+        x, y = ac[n, t, 0], ac[n, t, 1]
+        buf[0, 0], buf[0, 1] = x + fx + lx, y + fy + ly
+        buf[1, 0], buf[1, 1] = x - fx + lx, y - fy + ly
+        buf[2, 0], buf[2, 1] = x - fx - lx, y - fy - ly
+        buf[3, 0], buf[3, 1] = x + fx - lx, y + fy - ly
+        corners = buf
+    return _box_distance(ecor[t], ec[t, 0], ec[t, 1], np.cos(ec[t, 2]), np.sin(ec[t, 2]), hl_e, hw_e, corners,
+                         ac[n, t, 0], ac[n, t, 1], cos, sin, hl, hw)
 
 
 def collision_rule(times: np.ndarray, ego_centers: np.ndarray, ego_length: float, ego_width: float,
@@ -183,8 +197,8 @@ def collision_rule(times: np.ndarray, ego_centers: np.ndarray, ego_length: float
     ego_centers = np.ascontiguousarray(ego_centers, dtype=float)
     agent_centers = np.ascontiguousarray(agent_centers, dtype=float)
     ecor = box_corners(ego_centers, ego_length, ego_width) if ego_corners is None else ego_corners
-    acor = box_corners(agent_centers, sizes[:, 0, None], sizes[:, 1, None]) if agent_corners is None else \
-        agent_corners
+    # without the agents' corners: only the few pairs measured exactly need theirs (computed in the loop)
+    acor = _NO_CORNERS if agent_corners is None else agent_corners
     d = np.empty((n, t))
     _hazard_distances(ego_centers, np.ascontiguousarray(ecor, dtype=float), 0.5 * ego_length, 0.5 * ego_width,
                       agent_centers, np.ascontiguousarray(acor, dtype=float), sizes,

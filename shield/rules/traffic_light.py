@@ -28,8 +28,8 @@ def states_at(states: np.ndarray, light_times: np.ndarray, times: np.ndarray) ->
     m = states.shape[0]
     if states.shape[1] == 0:
         return np.full((m, np.size(times)), int(LightState.UNKNOWN))
-    i = np.clip(np.searchsorted(light_times, np.asarray(times, float) + 1e-9, side="right") - 1, 0,
-                states.shape[1] - 1)
+    i = np.minimum(np.maximum(np.searchsorted(light_times, np.asarray(times, float) + 1e-9, side="right") - 1, 0),
+                   states.shape[1] - 1)   # np.clip, without its overhead
     return states[:, i].astype(int)
 
 

@@ -170,3 +170,24 @@ def test_arclength_headings_interpolation():
     s = np.linspace(0.0, 11.0, 23)
     back = project_to_polyline(interpolate_polyline(line, cum, s)[0], line, cum)[0]
     np.testing.assert_allclose(back, s, atol=1e-9)
+
+
+def _interpolate_numpy(line, cum, s):
+    """interpolate_polyline as numpy expressions: the compiled loop must give these values exactly."""
+    seg = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, line.shape[0] - 2)
+    d = line[seg + 1] - line[seg]
+    t = (s - cum[seg]) / np.maximum(cum[seg + 1] - cum[seg], 1e-12)
+    return line[seg] + t[:, None] * d, np.arctan2(d[:, 1], d[:, 0])
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_interpolation_is_numpys_arithmetic_bit_for_bit(seed):
+    rng = np.random.default_rng(seed)
+    line = np.cumsum(rng.normal(size=(40, 2)), axis=0)
+    line[7] = line[6]                                  # a repeated vertex: a zero-length segment
+    cum = polyline_arclength(line)
+    s = np.concatenate([rng.uniform(-5.0, cum[-1] + 5.0, 200), cum, [np.nan]])   # beyond the ends, on vertices
+    pts, head = interpolate_polyline(line, cum, s)
+    ref_pts, ref_head = _interpolate_numpy(line, cum, s)
+    np.testing.assert_array_equal(pts, ref_pts)
+    np.testing.assert_array_equal(head, ref_head)

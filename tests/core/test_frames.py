@@ -67,3 +67,18 @@ def test_unwrap_equals_numpys_unwrap():
             py = np.empty_like(a)
             _unwrap.py_func(a, py)
             assert np.array_equal(py, np.unwrap(a))
+
+
+def test_pose_transforms_are_the_point_transforms_and_wrap_angle_bit_for_bit():
+    # the compiled pose transforms against their numpy forms, exactly (the closed loop is compared bit for bit)
+    rng = np.random.default_rng(3)
+    poses = np.column_stack([rng.normal(0, 300, 500), rng.normal(0, 300, 500), rng.uniform(-12, 12, 500)])
+    poses[:4, 2] = [np.pi, -np.pi, 3 * np.pi, 0.0]
+    for origin in (np.array([12.5, -7.25, 2.9]), np.array([0.0, 0.0, np.pi]), np.array([-3.0, 4.0, -0.1])):
+        local = frames.poses_to_frame(poses, origin)
+        np.testing.assert_array_equal(local[:, :2], frames.points_to_frame(poses[:, :2], origin))
+        np.testing.assert_array_equal(local[:, 2], frames.wrap_angle(poses[:, 2] - origin[2]))
+        back = frames.poses_from_frame(local.reshape(50, 10, 3), origin)
+        np.testing.assert_array_equal(back.reshape(-1, 3)[:, :2], frames.points_from_frame(local[:, :2], origin))
+        np.testing.assert_array_equal(back.reshape(-1, 3)[:, 2], frames.wrap_angle(local[:, 2] + origin[2]))
+    assert frames.poses_to_frame(np.array([1.0, 2.0, 0.5]), np.zeros(3)).shape == (3,)
