@@ -58,7 +58,7 @@ class PathObstacles:
         if prep.stop_lines.shape[0] and path.xy.shape[0] >= 2:
             idx = np.nonzero(prep.on_route)[0]
             if idx.size:
-                ps = path.at(path.cum_s)
+                ps = path.vertex_poses()
                 # start the search behind the ego: a front bumper that crept a little over a red line (tracker
                 # overshoot) must stay stopped, not take the line as passed and drive on through the red
                 h0 = ps[0, 2]
@@ -117,7 +117,9 @@ class PathObstacles:
 
         # to the rollout steps (predictions are piecewise linear: interpolating the projection is close)
         def up(x):
-            return x[:, i0] + u * (x[:, i1] - x[:, i0])
+            out = np.empty((x.shape[0], f))
+            _upsample(np.ascontiguousarray(x, dtype=float), i0, i1, u, out)
+            return out
 
         s_f, lat_f, exs_f, exl_f = up(s), up(lat), up(ext_s), up(ext_lat)     # (n, F)
         valid = av[:, i0] & av[:, i1] & (s_f > -10.0) & (s_f < path.length + 10.0)
@@ -153,6 +155,15 @@ class PathObstacles:
                             path.cum_s, gl, self.half_w, int(round(pc.lookahead_vru / dt)),
                             int(round(pc.lookahead_vehicle / dt)), self.lead_lo, self.lead_c)
         self.n = n
+
+
+@jit
+def _upsample(x, i0, i1, u, out):
+    """x (n, C) at the coarse times to the rollout steps: out (n, F) = x[:, i0] + u * (x[:, i1] - x[:, i0])
+    (u (1, F); numpy's expression as a compiled loop, one pass instead of four array temporaries)."""
+    for r in range(x.shape[0]):
+        for t in range(out.shape[1]):
+            out[r, t] = x[r, i0[t]] + u[0, t] * (x[r, i1[t]] - x[r, i0[t]])
 
 
 @functools.lru_cache(maxsize=16)

@@ -118,6 +118,13 @@ class PathFrame:
     def length(self) -> float:
         return float(self.cum_s[-1])
 
+    def vertex_poses(self) -> np.ndarray:
+        """self.at(self.cum_s), the poses at the vertices (S, 3), without the interpolation: np.interp at a
+        knot returns the knot's value (so the two are equal where the arc lengths strictly increase)."""
+        if self.xy.shape[0] < 2 or not (self.cum_s[1:] > self.cum_s[:-1]).all():
+            return self.at(self.cum_s)
+        return np.column_stack([self.xy, wrap_angle(self.headings)])
+
     def at(self, s: np.ndarray) -> np.ndarray:
         """Poses (K, 3) at arc lengths s (clamped to [0, length]; a 1-point path repeats its point)."""
         s = np.minimum(np.maximum(np.asarray(s, float), 0.0), self.length)   # np.clip, less overhead

@@ -524,3 +524,32 @@ def test_collision_rule_distances_equal_their_numpy_definition():
     _hazard_distances(ego, box_corners(ego, length, width), 0.5 * length, 0.5 * width, agents,
                       box_corners(agents, sizes[:, 0, None], sizes[:, 1, None]), sizes, valid, hazard, got)
     assert np.array_equal(got, want)
+    # without the agents' corners (the shield's check): the loop computes those it needs, the same values
+    lazy = np.empty((n, t))
+    _hazard_distances(ego, box_corners(ego, length, width), 0.5 * length, 0.5 * width, agents,
+                      np.zeros((0, 0, 4, 2)), sizes, valid, hazard, lazy)
+    assert np.array_equal(lazy, want)
+
+
+def test_path_vertex_poses_equal_the_interpolation_at_the_vertices():
+    from shield.motion import PathFrame
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        xy = np.cumsum(rng.uniform(0.01, 2.0, (30, 2)) * rng.choice([-1, 1], (30, 2)), axis=0)
+        path = PathFrame(xy, np.unwrap(rng.uniform(-9, 9, 30)), np.concatenate([[0.0], np.cumsum(
+            np.hypot(*np.diff(xy, axis=0).T))]))
+        assert np.array_equal(path.vertex_poses(), path.at(path.cum_s))
+    one = PathFrame(np.zeros((1, 2)), np.zeros(1), np.zeros(1))
+    assert np.array_equal(one.vertex_poses(), one.at(one.cum_s))
+
+
+def test_obstacle_upsampling_equals_its_numpy_expression():
+    from shield.longitudinal import _coarse_steps, _upsample
+
+    tc, _, i0, i1, u = _coarse_steps(41, 0.2)
+    x = np.random.default_rng(5).normal(0, 20, (7, tc.size))
+    assert tc.size == i1.max() + 1 and (u > 0).any()   # steps between the coarse times
+    out = np.empty((7, 41))
+    _upsample(x, i0, i1, u, out)
+    assert np.array_equal(out, x[:, i0] + u * (x[:, i1] - x[:, i0]))
