@@ -17,6 +17,7 @@ import copyreg
 import io
 import pickle
 import pickletools
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +36,9 @@ _COLLECTIONS = {"OrderedDict", "defaultdict"}
 def _numpy_scalar_types() -> set[str]:
     names = {"bool_", "bool", "float16", "float32", "float64", "longdouble", "complex64", "complex128",
              "int8", "int16", "int32", "int64", "uint8", "uint16", "uint32", "uint64", "str_", "bytes_"}
-    return {n for n in names if hasattr(np, n)}
+    with warnings.catch_warnings():  # numpy 1.x warns on looking up `np.bool` (a numpy 2 name)
+        warnings.simplefilter("ignore", FutureWarning)
+        return {n for n in names if hasattr(np, n)}
 
 
 _NUMPY_SCALARS = _numpy_scalar_types()
