@@ -246,13 +246,14 @@ class Align2ActPlanner(Planner):
             self._selected = sel.name
             chosen = candidates[sel.index]
             info.update(selected=sel.name, candidates=sel.summary(), source=chosen.source)
-            self.stats["llm_selected"] += int(chosen.source == "llm")
-            # ... and not replaced inside the shield by a rule proposal or a stop
-            self.stats["llm_selected_as_proposed"] += int(chosen.source == "llm" and info.get("shield_level") in
-                                                          ("none", "retime", "pull_back"))
             stage["select"] = time.perf_counter() - t5
         else:
             chosen = candidates[0]
+        # the executed plan is the LLM's (chosen by the selection, or the only candidate without it) ...
+        self.stats["llm_selected"] += int(chosen.source == "llm")
+        # ... and not replaced inside the shield by a rule proposal or a stop (no shield: as proposed)
+        self.stats["llm_selected_as_proposed"] += int(chosen.source == "llm" and info.get("shield_level", "none") in
+                                                      ("none", "retime", "pull_back"))
         info["stage_s"] = stage
         info["runtime_s"] = time.perf_counter() - t0
         info["fallbacks"] = list(self._step_fallbacks)

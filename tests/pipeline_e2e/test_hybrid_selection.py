@@ -103,6 +103,17 @@ def test_a_good_llm_plan_is_executed():
     assert planner.stats["llm_selected"] > 0
 
 
+def test_the_executed_share_counts_the_llm_plan_without_a_selection():
+    # llm_only (the paper's setting: no shield, no MPC, no selection) executes the model's plan at every step
+    sc = get_scenario("handbuilt/straight_lead_car")
+    planner = Align2ActPlanner("llm_only", proposer=ChainProposer(Chain(), _cruise))
+    h, _ = _run(sc, planner)
+    steps = planner.stats["steps"]
+    assert steps == len([p for p in h.plans if p]) > 0
+    assert all(p.info["source"] == "llm" for p in h.plans if p)
+    assert planner.stats["llm_selected"] == planner.stats["llm_selected_as_proposed"] == steps
+
+
 @pytest.mark.parametrize("config", ["default", "no_mpc", "no_llm"])
 def test_every_shielded_config_avoids_the_crossing_cyclist(config):
     """A cyclist crosses the junction through the ego's path, its light green; the proposal ignores it."""
