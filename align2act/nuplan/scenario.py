@@ -10,7 +10,6 @@ return what the scenario holds (shorter near its ends), as nuPlan's database sce
 from __future__ import annotations
 
 from collections.abc import Generator
-from functools import cached_property
 
 import numpy as np
 from nuplan.common.actor_state.agent import Agent
@@ -63,6 +62,35 @@ def ego_state(row: np.ndarray, time_us: int, params: VehicleParameters) -> EgoSt
         tire_steering_angle=float(row[EgoIndex.STEERING_ANGLE]), time_point=TimePoint(int(time_us)),
         vehicle_parameters=params, angular_vel=float(row[EgoIndex.ANGULAR_VELOCITY]),
         angular_accel=float(row[EgoIndex.ANGULAR_ACCELERATION]), tire_steering_rate=float(row[EgoIndex.STEERING_RATE]))
+
+
+def tracked_objects(ids: np.ndarray, types: np.ndarray, sizes: np.ndarray, states: np.ndarray, valid: np.ndarray,
+                    time_us: int, tag: int) -> DetectionsTracks:
+    """Our agents at one instant (ids (N,), AgentType values (N,), sizes (N, 2) [length, width], states (N, 5)
+    AgentIndex box centres with global velocity, valid (N,)) as nuPlan's DetectionsTracks: Agents, static
+    objects as GENERIC_OBJECT StaticObjects, track token `agent-<id>`, the object token tagged with `tag` (a
+    frame index: unique per instant)."""
+    objs = []
+    for j in np.nonzero(valid)[0]:
+        s = states[j]
+        kind = AgentType(int(types[j]))
+        box = OrientedBox(StateSE2(float(s[0]), float(s[1]), float(s[2])), float(sizes[j, 0]), float(sizes[j, 1]),
+                          1.5 if kind == AgentType.VEHICLE else 1.8)
+        token = f"agent-{int(ids[j])}"
+        meta = SceneObjectMetadata(timestamp_us=int(time_us), token=f"{token}-{int(tag)}", track_id=int(ids[j]),
+                                   track_token=token, category_name=kind.name.lower())
+        if kind == AgentType.STATIC_OBJECT:
+            objs.append(StaticObject(TRACKED_TYPES[kind], box, meta))
+        else:
+            objs.append(Agent(TRACKED_TYPES[kind], box, StateVector2D(float(s[3]), float(s[4])), meta))
+    return DetectionsTracks(TrackedObjects(objs))
+
+
+def light_statuses(lane_ids: np.ndarray, states: np.ndarray, lanes: dict, time_us: int) -> list[TrafficLightStatusData]:
+    """Our light states of lanes (L,) at one instant as nuPlan's TrafficLightStatusData. nuPlan gives lights to
+    lane connectors only: ours on approach lanes (which their connectors carry too) are left out."""
+    return [TrafficLightStatusData(LIGHTS[LightState(int(s))], int(lane), int(time_us))
+            for lane, s in zip(lane_ids, states) if lanes[int(lane)].is_intersection]
 
 
 class NuplanScenarioAdapter(AbstractScenario):
@@ -171,26 +199,9 @@ class NuplanScenarioAdapter(AbstractScenario):
 
     # -- agents ----------------------------------------------------------------------------------
 
-    @cached_property
-    def _tokens(self) -> list[str]:
-        return [f"agent-{int(i)}" for i in self.scenario.agents.ids]
-
     def _tracked(self, frame: int) -> DetectionsTracks:
         a = self.scenario.agents
-        t_us = self._time_us(frame)
-        objs = []
-        for j in np.nonzero(a.valid[frame])[0]:
-            s = a.states[frame, j]
-            kind = AgentType(int(a.types[j]))
-            box = OrientedBox(StateSE2(float(s[0]), float(s[1]), float(s[2])), float(a.sizes[j, 0]),
-                              float(a.sizes[j, 1]), 1.5 if kind == AgentType.VEHICLE else 1.8)
-            meta = SceneObjectMetadata(timestamp_us=t_us, token=f"{self._tokens[j]}-{frame}", track_id=int(a.ids[j]),
-                                       track_token=self._tokens[j], category_name=kind.name.lower())
-            if kind == AgentType.STATIC_OBJECT:
-                objs.append(StaticObject(TRACKED_TYPES[kind], box, meta))
-            else:
-                objs.append(Agent(TRACKED_TYPES[kind], box, StateVector2D(float(s[3]), float(s[4])), meta))
-        return DetectionsTracks(TrackedObjects(objs))
+        return tracked_objects(a.ids, a.types, a.sizes, a.states[frame], a.valid[frame], self._time_us(frame), frame)
 
     def get_tracked_objects_at_iteration(self, iteration: int, future_trajectory_sampling=None) -> DetectionsTracks:
         return self._tracked(self._frame(iteration))
@@ -224,12 +235,8 @@ class NuplanScenarioAdapter(AbstractScenario):
     # -- traffic lights --------------------------------------------------------------------------
 
     def _lights(self, frame: int) -> list[TrafficLightStatusData]:
-        """nuPlan gives lights to lane connectors only: ours on approach lanes (which their connectors carry
-        too) are left out."""
-        tl, lanes = self.scenario.traffic_lights, self.scenario.map.lanes
-        t_us = self._time_us(frame)
-        return [TrafficLightStatusData(LIGHTS[LightState(int(s))], int(lane), t_us)
-                for lane, s in zip(tl.lane_ids, tl.states[frame]) if lanes[int(lane)].is_intersection]
+        tl = self.scenario.traffic_lights
+        return light_statuses(tl.lane_ids, tl.states[frame], self.scenario.map.lanes, self._time_us(frame))
 
     def get_traffic_light_status_at_iteration(self, iteration: int) -> Generator[TrafficLightStatusData, None, None]:
         return (x for x in self._lights(self._frame(iteration)))

@@ -27,3 +27,11 @@ def test_importer_and_pipeline_import_without_devkit():
               "print('nuplan' in sys.modules and sys.modules['nuplan'] is not None)")
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == "False"
+
+
+def test_the_nuplan_planner_spec_without_devkit_names_the_fix():
+    res = run("import sys; sys.modules['nuplan'] = None\n"
+              "from align2act.sim.planners import get_planner\n"
+              "try:\n    get_planner('nuplan', config='idm_planner')\nexcept ImportError as e:\n    print('ERR', e)\n")
+    assert res.returncode == 0, res.stderr
+    assert "ERR" in res.stdout and "nuplan-devkit" in res.stdout
