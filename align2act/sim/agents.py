@@ -239,7 +239,9 @@ class IDMAgents:
         self._route_c = np.zeros(m, dtype=np.int64)
         self._end = self._lane_end[np.arange(m), 0]
         self._start = np.zeros(m)
-        self._target = np.full(m, p.idm.target_speed)  # nuPlan's policy keeps its last speed limit
+        # nuPlan's policy starts at the start lane's speed limit (else the default) and keeps its last one
+        lim0 = self._limit[:, 0] if m else np.zeros(0)
+        self._target = np.where(np.isfinite(lim0) & (lim0 > 0), lim0, p.idm.target_speed)
         # What the others see of each agent: its box at the start, then its projected footprint.
         self._geom = _boxes(self.current_states()[:, :3], self.lengths, self.widths)
         # Vehicles valid at the start that could not be put on a lane: they replay.
@@ -379,8 +381,16 @@ class IDMAgents:
                     & (self._chain[rows, nxt] >= 0) & ok)
             if not grow.any():
                 return
-            # nuPlan rebuilds the path from where the agent stands: it clamps to that point from now on.
-            self._start = np.where(grow, self._bounded(self.progress), self._start)
+            # nuPlan rebuilds the path from where the agent stands: it clamps to that point from now on. An
+            # agent at its path's end (no vertex beyond it) is the exception: nuPlan's trimmed path
+            # (`trim_path_up_to_progress`) is then the path's last two points, so the agent restarts at the
+            # second-to-last one, behind where it stood (reproduced: it is what nuPlan's agents do).
+            start = np.where(grow, self._bounded(self.progress), self._start)
+            for r in np.nonzero(grow & (start >= self._end))[0]:
+                s = self._s[r, :self._nv[r]]
+                inside = s[(s > self._start[r]) & (s < self._end[r])]
+                start[r] = self.progress[r] = inside[-1] if inside.size else self._start[r]
+            self._start = start
             self._route_c = np.where(grow, nxt, self._route_c)
             self._end = self._lane_end[rows, self._route_c]
 

@@ -20,18 +20,27 @@ from align2act.types import AgentType  # noqa: E402
 
 
 @pytest.mark.slow
-def test_reactive_run_through_nuplan_matches_our_simulator():
-    scenario = get_scenario("builtin/following_lane_with_lead/0")
+@pytest.mark.parametrize("sid, ego_tol", [
+    ("builtin/following_lane_with_lead/0", 1e-6),
+    # left turns: the ego of either loop within the 1e-4 m of the non-reactive runs (docs/nuplan.md)
+    # an oncoming agent whose lane's limit is above IDM's default target: nuPlan's agent starts at that limit
+    ("builtin/starting_left_turn/1", 2e-4),
+    # an oncoming agent at the very end of its first lane: nuPlan's path rebuild restarts it at the lane's
+    # second-to-last vertex, about a metre back (trim_path_up_to_progress keeps the last two points)
+    ("builtin/starting_left_turn/5", 2e-4),
+])
+def test_reactive_run_through_nuplan_matches_our_simulator(sid, ego_tol):
+    scenario = get_scenario(sid)
     ego_np, history = simulate_in_nuplan(scenario, Align2ActRulesPlanner(), "reactive")
     n = scenario.num_iterations - 1
     ours = simulate(scenario, RulesPlanner(), "reactive")
-    assert ego_np[-1, 0] - ego_np[0, 0] > 50.0  # the ego drove
+    assert np.hypot(*(ego_np[-1, :2] - ego_np[0, :2])) > 20.0  # the ego drove
     ego_gap = np.hypot(*(ego_np[:, :2] - ours.ego_states[:n, :2]).T)
-    assert ego_gap.max() < 1e-6, ego_gap.max()
+    assert ego_gap.max() < ego_tol, ego_gap.max()
 
     column = {f"agent-{int(i)}": j for j, i in enumerate(scenario.agents.ids)}
     idm = IDMAgents(scenario)
-    assert idm.idm_mask.sum() >= 3
+    assert idm.idm_mask.sum() >= 2
     worst = 0.0
     for i, sample in enumerate(history.data):
         seen = {o.track_token: o for o in sample.observation.tracked_objects.tracked_objects}
