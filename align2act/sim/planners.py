@@ -344,4 +344,22 @@ register_planner("constant_velocity", ConstantVelocityPlanner)
 register_planner("idm", IDMPlanner)
 register_planner("rules", "align2act.pipeline.rules_planner:RulesPlanner")
 register_planner("align2act", "align2act.pipeline.planner:Align2ActPlanner")
-register_planner("nuplan", "align2act.nuplan.foreign:NuplanPlanner")   # nuPlan's own planners (needs nuplan-devkit)
+
+
+def _nuplan_planner(**kwargs) -> Planner:
+    """nuPlan's own planners (`align2act.nuplan.foreign.NuplanPlanner`); without nuplan-devkit, a one-line
+    error that says how to install it (a missing optional dependency is bad input, not a bug)."""
+    import importlib.util
+
+    try:
+        found = importlib.util.find_spec("nuplan") is not None
+    except (ImportError, ValueError, AttributeError):  # e.g. sys.modules["nuplan"] = None
+        found = False
+    if not found:
+        raise ValueError("planner 'nuplan' runs nuPlan's own planners and needs nuplan-devkit, which is not on "
+                         "PyPI (README, 'Use with nuPlan')")
+    factory = importlib.import_module("align2act.nuplan.foreign").NuplanPlanner
+    return factory(**kwargs)
+
+
+register_planner("nuplan", _nuplan_planner)   # nuPlan's own planners (needs nuplan-devkit)

@@ -32,6 +32,6 @@ def test_importer_and_pipeline_import_without_devkit():
 def test_the_nuplan_planner_spec_without_devkit_names_the_fix():
     res = run("import sys; sys.modules['nuplan'] = None\n"
               "from align2act.sim.planners import get_planner\n"
-              "try:\n    get_planner('nuplan', config='idm_planner')\nexcept ImportError as e:\n    print('ERR', e)\n")
+              "try:\n    get_planner('nuplan', config='idm_planner')\nexcept ValueError as e:\n    print('ERR', e)\n")
     assert res.returncode == 0, res.stderr
     assert "ERR" in res.stdout and "nuplan-devkit" in res.stdout
