@@ -28,6 +28,7 @@ import json
 import multiprocessing
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -90,34 +91,38 @@ def _key(row: dict) -> tuple[str, str, str]:
     return row["planner"], row["mode"], row["scenario"]
 
 
+def outcome(row: dict) -> str:
+    """ran (both loops ran it), refused (both stopped on the planner) or odd (one side only failed)."""
+    nuplan_failed, ours_failed = row["failure_nuplan"] is not None, bool(row["failures_ours"])
+    return "odd" if nuplan_failed != ours_failed else ("refused" if nuplan_failed else "ran")
+
+
 def summarize(rows: list[dict]) -> str:
     lines = [f"{'planner':28s} {'mode':12s} {'n':>4s} {'both ran':>8s} {'both refused':>12s} {'one refused':>11s} "
              f"{'<= 1 cm':>7s} {'max xy m':>9s} {'median':>9s} {'CLS ours':>8s} {'on nuPlan':>9s} "
              f"{'max dCLS':>8s}"]
     for spec, mode in sorted({(r["planner"], r["mode"]) for r in rows}):
-        rs = [r for r in rows if (r["planner"], r["mode"]) == (spec, mode)]
-        ran = [r for r in rs if r["failure_nuplan"] is None and not r["failures_ours"]]
-        refused = [r for r in rs if r["failure_nuplan"] is not None and r["failures_ours"]]
-        odd = len(rs) - len(ran) - len(refused)
+        groups: dict[str, list[dict]] = {"ran": [], "refused": [], "odd": []}
+        for r in rows:
+            if (r["planner"], r["mode"]) == (spec, mode):
+                groups[outcome(r)].append(r)
+        ran, refused, odd = groups["ran"], groups["refused"], groups["odd"]
         xy = np.array([r["max_xy_m"] for r in ran])
         cls_o = np.array([r["cls_ours"] for r in ran])
         cls_n = np.array([r["cls_on_nuplan_states"] for r in ran])
         stats = (f"{xy.max():9.2e} {np.median(xy):9.2e} {cls_o.mean():8.4f} {cls_n.mean():9.4f} "
                  f"{np.abs(cls_o - cls_n).max():8.2e}") if ran else f"{'-':>9s} {'-':>9s} {'-':>8s} {'-':>9s} {'-':>8s}"
-        lines.append(f"{spec:28s} {mode:12s} {len(rs):4d} {len(ran):8d} {len(refused):12d} {odd:11d} "
-                     f"{int((xy <= STATE_TOL_M).sum()):7d} {stats}")
-        reasons: dict[str, int] = {}
-        for r in refused:
-            reasons[r["failure_nuplan"]] = reasons.get(r["failure_nuplan"], 0) + 1
-        for why, n in sorted(reasons.items(), key=lambda x: -x[1]):
+        lines.append(f"{spec:28s} {mode:12s} {len(ran) + len(refused) + len(odd):4d} {len(ran):8d} {len(refused):12d} "
+                     f"{len(odd):11d} {int((xy <= STATE_TOL_M).sum()):7d} {stats}")
+        for why, n in Counter(r["failure_nuplan"] for r in refused).most_common():
             lines.append(f"    both refused ({n}): nuPlan's loop raised {why}")
-        for r in rs:
-            if r in ran and (r["max_xy_m"] > STATE_TOL_M or abs(r["cls_ours"] - r["cls_on_nuplan_states"]) > CLS_TOL):
+        for r in ran:
+            if r["max_xy_m"] > STATE_TOL_M or abs(r["cls_ours"] - r["cls_on_nuplan_states"]) > CLS_TOL:
                 lines.append(f"    {r['scenario']}: max xy {r['max_xy_m']:.3e} m (first > 1 cm at "
                              f"{r['first_above_1cm']}), CLS {r['cls_ours']:.4f} / {r['cls_on_nuplan_states']:.4f}")
-            elif r not in ran and r not in refused:
-                lines.append(f"    {r['scenario']}: only one side failed (nuPlan: {r['failure_nuplan']}; ours: "
-                             f"{r['failures_ours']} failed steps, {r['failure_ours']})")
+        for r in odd:
+            lines.append(f"    {r['scenario']}: only one side failed (nuPlan: {r['failure_nuplan']}; ours: "
+                         f"{r['failures_ours']} failed steps, {r['failure_ours']})")
     return "\n".join(lines)
 
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from align2act.core.cache import IdentityCache
+from align2act.core.frames import wrap_scalar
 from align2act.core.jit import jit
 from align2act.core.types import STOPPED_SPEED
 
@@ -374,7 +375,6 @@ def _poses_along(s, gs, gx, gy, gh, glim, lat, dlat, poses, limits):
     at lateral offsets lat with slopes dlat (heading = the path's + atan(slope), wrapped as
     frames.wrap_angle), and the speed limit glim there (np.interp's values; a compiled loop: five
     interpolations and a dozen (K, T) numpy steps otherwise; also its reference)."""
-    two_pi = 2.0 * np.pi
     for k in range(s.shape[0]):
         for t in range(s.shape[1]):
             x = s[k, t]
@@ -385,8 +385,7 @@ def _poses_along(s, gs, gx, gy, gh, glim, lat, dlat, poses, limits):
             w = lat[k, t]
             poses[k, t, 0] = cx - w * np.sin(ch)
             poses[k, t, 1] = cy + w * np.cos(ch)
-            h = np.pi - np.mod(np.pi - (ch + np.arctan(dlat[k, t])), two_pi)
-            poses[k, t, 2] = np.pi if h == -np.pi else h
+            poses[k, t, 2] = wrap_scalar(ch + np.arctan(dlat[k, t]))
 
 
 def _rows(p: ProposalSet, r: np.ndarray) -> ProposalSet:

@@ -118,8 +118,14 @@ def _transform_poses(p, ox, oy, oh, c, s, inverse, out):
             dx, dy = x - ox, y - oy
             out[i, 0], out[i, 1] = c * dx + s * dy, -s * dx + c * dy
             h = p[i, 2] - oh
-        w = np.pi - np.mod(np.pi - h, _TWO_PI)
-        out[i, 2] = np.pi if w == -np.pi else w
+        out[i, 2] = wrap_scalar(h)
+
+
+@jit
+def wrap_scalar(angle):
+    """wrap_angle of one float in compiled code (the same arithmetic: mod can round to exactly 2 pi)."""
+    w = np.pi - np.mod(np.pi - angle, _TWO_PI)
+    return np.pi if w == -np.pi else w
 
 
 def vectors_to_frame(vectors: np.ndarray, origin: np.ndarray) -> np.ndarray:

@@ -52,29 +52,28 @@ _COMPILED_FROM = 64  # boxes; below, numpy's few calls cost less than entering t
 
 
 @jit
+def box_corners_into(x, y, cos, sin, hl, hw, out):
+    """The corners of one box (centre x, y; heading's cosine and sine; half length and width) into out (4, 2),
+    box_corners' order and arithmetic (compiled code's one box corner formula)."""
+    fx, fy, lx, ly = hl * cos, hl * sin, -hw * sin, hw * cos
+    out[0, 0], out[0, 1] = x + fx + lx, y + fy + ly
+    out[1, 0], out[1, 1] = x - fx + lx, y - fy + ly
+    out[2, 0], out[2, 1] = x - fx - lx, y - fy - ly
+    out[3, 0], out[3, 1] = x + fx - lx, y + fy - ly
+
+
+@jit
 def _corners(c, hl, hw, out):
     """box_corners of boxes c (M, 3) of one size, into out (M, 4, 2) (a compiled loop; also its reference)."""
     for i in range(c.shape[0]):
-        cos, sin = np.cos(c[i, 2]), np.sin(c[i, 2])
-        fx, fy, lx, ly = hl * cos, hl * sin, -hw * sin, hw * cos
-        x, y = c[i, 0], c[i, 1]
-        out[i, 0, 0], out[i, 0, 1] = x + fx + lx, y + fy + ly
-        out[i, 1, 0], out[i, 1, 1] = x - fx + lx, y - fy + ly
-        out[i, 2, 0], out[i, 2, 1] = x - fx - lx, y - fy - ly
-        out[i, 3, 0], out[i, 3, 1] = x + fx - lx, y + fy - ly
+        box_corners_into(c[i, 0], c[i, 1], np.cos(c[i, 2]), np.sin(c[i, 2]), hl, hw, out[i])
 
 
 @jit
 def _corners_sized(c, hl, hw, out):
     """box_corners of boxes c (M, 3) with half sizes hl, hw (M,), into out (M, 4, 2) (_corners' arithmetic)."""
     for i in range(c.shape[0]):
-        cos, sin = np.cos(c[i, 2]), np.sin(c[i, 2])
-        fx, fy, lx, ly = hl[i] * cos, hl[i] * sin, -hw[i] * sin, hw[i] * cos
-        x, y = c[i, 0], c[i, 1]
-        out[i, 0, 0], out[i, 0, 1] = x + fx + lx, y + fy + ly
-        out[i, 1, 0], out[i, 1, 1] = x - fx + lx, y - fy + ly
-        out[i, 2, 0], out[i, 2, 1] = x - fx - lx, y - fy - ly
-        out[i, 3, 0], out[i, 3, 1] = x + fx - lx, y + fy - ly
+        box_corners_into(c[i, 0], c[i, 1], np.cos(c[i, 2]), np.sin(c[i, 2]), hl[i], hw[i], out[i])
 
 
 def ego_footprints(poses: np.ndarray, offset: float, length: float, width: float):

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from align2act.core.geometry import box_corners_into
 from align2act.core.jit import jit
 
 from ..geometry import _box_distance, box_corners, box_distance
@@ -157,13 +158,8 @@ def _exact(ec, ecor, hl_e, hw_e, ac, acor, sizes, n, t, buf):
     cos, sin = np.cos(ac[n, t, 2]), np.sin(ac[n, t, 2])
     if acor.shape[0]:
         corners = acor[n, t]
-    else:   # as geometry._corners_sized
-        fx, fy, lx, ly = hl * cos, hl * sin, -hw * sin, hw * cos
-        x, y = ac[n, t, 0], ac[n, t, 1]
-        buf[0, 0], buf[0, 1] = x + fx + lx, y + fy + ly
-        buf[1, 0], buf[1, 1] = x - fx + lx, y - fy + ly
-        buf[2, 0], buf[2, 1] = x - fx - lx, y - fy - ly
-        buf[3, 0], buf[3, 1] = x + fx - lx, y + fy - ly
+    else:
+        box_corners_into(ac[n, t, 0], ac[n, t, 1], cos, sin, hl, hw, buf)
         corners = buf
     return _box_distance(ecor[t], ec[t, 0], ec[t, 1], np.cos(ec[t, 2]), np.sin(ec[t, 2]), hl_e, hw_e, corners,
                          ac[n, t, 0], ac[n, t, 1], cos, sin, hl, hw)
