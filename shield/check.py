@@ -40,10 +40,9 @@ _DEFAULT_TIMES = 0.1 * np.arange(1, 81)
 _EMPTY_MAP = Map()
 
 
-def _times_key(times: np.ndarray) -> tuple:
-    """A query time grid's key in the per-step caches (its size, ends and sum)."""
-    return (times.size, float(times[0]) if times.size else 0.0, float(times[-1]) if times.size else 0.0,
-            float(times.sum()))
+def _times_key(times: np.ndarray) -> bytes:
+    """A query time grid's key in the per-step caches (its values, as float64 bytes)."""
+    return np.asarray(times, dtype=np.float64).tobytes()
 
 
 class PreparedScene:
@@ -106,6 +105,7 @@ class PreparedScene:
         map_ = map_ if map_ is not None else _EMPTY_MAP
         self.route_xy = self.route_limits = None
         self._route_s = None
+        self._uniform_limit: bool | None = None
         if map_.route is not None and np.asarray(map_.route.centerline).shape[0] >= 2:
             self.route_xy = np.asarray(map_.route.centerline, float)
             self.route_limits = np.asarray(map_.route.speed_limits, float).reshape(-1)
@@ -141,7 +141,7 @@ class PreparedScene:
     def agent_footprints(self, times: np.ndarray):
         """At the given times (cached per times array, as agents_at): the agents' footprint corners (N, T, 4, 2)
         and the cosine and sine of their headings (N, T)."""
-        key = ("footprints",) + _times_key(times)
+        key = ("footprints", _times_key(times))
         hit = self._agents_cache.get(key)
         if hit is None:
             ac, _ = self.agents_at(times)
@@ -198,6 +198,11 @@ class PreparedScene:
     def speed_limits_at(self, xy: np.ndarray) -> np.ndarray:
         if self.route_xy is None:
             return np.full(xy.shape[0], np.nan)
+        if self._uniform_limit is None:  # one limit along the whole route: known once per step, not per call
+            lim = self.route_limits
+            self._uniform_limit = bool(lim.size and (lim == lim[0]).all())
+        if self._uniform_limit:
+            return np.full(xy.shape[0], self.route_limits[0])
         return limits_at(xy, self.route_xy, self.route_limits)
 
 

@@ -47,21 +47,34 @@ def interp_predictions(boxes: np.ndarray, valid: np.ndarray, pred_times: np.ndar
         return np.zeros((n, times.size, 3)), np.zeros((n, times.size), bool)
     if h == 1:
         return np.repeat(boxes, times.size, axis=1), np.repeat(valid, times.size, axis=1)
-    step = float(pred_times[1] - pred_times[0])
-    if step > 0:
-        # fast path: query times on the (uniform) prediction grid -> plain indexing, no interpolation
-        q = (times - pred_times[0]) / step
-        qi = np.rint(q).astype(int)
-        if qi.size and qi.min() >= 0 and qi.max() < h and np.abs(q - qi).max() < 1e-6 and \
-                np.abs(pred_times[qi] - times).max() < 1e-6 * max(step, 1.0):
-            return boxes[:, qi], valid[:, qi]
-    step = _median_step(np.ascontiguousarray(pred_times, dtype=float).tobytes())
     times = np.ascontiguousarray(times, dtype=float)
+    pred_key = np.ascontiguousarray(pred_times, dtype=float).tobytes()
+    qi = _grid_indices(times.tobytes(), pred_key)
+    if qi is not None:  # query times on the (uniform) prediction grid -> plain indexing, no interpolation
+        return boxes[:, qi], valid[:, qi]
+    step = _median_step(pred_key)
     out = np.empty((n, times.size, 3))
     ok = np.empty((n, times.size), np.bool_)
     _interp_boxes(np.ascontiguousarray(boxes, dtype=float), np.ascontiguousarray(valid, dtype=np.bool_),
                   np.ascontiguousarray(pred_times, dtype=float), times, step, out, ok)
     return out, ok
+
+
+@functools.lru_cache(maxsize=64)
+def _grid_indices(times_key: bytes, pred_key: bytes) -> np.ndarray | None:
+    """The prediction-grid index of each query time (as bytes), or None when a time is not on the grid (or the
+    grid is not increasing at its start). Both grids repeat at every step of a run: decided once per pair."""
+    times, pred_times = np.frombuffer(times_key, dtype=np.float64), np.frombuffer(pred_key, dtype=np.float64)
+    step = float(pred_times[1] - pred_times[0])
+    if step <= 0 or times.size == 0:
+        return None
+    q = (times - pred_times[0]) / step
+    qi = np.rint(q).astype(int)
+    if qi.min() >= 0 and qi.max() < pred_times.size and np.abs(q - qi).max() < 1e-6 and \
+            np.abs(pred_times[qi] - times).max() < 1e-6 * max(step, 1.0):
+        qi.flags.writeable = False
+        return qi
+    return None
 
 
 @functools.lru_cache(maxsize=16)

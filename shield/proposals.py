@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -282,11 +283,11 @@ def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray |
     gs, gxy, gh, glim, lat0 = _base_route(prep, length, cfg)
     passing = _pass_offsets(prep, cfgs, lat0)
     offs_c = [np.concatenate([offs, passing]) if c.proposals.pass_blocked else offs for c in cfgs]  # per set
-    slope0 = float(np.clip(np.tan(wrap_angle(prep.pose0[2] - gh[0])), -0.5, 0.5))
+    slope0 = min(max(float(np.tan(wrap_angle(prep.pose0[2] - gh[0]))), -0.5), 0.5)   # np.clip's value
     s_blend_all = np.concatenate([_blend_lengths(o, lat0, prep.v0, c.proposals, slope0)
                                   for o, c in zip(offs_c, cfgs)])
     # the distinct groups (offset, blend length) of all sets; a candidate is a group x a speed fraction
-    first = np.cumsum([0] + [o.size for o in offs_c])
+    first = list(itertools.accumulate([o.size for o in offs_c], initial=0))
     index: dict[tuple[float, float], int] = {}
     inv = np.array([index.setdefault(key, len(index))
                     for key in zip(np.concatenate(offs_c).tolist(), s_blend_all.tolist())], np.int64)
@@ -302,7 +303,7 @@ def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray |
     vcap = curve_speed_cap(gs, gh, pc.curve_lat_accel, cfg.yaw_rate_max * pc.curve_yaw_fraction,
                            pc.curve_decel)
     target = np.minimum(glim, vcap)
-    if np.all(glim == glim[0]) and not np.isfinite(vcap).any():
+    if _uniform_uncapped(glim, vcap):
         v_target = f * glim[0]
     else:  # fractions of the legal limit, never above what the curvature ahead allows
         v_target = SpeedTarget(f, gs, glim, 0.0, gs, target)
@@ -318,6 +319,19 @@ def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray |
     distinct = ProposalSet(out_t[cols], poses, v_out[:, cols], a_out[:, cols], d, f, limits, s_out[:, cols],
                            lat0)   # route_s: progress
     return [_rows(distinct, r) for r in rows], distinct, rows, full
+
+
+@jit
+def _uniform_uncapped(limits, cap):
+    """np.all(limits == limits[0]) and not np.isfinite(cap).any(): one limit along the base path and no curve
+    below it (a compiled loop; numpy's form is its reference)."""
+    for i in range(limits.shape[0]):
+        if not limits[i] == limits[0]:
+            return False
+    for i in range(cap.shape[0]):
+        if np.isfinite(cap[i]):
+            return False
+    return True
 
 
 @dataclass(frozen=True)
@@ -389,6 +403,8 @@ def _poses_along(s, gs, gx, gy, gh, glim, lat, dlat, poses, limits):
 
 
 def _rows(p: ProposalSet, r: np.ndarray) -> ProposalSet:
+    if r.size == p.poses.shape[0] and np.array_equal(r, np.arange(r.size)):
+        return p   # the set is every distinct candidate, in order (no pass, or both sets pass alike)
     return ProposalSet(p.times, p.poses[r], p.speeds[r], p.accels[r], p.lateral_offsets[r], p.speed_fractions[r],
                        p.limits[r], p.route_s[r], p.lateral_start)
 
@@ -600,15 +616,57 @@ def _comfort(accel, jerk, yaw_rate, accel_max, decel_max, jerk_max, yaw_rate_max
 def _combine(pc, gate, ttc, speed_score, comfort, distance, ref) -> Scores:
     """Scores from the terms: gates x the weighted mean of progress (distance / ref, clipped), TTC, speed
     limit and comfort."""
-    progress = np.minimum(np.maximum(distance / ref, 0.0), 1.0)   # np.clip's values, without its overhead
+    k = gate.shape[0]
+    total, progress = np.empty(k), np.empty(k)
     wsum = pc.weight_progress + pc.weight_ttc + pc.weight_speed_limit + pc.weight_comfort
-    total = gate * (pc.weight_progress * progress + pc.weight_ttc * ttc + pc.weight_speed_limit * speed_score
-                    + pc.weight_comfort * comfort) / wsum
+    _combine_into(np.ascontiguousarray(gate, float), np.ascontiguousarray(ttc, float),
+                  np.ascontiguousarray(speed_score, float), np.ascontiguousarray(comfort, float),
+                  np.ascontiguousarray(distance, float), float(ref), float(pc.weight_progress), float(pc.weight_ttc),
+                  float(pc.weight_speed_limit), float(pc.weight_comfort), float(wsum), total, progress)
     return Scores(total, gate, progress, ttc, speed_score, comfort, distance)
 
 
+@jit
+def _combine_into(gate, ttc, speed_score, comfort, distance, ref, wp, wt, ws, wc, wsum, total, progress):
+    """_combine's arithmetic per candidate, in numpy's order (a compiled loop: ~10 array calls per scoring
+    otherwise): progress = distance / ref clipped to [0, 1] (nan kept, as np.minimum / np.maximum do)."""
+    for k in range(gate.shape[0]):
+        p = distance[k] / ref
+        if p < 0.0:
+            p = 0.0
+        if p > 1.0:
+            p = 1.0
+        progress[k] = p
+        total[k] = gate[k] * (wp * p + wt * ttc[k] + ws * speed_score[k] + wc * comfort[k]) / wsum
+
+
 def _reference(distance: np.ndarray, ok: np.ndarray) -> float:
-    return float(distance[ok].max()) if ok.any() else float(distance.max(initial=0.0))
+    """The best progress among the candidates `ok` (all of them, and at least 0, when none is)."""
+    return _reference_of(np.ascontiguousarray(distance, float), np.ascontiguousarray(ok, np.bool_))
+
+
+@jit
+def _reference_of(distance, ok):
+    """float(distance[ok].max()) if ok.any() else float(distance.max(initial=0.0)), nan as numpy's max (a
+    compiled loop; numpy's form is its reference)."""
+    n_ok, best, nan = 0, -np.inf, False
+    for k in range(distance.shape[0]):
+        if ok[k]:
+            n_ok += 1
+            d = distance[k]
+            if d != d:
+                nan = True
+            elif d > best:
+                best = d
+    if n_ok == 0:
+        best = 0.0
+        for k in range(distance.shape[0]):
+            d = distance[k]
+            if d != d:
+                nan = True
+            elif d > best:
+                best = d
+    return np.nan if nan else best
 
 
 def plan_with_rules(ego: EgoSpec, map_: Map | None = None, agents: AgentPredictions | None = None,
@@ -650,15 +708,35 @@ def plan_with_rules_multi(prep: PreparedScene, cfgs: list[ShieldConfig],
 def _score_subset(times: np.ndarray) -> np.ndarray:
     # scored at 0.2 s (every other pose at the default 0.1 s): the candidates are smooth rollouts, and the
     # scorer's cost is proportional to the samples
-    return np.arange(times.size - 1, -1, -2)[::-1] if times.size > 40 else np.arange(times.size)
+    return _subset_of(times.size)
+
+
+@functools.lru_cache(maxsize=8)
+def _subset_of(n: int) -> np.ndarray:
+    idx = np.arange(n - 1, -1, -2)[::-1].copy() if n > 40 else np.arange(n)
+    idx.flags.writeable = False
+    return idx
 
 
 def _best_index(cand: ProposalSet, cfg: ShieldConfig, sc: Scores) -> int:
     # ties (e.g. every candidate gated to 0) go to the slowest centre-lane one: the safest
     # an offset from the centerline must earn its place: it wins only by more than center_preference
-    key = sc.total - cfg.proposals.center_preference * np.abs(cand.lateral_offsets) - \
-        (sc.total <= 0) * cand.speed_fractions
-    return int(np.argmax(key))
+    return int(_best_of(np.ascontiguousarray(sc.total, float), np.ascontiguousarray(cand.lateral_offsets, float),
+                        np.ascontiguousarray(cand.speed_fractions, float), float(cfg.proposals.center_preference)))
+
+
+@jit
+def _best_of(total, lateral, fractions, center_preference):
+    """np.argmax(total - center_preference * |lateral| - (total <= 0) * fractions): the first maximum, or the
+    first nan (a compiled loop; numpy's form is its reference)."""
+    best_i, best = 0, 0.0
+    for k in range(total.shape[0]):
+        v = total[k] - center_preference * abs(lateral[k]) - (1.0 if total[k] <= 0 else 0.0) * fractions[k]
+        if v != v:
+            return k
+        if k == 0 or v > best:
+            best_i, best = k, v
+    return best_i
 
 
 def _best(prep: PreparedScene, cand: ProposalSet, cfg: ShieldConfig, sc: Scores | None = None) -> RulePlan:

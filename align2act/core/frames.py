@@ -22,13 +22,20 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
     if isinstance(angle, float):
         w = math.pi - (math.pi - float(angle)) % _TWO_PI
         return math.pi if w == -math.pi else w
-    wrapped = np.pi - np.mod(np.pi - np.asarray(angle, dtype=np.float64), _TWO_PI)
-    if wrapped.ndim == 0:
-        w = float(wrapped)
+    a = np.asarray(angle, dtype=np.float64)
+    if a.ndim == 0:
+        w = math.pi - (math.pi - float(a)) % _TWO_PI
         return math.pi if w == -math.pi else w
+    out = np.empty(a.shape)
+    _wrap_into(a.reshape(-1), out.reshape(-1))   # one compiled pass (numpy's form: 4 calls, ~8 us on 16 values)
+    return out
+
+
+def _wrap_reference(angle: np.ndarray) -> np.ndarray:
+    """wrap_angle's array path in numpy (the compiled pass's reference in the tests)."""
+    wrapped = np.pi - np.mod(np.pi - np.asarray(angle, dtype=np.float64), _TWO_PI)
     # mod can round up to exactly 2 pi, which would give -pi
-    edge = wrapped == -np.pi
-    return np.where(edge, np.pi, wrapped) if edge.any() else wrapped
+    return np.where(wrapped == -np.pi, np.pi, wrapped)
 
 
 def unwrap(angles: np.ndarray) -> np.ndarray:
@@ -119,6 +126,12 @@ def _transform_poses(p, ox, oy, oh, c, s, inverse, out):
             out[i, 0], out[i, 1] = c * dx + s * dy, -s * dx + c * dy
             h = p[i, 2] - oh
         out[i, 2] = wrap_scalar(h)
+
+
+@jit
+def _wrap_into(a, out):
+    for i in range(a.size):
+        out[i] = wrap_scalar(a[i])
 
 
 @jit

@@ -82,3 +82,22 @@ def test_pose_transforms_are_the_point_transforms_and_wrap_angle_bit_for_bit():
         np.testing.assert_array_equal(back.reshape(-1, 3)[:, :2], frames.points_from_frame(local[:, :2], origin))
         np.testing.assert_array_equal(back.reshape(-1, 3)[:, 2], frames.wrap_angle(local[:, 2] + origin[2]))
     assert frames.poses_to_frame(np.array([1.0, 2.0, 0.5]), np.zeros(3)).shape == (3,)
+
+
+def test_wrap_angle_compiled_pass_equals_numpys_form_bit_for_bit():
+    # the array path is one compiled pass; numpy's np.mod form is its reference (edges: mod rounding up to 2 pi,
+    # exactly +-pi, multiples of 2 pi, large values, nan), in any shape and memory layout
+    from align2act.core.frames import _wrap_reference, wrap_angle
+
+    rng = np.random.default_rng(7)
+    a = np.concatenate([rng.uniform(-50, 50, 2000), rng.normal(0, 1e6, 200),
+                        [np.pi, -np.pi, 3 * np.pi, -3 * np.pi, 2 * np.pi, 0.0, -0.0, np.nextafter(-np.pi, 0),
+                         np.nextafter(np.pi, 4), -1e-300, np.nan]])
+    np.testing.assert_array_equal(wrap_angle(a), _wrap_reference(a))
+    grid = a[:2200].reshape(44, 50)
+    for view in (grid, grid.T, grid[::3, 1::2]):
+        out = wrap_angle(view)
+        assert out.shape == view.shape
+        np.testing.assert_array_equal(out, _wrap_reference(view))
+    assert wrap_angle(np.zeros(0)).shape == (0,)
+    assert isinstance(wrap_angle(np.float64(7.0)), float) and wrap_angle(np.float64(7.0)) == _wrap_reference(7.0)

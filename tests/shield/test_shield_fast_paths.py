@@ -553,3 +553,63 @@ def test_obstacle_upsampling_equals_its_numpy_expression():
     out = np.empty((7, 41))
     _upsample(x, i0, i1, u, out)
     assert np.array_equal(out, x[:, i0] + u * (x[:, i1] - x[:, i0]))
+
+
+def _scorer_columns(rng, k):
+    """Score terms as the scorer makes them, with the edges the compiled passes must keep: zero gates, ties,
+    progress beyond the reference and behind the ego, nan."""
+    gate = rng.choice([0.0, 0.5, 1.0], k)
+    ttc, comfort = rng.choice([0.0, 1.0], k), rng.choice([0.0, 1.0], k)
+    speed = rng.uniform(0, 1, k)
+    distance = rng.uniform(-5, 80, k)
+    distance[: k // 4] = distance[0]                      # ties
+    return gate, ttc, speed, comfort, distance
+
+
+def test_scorer_combination_passes_equal_their_numpy_form():
+    # _combine, _reference and _best_index as compiled loops: the same totals, progress, reference and chosen
+    # candidate as numpy's expressions, bit for bit (the closed loop is compared bit for bit)
+    from shield.config import ShieldConfig
+    from shield.proposals import _best_of, _combine, _reference
+
+    pc = ShieldConfig().proposals
+    rng = np.random.default_rng(11)
+    for k in (1, 2, 7, 45):
+        gate, ttc, speed, comfort, distance = _scorer_columns(rng, k)
+        for dist in (distance, np.where(rng.uniform(size=k) < 0.2, np.nan, distance)):
+            ok = gate > 0
+            want_ref = float(dist[ok].max()) if ok.any() else float(dist.max(initial=0.0))
+            for mask in (ok, np.zeros(k, bool)):
+                want = float(dist[mask].max()) if mask.any() else float(dist.max(initial=0.0))
+                got = _reference(dist, mask)
+                assert (np.isnan(want) and np.isnan(got)) or got == want
+            ref = max(want_ref, 1.0) if not np.isnan(want_ref) else want_ref
+            sc = _combine(pc, gate, ttc, speed, comfort, dist, ref)
+            progress = np.minimum(np.maximum(dist / ref, 0.0), 1.0)
+            wsum = pc.weight_progress + pc.weight_ttc + pc.weight_speed_limit + pc.weight_comfort
+            total = gate * (pc.weight_progress * progress + pc.weight_ttc * ttc + pc.weight_speed_limit * speed
+                            + pc.weight_comfort * comfort) / wsum
+            np.testing.assert_array_equal(sc.progress, progress)
+            np.testing.assert_array_equal(sc.total, total)
+            lat = rng.choice([0.0, -1.5, 1.5, 3.5], k)
+            frac = rng.choice([0.2, 0.6, 1.0], k)
+            for t in (sc.total, np.zeros(k), np.where(rng.uniform(size=k) < 0.3, np.nan, sc.total)):
+                key = t - pc.center_preference * np.abs(lat) - (t <= 0) * frac
+                assert _best_of(t, lat, frac, pc.center_preference) == int(np.argmax(key))
+
+
+def test_uniform_limit_and_grid_index_shortcuts_equal_their_definitions():
+    from shield.motion import _grid_indices
+    from shield.proposals import _uniform_uncapped
+
+    for lim, cap in ((np.full(9, 13.4), np.full(9, np.inf)), (np.full(9, 13.4), np.r_[np.full(8, np.inf), 9.0]),
+                     (np.r_[np.full(8, 13.4), 8.9], np.full(9, np.inf)), (np.full(3, np.nan), np.full(3, np.inf)),
+                     (np.array([5.0]), np.array([np.nan]))):
+        assert _uniform_uncapped(lim, cap) == bool(np.all(lim == lim[0]) and not np.isfinite(cap).any())
+    pt = np.concatenate([[0.0], 0.1 * np.arange(1, 81)])       # the adapter's grid: now, then the predictions
+    for t, on in ((0.5 * np.arange(1, 17), True), (0.1 * np.arange(81), True), (0.5 * np.arange(1, 17) + 1e-4, False),
+                  (np.array([8.5]), False), (np.array([-0.1]), False)):
+        qi = _grid_indices(t.tobytes(), pt.tobytes())
+        assert (qi is not None) == on
+        if on:
+            assert np.abs(pt[qi] - t).max() < 1e-9 and not qi.flags.writeable
