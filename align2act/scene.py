@@ -284,9 +284,16 @@ class Route:
     def project(self, point: np.ndarray) -> tuple[float, float]:
         """Arc length along the route and signed lateral offset (left positive) of a point `(2,)`: the nearest
         point of the centerline itself (no extension past its ends), the offset measured to that point."""
-        s, lat, _ = project_to_polyline(np.asarray(point, dtype=np.float64)[None, :2], self.centerline[:, :2],
-                                        self.arclength, ends="clamp", lateral="foot")
-        return float(s[0]), float(lat[0])
+        p = np.asarray(point, dtype=np.float64)[:2]
+        key = p.tobytes()
+        last = self.__dict__.get("_last_projection")
+        if last is not None and last[0] == key:   # the ego's own position: asked by several stages per step
+            return last[1]
+        s, lat, _ = project_to_polyline(p[None], self.centerline[:, :2], self.arclength, ends="clamp",
+                                        lateral="foot")
+        out = (float(s[0]), float(lat[0]))
+        self.__dict__["_last_projection"] = (key, out)
+        return out
 
 
 @dataclass

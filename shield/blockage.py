@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from align2act.core.jit import jit
+
 from .geometry import interpolate_polyline, project_to_polyline, wrap_angle
 from .types import AgentType
 
@@ -43,8 +45,37 @@ class Blockage:
 
 
 def standing_still(prep, max_motion: float) -> np.ndarray:
-    """(N,) bool: agents valid now whose predicted box centre never moves `max_motion` m from where it is."""
+    """(N,) bool: agents valid now whose predicted box centre never moves `max_motion` m from where it is
+    (once per step and threshold: the blockage and the occluders both ask)."""
+    found = getattr(prep, "_found", None)
+    key = ("standing_still", float(max_motion))
+    if found is not None and key in found:
+        return found[key]
     boxes, valid = prep.agent_boxes, prep.agent_valid
+    out = np.zeros(boxes.shape[0], np.bool_)
+    if boxes.shape[0] and boxes.shape[1]:
+        _standing_still(np.ascontiguousarray(boxes, dtype=np.float64), np.ascontiguousarray(valid, dtype=np.bool_),
+                        float(max_motion), out)
+    out.flags.writeable = False
+    if found is not None:
+        found[key] = out
+    return out
+
+
+@jit
+def _standing_still(boxes, valid, max_motion, out):
+    """standing_still per agent: valid now, and the largest displacement over its valid samples (nan kept, as
+    numpy's max) under max_motion (a compiled loop; `_standing_still_reference` is its numpy form)."""
+    for n in range(boxes.shape[0]):
+        moved = 0.0
+        for h in range(boxes.shape[1]):
+            d = np.hypot(boxes[n, h, 0] - boxes[n, 0, 0], boxes[n, h, 1] - boxes[n, 0, 1]) if valid[n, h] else 0.0
+            if d != d or d > moved:
+                moved = d if moved == moved else moved
+        out[n] = valid[n, 0] and moved < max_motion
+
+
+def _standing_still_reference(boxes: np.ndarray, valid: np.ndarray, max_motion: float) -> np.ndarray:
     moved = np.where(valid, np.hypot(boxes[..., 0] - boxes[:, :1, 0], boxes[..., 1] - boxes[:, :1, 1]), 0.0)
     return valid[:, 0] & (moved.max(axis=1) < max_motion)
 
@@ -67,8 +98,8 @@ def on_route(prep, idx: np.ndarray) -> OnRoute:
     s, lat, _ = project_to_polyline(now[:, :2], prep.route_xy, prep.route_s)
     dh = wrap_angle(now[:, 2] - interpolate_polyline(prep.route_xy, prep.route_s, s)[1])
     hl, hw = 0.5 * prep.agent_sizes[idx, 0], 0.5 * prep.agent_sizes[idx, 1]
-    return OnRoute(s - prep.ego_route_s, lat, dh, hl * np.abs(np.cos(dh)) + hw * np.abs(np.sin(dh)),
-                   hl * np.abs(np.sin(dh)) + hw * np.abs(np.cos(dh)))
+    c, sn = np.abs(np.cos(dh)), np.abs(np.sin(dh))
+    return OnRoute(s - prep.ego_route_s, lat, dh, hl * c + hw * sn, hl * sn + hw * c)
 
 
 def find_blockage(prep, cfg) -> Blockage | None:

@@ -96,12 +96,12 @@ class PathObstacles:
         tc, tq, i0, i1, u = _coarse_steps(f, dt)
         ac, av = prep.agents_at(tq)                                              # (N, C, 3)
         # agents far from the path's bounding box cannot be obstacles
-        lo, hi = path.xy.min(0), path.xy.max(0)
-        r = (0.5 * np.hypot(prep.agent_sizes[:, 0], prep.agent_sizes[:, 1]) + self.half_w + 3.0)[:, None]
+        r = 0.5 * np.hypot(prep.agent_sizes[:, 0], prep.agent_sizes[:, 1]) + self.half_w + 3.0
         r = r + np.abs(group_lateral).max() if group_lateral is not None and group_lateral.size else r
-        near = av & (ac[..., 0] > lo[0] - r) & (ac[..., 0] < hi[0] + r) & \
-            (ac[..., 1] > lo[1] - r) & (ac[..., 1] < hi[1] + r)
-        keep = np.nonzero(near.any(axis=1))[0]
+        near = np.empty(ac.shape[0], np.bool_)
+        _near_box(np.ascontiguousarray(path.xy, dtype=float), np.ascontiguousarray(ac), np.ascontiguousarray(av),
+                  np.ascontiguousarray(r, dtype=float), near)
+        keep = np.nonzero(near)[0]
         if keep.size == 0:
             return
         ac, av, sizes = ac[keep], av[keep], prep.agent_sizes[keep]
@@ -155,6 +155,35 @@ class PathObstacles:
                             path.cum_s, gl, self.half_w, int(round(pc.lookahead_vru / dt)),
                             int(round(pc.lookahead_vehicle / dt)), self.lead_lo, self.lead_c)
         self.n = n
+
+
+@jit
+def _near_box(xy, ac, av, r, out):
+    """out (N,): agent n is, at some valid coarse time, within r[n] of the path's bounding box (xy (S, 2);
+    ac (N, C, 3), av (N, C)) — `_near_box_reference`'s comparisons in one compiled pass."""
+    lo0, lo1, hi0, hi1 = xy[0, 0], xy[0, 1], xy[0, 0], xy[0, 1]
+    for i in range(xy.shape[0]):   # the box as numpy's min / max: a nan anywhere makes it nan
+        x, y = xy[i, 0], xy[i, 1]
+        lo0 = x if x != x or x < lo0 else lo0
+        hi0 = x if x != x or x > hi0 else hi0
+        lo1 = y if y != y or y < lo1 else lo1
+        hi1 = y if y != y or y > hi1 else hi1
+    for n in range(ac.shape[0]):
+        hit = False
+        for c in range(ac.shape[1]):
+            if av[n, c] and ac[n, c, 0] > lo0 - r[n] and ac[n, c, 0] < hi0 + r[n] and \
+                    ac[n, c, 1] > lo1 - r[n] and ac[n, c, 1] < hi1 + r[n]:
+                hit = True
+                break
+        out[n] = hit
+
+
+def _near_box_reference(xy, ac, av, r):
+    lo, hi = xy.min(0), xy.max(0)
+    r = r[:, None]
+    near = av & (ac[..., 0] > lo[0] - r) & (ac[..., 0] < hi[0] + r) & \
+        (ac[..., 1] > lo[1] - r) & (ac[..., 1] < hi[1] + r)
+    return near.any(axis=1)
 
 
 @jit

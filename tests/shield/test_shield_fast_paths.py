@@ -613,3 +613,31 @@ def test_uniform_limit_and_grid_index_shortcuts_equal_their_definitions():
         assert (qi is not None) == on
         if on:
             assert np.abs(pt[qi] - t).max() < 1e-9 and not qi.flags.writeable
+
+
+def test_standing_still_pass_equals_its_numpy_form():
+    from shield.blockage import _standing_still, _standing_still_reference
+
+    rng = np.random.default_rng(4)
+    boxes = np.cumsum(rng.normal(0, 0.05, (40, 17, 3)), axis=1)
+    boxes[::5] *= 20.0                                   # some move
+    boxes[3, 7, 0] = np.nan                              # a missing sample that is still marked valid
+    valid = rng.uniform(size=(40, 17)) > 0.1
+    for thr in (0.2, 0.5, 3.0):
+        out = np.zeros(40, bool)
+        _standing_still(boxes, valid, thr, out)
+        np.testing.assert_array_equal(out, _standing_still_reference(boxes, valid, thr))
+
+
+def test_path_box_filter_equals_its_numpy_form():
+    from shield.longitudinal import _near_box, _near_box_reference
+
+    rng = np.random.default_rng(9)
+    xy = np.cumsum(rng.uniform(0.5, 1.5, (60, 2)), axis=0)
+    ac = rng.uniform(-20, 100, (30, 9, 3))
+    av = rng.uniform(size=(30, 9)) > 0.2
+    r = rng.uniform(2, 8, 30)
+    for path in (xy, xy[:2], np.vstack([xy, [[np.nan, 3.0]]])):
+        out = np.empty(30, bool)
+        _near_box(path, ac, av, r, out)
+        np.testing.assert_array_equal(out, _near_box_reference(path, ac, av, r))
