@@ -286,9 +286,9 @@ def any_beyond(area, pts: np.ndarray, tolerance: float) -> np.ndarray:
     if flat.shape[0] == 0:
         return np.zeros(k, bool)
     dec = _cell_grid(area, tolerance).beyond(flat).reshape(k, -1)
-    out = (dec == 1).any(axis=1)
-    ask = (dec == 2) & ~out[:, None]
-    if ask.any():
+    out = np.empty(k, np.bool_)
+    if _rows_beyond(dec, out):   # some row has undecided points and none decided beyond
+        ask = (dec == 2) & ~out[:, None]
         idx = np.nonzero(ask.reshape(-1))[0]
         hit = np.zeros(flat.shape[0], bool)
         hit[idx] = outside_distances_exact(area, flat[idx], tolerance) > tolerance
@@ -356,6 +356,50 @@ def _prepare_boundaries(boundaries: Sequence) -> tuple:
     return np.concatenate(segs), np.concatenate(flags), np.concatenate(bid)
 
 
+@jit
+def _rows_beyond(dec, out):
+    """out (K,) = (dec == 1).any(axis=1) for dec (K, P) int8; returns ((dec == 2) & ~out[:, None]).any()."""
+    ask = False
+    for k in range(dec.shape[0]):
+        beyond, unknown = False, False
+        for p in range(dec.shape[1]):
+            if dec[k, p] == 1:
+                beyond = True
+                break
+            unknown |= dec[k, p] == 2
+        out[k] = beyond
+        ask |= unknown and not beyond
+    return ask
+
+
+@jit
+def _segments_near(c, segments, pad, out):
+    """out (Q,): a segment's bounding box overlaps the points' box (c (T, 2)) grown by `pad` — the numpy form
+    `_segments_near_reference` in one compiled pass (min / max with numpy's nan propagation)."""
+    lo0, lo1, hi0, hi1 = c[0, 0], c[0, 1], c[0, 0], c[0, 1]
+    for i in range(c.shape[0]):
+        x, y = c[i, 0], c[i, 1]
+        lo0 = x if x != x or x < lo0 else lo0
+        hi0 = x if x != x or x > hi0 else hi0
+        lo1 = y if y != y or y < lo1 else lo1
+        hi1 = y if y != y or y > hi1 else hi1
+    lo0, lo1, hi0, hi1 = lo0 - pad, lo1 - pad, hi0 + pad, hi1 + pad
+    for q in range(segments.shape[0]):
+        x0, y0, x1, y1 = segments[q, 0, 0], segments[q, 0, 1], segments[q, 1, 0], segments[q, 1, 1]
+        xmax = x0 if x0 >= x1 or x0 != x0 else x1   # np.maximum / np.minimum, nan kept
+        xmin = x0 if x0 <= x1 or x0 != x0 else x1
+        ymax = y0 if y0 >= y1 or y0 != y0 else y1
+        ymin = y0 if y0 <= y1 or y0 != y0 else y1
+        out[q] = xmax >= lo0 and xmin <= hi0 and ymax >= lo1 and ymin <= hi1
+
+
+def _segments_near_reference(c: np.ndarray, segments: np.ndarray, pad: float) -> np.ndarray:
+    lo, hi = c.min(0) - pad, c.max(0) + pad
+    x0, y0, x1, y1 = segments[:, 0, 0], segments[:, 0, 1], segments[:, 1, 0], segments[:, 1, 1]
+    return (np.maximum(x0, x1) >= lo[0]) & (np.minimum(x0, x1) <= hi[0]) & \
+        (np.maximum(y0, y1) >= lo[1]) & (np.minimum(y0, y1) <= hi[1])
+
+
 _ALLOWED = {Maneuver.CHANGE_LANE_LEFT: (True, False), Maneuver.CHANGE_LANE_RIGHT: (False, True),
             Maneuver.TURN_LEFT: (True, True), Maneuver.TURN_RIGHT: (True, True)}
 
@@ -371,10 +415,9 @@ def lane_boundary_rule(times: np.ndarray, centers: np.ndarray, segments: np.ndar
     if segments.shape[0] == 0 or times.size == 0:
         return []
     c = centers[:, :2]
-    lo, hi = c.min(0) - 1.0, c.max(0) + 1.0
-    x0, y0, x1, y1 = segments[:, 0, 0], segments[:, 0, 1], segments[:, 1, 0], segments[:, 1, 1]
-    keep = np.nonzero((np.maximum(x0, x1) >= lo[0]) & (np.minimum(x0, x1) <= hi[0]) &
-                      (np.maximum(y0, y1) >= lo[1]) & (np.minimum(y0, y1) <= hi[1]))[0]
+    near = np.empty(segments.shape[0], np.bool_)
+    _segments_near(np.ascontiguousarray(c, dtype=float), np.ascontiguousarray(segments, dtype=float), 1.0, near)
+    keep = np.nonzero(near)[0]
     if keep.size == 0:
         return []
     sg = segments[keep]

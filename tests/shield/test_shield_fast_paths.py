@@ -641,3 +641,23 @@ def test_path_box_filter_equals_its_numpy_form():
         out = np.empty(30, bool)
         _near_box(path, ac, av, r, out)
         np.testing.assert_array_equal(out, _near_box_reference(path, ac, av, r))
+
+
+def test_drivable_area_row_and_segment_passes_equal_their_numpy_forms():
+    from shield.rules.drivable_area import _rows_beyond, _segments_near, _segments_near_reference
+
+    rng = np.random.default_rng(12)
+    for p_beyond, p_unknown in ((0.0, 0.0), (0.01, 0.05), (0.0, 0.3), (0.2, 0.2)):
+        u = rng.uniform(size=(15, 164))
+        dec = np.where(u < p_beyond, 1, np.where(u < p_beyond + p_unknown, 2, 0)).astype(np.int8)
+        out = np.empty(15, bool)
+        ask = _rows_beyond(dec, out)
+        np.testing.assert_array_equal(out, (dec == 1).any(axis=1))
+        assert ask == bool(((dec == 2) & ~out[:, None]).any())
+    c = np.cumsum(rng.uniform(0, 2, (17, 2)), axis=0)
+    seg = rng.uniform(-10, 40, (200, 2, 2))
+    seg[5, 1, 0] = np.nan
+    for pts in (c, c[:1], np.vstack([c, [[np.nan, 1.0]]])):
+        out = np.empty(200, bool)
+        _segments_near(pts, seg, 1.0, out)
+        np.testing.assert_array_equal(out, _segments_near_reference(pts, seg, 1.0))
