@@ -27,12 +27,29 @@ _LATERAL = ("line", "foot")
 def polyline_arclength(points: np.ndarray) -> np.ndarray:
     """Cumulative arc length `(P,)` of a polyline `(P, 2)`, starting at 0."""
     p = np.asarray(points, dtype=np.float64)
+    out = np.empty(p.shape[0])
+    if p.shape[0]:
+        _arclength_into(p, out)   # one compiled pass (the route is re-cropped, so re-measured, at every step)
+    return out
+
+
+@jit
+def _arclength_into(p, out):
+    """polyline_arclength's loop: sqrt(dx^2 + dy^2) per segment (rounding as np.linalg.norm(axis=1) does: the
+    generated scenarios depend on it), summed in order as np.cumsum does; `_arclength_reference` is the numpy
+    form."""
+    out[0] = 0.0
+    for i in range(1, p.shape[0]):
+        dx, dy = p[i, 0] - p[i - 1, 0], p[i, 1] - p[i - 1, 1]
+        out[i] = out[i - 1] + np.sqrt(dx * dx + dy * dy)
+
+
+def _arclength_reference(points: np.ndarray) -> np.ndarray:
+    p = np.asarray(points, dtype=np.float64)
     if p.shape[0] == 0:
         return np.zeros(0)
     d = np.diff(p[:, :2], axis=0)
-    # sqrt(dx^2 + dy^2) rounds as np.linalg.norm(axis=1) does (the generated scenarios depend on it), with less overhead
-    seg = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
-    return np.concatenate([[0.0], np.cumsum(seg)])
+    return np.concatenate([[0.0], np.cumsum(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]))])
 
 
 def polyline_headings(points: np.ndarray) -> np.ndarray:

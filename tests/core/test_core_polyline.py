@@ -191,3 +191,13 @@ def test_interpolation_is_numpys_arithmetic_bit_for_bit(seed):
     ref_pts, ref_head = _interpolate_numpy(line, cum, s)
     np.testing.assert_array_equal(pts, ref_pts)
     np.testing.assert_array_equal(head, ref_head)
+
+
+def test_arclength_pass_equals_its_numpy_form_bit_for_bit():
+    from align2act.core.polyline import _arclength_reference, polyline_arclength
+
+    rng = np.random.default_rng(21)
+    for p in (np.cumsum(rng.normal(0, 3, (500, 2)), axis=0), np.cumsum(rng.normal(0, 3, (40, 3)), axis=0),
+              np.repeat(rng.normal(0, 1e4, (6, 2)), 2, axis=0), np.zeros((1, 2)), np.zeros((0, 2))):
+        for view in (p, p[::-1], p[:, :2].copy(order="F")):
+            np.testing.assert_array_equal(polyline_arclength(view), _arclength_reference(view))
