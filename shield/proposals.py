@@ -541,10 +541,7 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
                      ac, agent_corners, cos_a, sin_a, av, prep.agent_sizes, prep.agent_static, prep.agent_vru,
                      STOPPED_SPEED, cfg.hazard_distance, cfg.critical_distance, pc.corridor_margin, times, uniform,
                      early, pc.ttc_threshold, terms)
-        gate *= np.where(terms[:, 0], 0.0, 1.0)
-        gate *= np.where(terms[:, 1], 0.5, 1.0)
-        gate *= np.where(terms[:, 2], 0.5, 1.0)
-        ttc = np.where(terms[:, 3], 0.0, 1.0)
+        _apply_terms(terms, gate, ttc)
     if prep.area is not None:
         gate *= _drivable_gate(prep, corners, cfg.drivable_tolerance)
     m = derive_motion_batch(prep.pose0, prep.v0, prep.a0, times, poses, cfg.min_step_for_curvature)
@@ -560,8 +557,12 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
     dur = max(float(times[-1]), 1e-3)
     lim = limits if limits is not None else \
         prep.speed_limits_at(poses[..., :2].reshape(-1, 2)).reshape(k, t)
-    over = np.where(np.isfinite(lim), np.maximum(m.speed - lim, 0.0), 0.0)
-    speed_score = np.maximum(0.0, 1.0 - (over * dt).sum(axis=1) / (2.23 * dur))
+    if t <= 128:
+        speed_score = np.empty(k)
+        _speed_scores(np.ascontiguousarray(m.speed), np.ascontiguousarray(lim, dtype=float), dt, 2.23 * dur,
+                      speed_score)
+    else:  # numpy's pairwise sum splits longer rows into blocks: its own form
+        speed_score = _speed_scores_reference(m.speed, lim, dt, 2.23 * dur)
     kb = 1.0 + cfg.kinematic_bound_slack
     comfort = np.empty(k)
     _comfort(m.accel, m.jerk, m.yaw_rate, cfg.accel_max * kb, -cfg.accel_min * kb, cfg.jerk_max * kb,
@@ -586,6 +587,68 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
     else:
         ref = max(_reference(distance, gate > 0), 1.0)
     return _combine(pc, gate, ttc, speed_score, comfort, distance, ref)
+
+
+@jit
+def _apply_terms(terms, gate, ttc):
+    """The agent terms (K, 4) into the gate (x 0 at fault with a vehicle or VRU, x 0.5 with a static object,
+    x 0.5 near miss, in that order) and TTC (0 or 1)."""
+    for k in range(terms.shape[0]):
+        g = gate[k] * (0.0 if terms[k, 0] else 1.0)
+        g = g * (0.5 if terms[k, 1] else 1.0)
+        gate[k] = g * (0.5 if terms[k, 2] else 1.0)
+        ttc[k] = 0.0 if terms[k, 3] else 1.0
+
+
+@jit
+def _pairwise_row(x, n):
+    """numpy's pairwise sum of x[:n] (n <= 128: eight running sums, then the rest in order) — what
+    ndarray.sum(axis=-1) does for each row of a C-contiguous array, to the bit."""
+    if n < 8:
+        r = -0.0 if n else 0.0
+        for i in range(n):
+            r += x[i]
+        return r
+    r0, r1, r2, r3, r4, r5, r6, r7 = x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7]
+    i = 8
+    while i < n - n % 8:
+        r0 += x[i]
+        r1 += x[i + 1]
+        r2 += x[i + 2]
+        r3 += x[i + 3]
+        r4 += x[i + 4]
+        r5 += x[i + 5]
+        r6 += x[i + 6]
+        r7 += x[i + 7]
+        i += 8
+    r = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        r += x[i]
+        i += 1
+    return r
+
+
+@jit
+def _speed_scores(speed, lim, dt, scale, out):
+    """out (K,) = max(0, 1 - sum_t(over * dt) / scale), over = max(speed - lim, 0) where the limit is known
+    (nan kept, as np.maximum does) — `_speed_scores_reference` in one compiled pass, numpy's summation order
+    kept (rows of at most 128 times)."""
+    t_n = speed.shape[1]
+    row = np.empty(t_n)
+    for k in range(speed.shape[0]):
+        for t in range(t_n):
+            if np.isfinite(lim[k, t]):
+                x = speed[k, t] - lim[k, t]
+                row[t] = (x if x >= 0.0 or x != x else 0.0) * dt[t]
+            else:
+                row[t] = 0.0 * dt[t]
+        y = 1.0 - (0.0 + _pairwise_row(row, t_n)) / scale   # numpy's add.reduce starts from its identity
+        out[k] = 0.0 if 0.0 >= y else y
+
+
+def _speed_scores_reference(speed, lim, dt, scale):
+    over = np.where(np.isfinite(lim), np.maximum(speed - lim, 0.0), 0.0)
+    return np.maximum(0.0, 1.0 - (over * dt).sum(axis=1) / scale)
 
 
 @functools.lru_cache(maxsize=16)

@@ -661,3 +661,27 @@ def test_drivable_area_row_and_segment_passes_equal_their_numpy_forms():
         out = np.empty(200, bool)
         _segments_near(pts, seg, 1.0, out)
         np.testing.assert_array_equal(out, _segments_near_reference(pts, seg, 1.0))
+
+
+def test_scorer_speed_and_gate_passes_equal_their_numpy_forms():
+    # the speed-limit term keeps numpy's pairwise summation order (rows of 1 .. 128 times), to the bit
+    from shield.proposals import _apply_terms, _speed_scores, _speed_scores_reference
+
+    rng = np.random.default_rng(13)
+    for t in (1, 3, 7, 8, 9, 16, 17, 40, 41, 64, 80, 127, 128):
+        speed = rng.uniform(0, 20, (12, t))
+        lim = rng.choice([8.0, 13.4, np.nan, np.inf], (12, t))
+        lim[0] = 0.5                       # always over the limit
+        speed[1, 0] = np.nan
+        dt = rng.uniform(0.05, 0.5, t)
+        for scale in (2.23 * 8.0, 2.23 * 1e-3):
+            out = np.empty(12)
+            _speed_scores(speed, lim, dt, scale, out)
+            np.testing.assert_array_equal(out, _speed_scores_reference(speed, lim, dt, scale))
+    terms = rng.uniform(size=(50, 4)) < 0.3
+    gate, ttc = rng.choice([0.5, 1.0], 50), np.ones(50)
+    want_gate = gate * np.where(terms[:, 0], 0.0, 1.0) * np.where(terms[:, 1], 0.5, 1.0) * \
+        np.where(terms[:, 2], 0.5, 1.0)
+    _apply_terms(terms, gate, ttc)
+    np.testing.assert_array_equal(gate, want_gate)
+    np.testing.assert_array_equal(ttc, np.where(terms[:, 3], 0.0, 1.0))
