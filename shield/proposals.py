@@ -184,7 +184,16 @@ def curve_speed_cap(s: np.ndarray, heading: np.ndarray, lat_accel: float, yaw_ra
 def _grid_step(s: np.ndarray) -> float:
     """np.median(np.diff(s)), without the sort where every step is the same (the base path's 1 m grid)."""
     d = s[1:] - s[:-1]
-    return float(d[0]) if (d == d[0]).all() else float(np.median(d))
+    return float(d[0]) if _all_equal(d) else float(np.median(d))
+
+
+@jit
+def _all_equal(d):
+    """(d == d[0]).all() for a non-empty 1-D array (nan never equal, as numpy compares)."""
+    for i in range(d.shape[0]):
+        if not d[i] == d[0]:
+            return False
+    return True
 
 
 @jit

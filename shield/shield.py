@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .check import CheckResult, PreparedScene, check_trajectory
@@ -80,7 +82,8 @@ class Shield:
         cfg = self.cfg
         maneuver = Maneuver.parse(proposal.maneuver)
         pose0 = np.asarray(ego.pose, float).reshape(-1)
-        if pose0.shape != (3,) or not np.isfinite(pose0).all() or not np.isfinite([ego.speed, ego.acceleration]).all():
+        if pose0.shape != (3,) or not np.isfinite(pose0).all() or \
+                not (math.isfinite(ego.speed) and math.isfinite(ego.acceleration)):
             return self._last_resort(ego, proposal, f"invalid ego state: pose {pose0}, speed {ego.speed!r}")
         notes = []
         sizes = np.asarray(agents.sizes, float) if agents is not None else np.zeros((0, 2))
