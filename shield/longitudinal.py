@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from align2act.core.cache import IdentityCache
+from align2act.core.geometry import bounding_box
 from align2act.core.idm import IDMParams
 from align2act.core.jit import jit
 
@@ -161,13 +162,7 @@ class PathObstacles:
 def _near_box(xy, ac, av, r, out):
     """out (N,): agent n is, at some valid coarse time, within r[n] of the path's bounding box (xy (S, 2);
     ac (N, C, 3), av (N, C)) — `_near_box_reference`'s comparisons in one compiled pass."""
-    lo0, lo1, hi0, hi1 = xy[0, 0], xy[0, 1], xy[0, 0], xy[0, 1]
-    for i in range(xy.shape[0]):   # the box as numpy's min / max: a nan anywhere makes it nan
-        x, y = xy[i, 0], xy[i, 1]
-        lo0 = x if x != x or x < lo0 else lo0
-        hi0 = x if x != x or x > hi0 else hi0
-        lo1 = y if y != y or y < lo1 else lo1
-        hi1 = y if y != y or y > hi1 else hi1
+    lo0, lo1, hi0, hi1 = bounding_box(xy)
     for n in range(ac.shape[0]):
         hit = False
         for c in range(ac.shape[1]):

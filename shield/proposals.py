@@ -334,9 +334,8 @@ def _generate(prep: PreparedScene, cfgs: list[ShieldConfig], times: np.ndarray |
 def _uniform_uncapped(limits, cap):
     """np.all(limits == limits[0]) and not np.isfinite(cap).any(): one limit along the base path and no curve
     below it (a compiled loop; numpy's form is its reference)."""
-    for i in range(limits.shape[0]):
-        if not limits[i] == limits[0]:
-            return False
+    if not _all_equal(limits):
+        return False
     for i in range(cap.shape[0]):
         if np.isfinite(cap[i]):
             return False

@@ -107,6 +107,20 @@ def _footprints(p, offset, hl, hw, centers, corners, cos_out, sin_out):
             c[3, 0], c[3, 1] = x + fx - lx, y + fy - ly
 
 
+@jit
+def bounding_box(xy):
+    """(x min, y min, x max, y max) of points (P >= 1, 2), as numpy's min / max give them (a nan in a column
+    makes its bounds nan), for compiled callers."""
+    lo0, lo1, hi0, hi1 = xy[0, 0], xy[0, 1], xy[0, 0], xy[0, 1]
+    for i in range(xy.shape[0]):
+        x, y = xy[i, 0], xy[i, 1]
+        lo0 = x if x != x or x < lo0 else lo0
+        hi0 = x if x != x or x > hi0 else hi0
+        lo1 = y if y != y or y < lo1 else lo1
+        hi1 = y if y != y or y > hi1 else hi1
+    return lo0, lo1, hi0, hi1
+
+
 def rear_axle_to_center(poses: np.ndarray, offset: float) -> np.ndarray:
     """Move rear-axle poses `(..., 3)` forward along heading by `offset` m to the box centre."""
     poses = np.asarray(poses, dtype=np.float64)

@@ -8,6 +8,7 @@ import numpy as np
 import shapely
 
 from align2act.core.cache import IdentityCache
+from align2act.core.geometry import bounding_box
 from align2act.core.jit import jit
 
 from ..geometry import path_crossings, segment_crossings
@@ -376,13 +377,7 @@ def _rows_beyond(dec, out):
 def _segments_near(c, segments, pad, out):
     """out (Q,): a segment's bounding box overlaps the points' box (c (T, 2)) grown by `pad` — the numpy form
     `_segments_near_reference` in one compiled pass (min / max with numpy's nan propagation)."""
-    lo0, lo1, hi0, hi1 = c[0, 0], c[0, 1], c[0, 0], c[0, 1]
-    for i in range(c.shape[0]):
-        x, y = c[i, 0], c[i, 1]
-        lo0 = x if x != x or x < lo0 else lo0
-        hi0 = x if x != x or x > hi0 else hi0
-        lo1 = y if y != y or y < lo1 else lo1
-        hi1 = y if y != y or y > hi1 else hi1
+    lo0, lo1, hi0, hi1 = bounding_box(c)
     lo0, lo1, hi0, hi1 = lo0 - pad, lo1 - pad, hi0 + pad, hi1 + pad
     for q in range(segments.shape[0]):
         x0, y0, x1, y1 = segments[q, 0, 0], segments[q, 0, 1], segments[q, 1, 0], segments[q, 1, 1]
