@@ -47,19 +47,16 @@ class Blockage:
 def standing_still(prep, max_motion: float) -> np.ndarray:
     """(N,) bool: agents valid now whose predicted box centre never moves `max_motion` m from where it is
     (once per step and threshold: the blockage and the occluders both ask)."""
-    found = getattr(prep, "_found", None)
-    key = ("standing_still", float(max_motion))
-    if found is not None and key in found:
-        return found[key]
-    boxes, valid = prep.agent_boxes, prep.agent_valid
-    out = np.zeros(boxes.shape[0], np.bool_)
-    if boxes.shape[0] and boxes.shape[1]:
-        _standing_still(np.ascontiguousarray(boxes, dtype=np.float64), np.ascontiguousarray(valid, dtype=np.bool_),
-                        float(max_motion), out)
-    out.flags.writeable = False
-    if found is not None:
-        found[key] = out
-    return out
+    def make() -> np.ndarray:
+        boxes, valid = prep.agent_boxes, prep.agent_valid
+        out = np.zeros(boxes.shape[0], np.bool_)
+        if boxes.shape[0] and boxes.shape[1]:
+            _standing_still(np.ascontiguousarray(boxes, dtype=np.float64),
+                            np.ascontiguousarray(valid, dtype=np.bool_), float(max_motion), out)
+        out.flags.writeable = False
+        return out
+
+    return prep.memo(("standing_still", float(max_motion)), make)
 
 
 @jit

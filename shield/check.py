@@ -171,9 +171,12 @@ class PreparedScene:
 
     def _once(self, find, cfg: ShieldConfig, *settings):
         """find(self, cfg), computed once per step for the settings it reads."""
-        key = (find, settings)
+        return self.memo((find, settings), lambda: find(self, cfg))
+
+    def memo(self, key, make):
+        """make(), computed once per step (this scene) for `key`."""
         if key not in self._found:
-            self._found[key] = find(self, cfg)
+            self._found[key] = make()
         return self._found[key]
 
     @property

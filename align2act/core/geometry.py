@@ -99,12 +99,7 @@ def _footprints(p, offset, hl, hw, centers, corners, cos_out, sin_out):
             x, y = p[k, t, 0] + offset * cos, p[k, t, 1] + offset * sin
             centers[k, t, 0], centers[k, t, 1], centers[k, t, 2] = x, y, h
             cos_out[k, t], sin_out[k, t] = cos, sin
-            fx, fy, lx, ly = hl * cos, hl * sin, -hw * sin, hw * cos
-            c = corners[k, t]
-            c[0, 0], c[0, 1] = x + fx + lx, y + fy + ly
-            c[1, 0], c[1, 1] = x - fx + lx, y - fy + ly
-            c[2, 0], c[2, 1] = x - fx - lx, y - fy - ly
-            c[3, 0], c[3, 1] = x + fx - lx, y + fy - ly
+            box_corners_into(x, y, cos, sin, hl, hw, corners[k, t])
 
 
 @jit
