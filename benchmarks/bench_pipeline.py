@@ -11,7 +11,8 @@ current tree is measured the same way. Rounds alternate baseline / current so th
 load hits both. Wall time per stage (the planner's own `stage_s`) and the CPU time of each planner call
 (less sensitive to other processes on a shared machine) are printed, with medians, p90 and their ratios.
 
-    python benchmarks/bench_pipeline.py [--scenarios N] [--rounds R] [--baseline-ref REF | --no-baseline]
+    python benchmarks/bench_pipeline.py [--scenarios N | --split builtin-test14] [--rounds R]
+                                        [--baseline-ref REF | --no-baseline]
     python benchmarks/bench_pipeline.py --config default   # with the LLM: the amortised step
 
 With `--config` naming a pipeline with the LLM (default: `no_llm`), the rows also give the amortised step:
@@ -37,14 +38,17 @@ STAGES = ("adapter", "proposal", "shield", "mpc", "select")
 DEFAULT_BASELINE = "d58e371"  # the pipeline before the per-step sharing of rollouts, scores and scene
 
 
-def _worker(n_scenarios: int, config: str = "no_llm") -> None:
+def _worker(n_scenarios: int, config: str = "no_llm", split: str | None = None) -> None:
     """Measure the tree this process imports; print one JSON line: per call ms for every stage, the sum
     proposal + shield + mpc, and the CPU time of the whole call."""
     from align2act.pipeline import Align2ActPlanner
     from align2act.scenarios.registry import get_scenario, list_scenarios
     from align2act.sim.simulator import simulate
 
-    ids = list_scenarios("handbuilt") + list_scenarios("builtin-test14")[::10][:n_scenarios]
+    if split:
+        ids = list_scenarios(split)
+    else:
+        ids = list_scenarios("handbuilt") + list_scenarios("builtin-test14")[::10][:n_scenarios]
     out: dict[str, list[float]] = {k: [] for k in STAGES + ("psm", "step", "cpu", "amortised")}
     for sid in ids:
         planner = Align2ActPlanner(config)
@@ -72,10 +76,10 @@ def _worker(n_scenarios: int, config: str = "no_llm") -> None:
     print(json.dumps({"tree": str(Path(align2act.__file__).resolve().parents[1]), "scenarios": len(ids), **out}))
 
 
-def _measure(tree: Path, n_scenarios: int, config: str) -> dict:
+def _measure(tree: Path, n_scenarios: int, config: str, split: str | None) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree))
     r = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--worker", "--scenarios", str(n_scenarios),
-                        "--config", config],
+                        "--config", config] + (["--split", split] if split else []),
                        cwd=tree, env=env, capture_output=True, text=True, check=False)
     if r.returncode != 0:
         raise SystemExit(f"measurement in {tree} failed (exit {r.returncode}):\n{r.stderr[-3000:]}")
@@ -92,7 +96,10 @@ def _row(name: str, a: list[float]) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenarios", type=int, default=14, help="how many builtin-test14 scenarios (one per type first)")
+    ap.add_argument("--scenarios", type=int, default=14,
+                    help="the four handbuilt scenarios and this many of builtin-test14 (every tenth: one per type)")
+    ap.add_argument("--split", help="every scenario of this split instead (e.g. builtin-test14: all 140, the "
+                                    "split issue 10's target names); --scenarios is then unused")
     ap.add_argument("--rounds", type=int, default=1, help="alternating baseline/current rounds")
     ap.add_argument("--baseline-ref", default=DEFAULT_BASELINE, help="git ref measured beside the current tree")
     ap.add_argument("--no-baseline", action="store_true", help="measure the current tree only")
@@ -100,7 +107,7 @@ def main() -> None:
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
-        _worker(args.scenarios, args.config)
+        _worker(args.scenarios, args.config, args.split)
         return
     t0 = time.perf_counter()
     load0 = os.getloadavg()
@@ -117,7 +124,7 @@ def main() -> None:
         res: dict[str, dict[str, list[float]]] = {k: {} for k in trees}
         for _ in range(args.rounds):
             for name, tree in trees.items():
-                m = _measure(tree, args.scenarios, args.config)
+                m = _measure(tree, args.scenarios, args.config, args.split)
                 for k, v in m.items():
                     if isinstance(v, list):
                         res[name].setdefault(k, []).extend(v)
@@ -128,7 +135,9 @@ def main() -> None:
                            capture_output=True, check=False)
     load1 = os.getloadavg()
     for name, r in res.items():
-        print(f"\n{name}: {r['_scenarios']} scenarios x {args.rounds} round(s), {len(r['psm'])} planner calls")
+        where = args.split or "handbuilt + every tenth of builtin-test14"
+        print(f"\n{name}: {r['_scenarios']} scenarios ({where}) x {args.rounds} round(s), "
+              f"{len(r['psm'])} planner calls")
         print(f"{'stage (wall ms)':<24} {'median':>9} {'p90':>8} {'p99':>8}")
         for k in STAGES:
             print(_row(k, r[k]))

@@ -289,6 +289,10 @@ class OsqpSmoother:
                           time_limit=c.time_limit_s, polishing=c.polish, warm_starting=True, adaptive_rho=True,
                           adaptive_rho_interval=c.osqp_rho_interval, check_termination=c.osqp_check_every,
                           scaling=c.osqp_scaling, rho=c.osqp_rho, scaled_termination=False)
+        # the compiled solver under osqp's Python class (osqp 1.x), updated directly by _load; None: the public
+        # update (another osqp version, or a test comparing the two)
+        native = getattr(self.solver, "_solver", None)
+        self._native = native if all(hasattr(native, f) for f in ("update_data_vec", "update_data_mat")) else None
         self._ready_kernels()
 
     def _ready_kernels(self):
@@ -341,7 +345,16 @@ class OsqpSmoother:
 
     def _load(self, g, xbar, ubar):
         Px, Ax, q, l, u = self._assemble(g, xbar, ubar)
-        self.solver.update(Px=Px, Ax=Ax, q=q, l=l, u=u)
+        native = self._native
+        if native is None:
+            self.solver.update(Px=Px, Ax=Ax, q=q, l=l, u=u)
+            return
+        # what OSQP.update does with these arguments, in its order, less its bookkeeping for derivatives (which
+        # this smoother never asks for): about 50 us a call, a third of the update on this problem
+        np.maximum(l, -INF, out=l)
+        np.minimum(u, INF, out=u)
+        native.update_data_vec(q=q, l=l, u=u)
+        native.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
 
     # ---------------------------------------------------------------- warm start
     def _nominal(self, g: GridReference):

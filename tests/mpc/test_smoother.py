@@ -181,3 +181,25 @@ def test_comfort_check_flags_violations():
     assert not comfort_check(t, s3)["yaw_rate_ok"]
     with pytest.raises(ValueError, match="states"):
         comfort_check(t, s[:, :3])
+
+
+@pytest.mark.parametrize("dt", [0.5, 0.1])
+def test_native_update_equals_osqps_public_update(dt):
+    # the smoother writes the QP data into osqp's compiled solver directly (sparing the Python class's
+    # bookkeeping for derivatives); a smoother forced onto OSQP.update must plan the same, bit for bit, over
+    # receding sequences that warm-start, stop and take second SQP passes
+    native, public = make_smoother(MPCConfig(dt=dt)), make_smoother(MPCConfig(dt=dt))
+    assert native._native is not None  # osqp 1.x: the direct path is the one under test
+    public._native = None
+    passes = 0
+    for ref, init in (lane_change(10.0, 3.5), turn(10.0, 20.0), stop(10.0, 30.0), aggressive("curvature", 12.0)):
+        for sm in (native, public):
+            sm.reset()
+        for _ in range(4):
+            a, b = native.solve(ref, init), public.solve(ref, init)
+            assert (a.status, a.iterations, a.sqp_passes) == (b.status, b.iterations, b.sqp_passes)
+            np.testing.assert_array_equal(a.states, b.states)
+            np.testing.assert_array_equal(a.inputs, b.inputs)
+            passes += a.sqp_passes
+            ref, init = _next_call(a, ref)
+    assert passes > 16  # some calls took a second pass (two updates in one solve)
