@@ -1,9 +1,7 @@
 """Chain labels by rules over the logged expert future and the scene (DESIGN §4).
 
-Hazards use the shield's geometry (`shield.geometry.box_corners` / `box_distance`, exact footprint-to-footprint
-distance) against the agents' predictions in the Scene — the boxes the shield checks — so "the chain says
-hazard" and "the shield sees hazard" are the same test. `footprint_distances` is the one place that geometry
-is called; switch it if the shield grows a dedicated collision function.
+Hazards are `hazards.hazards_for` on the expert's future: the shield's footprint-to-footprint distance against
+the agents' predicted boxes, the test the shield itself applies.
 """
 
 from __future__ import annotations
@@ -13,22 +11,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shield.geometry import box_distance
-
 from ..core.polyline import polyline_arclength, project_to_polyline
-from ..frames import poses_to_frame, rear_axle_to_center, wrap_angle
+from ..frames import poses_to_frame, wrap_angle
 from ..scenario import Scenario
 from ..scene import Scene
 from ..types import EgoIndex
-from ..vehicle import VehicleParameters
-from .chain import MAX_HAZARDS, NUM_POSES, POSE_DT, POSE_TIMES, Chain, Hazard, render
+from .chain import NUM_POSES, POSE_DT, Chain, render
+from .hazards import CRITICAL_M, HAZARD_M, hazards_for
 from .prompt import Prompt, PromptConfig, build_prompt, route_context
 
 
 @dataclass(frozen=True)
 class LabelConfig:
-    hazard_m: float = 3.0
-    critical_m: float = 1.5
+    hazard_m: float = HAZARD_M
+    critical_m: float = CRITICAL_M
     moving_mps: float = 0.5  # below this the ego counts as standing
     stopped_mps: float = 0.3
     start_moved_m: float = 2.0
@@ -42,56 +38,6 @@ class LabelConfig:
     turn_rad: float = 0.5  # heading change over 8 s that counts as a turn
     intent_mps: float = 0.8  # mean speed change over 0.5-4 s that counts as accelerating / decelerating
     at_limit_mps: float = 0.5
-
-
-def footprint_distances(ego_poses: np.ndarray, vehicle: VehicleParameters, agent_centres: np.ndarray,
-                        agent_sizes: np.ndarray) -> np.ndarray:
-    """Footprint-to-footprint distance `(N, T)` (0 = overlap) between the ego at rear-axle poses `(T, 3)`
-    and agents with box centres `(N, T, 3)` and sizes `(N, 2)` [length, width], all in one frame."""
-    n, t = agent_centres.shape[:2]
-    ego_c = rear_axle_to_center(ego_poses, vehicle.rear_axle_to_center)
-    ca = np.broadcast_to(ego_c[None], (n, t, 3)).reshape(-1, 3)
-    cb = agent_centres.reshape(-1, 3)
-    lb = np.broadcast_to(agent_sizes[:, None, 0], (n, t)).reshape(-1)
-    wb = np.broadcast_to(agent_sizes[:, None, 1], (n, t)).reshape(-1)
-    return box_distance(ca, vehicle.length, vehicle.width, cb, lb, wb).reshape(n, t)
-
-
-def _side(ego_pose: np.ndarray, point: np.ndarray) -> str:
-    local = poses_to_frame(np.array([point[0], point[1], 0.0]), ego_pose)
-    ang = np.arctan2(local[1], local[0])
-    if abs(ang) <= np.pi / 4:
-        return "front"
-    if abs(ang) >= 3 * np.pi / 4:
-        return "rear"
-    return "left" if ang > 0 else "right"
-
-
-def hazards_for(scene: Scene, prompt_agent_ids: np.ndarray, ego_poses_ego: np.ndarray,
-                config: LabelConfig = LabelConfig()) -> tuple[Hazard, ...]:
-    """Agents (by prompt index) within `hazard_m` of the ego footprint along `ego_poses_ego (16, 3)`."""
-    ag = scene.agents
-    if len(prompt_agent_ids) == 0 or ag.predictions is None:
-        return ()
-    pos = {int(i): k for k, i in enumerate(ag.ids)}
-    rows = np.array([pos[int(i)] for i in prompt_agent_ids])
-    pt = ag.prediction_times
-    cols = np.array([int(np.argmin(np.abs(pt - t))) for t in POSE_TIMES])
-    preds = ag.predictions[rows][:, cols]  # (K, 16, 3) global
-    valid = ag.prediction_valid[rows][:, cols]
-    local = poses_to_frame(preds, scene.ego_pose)
-    d = footprint_distances(ego_poses_ego, scene.vehicle, np.where(valid[..., None], local, 1e6), ag.sizes[rows])
-    d = np.where(valid, d, np.inf)
-    out = []
-    for k in range(len(rows)):
-        j = int(np.argmin(d[k]))
-        dist = float(d[k, j])
-        if dist >= config.hazard_m:
-            continue
-        level = "collision" if dist <= 0.0 else ("critical" if dist < config.critical_m else "hazard")
-        out.append((dist, Hazard(k, _side(ego_poses_ego[j], local[k, j]), dist, float(POSE_TIMES[j]), level)))
-    out.sort(key=lambda x: (x[0], x[1].index))
-    return tuple(h for _, h in out[:MAX_HAZARDS])
 
 
 def chain_labels(scene: Scene, prompt: Prompt, future_poses: np.ndarray, future_speeds: np.ndarray,
@@ -140,7 +86,7 @@ def chain_labels(scene: Scene, prompt: Prompt, future_poses: np.ndarray, future_
     else:
         intent = "keep"
 
-    hazards = hazards_for(scene, prompt.agent_ids, future_poses, config)
+    hazards = hazards_for(scene, prompt.agent_ids, future_poses, config.hazard_m, config.critical_m)
     limit = scene.speed_limit
     speed_state = ("above" if v0 > limit + config.at_limit_mps else
                    "at" if v0 >= limit - config.at_limit_mps else "below")

@@ -17,13 +17,13 @@ import numpy as np
 from shield.types import Maneuver
 
 from ..core.config import setting, validate
-from ..core.polyline import polyline_arclength, project_to_polyline
+from ..core.polyline import interpolate_polyline, polyline_arclength, project_to_polyline
 from ..frames import points_to_frame, poses_to_frame, vectors_to_frame
 from ..route_maneuver import RouteManeuver, ego_lane
 from ..scene import Scene
 from ..types import AgentType, EgoIndex, LightState
 from ..vehicle import PACIFICA, VehicleParameters
-from .chain import ACTIONS, FRAME_MODES, MANEUVERS
+from .chain import ACTIONS, FRAME_MODES, MANEUVERS, POSE_TIMES
 
 AGENT_WORDS = {AgentType.VEHICLE: "vehicle", AgentType.PEDESTRIAN: "pedestrian", AgentType.BICYCLE: "bicycle",
                AgentType.STATIC_OBJECT: "object"}
@@ -200,6 +200,20 @@ def route_centerline_ego(scene: Scene, behind_m: float = 20.0, ahead_m: float = 
     hi = min(len(c), (idx[-1] if len(idx) else len(c) - 1) + 2)
     part = c[lo:hi] if hi - lo >= 2 else c
     return poses_to_frame(part, scene.ego_pose)
+
+
+NOMINAL_MIN_SPEED = 3.0  # m/s: the nominal drive of a standing ego still moves, to find what stands in its way
+
+
+def nominal_poses(scene: Scene, speed: float) -> np.ndarray:
+    """`(16, 3)` ego-frame poses along the route centerline at constant `speed` from the ego's projection: the
+    drive the ego would make if it neither yielded nor changed speed (the chain's verification checks claimed
+    hazards on it; the prompt's stated facts name the agents near it)."""
+    line = route_centerline_ego(scene)
+    cum = polyline_arclength(line[:, :2])
+    s0 = project_to_polyline(np.zeros((1, 2)), line[:, :2], cum)[0]
+    xy, heading = interpolate_polyline(line[:, :2], cum, np.clip(s0[0] + speed * POSE_TIMES, 0.0, cum[-1]))
+    return np.column_stack([xy, heading])
 
 
 # ---------------------------------------------------------------------------------------- the prompt

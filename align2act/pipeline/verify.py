@@ -21,10 +21,10 @@ import numpy as np
 
 import shield
 
-from ..core.polyline import interpolate_polyline, polyline_arclength, project_to_polyline
 from ..llm.chain import PASS_MANEUVERS, POSE_TIMES, Chain
-from ..llm.labels import LabelConfig, hazards_for
-from ..llm.prompt import PromptConfig, route_centerline_ego, route_context
+from ..llm.hazards import hazards_for
+from ..llm.labels import LabelConfig
+from ..llm.prompt import NOMINAL_MIN_SPEED, PromptConfig, nominal_poses, route_context
 from ..scene import Scene
 
 CAUTIOUS_ACTIONS = frozenset({"stop", "stop_at_line", "slow_down", "yield", "wait_for_gap"})
@@ -39,7 +39,7 @@ ROUTE_MANEUVERS = frozenset({"follow_lane", "change_lane_left", "change_lane_rig
 class VerifyConfig:
     stop_line_tolerance_m: float = 2.0  # a claimed stop line this close to the scene's counts as right
     light_relevant_m: float = 80.0  # a red/yellow light farther ahead than this is no reason to stop now
-    nominal_min_speed: float = 3.0  # m/s: the nominal path of a standing ego still moves, to find what blocks it
+    nominal_min_speed: float = NOMINAL_MIN_SPEED  # m/s: a standing ego's nominal path still moves (what blocks it)
     stopped_speed: float = 0.5  # m/s: a trajectory slower than this over its last second ends standing
     labels: LabelConfig = LabelConfig()
 
@@ -93,15 +93,6 @@ class Verification:
         return "chain claims corrected: " + "; ".join(parts) + tail
 
 
-def nominal_poses(scene: Scene, speed: float) -> np.ndarray:
-    """`(16, 3)` ego-frame poses along the route centerline at constant `speed` from the ego's projection."""
-    line = route_centerline_ego(scene)
-    cum = polyline_arclength(line[:, :2])
-    s0 = project_to_polyline(np.zeros((1, 2)), line[:, :2], cum)[0]
-    xy, heading = interpolate_polyline(line[:, :2], cum, np.clip(s0[0] + speed * POSE_TIMES, 0.0, cum[-1]))
-    return np.column_stack([xy, heading])
-
-
 def trajectory_motion(times: np.ndarray, poses: np.ndarray, stopped_speed: float = 0.5) -> str:
     """`stops` when the trajectory's mean speed over its last second is below `stopped_speed`, else `moves`.
     `times (T,)` s, `poses (T, 2+)` in any one frame."""
@@ -150,8 +141,8 @@ def verify_chain(scene: Scene, chain: Chain, agent_ids: np.ndarray, poses: np.nd
     lc = config.labels
     v0 = scene.ego.speed
     nominal = nominal_poses(scene, max(v0, config.nominal_min_speed))
-    on_nominal = hazards_for(scene, agent_ids, nominal, lc)
-    on_own = hazards_for(scene, agent_ids, np.asarray(poses, float), lc)
+    on_nominal = hazards_for(scene, agent_ids, nominal, lc.hazard_m, lc.critical_m)
+    on_own = hazards_for(scene, agent_ids, np.asarray(poses, float), lc.hazard_m, lc.critical_m)
     seen = {h.index for h in on_nominal} | {h.index for h in on_own}
     for h in chain.hazards:
         checks.append(ClaimCheck("hazard", f"a{h.index} {h.level}", "present" if h.index in seen else "absent",

@@ -7,7 +7,8 @@ import pytest
 import shapely
 
 from align2act.frames import box_corners, rear_axle_to_center
-from align2act.llm.labels import expert_future, footprint_distances, sample_from_scenario
+from align2act.llm.hazards import footprint_distances
+from align2act.llm.labels import expert_future, sample_from_scenario
 from align2act.llm.prompt import PromptConfig, build_prompt, instruction_text, route_context
 from align2act.vehicle import PACIFICA
 from tests.builders import synthetic_scenario
