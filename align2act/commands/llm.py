@@ -37,6 +37,9 @@ def register(subparsers) -> None:
                    help="short: ~60-token instruction for models trained from scratch")
     b.add_argument("--no-chain", action="store_true",
                    help="answers without the chain, the trajectory only (the paper's chain ablation)")
+    b.add_argument("--facts", action="store_true",
+                   help="prompts state derived facts: the ego's step per 0.5 s, the lead on the route, the agents "
+                        "near the nominal drive (llm.prompt.PromptConfig.facts)")
     b.add_argument("--seed", type=int, default=0)
     b.set_defaults(func=_data_build)
 
@@ -126,7 +129,8 @@ def _data_build(args: argparse.Namespace) -> int:
                              scenarios_from_splits(args.split, seed=args.seed, train_size=_train_size(args)))
     samples, card = build_samples(source, args.n, length,
                                   PromptConfig(max_agents=args.max_agents, frame_mode=args.frame_mode,
-                                               instruction_style=args.instruction_style, chain=not args.no_chain),
+                                               instruction_style=args.instruction_style, chain=not args.no_chain,
+                                               facts=args.facts),
                                   config=DataConfig(args.frames_per_scenario, max_tokens=args.max_tokens,
                                                     seed=args.seed), progress=True)
     _, md = write_dataset(samples, card, args.out)

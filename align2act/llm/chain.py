@@ -253,13 +253,18 @@ def _dedupe(line: np.ndarray) -> np.ndarray:
 # ------------------------------------------------------------------------------------------- render
 
 
+def render_hazards(hazards: tuple[Hazard, ...]) -> str:
+    """`aN side distance time level; ...` (nearest first, at most MAX_HAZARDS) or `none`: the Hazards step's
+    text, and the prompt's Near line (the same facts on the nominal drive)."""
+    if not hazards:
+        return "none"
+    return "; ".join(f"a{h.index} {h.side} {max(0, _dm(h.distance))} {max(0, _dm(h.time))} {h.level}"
+                     for h in hazards[:MAX_HAZARDS])
+
+
 def render_chain(chain: Chain) -> str:
     """The four chain lines (no trailing newline)."""
-    if chain.hazards:
-        hz = "; ".join(f"a{h.index} {h.side} {max(0, _dm(h.distance))} {max(0, _dm(h.time))} {h.level}"
-                       for h in chain.hazards[:MAX_HAZARDS])
-    else:
-        hz = "none"
+    hz = render_hazards(chain.hazards)
     stop = ("" if chain.stop_line is None or chain.light == "none"
             else f" {min(MAX_XY_DM, max(0, _dm(chain.stop_line)))}")
     return "\n".join([

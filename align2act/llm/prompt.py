@@ -23,7 +23,8 @@ from ..route_maneuver import RouteManeuver, ego_lane
 from ..scene import Scene
 from ..types import AgentType, EgoIndex, LightState
 from ..vehicle import PACIFICA, VehicleParameters
-from .chain import ACTIONS, FRAME_MODES, MANEUVERS, POSE_TIMES
+from .chain import ACTIONS, FRAME_MODES, MANEUVERS, POSE_DT, POSE_TIMES, render_hazards
+from .hazards import hazards_for
 
 AGENT_WORDS = {AgentType.VEHICLE: "vehicle", AgentType.PEDESTRIAN: "pedestrian", AgentType.BICYCLE: "bicycle",
                AgentType.STATIC_OBJECT: "object"}
@@ -49,6 +50,11 @@ class PromptConfig:
     # the answer writes the four chain steps before the trajectory; False: the trajectory alone (the paper's
     # chain ablation: the same model and data trained without the chain)
     chain: bool = True
+    # state facts derived from the scene, each by the code that also checks the chain: the ego's progress per
+    # 0.5 s at its speed (`step`, route_delta's unit), the nearest agent in its path along the route (`Lead:`),
+    # the agents within 3 m of the nominal drive (`Near:`, written as the Hazards step writes them). Off for
+    # models trained without them: a model's prompt_config.json says which prompt it was trained on
+    facts: bool = False
 
     def __post_init__(self) -> None:
         validate(self)
@@ -94,9 +100,12 @@ def instruction_text(config: PromptConfig = PromptConfig(), vehicle: VehiclePara
                 "route_delta": ("step lateral; step = dm progressed along the route in each 0.5 s, "
                                 "lateral = dm from the route, left +")}[config.frame_mode]
         steps = "Plan, Hazards, Traffic, Action, " if config.chain else ""
+        facts = ("Ego step: dm per 0.5 s at this speed. Lead: aN gap (dm, bumper to bumper) speed (along the "
+                 "route), nearest in the ego's path. Near: agents within 3 m of a drive along the route at this "
+                 "speed, as Hazards. " if config.facts else "")
         return (f"Ego frame: origin rear axle, x forward, y left, heading counter-clockwise. Integers: dm, "
                 f"centirad, 0.1 m/s. Footprint: {quad}. Agents: aN type x y heading speed length width x1 y1. "
-                f"Answer: {steps}Trajectory {config.frame_mode} ({mode}, t = 0.5..8 s).")
+                f"{facts}Answer: {steps}Trajectory {config.frame_mode} ({mode}, t = 0.5..8 s).")
     if config.frame_mode == "ego":
         traj = "'Trajectory ego:' then 16 lines 'x y heading' (dm, dm, centirad) in the ego frame"
     elif config.frame_mode == "route":
@@ -114,6 +123,13 @@ def instruction_text(config: PromptConfig = PromptConfig(), vehicle: VehiclePara
         f"Ego footprint corners x y: {quad}. Agents aN are listed nearest first as "
         "'aN type x y heading speed length width x1 y1' (box centre; x1 y1 = predicted centre in 1 s). "
     )
+    if config.facts:
+        context += (
+            "The Ego line's step is the distance in dm the ego covers in 0.5 s at its current speed. 'Lead: aN "
+            "gap speed' is the nearest agent in the ego's path along the route (gap bumper to bumper, speed "
+            "along the route) or none. 'Near:' lists the agents whose footprint comes within 3 m of yours if you "
+            "drove along the route at the current speed, written as in Hazards. "
+        )
     if not config.chain:
         return context + f"Answer with {traj}, at t = 0.5 to 8.0 s every 0.5 s."
     return context + (
@@ -232,7 +248,8 @@ def build_prompt(scene: Scene, config: PromptConfig = PromptConfig(), user_instr
     lines.append(f"Mission: {mission}")
     st = scene.ego.state
     lines.append(f"Ego: speed {_i(scene.ego.speed)} accel {_i(st[EgoIndex.ACCELERATION_X])} "
-                 f"yaw_rate {_i(st[EgoIndex.ANGULAR_VELOCITY], 100)} steer {_i(st[EgoIndex.STEERING_ANGLE], 100)}")
+                 f"yaw_rate {_i(st[EgoIndex.ANGULAR_VELOCITY], 100)} steer {_i(st[EgoIndex.STEERING_ANGLE], 100)}"
+                 + (f" step {_i(POSE_DT * scene.ego.speed)}" if config.facts else ""))
     # history at 0.5 s steps, oldest first, excluding now (which is the origin)
     hist = []
     times = scene.history_times
@@ -264,6 +281,10 @@ def build_prompt(scene: Scene, config: PromptConfig = PromptConfig(), user_instr
         lines.append("Agents:" + ("\n" + "\n".join(rows) if rows else " none"))
     else:
         lines.append("Agents: none")
+    if config.facts:
+        lines.append("Lead: " + (_lead_text(scene, ag.sizes[order], centres, vel) if len(ids) else "none"))
+        nominal = nominal_poses(scene, max(scene.ego.speed, NOMINAL_MIN_SPEED))
+        lines.append("Near: " + render_hazards(hazards_for(scene, ids, nominal)))
     # route centerline ahead, sparse
     rc = route_centerline_ego(scene, behind_m=0.0, ahead_m=config.route_max_ahead_m + config.route_step_m)
     ahead = float(np.clip(8.0 * scene.ego.speed + 20.0, config.route_min_ahead_m, config.route_max_ahead_m))
@@ -280,6 +301,26 @@ def build_prompt(scene: Scene, config: PromptConfig = PromptConfig(), user_instr
         lines.append(f"Light: {ctx.light}" + (f" stop_line {_i(ctx.stop_line)}" if ctx.stop_line is not None else ""))
     lines.append(f"Speed limit: {_i(scene.speed_limit)}")
     return Prompt(instruction_text(config, scene.vehicle), "\n".join(lines), ids, route_centerline_ego(scene))
+
+
+def _lead_text(scene: Scene, sizes: np.ndarray, centres: np.ndarray, vel: np.ndarray) -> str:
+    """`aK gap G speed V` for the nearest listed agent ahead whose box overlaps the ego's sideways if the ego
+    kept its offset from the route centreline (the route's arc length and offset of box centres `(K, 2+)`, ego
+    frame): G bumper to bumper along the route (dm, 0 when they overlap), V its velocity along the route there
+    (0.1 m/s; negative: coming towards the ego). `none` when nothing is in that path."""
+    line = route_centerline_ego(scene)[:, :2]
+    cum = polyline_arclength(line)
+    pts = np.vstack([np.zeros((1, 2)), centres[:, :2]])
+    s, lat, seg = project_to_polyline(pts, line, cum, ends="clamp", lateral="foot")
+    ahead = s[1:] - s[0]
+    in_path = (ahead > 0.0) & (np.abs(lat[1:] - lat[0]) < 0.5 * (scene.vehicle.width + sizes[:, 1]))
+    if not in_path.any():
+        return "none"
+    gap = ahead - scene.vehicle.front_length - 0.5 * sizes[:, 0]
+    k = int(np.flatnonzero(in_path)[np.argmin(gap[in_path])])
+    d = line[seg[k + 1] + 1] - line[seg[k + 1]]
+    along = float(vel[k] @ d) / max(float(np.hypot(d[0], d[1])), 1e-9)
+    return f"a{k} gap {_i(max(float(gap[k]), 0.0))} speed {_i(along)}"
 
 
 def _predicted_at(agents, order: np.ndarray, t: float) -> np.ndarray | None:
