@@ -46,7 +46,8 @@ def register(subparsers) -> None:
     t = subparsers.add_parser("train", help="train / fine-tune the LLM from a YAML config")
     t.add_argument("--config", required=True, metavar="NAME_OR_PATH",
                    help="a YAML file, or a named config: embedded_cpu, embedded_cpu_phase2, embedded_cpu_no_chain, "
-                        "embedded_cpu_no_chain_phase2 (the chain ablation), paper_llama2_7b, smollm2_lora_cpu")
+                        "embedded_cpu_no_chain_phase2 (the chain ablation), embedded_cpu_facts, paper_llama2_7b, "
+                        "smollm2_lora_cpu")
     t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, nested with dots (lora.rank=8); the value is YAML")
     t.set_defaults(func=_train)
