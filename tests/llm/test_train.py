@@ -118,7 +118,7 @@ def test_shipped_configs_load():
     assert TrainConfig.load("embedded_cpu").lora is None   # by name: the configs ship in the package
     assert TrainConfig.load(root / "smollm2_lora_cpu.yaml").lora.alpha == 32
     facts = TrainConfig.load("embedded_cpu_facts")
-    assert (facts.data, facts.max_steps, facts.lora) == ("data/train_facts.jsonl", 1700, None)
+    assert (facts.data, facts.max_steps, facts.lora) == ("data/train_facts.jsonl", 1100, None)
 
 
 def test_import_align2act_llm_is_torch_free():
