@@ -281,8 +281,10 @@ def build_prompt(scene: Scene, config: PromptConfig = PromptConfig(), user_instr
         lines.append("Agents:" + ("\n" + "\n".join(rows) if rows else " none"))
     else:
         lines.append("Agents: none")
+    centre = route_centerline_ego(scene)  # (P, 3) ego frame: the Prompt's, and the lead's reference
     if config.facts:
-        lines.append("Lead: " + (_lead_text(scene, ag.sizes[order], centres, vel) if len(ids) else "none"))
+        lead = _lead_text(scene, centre[:, :2], ag.sizes[order], centres, vel) if len(ids) else "none"
+        lines.append(f"Lead: {lead}")
         nominal = nominal_poses(scene, max(scene.ego.speed, NOMINAL_MIN_SPEED))
         lines.append("Near: " + render_hazards(hazards_for(scene, ids, nominal)))
     # route centerline ahead, sparse
@@ -300,15 +302,15 @@ def build_prompt(scene: Scene, config: PromptConfig = PromptConfig(), user_instr
     else:
         lines.append(f"Light: {ctx.light}" + (f" stop_line {_i(ctx.stop_line)}" if ctx.stop_line is not None else ""))
     lines.append(f"Speed limit: {_i(scene.speed_limit)}")
-    return Prompt(instruction_text(config, scene.vehicle), "\n".join(lines), ids, route_centerline_ego(scene))
+    return Prompt(instruction_text(config, scene.vehicle), "\n".join(lines), ids, centre)
 
 
-def _lead_text(scene: Scene, sizes: np.ndarray, centres: np.ndarray, vel: np.ndarray) -> str:
+def _lead_text(scene: Scene, line: np.ndarray, sizes: np.ndarray, centres: np.ndarray, vel: np.ndarray) -> str:
     """`aK gap G speed V` for the nearest listed agent ahead whose box overlaps the ego's sideways if the ego
     kept its offset from the route centreline (the route's arc length and offset of box centres `(K, 2+)`, ego
     frame): G bumper to bumper along the route (dm, 0 when they overlap), V its velocity along the route there
-    (0.1 m/s; negative: coming towards the ego). `none` when nothing is in that path."""
-    line = route_centerline_ego(scene)[:, :2]
+    (0.1 m/s; negative: coming towards the ego). `line (P, 2)`: the route centreline in the ego frame. `none`
+    when nothing is in that path."""
     cum = polyline_arclength(line)
     pts = np.vstack([np.zeros((1, 2)), centres[:, :2]])
     s, lat, seg = project_to_polyline(pts, line, cum, ends="clamp", lateral="foot")
