@@ -289,10 +289,11 @@ class OsqpSmoother:
                           time_limit=c.time_limit_s, polishing=c.polish, warm_starting=True, adaptive_rho=True,
                           adaptive_rho_interval=c.osqp_rho_interval, check_termination=c.osqp_check_every,
                           scaling=c.osqp_scaling, rho=c.osqp_rho, scaled_termination=False)
-        # the compiled solver under osqp's Python class (osqp 1.x), updated directly by _load; None: the public
-        # update (another osqp version, or a test comparing the two)
+        # the compiled solver under osqp's Python class (osqp 1.x), updated and solved directly by _load and
+        # _run; None: the public calls (another osqp version, or a test comparing the two)
         native = getattr(self.solver, "_solver", None)
-        self._native = native if all(hasattr(native, f) for f in ("update_data_vec", "update_data_mat")) else None
+        self._native = native if all(hasattr(native, f) for f in ("update_data_vec", "update_data_mat", "warm_start",
+                                                                   "solve", "info", "solution")) else None
         self._ready_kernels()
 
     def _ready_kernels(self):
@@ -396,6 +397,20 @@ class OsqpSmoother:
     def solve(self, reference: Reference, initial_state: InitialState) -> MPCResult:
         return guarded_solve(self._solve, self.reset, "OSQP", reference, initial_state, self.cfg)
 
+    def _run(self, dz0: np.ndarray, y0: np.ndarray) -> tuple[str, int, np.ndarray | None, np.ndarray | None]:
+        """One OSQP solve from the warm start (dz0, y0): status, iterations, primal x and dual y. With the
+        compiled solver the calls OSQP.warm_start and OSQP.solve make, less the namespace of every info field
+        that solve builds for each call (about 30 us of 300 on this problem)."""
+        native = self._native
+        if native is None:
+            self.solver.warm_start(x=dz0, y=y0)
+            res = self.solver.solve(raise_error=False)
+            return str(res.info.status), int(res.info.iter), res.x, res.y
+        native.warm_start(dz0, y0)
+        native.solve()
+        info, sol = native.info, native.solution
+        return str(info.status), int(info.iter), sol.x, sol.y
+
     def _solve(self, g: GridReference, t0: float) -> MPCResult:
         c, N = self.cfg, self.N
         xbar, ubar, dz0, y0 = self._nominal(g)
@@ -404,12 +419,10 @@ class OsqpSmoother:
             self._load(g, xbar, ubar)
             if dz0 is None:
                 dz0, y0 = np.zeros(self.nz), np.zeros(self.m)
-            self.solver.warm_start(x=dz0, y=y0)
-            res = self.solver.solve(raise_error=False)
+            status_i, iters_i, x, y = self._run(dz0, y0)
             passes += 1
-            iters += int(res.info.iter)
-            status = str(res.info.status)
-            x = res.x
+            iters += iters_i
+            status = status_i
             if x is None or not np.isfinite(x).all() or status not in _OK_STATUS:
                 self.reset()
                 return fallback(g, c, status=status, iterations=iters, sqp_passes=passes,
@@ -426,8 +439,8 @@ class OsqpSmoother:
             # relinearise about the dynamically consistent rollout of this solution: primal deviation 0
             xbar, ubar = roll, U
             dz0 = np.zeros(self.nz); dz0[self.o_lat:] = x[self.o_lat:]
-            y0 = res.y
-        self._prev = (U, x, res.y)
+            y0 = y
+        self._prev = (U, x, y)
         return finalize(g.x0, U, g, c, states=roll, target=X, status=status,
                         success=status in ("solved", "solved inaccurate"),
                         iterations=iters, solve_time_s=time.perf_counter() - t0, sqp_passes=passes,

@@ -132,20 +132,32 @@ def _blend_lengths(offs: np.ndarray, lat0: float, v0: float, pc, slope0: float =
     lets the tracker's lag accumulate (the ego drifted out of the lane after right turns). Only a real change
     of offset (more than 0.5 m, to a non-zero offset) is a lateral manoeuvre, blended over offset_blend s per
     sqrt(m) of shift."""
-    shift = np.abs(offs - lat0)
-    # the Hermite blend's curvature at its start is ~ |6 shift / s^2 + 4 slope0 / s|: long enough that it stays
-    # under error_blend_curvature (the smallest s solving k s^2 - 4|slope0| s - 6 shift = 0)
-    k = pc.error_blend_curvature
-    b = 4.0 * abs(slope0)
-    s_feasible = (b + np.sqrt(b * b + 24.0 * k * shift)) / (2.0 * k) if k > 0 else 0.0
-    s_err = np.maximum(max(pc.error_blend_min, v0 * pc.error_blend), s_feasible)
-    manoeuvre = (offs != 0.0) & (shift > 0.5)
-    if pc.pass_blocked:  # the way back from a passing lane is a lane change too, not an error to take out
-        manoeuvre |= shift > 2.0
-    s_man = np.maximum(pc.offset_blend_min, v0 * pc.offset_blend * np.sqrt(shift))
-    if pc.pass_blocked:  # a whole lane over, from a crawl too: within the steering a car has
-        s_man = np.where(shift > 2.0, np.maximum(s_man, pc.pass_blend_min), s_man)
-    return np.where(manoeuvre, np.maximum(s_man, s_err), s_err)
+    offs = np.ascontiguousarray(offs, dtype=float)
+    out = np.empty(offs.size)
+    _blend_into(offs, float(lat0), float(v0), float(slope0), float(pc.error_blend_curvature),
+                float(pc.error_blend_min), float(pc.error_blend), bool(pc.pass_blocked), float(pc.offset_blend_min),
+                float(pc.offset_blend), float(pc.pass_blend_min), out)
+    return out
+
+
+@jit
+def _blend_into(offs, lat0, v0, slope0, k, err_min, err_blend, pass_blocked, man_min, man_blend, pass_min, out):
+    """_blend_lengths per offset, into out (O,) (a compiled loop: a dozen numpy calls on a few offsets
+    otherwise; also its reference)."""
+    for i in range(offs.size):
+        shift = abs(offs[i] - lat0)
+        # the Hermite blend's curvature at its start is ~ |6 shift / s^2 + 4 slope0 / s|: long enough that it
+        # stays under k = error_blend_curvature (the smallest s solving k s^2 - 4|slope0| s - 6 shift = 0)
+        b = 4.0 * abs(slope0)
+        s_feasible = (b + np.sqrt(b * b + 24.0 * k * shift)) / (2.0 * k) if k > 0 else 0.0
+        s_err = max(max(err_min, v0 * err_blend), s_feasible)
+        manoeuvre = offs[i] != 0.0 and shift > 0.5
+        if pass_blocked:  # the way back from a passing lane is a lane change too, not an error to take out
+            manoeuvre = manoeuvre or shift > 2.0
+        s_man = max(man_min, v0 * man_blend * np.sqrt(shift))
+        if pass_blocked and shift > 2.0:  # a whole lane over, from a crawl too: within the steering a car has
+            s_man = max(s_man, pass_min)
+        out[i] = max(s_man, s_err) if manoeuvre else s_err
 
 
 def _base_route(prep: PreparedScene, length: float, cfg: ShieldConfig):

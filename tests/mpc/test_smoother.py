@@ -185,8 +185,9 @@ def test_comfort_check_flags_violations():
 
 @pytest.mark.parametrize("dt", [0.5, 0.1])
 def test_native_update_equals_osqps_public_update(dt):
-    # the smoother writes the QP data into osqp's compiled solver directly (sparing the Python class's
-    # bookkeeping for derivatives); a smoother forced onto OSQP.update must plan the same, bit for bit, over
+    # the smoother writes the QP data into osqp's compiled solver directly and solves it there (sparing the
+    # Python class's bookkeeping for derivatives and its namespace of the solve's info); a smoother forced onto
+    # OSQP.update and OSQP.solve must plan the same, bit for bit, over
     # receding sequences that warm-start, stop and take second SQP passes
     native, public = make_smoother(MPCConfig(dt=dt)), make_smoother(MPCConfig(dt=dt))
     assert native._native is not None  # osqp 1.x: the direct path is the one under test

@@ -282,6 +282,43 @@ def test_lateral_profile_kernel_is_the_hermite_blend():
         np.testing.assert_allclose(dpy, dlat, atol=1e-12)
 
 
+def _blend_lengths_with_numpy(offs, lat0, v0, pc, slope0):
+    shift = np.abs(offs - lat0)
+    k, b = pc.error_blend_curvature, 4.0 * abs(slope0)
+    s_feasible = (b + np.sqrt(b * b + 24.0 * k * shift)) / (2.0 * k) if k > 0 else 0.0
+    s_err = np.maximum(max(pc.error_blend_min, v0 * pc.error_blend), s_feasible)
+    manoeuvre = (offs != 0.0) & (shift > 0.5)
+    if pc.pass_blocked:
+        manoeuvre |= shift > 2.0
+    s_man = np.maximum(pc.offset_blend_min, v0 * pc.offset_blend * np.sqrt(shift))
+    if pc.pass_blocked:
+        s_man = np.where(shift > 2.0, np.maximum(s_man, pc.pass_blend_min), s_man)
+    return np.where(manoeuvre, np.maximum(s_man, s_err), s_err)
+
+
+@pytest.mark.parametrize("pass_blocked", [False, True])
+@pytest.mark.parametrize("curvature", [0.0, 0.05])
+def test_blend_lengths_kernel_is_the_numpy_definition(pass_blocked, curvature):
+    """The compiled blend lengths equal their numpy definition bit for bit (the error taken out, a real
+    change of offset, the way back from a passing lane), and the Python loop equals it compiled."""
+    import dataclasses
+
+    from shield.config import ShieldConfig
+    from shield.proposals import _blend_into, _blend_lengths
+
+    pc = dataclasses.replace(ShieldConfig().proposals, pass_blocked=pass_blocked, error_blend_curvature=curvature)
+    offs = np.array([-3.5, -1.0, -0.3, 0.0, 0.4, 1.0, 2.6, 3.5])
+    for lat0, v0, slope0 in ((0.0, 0.0, 0.0), (0.35, 8.0, -0.2), (-1.2, 14.0, 0.5), (3.4, 2.0, 0.05)):
+        want = _blend_lengths_with_numpy(offs, lat0, v0, pc, slope0)
+        got = _blend_lengths(offs, lat0, v0, pc, slope0)
+        np.testing.assert_array_equal(got, want)
+        py = np.empty(offs.size)
+        _blend_into.py_func(offs, lat0, v0, slope0, pc.error_blend_curvature, pc.error_blend_min, pc.error_blend,
+                            pc.pass_blocked, pc.offset_blend_min, pc.offset_blend, pc.pass_blend_min, py)
+        np.testing.assert_array_equal(py, want)
+    assert len(set(_blend_lengths(offs, 0.2, 10.0, pc, 0.1).tolist())) > 2   # the cases differ
+
+
 def _curve_cap_with_numpy(s, heading, lat_accel, yaw_rate, decel, smooth_m):
     kappa = np.abs(np.gradient(heading, s))
     w = max(1, int(round(smooth_m / max(float(np.median(np.diff(s))), 1e-3))))
