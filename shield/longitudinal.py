@@ -16,9 +16,10 @@ from align2act.core.cache import IdentityCache
 from align2act.core.geometry import bounding_box
 from align2act.core.idm import IDMParams
 from align2act.core.jit import jit
+from align2act.core.polyline import interp_at
 
 from .geometry import FAST_PROJECTION_BUDGET, project_to_polyline
-from .motion import PathFrame, gradient_rows
+from .motion import PathFrame, gradient_at
 from .rules.traffic_light import first_crossings, states_at
 from .types import LightState
 
@@ -110,22 +111,16 @@ class PathObstacles:
         s, lat, _ = project_to_polyline(ac[..., :2].reshape(-1, 2), path.xy, path.cum_s,
                                        budget=FAST_PROJECTION_BUDGET)
         s, lat = s.reshape(n, c), lat.reshape(n, c)
-        dh = ac[..., 2] - np.interp(s, path.cum_s, path.headings)
-        cth, sth = np.abs(np.cos(dh)), np.abs(np.sin(dh))
-        hl, hw = 0.5 * sizes[:, 0, None], 0.5 * sizes[:, 1, None]
-        ext_s = hl * cth + hw * sth
-        ext_lat = hl * sth + hw * cth
-
-        # to the rollout steps (predictions are piecewise linear: interpolating the projection is close)
-        def up(x):
-            out = np.empty((x.shape[0], f))
-            _upsample(np.ascontiguousarray(x, dtype=float), i0, i1, u, out)
-            return out
-
-        s_f, lat_f, exs_f, exl_f = up(s), up(lat), up(ext_s), up(ext_lat)     # (n, F)
-        valid = av[:, i0] & av[:, i1] & (s_f > -10.0) & (s_f < path.length + 10.0)
-        v = gradient_rows(s, tc) if c > 1 else np.zeros_like(s)
-        self.lead_v = np.maximum(up(v), 0.0).T                                 # (F, n)
+        # the boxes' extents along and across the path, their speed along it, and all of it at the rollout
+        # steps (predictions are piecewise linear: interpolating the projection is close), in one pass
+        ext_s, ext_lat, v = np.empty((n, c)), np.empty((n, c)), np.empty((n, c))
+        s_f, lat_f, exs_f, exl_f = np.empty((n, f)), np.empty((n, f)), np.empty((n, f)), np.empty((n, f))
+        valid = np.empty((n, f), np.bool_)
+        self.lead_v = np.empty((f, n))
+        _along_path(s, lat, np.ascontiguousarray(ac[..., 2]), np.ascontiguousarray(sizes, dtype=float),
+                    np.ascontiguousarray(av), path.cum_s, np.ascontiguousarray(path.headings, dtype=float), i0, i1,
+                    u, tc, float(path.length + 10.0), ext_s, ext_lat, v, s_f, lat_f, exs_f, exl_f, valid,
+                    self.lead_v)
         pc = self.cfg.proposals
         vru = prep.agent_vru[keep]
         # a pedestrian/cyclist standing (or slow along the path) near the corridor ahead: approach at a speed
@@ -182,12 +177,38 @@ def _near_box_reference(xy, ac, av, r):
 
 
 @jit
-def _upsample(x, i0, i1, u, out):
-    """x (n, C) at the coarse times to the rollout steps: out (n, F) = x[:, i0] + u * (x[:, i1] - x[:, i0])
-    (u (1, F); numpy's expression as a compiled loop, one pass instead of four array temporaries)."""
-    for r in range(x.shape[0]):
-        for t in range(out.shape[1]):
-            out[r, t] = x[r, i0[t]] + u[0, t] * (x[r, i1[t]] - x[r, i0[t]])
+def _along_path(s, lat, heading, sizes, av, cum_s, path_h, i0, i1, u, tc, s_end, ext_s, ext_lat, v, s_f, lat_f,
+                exs_f, exl_f, valid, lead_v):
+    """Agents projected on the path at the coarse times (s, lat (n, C); heading (n, C); sizes (n, 2); av
+    (n, C)) -> their extents along and across the path (the box's half length and width turned by its heading
+    against the path's there), speeds along it (np.gradient over the coarse times tc), and at the rollout steps
+    (x[:, i0] + u * (x[:, i1] - x[:, i0])): s_f, lat_f, exs_f, exl_f, valid (both neighbours valid, s within
+    10 m of the path: -10 < s < s_end) (n, F), lead_v (F, n) the speed floored at 0. numpy's expressions, one
+    pass (a compiled loop; also its reference)."""
+    n_n, c_n = s.shape
+    f_n = s_f.shape[1]
+    uniform = True
+    for j in range(1, c_n - 1):
+        uniform &= (tc[j + 1] - tc[j]) == (tc[1] - tc[0])
+    for r in range(n_n):
+        hl, hw = 0.5 * sizes[r, 0], 0.5 * sizes[r, 1]
+        for j in range(c_n):
+            x = s[r, j]
+            dh = heading[r, j] - interp_at(x, cum_s, path_h, np.searchsorted(cum_s, x, side="right") - 1)
+            cth, sth = abs(np.cos(dh)), abs(np.sin(dh))
+            ext_s[r, j] = hl * cth + hw * sth
+            ext_lat[r, j] = hl * sth + hw * cth
+            v[r, j] = gradient_at(s[r], tc, j, uniform) if c_n > 1 else 0.0
+        for t in range(f_n):
+            a, b, w = i0[t], i1[t], u[0, t]
+            sf = s[r, a] + w * (s[r, b] - s[r, a])
+            s_f[r, t] = sf
+            lat_f[r, t] = lat[r, a] + w * (lat[r, b] - lat[r, a])
+            exs_f[r, t] = ext_s[r, a] + w * (ext_s[r, b] - ext_s[r, a])
+            exl_f[r, t] = ext_lat[r, a] + w * (ext_lat[r, b] - ext_lat[r, a])
+            valid[r, t] = av[r, a] and av[r, b] and sf > -10.0 and sf < s_end
+            lv = v[r, a] + w * (v[r, b] - v[r, a])
+            lead_v[t, r] = lv if (lv >= 0.0 or lv != lv) else 0.0     # np.maximum(., 0.0): nan kept
 
 
 @functools.lru_cache(maxsize=16)

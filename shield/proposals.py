@@ -16,6 +16,7 @@ import numpy as np
 from align2act.core.cache import IdentityCache
 from align2act.core.frames import wrap_scalar
 from align2act.core.jit import jit
+from align2act.core.polyline import interp_at
 from align2act.core.types import STOPPED_SPEED
 
 from .blockage import straddle_offsets
@@ -385,25 +386,6 @@ class _Placed:
 
 
 @jit
-def _interp_at(x, xp, fp, j):
-    """np.interp(x, xp, fp) where j is the index of the last xp <= x (-1 below xp[0]), numpy's arithmetic."""
-    n = xp.size
-    if np.isnan(x):
-        return x
-    if j < 0:
-        return fp[0]
-    if j >= n - 1 or xp[j] == x:
-        return fp[min(j, n - 1)]
-    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
-    out = slope * (x - xp[j]) + fp[j]
-    if np.isnan(out):
-        out = slope * (x - xp[j + 1]) + fp[j + 1]
-        if np.isnan(out) and fp[j] == fp[j + 1]:
-            out = fp[j]
-    return out
-
-
-@jit
 def _poses_along(s, gs, gx, gy, gh, glim, lat, dlat, poses, limits):
     """The candidates' poses (K, T, 3) at arc lengths s (K, T) along the base path (gs, gx, gy, gh: its knots)
     at lateral offsets lat with slopes dlat (heading = the path's + atan(slope), wrapped as
@@ -413,9 +395,9 @@ def _poses_along(s, gs, gx, gy, gh, glim, lat, dlat, poses, limits):
         for t in range(s.shape[1]):
             x = s[k, t]
             j = np.searchsorted(gs, x, side="right") - 1
-            cx, cy = _interp_at(x, gs, gx, j), _interp_at(x, gs, gy, j)
-            ch = _interp_at(x, gs, gh, j)
-            limits[k, t] = _interp_at(x, gs, glim, j)
+            cx, cy = interp_at(x, gs, gx, j), interp_at(x, gs, gy, j)
+            ch = interp_at(x, gs, gh, j)
+            limits[k, t] = interp_at(x, gs, glim, j)
             w = lat[k, t]
             poses[k, t, 0] = cx - w * np.sin(ch)
             poses[k, t, 1] = cy + w * np.cos(ch)

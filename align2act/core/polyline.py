@@ -15,6 +15,8 @@ One projection family, `project_to_polyline`, whose options are the variants the
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .jit import jit
@@ -133,11 +135,12 @@ def project_to_polyline(points: np.ndarray, polyline: np.ndarray, cum_s: np.ndar
     if near is not None:
         idx = np.clip(np.asarray(near, dtype=np.int64)[:, None] + np.array([-1, 0]), 0, n_seg - 1)
     elif budget is not None and n_seg > 24 and q.shape[0] * n_seg > budget:
-        m = max(2, int(np.sqrt(n_seg)))
-        knots = np.unique(np.concatenate([np.arange(0, n_seg + 1, m), [n_seg]]))
-        _, _, cseg = project_to_polyline(q, line[knots], cs[knots], ends=ends)  # coarse segment index
-        lo = np.maximum(knots[np.maximum(cseg - 1, 0)], 0)  # fine window start (K,)
-        idx = np.minimum(lo[:, None] + np.arange(3 * m + 1)[None, :], n_seg - 1)  # (K, W) fine segments
+        knots, m = _coarse_knots(n_seg)
+        cseg = np.empty(q.shape[0], np.int64)   # the coarse segment of each point: every coarse one searched
+        _project_loop(q, line[knots], cs[knots], _ALL, _ENDS.index(ends), False, np.empty(q.shape[0]),
+                      np.empty(q.shape[0]), cseg)
+        idx = np.empty((q.shape[0], 3 * m + 1), np.int64)   # (K, W) fine segments from the one before it
+        _fine_windows(knots, cseg, n_seg - 1, idx)
     else:
         idx = _ALL  # every segment, for every point
     s = np.empty(q.shape[0])
@@ -149,6 +152,26 @@ def project_to_polyline(points: np.ndarray, polyline: np.ndarray, cum_s: np.ndar
 
 
 _ALL = np.zeros((0, 0), np.int64)
+
+
+@functools.lru_cache(maxsize=64)
+def _coarse_knots(n_seg: int) -> tuple[np.ndarray, int]:
+    """The decimated polyline's vertices for a coarse-to-fine search over n_seg segments (every m-th and the
+    last, m = max(2, isqrt-ish(n_seg))), and m; read-only, shared by every search of that length."""
+    m = max(2, int(np.sqrt(n_seg)))
+    knots = np.unique(np.concatenate([np.arange(0, n_seg + 1, m), [n_seg]]))
+    knots.flags.writeable = False
+    return knots, m
+
+
+@jit
+def _fine_windows(knots, cseg, last, idx):
+    """idx (K, W): the fine segments searched for each point, W from the start of the coarse segment before
+    its own (cseg), capped at `last` (numpy's min(max(knots[max(cseg - 1, 0)], 0) + arange(W), last))."""
+    for k in range(idx.shape[0]):
+        lo = max(knots[max(cseg[k] - 1, 0)], 0)
+        for w in range(idx.shape[1]):
+            idx[k, w] = min(lo + w, last)
 
 
 @jit
@@ -239,3 +262,23 @@ def project_to_samples(points: np.ndarray, samples: np.ndarray, spacing: float) 
     h = np.take_along_axis(np.broadcast_to(samples[..., 2], dx.shape), near, -1)[..., 0]
     c, s = np.cos(h), np.sin(h)
     return near[..., 0] * spacing + c * ex + s * ey, -s * ex + c * ey
+
+
+@jit
+def interp_at(x, xp, fp, j):
+    """np.interp(x, xp, fp) for one x, where j is the index of the last xp <= x (-1 below xp[0]; xp increasing):
+    numpy's arithmetic, for compiled callers (np.searchsorted(xp, x, "right") - 1 gives j)."""
+    n = xp.size
+    if np.isnan(x):
+        return x
+    if j < 0:
+        return fp[0]
+    if j >= n - 1 or xp[j] == x:
+        return fp[min(j, n - 1)]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    out = slope * (x - xp[j]) + fp[j]
+    if np.isnan(out):
+        out = slope * (x - xp[j + 1]) + fp[j + 1]
+        if np.isnan(out) and fp[j] == fp[j + 1]:
+            out = fp[j]
+    return out

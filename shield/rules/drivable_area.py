@@ -158,17 +158,28 @@ class _CellGrid:
             new = out == self.UNKNOWN
             b = self.BLOCK
             blocks = np.unique((flat[new] // self.nx // b) * self.nx + (flat[new] % self.nx) // b * b)
-            iy, ix = np.divmod(blocks, self.nx)
-            iy = (iy[:, None] * b + np.arange(b)[None, :])[:, :, None]
-            ix = (ix[:, None] + np.arange(b)[None, :])[:, None, :]
+            by, bx = np.divmod(blocks, self.nx)      # each block's first cell row (by b) and column
+            # a block whose square lies inside the eroded area has every cell centre inside it (an interior
+            # point of the square is one of the area's), one clear of the grown area none in it: its cells'
+            # classes at once, the same as each centre's query gives. The other blocks cell by cell.
+            xlo, ylo = self.x0 + bx * self.h, self.y0 + by * b * self.h
+            sq = shapely.box(xlo, ylo, xlo + b * self.h, ylo + b * self.h)
+            whole = np.where(shapely.contains(self.eroded, sq), self.INSIDE,
+                             np.where(shapely.intersects(self.grown, sq), self.UNKNOWN, self.FAR)).astype(np.int8)
+            iy = (by[:, None] * b + np.arange(b)[None, :])[:, :, None]
+            ix = (bx[:, None] + np.arange(b)[None, :])[:, None, :]
             ok = (iy < self.ny) & (ix < self.nx)
-            cells = np.unique(np.broadcast_to(iy * self.nx + ix, ok.shape)[ok])
-            cells = cells[cls[cells] == self.UNKNOWN]
-            cx = self.x0 + (cells % self.nx + 0.5) * self.h
-            cy = self.y0 + (cells // self.nx + 0.5) * self.h
-            c = np.full(cells.size, self.NEAR, np.int8)
-            c[shapely.contains_xy(self.eroded, cx, cy)] = self.INSIDE
-            c[~shapely.contains_xy(self.grown, cx, cy)] = self.FAR
+            cells = np.broadcast_to(iy * self.nx + ix, ok.shape)[ok]      # distinct: the blocks are
+            c = np.broadcast_to(whole[:, None, None], ok.shape)[ok].copy()
+            rest = c == self.UNKNOWN
+            if rest.any():
+                cr = cells[rest]
+                cx = self.x0 + (cr % self.nx + 0.5) * self.h
+                cy = self.y0 + (cr // self.nx + 0.5) * self.h
+                cc = np.full(cr.size, self.NEAR, np.int8)
+                cc[shapely.contains_xy(self.eroded, cx, cy)] = self.INSIDE
+                cc[~shapely.contains_xy(self.grown, cx, cy)] = self.FAR
+                c[rest] = cc
             cls[cells] = c
             out[new] = cls[flat[new]]
         return out, flat

@@ -201,3 +201,24 @@ def test_arclength_pass_equals_its_numpy_form_bit_for_bit():
               np.repeat(rng.normal(0, 1e4, (6, 2)), 2, axis=0), np.zeros((1, 2)), np.zeros((0, 2))):
         for view in (p, p[::-1], p[:, :2].copy(order="F")):
             np.testing.assert_array_equal(polyline_arclength(view), _arclength_reference(view))
+
+
+def test_coarse_to_fine_windows_are_the_numpy_definition():
+    """The coarse-to-fine search's decimated vertices and each point's window of fine segments, as the numpy
+    expressions they replace: every m-th vertex and the last, and the 3m + 1 segments from the start of the
+    coarse segment before the point's own, capped at the last segment."""
+    from align2act.core.polyline import _coarse_knots, _fine_windows
+
+    rng = np.random.default_rng(3)
+    for n_seg in (25, 60, 99, 100, 257):
+        knots, m = _coarse_knots(n_seg)
+        assert m == max(2, int(np.sqrt(n_seg)))
+        np.testing.assert_array_equal(knots, np.unique(np.concatenate([np.arange(0, n_seg + 1, m), [n_seg]])))
+        assert not knots.flags.writeable    # shared between calls
+        cseg = rng.integers(0, knots.size - 1, 40)
+        want = np.minimum(np.maximum(knots[np.maximum(cseg - 1, 0)], 0)[:, None] + np.arange(3 * m + 1)[None, :],
+                          n_seg - 1)
+        for fn in (_fine_windows, _fine_windows.py_func):
+            got = np.empty((cseg.size, 3 * m + 1), np.int64)
+            fn(knots, cseg, n_seg - 1, got)
+            np.testing.assert_array_equal(got, want)

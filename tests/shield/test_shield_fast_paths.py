@@ -722,3 +722,39 @@ def test_scorer_speed_and_gate_passes_equal_their_numpy_forms():
     _apply_terms(terms, gate, ttc)
     np.testing.assert_array_equal(gate, want_gate)
     np.testing.assert_array_equal(ttc, np.where(terms[:, 3], 0.0, 1.0))
+
+
+def test_agents_along_path_kernel_is_the_numpy_definition():
+    """PathObstacles' one pass over the agents projected on a path equals the numpy expressions it replaces,
+    bit for bit: extents along and across a curved path, speeds by np.gradient over the coarse times, their
+    values at the rollout steps, the validity window and the lead speed floored at 0 (with invalid samples and
+    agents behind and beyond the path); its Python loop equals it compiled."""
+    from shield.longitudinal import _along_path, _coarse_steps
+
+    rng = np.random.default_rng(11)
+    cum_s = np.cumsum(np.r_[0.0, rng.uniform(0.5, 1.5, 120)])
+    path_h = np.cumsum(rng.normal(0, 0.02, cum_s.size))
+    tc, _, i0, i1, u = _coarse_steps(41, 0.2)
+    n, c = 9, tc.size
+    s = rng.uniform(-30, cum_s[-1] + 30, (n, 1)) + rng.normal(0, 3, (n, c)).cumsum(axis=1)
+    lat, heading = rng.normal(0, 4, (n, c)), rng.uniform(-np.pi, np.pi, (n, c))
+    sizes, av = rng.uniform(0.5, 12, (n, 2)), rng.random((n, c)) > 0.1
+    s_end = float(cum_s[-1] + 10.0)
+    dh = heading - np.interp(s, cum_s, path_h)
+    cth, sth = np.abs(np.cos(dh)), np.abs(np.sin(dh))
+    hl, hw = 0.5 * sizes[:, 0, None], 0.5 * sizes[:, 1, None]
+    ext_s, ext_lat = hl * cth + hw * sth, hl * sth + hw * cth
+    v = np.gradient(s, tc, axis=1)
+
+    def up(x):
+        return x[:, i0] + u * (x[:, i1] - x[:, i0])
+
+    want = (ext_s, ext_lat, v, up(s), up(lat), up(ext_s), up(ext_lat),
+            av[:, i0] & av[:, i1] & (up(s) > -10.0) & (up(s) < s_end), np.maximum(up(v), 0.0).T)
+    for fn in (_along_path, _along_path.py_func):
+        got = [np.empty((n, c)) for _ in range(3)] + [np.empty((n, i0.size)) for _ in range(4)] + \
+            [np.empty((n, i0.size), np.bool_), np.empty((i0.size, n))]
+        fn(s, lat, heading, sizes, av, cum_s, path_h, i0, i1, u, tc, s_end, *got)
+        for g, w in zip(got, want):
+            np.testing.assert_array_equal(g, w)
+    assert 0 < want[7].sum() < want[7].size and (want[8] == 0).any() and (want[8] > 0).any()
