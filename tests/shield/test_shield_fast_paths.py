@@ -581,17 +581,6 @@ def test_path_vertex_poses_equal_the_interpolation_at_the_vertices():
     assert np.array_equal(one.vertex_poses(), one.at(one.cum_s))
 
 
-def test_obstacle_upsampling_equals_its_numpy_expression():
-    from shield.longitudinal import _coarse_steps, _upsample
-
-    tc, _, i0, i1, u = _coarse_steps(41, 0.2)
-    x = np.random.default_rng(5).normal(0, 20, (7, tc.size))
-    assert tc.size == i1.max() + 1 and (u > 0).any()   # steps between the coarse times
-    out = np.empty((7, 41))
-    _upsample(x, i0, i1, u, out)
-    assert np.array_equal(out, x[:, i0] + u * (x[:, i1] - x[:, i0]))
-
-
 def _scorer_columns(rng, k):
     """Score terms as the scorer makes them, with the edges the compiled passes must keep: zero gates, ties,
     progress beyond the reference and behind the ego, nan."""
@@ -735,6 +724,7 @@ def test_agents_along_path_kernel_is_the_numpy_definition():
     cum_s = np.cumsum(np.r_[0.0, rng.uniform(0.5, 1.5, 120)])
     path_h = np.cumsum(rng.normal(0, 0.02, cum_s.size))
     tc, _, i0, i1, u = _coarse_steps(41, 0.2)
+    assert tc.size == i1.max() + 1 and (u > 0).any()   # steps between the coarse times
     n, c = 9, tc.size
     s = rng.uniform(-30, cum_s[-1] + 30, (n, 1)) + rng.normal(0, 3, (n, c)).cumsum(axis=1)
     lat, heading = rng.normal(0, 4, (n, c)), rng.uniform(-np.pi, np.pi, (n, c))
