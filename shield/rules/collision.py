@@ -48,19 +48,76 @@ def pair_distances(ego_centers: np.ndarray, ego_length: float, ego_width: float,
 
 def side_of(ego_center: np.ndarray, ego_length: float, ego_width: float, point: np.ndarray) -> np.ndarray:
     """Side of the ego (front/rear/left/right) facing each point. ego_center (K, 3), point (K, 2) -> (K,)."""
-    c, s = np.cos(ego_center[:, 2]), np.sin(ego_center[:, 2])
-    rx, ry = point[:, 0] - ego_center[:, 0], point[:, 1] - ego_center[:, 1]
+    ec = np.ascontiguousarray(ego_center, dtype=float).reshape(-1, 3)
+    p = np.ascontiguousarray(point, dtype=float).reshape(-1, 2)
+    out = np.empty(ec.shape[0], np.int64)
+    _sides_into(ec, float(ego_length), float(ego_width), p, out)
+    return out
+
+
+@jit
+def _side(ex, ey, eh, ego_length, ego_width, px, py):
+    """The ego side facing point (px, py) from the box centred at (ex, ey) heading eh: FRONT / REAR when the
+    point's offset along the ego, relative to its half length, is at least the one across, relative to its
+    half width (so deep overlaps still classify sensibly), else LEFT / RIGHT."""
+    c, s = np.cos(eh), np.sin(eh)
+    rx, ry = px - ex, py - ey
     lon, lat = c * rx + s * ry, -s * rx + c * ry
-    # compare offsets relative to the ego's half extents, so deep overlaps still classify sensibly
-    longitudinal = np.abs(lon) / ego_length >= np.abs(lat) / ego_width
-    # plain ints in np.where: IntEnum members cost a slow object conversion each call
-    return np.where(longitudinal, np.where(lon >= 0, _FRONT, _REAR), np.where(lat >= 0, _LEFT, _RIGHT))
+    if abs(lon) / ego_length >= abs(lat) / ego_width:
+        return _FRONT if lon >= 0 else _REAR
+    return _LEFT if lat >= 0 else _RIGHT
+
+
+@jit
+def _sides_into(ec, ego_length, ego_width, p, out):
+    for k in range(ec.shape[0]):
+        out[k] = _side(ec[k, 0], ec[k, 1], ec[k, 2], ego_length, ego_width, p[k, 0], p[k, 1])
 
 
 def classify(distance: np.ndarray, hazard: float, critical: float) -> np.ndarray:
     """Level per distance: 0 -> COLLISION, < critical -> CRITICAL, < hazard -> HAZARD, else NONE."""
-    d = np.asarray(distance, float)
-    return np.where(d <= 0.0, _COLLISION, np.where(d < critical, _CRITICAL, np.where(d < hazard, _HAZARD, _NONE)))
+    d = np.ascontiguousarray(distance, dtype=float)
+    out = np.empty(d.shape, np.int64)
+    _levels_into(d.reshape(-1), float(hazard), float(critical), out.reshape(-1))
+    return out
+
+
+@jit
+def _level(d, hazard, critical):
+    if d <= 0.0:
+        return _COLLISION
+    if d < critical:
+        return _CRITICAL
+    return _HAZARD if d < hazard else _NONE
+
+
+@jit
+def _levels_into(d, hazard, critical, out):
+    for i in range(d.size):
+        out[i] = _level(d[i], hazard, critical)
+
+
+@jit
+def _closest(d, times, ec, ac, ego_length, ego_width, hazard, critical, k_out, dmin, tmin, side, level):
+    """Per agent n, from its distances d (N, T): the time index of the first minimum (np.argmin's: the first
+    nan when there is one), the distance and time there (time nan where the distance is not finite), the ego
+    side facing the agent then and the level (a compiled loop; collision_rule's per-agent summary)."""
+    for n in range(d.shape[0]):
+        kb, best = 0, d[n, 0]
+        if best == best:
+            for t in range(1, d.shape[1]):
+                x = d[n, t]
+                if x != x:
+                    kb = t
+                    break
+                if x < best:
+                    kb, best = t, x
+        k_out[n] = kb
+        dm = d[n, kb]
+        dmin[n] = dm
+        tmin[n] = times[kb] if np.isfinite(dm) else np.nan
+        side[n] = _side(ec[kb, 0], ec[kb, 1], ec[kb, 2], ego_length, ego_width, ac[n, kb, 0], ac[n, kb, 1])
+        level[n] = _level(dm, hazard, critical)
 
 
 @dataclass(frozen=True)
@@ -187,7 +244,6 @@ def collision_rule(times: np.ndarray, ego_centers: np.ndarray, ego_length: float
         e = np.zeros(0)
         return CollisionReport(ids[:0], e, e.copy(), e.astype(int), e.astype(int), [])
     sizes = np.abs(agent_sizes)
-    rows = np.arange(n)
     # bounding-circle lower bound (N, T); exact box distances only where it is below the hazard distance,
     # and, for an agent never that close, at its closest-circle time (one exact pair); one compiled pass
     ego_centers = np.ascontiguousarray(ego_centers, dtype=float)
@@ -199,11 +255,10 @@ def collision_rule(times: np.ndarray, ego_centers: np.ndarray, ego_length: float
     _hazard_distances(ego_centers, np.ascontiguousarray(ecor, dtype=float), 0.5 * ego_length, 0.5 * ego_width,
                       agent_centers, np.ascontiguousarray(acor, dtype=float), sizes,
                       np.ascontiguousarray(agent_valid, dtype=np.bool_), float(hazard), d)
-    k = np.argmin(d, axis=1)
-    dmin = d[rows, k]
-    tmin = np.where(np.isfinite(dmin), times[k], np.nan)
-    side = side_of(ego_centers[k], ego_length, ego_width, agent_centers[rows, k, :2])
-    level = classify(dmin, hazard, critical)
+    k, side, level = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64)
+    dmin, tmin = np.empty(n), np.empty(n)
+    _closest(d, np.ascontiguousarray(times, dtype=float), ego_centers, agent_centers, float(ego_length),
+             float(ego_width), float(hazard), float(critical), k, dmin, tmin, side, level)
     advisory = np.zeros(n, bool)
     if parallel is not None and agent_types is not None:
         cand = (level == _CRITICAL) & ((side == _LEFT) | (side == _RIGHT))

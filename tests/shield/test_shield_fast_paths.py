@@ -748,3 +748,54 @@ def test_agents_along_path_kernel_is_the_numpy_definition():
         for g, w in zip(got, want):
             np.testing.assert_array_equal(g, w)
     assert 0 < want[7].sum() < want[7].size and (want[8] == 0).any() and (want[8] > 0).any()
+
+
+def test_collision_summary_kernels_are_the_numpy_definitions():
+    """The collision rule's per-agent summary in one compiled pass: np.argmin's time (the first minimum, the
+    first nan), the distance and time there, the side (side_of) and level (classify), each equal to its numpy
+    definition; side_of and classify on their own too, and their Python loops equal them compiled."""
+    from shield.rules.collision import _closest, _levels_into, _sides_into, classify, side_of
+
+    rng = np.random.default_rng(2)
+    n, t = 40, 30
+    d = rng.uniform(-0.5, 6.0, (n, t))
+    d[rng.random((n, t)) < 0.3] = np.inf
+    d[3], d[4, :5], d[5, 7] = np.inf, np.nan, np.nan          # never valid; nan first; nan later
+    d[6, 2] = d[6, 9] = -1.0                                  # ties: the first
+    d[7], d[8] = rng.uniform(2.0, 4.0, t), rng.uniform(1.0, 2.0, t)   # a hazard, a critical one
+    times = 0.1 * np.arange(1, t + 1)
+    ec = np.column_stack([rng.normal(0, 20, (t, 2)), rng.uniform(-np.pi, np.pi, t)])
+    ac = np.concatenate([ec[None, :, :2] + rng.normal(0, 3, (n, t, 2)), rng.uniform(-3, 3, (n, t, 1))], axis=2)
+
+    def sides_np(e, p, length, width):
+        c, s = np.cos(e[:, 2]), np.sin(e[:, 2])
+        rx, ry = p[:, 0] - e[:, 0], p[:, 1] - e[:, 1]
+        lon, lat = c * rx + s * ry, -s * rx + c * ry
+        return np.where(np.abs(lon) / length >= np.abs(lat) / width, np.where(lon >= 0, 0, 1),
+                        np.where(lat >= 0, 2, 3))
+
+    def levels_np(x, hazard, critical):
+        return np.where(x <= 0.0, 3, np.where(x < critical, 2, np.where(x < hazard, 1, 0)))
+
+    from shield.types import Level, Side
+    assert (int(Side.FRONT), int(Side.REAR), int(Side.LEFT), int(Side.RIGHT)) == (0, 1, 2, 3)
+    assert (int(Level.NONE), int(Level.HAZARD), int(Level.CRITICAL), int(Level.COLLISION)) == (0, 1, 2, 3)
+    rows = np.arange(n)
+    k = np.argmin(d, axis=1)
+    want = (k, d[rows, k], np.where(np.isfinite(d[rows, k]), times[k], np.nan),
+            sides_np(ec[k], ac[rows, k, :2], 4.8, 2.0), levels_np(d[rows, k], 3.0, 1.5))
+    for fn in (_closest, _closest.py_func):
+        got = (np.empty(n, np.int64), np.empty(n), np.empty(n), np.empty(n, np.int64), np.empty(n, np.int64))
+        fn(d, times, ec, ac, 4.8, 2.0, 3.0, 1.5, got[0], got[1], got[2], got[3], got[4])
+        for g, w in zip(got, want):
+            np.testing.assert_array_equal(g, w)
+    assert set(want[3].tolist()) == {0, 1, 2, 3} and set(want[4].tolist()) == {0, 1, 2, 3}
+    p = rng.normal(0, 20, (t, 2))
+    np.testing.assert_array_equal(side_of(ec, 4.8, 2.0, p), sides_np(ec, p, 4.8, 2.0))
+    np.testing.assert_array_equal(classify(d, 3.0, 1.5), levels_np(d, 3.0, 1.5))
+    out = np.empty(t, np.int64)
+    _sides_into.py_func(ec, 4.8, 2.0, p, out)
+    np.testing.assert_array_equal(out, sides_np(ec, p, 4.8, 2.0))
+    out = np.empty(n * t, np.int64)
+    _levels_into.py_func(d.reshape(-1), 3.0, 1.5, out)
+    np.testing.assert_array_equal(out, levels_np(d, 3.0, 1.5).reshape(-1))
