@@ -9,6 +9,7 @@ entries; a new scenario brings new objects).
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Callable, Hashable
 from typing import Any, TypeVar
 
@@ -23,9 +24,10 @@ class IdentityCache:
         self._entries: dict[tuple, tuple[tuple[Any, ...], Any]] = {}
 
     def get(self, objs: tuple[Any, ...], make: Callable[[], T], extra: tuple[Hashable, ...] = ()) -> T:
-        key = tuple(id(o) for o in objs) + tuple(extra)
+        # map over C callables, not generators: the planner asks these caches some fifty times a step
+        key = (*map(id, objs), *extra)
         hit = self._entries.get(key)
-        if hit is not None and all(a is b for a, b in zip(hit[0], objs)):
+        if hit is not None and all(map(operator.is_, hit[0], objs)):
             return hit[1]
         value = make()
         if len(self._entries) >= self.size:
