@@ -157,7 +157,7 @@ _ALL = np.zeros((0, 0), np.int64)
 @functools.lru_cache(maxsize=64)
 def _coarse_knots(n_seg: int) -> tuple[np.ndarray, int]:
     """The decimated polyline's vertices for a coarse-to-fine search over n_seg segments (every m-th and the
-    last, m = max(2, isqrt-ish(n_seg))), and m; read-only, shared by every search of that length."""
+    last, m = max(2, int(sqrt(n_seg)))), and m; read-only, shared by every search of that length."""
     m = max(2, int(np.sqrt(n_seg)))
     knots = np.unique(np.concatenate([np.arange(0, n_seg + 1, m), [n_seg]]))
     knots.flags.writeable = False
