@@ -192,13 +192,14 @@ def main() -> None:
         res: dict[str, dict[str, list[float]]] = {k: {} for k in trees}
         if args.interleave:
             res = _interleaved(trees, _ids(args.scenarios, args.split), args.rounds, args.config)
-        for _ in range(0 if args.interleave else args.rounds):
-            for name, tree in trees.items():
-                m = _measure(tree, args.scenarios, args.config, args.split)
-                for k, v in m.items():
-                    if isinstance(v, list):
-                        res[name].setdefault(k, []).extend(v)
-                res[name]["_scenarios"] = m["scenarios"]
+        else:
+            for _ in range(args.rounds):
+                for name, tree in trees.items():
+                    m = _measure(tree, args.scenarios, args.config, args.split)
+                    for k, v in m.items():
+                        if isinstance(v, list):
+                            res[name].setdefault(k, []).extend(v)
+                    res[name]["_scenarios"] = m["scenarios"]
     finally:
         if tmp is not None:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tmp)],

@@ -19,7 +19,7 @@ from align2act.core.jit import jit
 from align2act.core.polyline import interp_at
 
 from .geometry import FAST_PROJECTION_BUDGET, project_to_polyline
-from .motion import PathFrame, gradient_at
+from .motion import PathFrame, gradient_at, uniform_spacing
 from .rules.traffic_light import first_crossings, states_at
 from .types import LightState
 
@@ -187,9 +187,7 @@ def _along_path(s, lat, heading, sizes, av, cum_s, path_h, i0, i1, u, tc, s_end,
     pass (a compiled loop; also its reference)."""
     n_n, c_n = s.shape
     f_n = s_f.shape[1]
-    uniform = True
-    for j in range(1, c_n - 1):
-        uniform &= (tc[j + 1] - tc[j]) == (tc[1] - tc[0])
+    uniform = uniform_spacing(tc) if c_n > 1 else True
     for r in range(n_n):
         hl, hw = 0.5 * sizes[r, 0], 0.5 * sizes[r, 1]
         for j in range(c_n):

@@ -149,28 +149,14 @@ class PathFrame:
         return np.stack([x, y, wrap_angle(h)], axis=1)
 
 
-def gradient_rows(y: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """np.gradient(y, x, axis=1) for y (N, C) over increasing x (C,), C >= 2, with numpy's arithmetic
-    (central differences inside, the uniform form when every spacing is equal, one-sided at the ends) in
-    one compiled pass: numpy's own costs ~0.1 ms of Python per call."""
-    y = np.ascontiguousarray(y, dtype=float)
-    out = np.empty_like(y)
-    _gradient_rows(y, np.ascontiguousarray(x, dtype=float), out)
-    return out
-
-
 @jit
-def _gradient_rows(y, x, out):
-    """gradient_rows into out (a compiled loop; np.gradient is its reference in the tests)."""
-    c = x.size
-    d0 = x[1] - x[0]
-    uniform = True
-    for j in range(1, c - 1):
-        uniform &= (x[j + 1] - x[j]) == d0
-    for i in range(y.shape[0]):
-        for j in range(c):
-            out[i, j] = gradient_at(y[i], x, j, uniform)
-    return out
+def uniform_spacing(x):
+    """Whether every spacing of x (C,), C >= 2, equals x[1] - x[0], as np.gradient decides it (gradient_at's
+    `uniform`)."""
+    for j in range(1, x.size - 1):
+        if not (x[j + 1] - x[j]) == (x[1] - x[0]):
+            return False
+    return True
 
 
 @jit
