@@ -8,6 +8,7 @@ from functools import cached_property
 import numpy as np
 import shapely
 
+from .core.jit import jit
 from .core.polyline import polyline_arclength, polyline_headings  # noqa: F401 (re-exported for the map's users)
 from .types import BoundaryType
 from .validation import as_array, check_positive
@@ -156,13 +157,30 @@ class MapData:
 
     def lanes_containing(self, point: np.ndarray) -> list[int]:
         """Ids of the lanes whose surface contains the point `(2,)` (touching counts), in the tree's order.
-        The tree's boxes first, then each prepared surface: a predicate query of the tree prepares the
-        query point instead, ~3x slower for one point."""
-        tree, ids = self._lane_tree
-        hits = tree.query(shapely.Point(point[0], point[1]))
+        The surfaces' boxes first (the tree's candidates: one compiled scan of a few boxes costs less than a
+        point object and a tree query), then each prepared surface (a predicate query of the tree prepares
+        the query point instead, ~3x slower for one point)."""
+        boxes, rank = self._lane_boxes
+        x, y = float(point[0]), float(point[1])
+        hits = np.empty(rank.size, np.int64)
+        hits = hits[:_boxes_containing(boxes, x, y, hits)]
+        if hits.size > 1:
+            hits = hits[np.argsort(rank[hits])]
         if hits.size:
-            hits = hits[shapely.intersects_xy(self._lane_polygons[hits], point[0], point[1])]
+            hits = hits[shapely.intersects_xy(self._lane_polygons[hits], x, y)]
+        ids = self._lane_tree[1]
         return [ids[i] for i in hits]
+
+    @cached_property
+    def _lane_boxes(self) -> tuple[np.ndarray, np.ndarray]:
+        """The lane surfaces' bounding boxes (L, 4) in `_lane_tree` order, and each one's rank in the order the
+        tree's queries return their hits (its leaves' order, depth first: a query of the whole map's box
+        lists every leaf in it)."""
+        polys = self._lane_polygons
+        rank = np.empty(len(polys), np.int64)
+        if len(polys):
+            rank[self._lane_tree[0].query(shapely.box(*shapely.total_bounds(polys)))] = np.arange(len(polys))
+        return np.ascontiguousarray(shapely.bounds(polys).reshape(-1, 4)), rank
 
     def nearest_lane(self, pose: np.ndarray, heading_weight: float = 2.0) -> int:
         """The lane closest to a pose `(3,)`: lateral distance plus a heading-misalignment penalty (m/rad).
@@ -228,3 +246,15 @@ def lane_roadblocks(map_data: MapData) -> dict[int, str]:
         for j in group:
             out[j] = f"rbc{min(group)}"
     return out
+
+
+@jit
+def _boxes_containing(boxes, x, y, out):
+    """Indices of the boxes (L, 4: x min, y min, x max, y max) that contain (x, y), touching counts (the
+    tree's envelope test), into out in ascending order; their count (a compiled loop; also its reference)."""
+    n = 0
+    for i in range(boxes.shape[0]):
+        if boxes[i, 0] <= x <= boxes[i, 2] and boxes[i, 1] <= y <= boxes[i, 3]:
+            out[n] = i
+            n += 1
+    return n

@@ -25,7 +25,6 @@ import numpy as np
 from align2act.core.jit import jit
 
 from .geometry import interpolate_polyline, project_to_polyline, wrap_angle
-from .types import AgentType
 
 CHAIN_M = 40.0  # m beyond the lookahead that blockers still belong to the blockage the nearest one starts
 STRETCH_M = 5.0  # m before and after the blockers over which what stands still is passed with them
@@ -107,9 +106,8 @@ def find_blockage(prep, cfg) -> Blockage | None:
         return None
     if prep.agent_boxes.shape[1] == 0:
         return None
-    types = prep.agent_types
-    still = standing_still(prep, pc.blocker_max_motion) & (types != AgentType.PEDESTRIAN) & \
-        (types != AgentType.BICYCLE)
+    # the scene's type masks (a comparison of an array with an IntEnum member takes numpy's slow path)
+    still = standing_still(prep, pc.blocker_max_motion) & ~prep.agent_vru
     idx = np.nonzero(still)[0]
     if idx.size == 0:
         return None
@@ -121,7 +119,7 @@ def find_blockage(prep, cfg) -> Blockage | None:
     ahead = (s - ext_s < pc.blocker_lookahead + CHAIN_M) & (s + ext_s > rear - pc.blocker_clearance)
     # folded onto [0, pi/2]: a car standing reversed in its lane is as aligned as one facing forward
     skew = np.minimum(np.abs(dh), np.pi - np.abs(dh))
-    stays = (types[idx] == AgentType.STATIC_OBJECT) | (skew > pc.blocker_skew) | (np.abs(lat) > pc.blocker_offcentre)
+    stays = prep.agent_static[idx] | (skew > pc.blocker_skew) | (np.abs(lat) > pc.blocker_offcentre)
     hit = in_corridor & ahead & stays
     if not hit.any():
         return None

@@ -8,7 +8,14 @@ import numpy as np
 
 from .blockage import Blockage, find_blockage, straddle_offsets
 from .config import ShieldConfig
-from .geometry import FAST_PROJECTION_BUDGET, box_corners, polyline_arclength, project_to_polyline, rear_axle_to_center
+from .geometry import (
+    FAST_PROJECTION_BUDGET,
+    box_corners,
+    box_footprints,
+    polyline_arclength,
+    project_to_polyline,
+    rear_axle_to_center,
+)
 from .motion import Motion, interp_predictions
 from .rules import (
     ParallelTraffic,
@@ -37,6 +44,8 @@ from .types import (
 )
 
 _DEFAULT_TIMES = 0.1 * np.arange(1, 81)
+# plain ints: an array compared with an IntEnum member takes numpy's slow path (several us a comparison)
+_YELLOW, _RED = int(LightState.YELLOW), int(LightState.RED)
 _EMPTY_MAP = Map()
 
 
@@ -101,7 +110,7 @@ class PreparedScene:
             self.on_route = np.ones(m, bool) if lights.on_route is None else np.asarray(lights.on_route, bool)
             # only lines that are red or yellow at some time can be violated
             st = self.light_states[self.on_route]
-            self.lights_matter = bool(((st == LightState.YELLOW) | (st == LightState.RED)).any())
+            self.lights_matter = bool(((st == _YELLOW) | (st == _RED)).any())
         map_ = map_ if map_ is not None else _EMPTY_MAP
         self.route_xy = self.route_limits = None
         self._route_s = None
@@ -145,8 +154,7 @@ class PreparedScene:
         hit = self._agents_cache.get(key)
         if hit is None:
             ac, _ = self.agents_at(times)
-            hit = (box_corners(ac, self.agent_sizes[:, 0, None], self.agent_sizes[:, 1, None]), np.cos(ac[..., 2]),
-                   np.sin(ac[..., 2]))
+            hit = box_footprints(ac, self.agent_sizes[:, 0], self.agent_sizes[:, 1])
             self._agents_cache[key] = hit
         return hit
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from align2act.core.frames import unwrap, wrap_angle  # noqa: F401
-from align2act.core.geometry import box_corners, ego_footprints, rear_axle_to_center  # noqa: F401
+from align2act.core.geometry import box_corners, box_footprints, ego_footprints, rear_axle_to_center  # noqa: F401
 from align2act.core.jit import jit
 from align2act.core.polyline import interpolate_polyline, polyline_arclength, polyline_headings, project_to_polyline  # noqa: F401
 

@@ -577,7 +577,7 @@ def score_proposals(prep: PreparedScene, times: np.ndarray, poses: np.ndarray,
         gate *= np.where(red_crossings(prep.pose0, times, poses, ego.front_offset, 0.5 * ego.width,
                                        prep.stop_lines, prep.light_states, prep.light_times, prep.on_route),
                          0.0, 1.0)
-        if (prep.light_states == LightState.YELLOW).any():      # rare: the exact rule, per candidate
+        if (prep.light_states == int(LightState.YELLOW)).any():      # rare: the exact rule, per candidate
             for j in np.nonzero(gate > 0)[0]:
                 tl = traffic_light_rule(prep.pose0, times, poses[j], m.speed[j], prep.v0, ego.front_offset,
                                         0.5 * ego.width, prep.stop_lines, prep.light_states, prep.light_times,

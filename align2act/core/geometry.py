@@ -102,6 +102,30 @@ def _footprints(p, offset, hl, hw, centers, corners, cos_out, sin_out):
             box_corners_into(x, y, cos, sin, hl, hw, corners[k, t])
 
 
+def box_footprints(centers: np.ndarray, lengths: np.ndarray, widths: np.ndarray):
+    """For box centre poses `(N, T, 3)` of N agents with sizes `(N,)`: corners `(N, T, 4, 2)` (`box_corners`) and
+    the headings' cosine and sine `(N, T)`, in one compiled pass (the scorer's agent boxes at each call's
+    times: the cosine and sine are the corners' own, not computed a second time)."""
+    c = np.ascontiguousarray(centers, dtype=np.float64)
+    n, t = c.shape[:2]
+    corners, cos, sin = np.empty((n, t, 4, 2)), np.empty((n, t)), np.empty((n, t))
+    hl = 0.5 * np.ascontiguousarray(lengths, dtype=np.float64).reshape(-1)
+    hw = 0.5 * np.ascontiguousarray(widths, dtype=np.float64).reshape(-1)
+    _box_footprints(c, hl, hw, corners, cos, sin)
+    return corners, cos, sin
+
+
+@jit
+def _box_footprints(c, hl, hw, corners, cos_out, sin_out):
+    """box_footprints into its outputs, with _corners_sized's arithmetic (a compiled loop; box_corners and
+    np.cos / np.sin are its reference)."""
+    for n in range(c.shape[0]):
+        for t in range(c.shape[1]):
+            cos, sin = np.cos(c[n, t, 2]), np.sin(c[n, t, 2])
+            cos_out[n, t], sin_out[n, t] = cos, sin
+            box_corners_into(c[n, t, 0], c[n, t, 1], cos, sin, hl[n], hw[n], corners[n, t])
+
+
 @jit
 def bounding_box(xy):
     """(x min, y min, x max, y max) of points (P >= 1, 2), as numpy's min / max give them (a nan in a column

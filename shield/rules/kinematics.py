@@ -14,27 +14,49 @@ from ..types import Level, Violation
 RULE = "kinematics"
 
 
+def _bad(detail, value=float("nan"), thr=float("nan")) -> list:
+    return [Violation(RULE, Level.CRITICAL, float("nan"), -1, float(value), float(thr), detail)]
+
+
+@jit
+def _order_fault(t, p):
+    """0 when every pose and time is finite and the times start after 0 and increase, 1 when a value is not
+    finite, 2 when the times do not increase (structure_violations' two value checks in one compiled pass)."""
+    for i in range(p.shape[0]):
+        for j in range(p.shape[1]):
+            if not np.isfinite(p[i, j]):
+                return 1
+    for i in range(t.size):
+        if not np.isfinite(t[i]):
+            return 1
+    if t.size and not t[0] > 0:
+        return 2
+    for i in range(1, t.size):
+        if not t[i] > t[i - 1]:
+            return 2
+    return 0
+
+
 def structure_violations(times, poses, pose_counts=(16, 80), max_horizon: float = 8.05) -> list:
     """Shape/finite/ordering checks on raw inputs; any finding is CRITICAL (the trajectory is unusable)."""
-    def bad(detail, value=float("nan"), thr=float("nan")):
-        return [Violation(RULE, Level.CRITICAL, float("nan"), -1, float(value), float(thr), detail)]
     try:
         t = np.asarray(times, dtype=float)
         p = np.asarray(poses, dtype=float)
     except (TypeError, ValueError):
-        return bad("not_numeric")
+        return _bad("not_numeric")
     if p.ndim != 2 or p.shape[1] != 3:
-        return bad(f"poses_shape {tuple(p.shape)}")
+        return _bad(f"poses_shape {tuple(p.shape)}")
     if t.ndim != 1 or t.shape[0] != p.shape[0]:
-        return bad(f"times_shape {tuple(t.shape)} vs poses {tuple(p.shape)}")
+        return _bad(f"times_shape {tuple(t.shape)} vs poses {tuple(p.shape)}")
     if p.shape[0] not in tuple(pose_counts):
-        return bad("pose_count", p.shape[0], max(pose_counts) if pose_counts else 0)
-    if not (np.isfinite(p).all() and np.isfinite(t).all()):
-        return bad("non_finite", int((~np.isfinite(p)).any(axis=1).sum() + (~np.isfinite(t)).sum()), 0)
-    if t[0] <= 0 or (t[1:] <= t[:-1]).any():      # a step <= 0 (np.diff's sign, without its call)
-        return bad("times_not_increasing", float(t[0]), 0.0)
+        return _bad("pose_count", p.shape[0], max(pose_counts) if pose_counts else 0)
+    fault = _order_fault(t, p)
+    if fault == 1:
+        return _bad("non_finite", int((~np.isfinite(p)).any(axis=1).sum() + (~np.isfinite(t)).sum()), 0)
+    if fault == 2:      # a step <= 0 (np.diff's sign)
+        return _bad("times_not_increasing", float(t[0]), 0.0)
     if t[-1] > max_horizon:
-        return bad("horizon_too_long", float(t[-1]), max_horizon)
+        return _bad("horizon_too_long", float(t[-1]), max_horizon)
     return []
 
 

@@ -17,6 +17,8 @@ import numpy as np
 from ..blockage import on_route, standing_still
 from ..types import AgentType, Level, Violation
 
+_VEHICLE = int(AgentType.VEHICLE)   # a plain int: an array compared with an IntEnum member takes numpy's slow path
+
 RULE = "occlusion"
 PAST_M = 3.0  # m the rear axle goes beyond the occluder's front end before the cap ends
 TOLERANCE = 0.5  # m/s above the cap that the rule lets pass (a tracker's overshoot)
@@ -45,7 +47,7 @@ def find_occluders(prep, cfg) -> OccluderCaps | None:
     pc = cfg.proposals
     if prep.route_xy is None or prep.agent_ids.size == 0 or prep.agent_boxes.shape[1] == 0:
         return None
-    cand = standing_still(prep, pc.blocker_max_motion) & (prep.agent_types == AgentType.VEHICLE) & \
+    cand = standing_still(prep, pc.blocker_max_motion) & (prep.agent_types == _VEHICLE) & \
         (prep.agent_sizes[:, 0] >= pc.occluder_min_length)
     idx = np.nonzero(cand)[0]
     if idx.size == 0:

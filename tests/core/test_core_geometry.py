@@ -167,3 +167,20 @@ def test_ego_footprints_equal_centres_corners_and_headings_by_numpy():
         outs = [np.empty_like(a) for a in (centers, corners, cos, sin)]
         _footprints.py_func(np.ascontiguousarray(poses), 1.461, 0.5 * 5.176, 0.5 * 2.297, *outs)
         assert all(np.array_equal(a, b) for a, b in zip(outs, (centers, corners, cos, sin)))
+
+
+def test_box_footprints_equal_box_corners_and_headings_by_numpy():
+    """box_footprints (the agents' boxes at the scorer's times, one compiled pass) equals box_corners with a
+    size per agent and np.cos / np.sin of the headings to the bit; its loop as Python equals it compiled."""
+    from align2act.core.geometry import _box_footprints, box_footprints
+
+    rng = np.random.default_rng(5)
+    for n, t in ((9, 17), (1, 2), (0, 16)):
+        c = np.concatenate([rng.normal(0, 60, (n, t, 2)), rng.uniform(-7, 7, (n, t, 1))], axis=-1)
+        sizes = rng.uniform(0.5, 20.0, (n, 2))
+        corners, cos, sin = box_footprints(c, sizes[:, 0], sizes[:, 1])
+        assert np.array_equal(corners, box_corners(c, sizes[:, 0, None], sizes[:, 1, None]))
+        assert np.array_equal(cos, np.cos(c[..., 2])) and np.array_equal(sin, np.sin(c[..., 2]))
+        outs = [np.empty_like(a) for a in (corners, cos, sin)]
+        _box_footprints.py_func(c, 0.5 * sizes[:, 0], 0.5 * sizes[:, 1], *outs)
+        assert all(np.array_equal(a, b) for a, b in zip(outs, (corners, cos, sin)))

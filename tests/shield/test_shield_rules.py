@@ -148,12 +148,37 @@ def test_a_divider_the_route_itself_crosses_is_no_finding_but_a_road_edge_stays_
     (lambda t, p: (t, np.where(np.arange(16)[:, None] == 3, np.nan, p)), "non_finite"),
     (lambda t, p: (t[:5], p[:5]), "pose_count"),
     (lambda t, p: (t, p.reshape(-1)[:32]), "poses_shape"),
+    (lambda t, p: (np.where(np.arange(16) == 15, np.inf, t), p), "non_finite"),
+    (lambda t, p: (np.where(np.arange(16) == 7, t[6], t), p), "times_not_increasing"),
+    (lambda t, p: (t - t[0], p), "times_not_increasing"),
+    (lambda t, p: (t * 1.1, p), "horizon_too_long"),
 ])
 def test_kinematics_structure(mutate, detail, cfg):
     t, p = straight()
     t2, p2 = mutate(t, p)
     v, m = kinematics_rule(np.zeros(3), 10.0, 0.0, t2, p2, cfg)
     assert m is None and v[0].detail.startswith(detail) and v[0].level == Level.CRITICAL
+
+
+def test_order_fault_is_the_numpy_checks_it_replaces():
+    """structure_violations' compiled value check gives what np.isfinite and the times' step signs give (1 for
+    a value not finite first, 2 for times not starting after 0 and increasing), compiled and as Python."""
+    from shield.rules.kinematics import _order_fault
+
+    rng = np.random.default_rng(3)
+    seen = set()
+    for _ in range(300):
+        t = np.cumsum(rng.uniform(-0.05, 0.5, 16)) + rng.uniform(-0.1, 0.2)
+        p = rng.normal(0, 10, (16, 3))
+        if rng.random() < 0.3:
+            (t if rng.random() < 0.5 else p.reshape(-1))[rng.integers(0, 16)] = rng.choice([np.nan, np.inf, -np.inf])
+        want = 1 if not (np.isfinite(p).all() and np.isfinite(t).all()) else \
+            2 if t[0] <= 0 or (np.diff(t) <= 0).any() else 0
+        seen.add(want)
+        assert _order_fault(t, p) == want and _order_fault.py_func(t, p) == want
+        view = np.concatenate([p, np.zeros((16, 2))], axis=1)[:, :3]       # a strided view, as callers pass
+        assert _order_fault(t, view) == want
+    assert seen == {0, 1, 2}
 
 
 def test_kinematics_reach_and_bounds(cfg):
