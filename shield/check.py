@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -10,11 +11,10 @@ from .blockage import Blockage, find_blockage, straddle_offsets
 from .config import ShieldConfig
 from .geometry import (
     FAST_PROJECTION_BUDGET,
-    box_corners,
     box_footprints,
+    ego_footprints,
     polyline_arclength,
     project_to_polyline,
-    rear_axle_to_center,
 )
 from .motion import Motion, interp_predictions
 from .rules import (
@@ -233,12 +233,13 @@ class CheckResult:
     collision: CollisionReport | None
     skipped: list                            # rules that could not run (missing context)
 
-    @property
+    @cached_property
     def blocking(self) -> list:
         """Violations that require a correction: everything except the advisory ones — collision hazards, any
         collision-rule finding on the ego's rear (an agent closing in from behind: not the ego's fault in
         nuPlan, and braking or swerving for it would only make things worse), and a car driving parallel in
-        the next lane closer than the critical distance with a lateral gap that does not close."""
+        the next lane closer than the critical distance with a lateral gap that does not close. Found once (a
+        result's violations are not changed after the check)."""
         return [v for v in self.violations if not is_advisory(v)]
 
     @property
@@ -287,8 +288,10 @@ def check_trajectory(prep: PreparedScene, times, poses, maneuver=Maneuver.FOLLOW
     poses = np.asarray(poses, float)
     ego = prep.ego
     skipped = []
-    centers = rear_axle_to_center(poses, ego.rear_axle_to_center)
-    corners = box_corners(centers, ego.length, ego.width)
+    # the box centres and corners at the current pose and along the trajectory, in one compiled pass
+    c_all, corners, _, _ = ego_footprints(np.concatenate([prep.pose0[None], poses])[None], ego.rear_axle_to_center,
+                                          ego.length, ego.width)
+    c_all, centers, corners = c_all[0], c_all[0, 1:], corners[0, 1:]
     report = None
     if sw.collision:
         ac, av = prep.agents_at(times)
@@ -322,7 +325,6 @@ def check_trajectory(prep: PreparedScene, times, poses, maneuver=Maneuver.FOLLOW
         else:
             viol += drivable_area_rule(times, corners, prep.area, cfg.drivable_tolerance)
     if sw.lane_boundary and prep.segments.shape[0]:
-        c_all = np.concatenate([rear_axle_to_center(prep.pose0[None], ego.rear_axle_to_center), centers])
         viol += lane_boundary_rule(times, c_all, prep.segments, prep.crossable, prep.boundary_index,
                                    Maneuver.parse(maneuver), prep.route_xy)
     return CheckResult(viol, motion, report, skipped)

@@ -63,9 +63,11 @@ def structure_violations(times, poses, pose_counts=(16, 80), max_horizon: float 
 def reach_violation(pose0, v0, a0, t1, pose1, accel_min, accel_max, max_curvature, yaw_rate_max, tolerance,
                     heading_tolerance) -> list:
     """Is the first pose (at t1) reachable from the current state within the acceleration, curvature and
-    yaw-rate bounds (+ tolerances)?"""
-    c, s = np.cos(pose0[2]), np.sin(pose0[2])
-    dx, dy = pose1[0] - pose0[0], pose1[1] - pose0[1]
+    yaw-rate bounds (+ tolerances)? Scalar math on Python floats (numpy's scalar calls cost more than this
+    arithmetic; both are IEEE doubles)."""
+    x0, y0, h0 = float(pose0[0]), float(pose0[1]), float(pose0[2])
+    c, s = math.cos(h0), math.sin(h0)
+    dx, dy = float(pose1[0]) - x0, float(pose1[1]) - y0
     lon, lat = c * dx + s * dy, -s * dx + c * dy
     v0p = max(v0, 0.0)
     if v0p + accel_min * t1 >= 0:
@@ -78,11 +80,12 @@ def reach_violation(pose0, v0, a0, t1, pose1, accel_min, accel_max, max_curvatur
         thr = s_min - tolerance if lon < s_min - tolerance else s_max + tolerance
         out.append(Violation(RULE, Level.CRITICAL, float(t1), -1, float(lon), float(thr), "first_pose_longitudinal"))
     # a constant-curvature arc bounds the lateral reach; so does the heading change the yaw rate allows
-    lat_max = min(0.5 * max_curvature * s_max * s_max, s_max * np.sin(min(yaw_rate_max * t1, np.pi) / 2)) + tolerance
+    lat_max = min(0.5 * max_curvature * s_max * s_max,
+                  s_max * math.sin(min(yaw_rate_max * t1, math.pi) / 2)) + tolerance
     if abs(lat) > lat_max:
         out.append(Violation(RULE, Level.CRITICAL, float(t1), -1, float(abs(lat)), float(lat_max),
                              "first_pose_lateral"))
-    d = float(pose1[2] - pose0[2])
+    d = float(pose1[2]) - h0
     dpsi = abs(math.atan2(math.sin(d), math.cos(d)))      # the wrapped heading change
     psi_max = yaw_rate_max * t1 + heading_tolerance
     if dpsi > psi_max:
