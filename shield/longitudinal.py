@@ -16,7 +16,7 @@ from align2act.core.cache import IdentityCache
 from align2act.core.geometry import bounding_box
 from align2act.core.idm import IDMParams
 from align2act.core.jit import jit
-from align2act.core.polyline import interp_at
+from align2act.core.polyline import interp_at, interp_scalar
 
 from .geometry import FAST_PROJECTION_BUDGET, project_to_polyline
 from .motion import PathFrame, gradient_at, uniform_spacing
@@ -233,13 +233,16 @@ def _corridor_obstacles(s_f, lat_f, exl_f, s_lo, valid, vru, cum_s, group_latera
     """For each candidate group g, agent n and step t (G, F, n): the agent's near edge and centre along the
     path where it is in the group's corridor (its lateral extent within half_w of the ego's offset there) now
     or within the next w steps (w_vru for pedestrians and cyclists, else w_vehicle: a crossing pedestrian or a
-    cut-in is an obstacle before it arrives), inf / -inf elsewhere (a compiled loop; also its reference)."""
+    cut-in is an obstacle before it arrives), inf / -inf elsewhere (a compiled loop; also its reference). The
+    ego's offset at the agent's arc length is np.interp's, its knot found once for all groups."""
     n_n, f_n = s_f.shape
     inside = np.empty(f_n, np.bool_)
+    knot = np.searchsorted(cum_s, s_f.ravel(), side="right").reshape(n_n, f_n) - 1
     for g in range(group_lateral.shape[0]):
+        lat_g = group_lateral[g]
         for n in range(n_n):
             for t in range(f_n):
-                lat_e = np.interp(s_f[n, t], cum_s, group_lateral[g])
+                lat_e = interp_at(s_f[n, t], cum_s, lat_g, knot[n, t])
                 inside[t] = (abs(lat_f[n, t] - lat_e) - exl_f[n, t]) < half_w and valid[n, t]
             w = w_vru if vru[n] else w_vehicle
             count = 0                      # inside steps within t .. t + w
@@ -346,14 +349,14 @@ def _idm_loop(s, v, a, vt_c, table, factors, own_s, own_v, own_lead, limit_s, li
         for k in range(k_n):
             si, vi, ai = s[k, i], v[k, i], a[k, i]
             if table:
-                own = np.interp(si, own_s, own_v)
+                own = interp_scalar(si, own_s, own_v)
                 if own_lead != 0.0:
-                    own = max(own, np.interp(si + own_lead, own_s, own_v))
-                vt = max(min(factors[k] * own, np.interp(si, limit_s, limit_v)), 0.05)
+                    own = max(own, interp_scalar(si + own_lead, own_s, own_v))
+                vt = max(min(factors[k] * own, interp_scalar(si, limit_s, limit_v)), 0.05)
             else:
                 vt = vt_c[k]
             if has_cap:
-                vt = min(vt, np.interp(si, cap_s, cap_v))
+                vt = min(vt, interp_scalar(si, cap_s, cap_v))
             r = (vi / vt) ** delta       # free road, gentle above the target (core.idm.free_road_accel)
             a_free = accel_max - accel_max * r if r <= 1.0 else decel / max(r, 1.0) - decel
             # the strongest braking any obstacle asks for (IDM interaction term; 0 without one)

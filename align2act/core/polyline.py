@@ -282,3 +282,12 @@ def interp_at(x, xp, fp, j):
         if np.isnan(out) and fp[j] == fp[j + 1]:
             out = fp[j]
     return out
+
+
+@jit
+def interp_scalar(x, xp, fp):
+    """np.interp(x, xp, fp) for one x (xp increasing): its knot by a binary search, numpy's arithmetic
+    (interp_at). For compiled loops: numba's own np.interp of a scalar costs about three times as much."""
+    if xp.size == 1:       # numpy's one-knot case: fp[0] for every x, nan included
+        return fp[0]
+    return interp_at(x, xp, fp, np.searchsorted(xp, x, side="right") - 1)

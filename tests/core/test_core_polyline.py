@@ -222,3 +222,20 @@ def test_coarse_to_fine_windows_are_the_numpy_definition():
             got = np.empty((cseg.size, 3 * m + 1), np.int64)
             fn(knots, cseg, n_seg - 1, got)
             np.testing.assert_array_equal(got, want)
+
+
+def test_interp_scalar_is_np_interp():
+    """interp_scalar (compiled loops' np.interp of one x) equals np.interp to the bit: inside, on knots,
+    beyond both ends, at repeated values and for nan, compiled and as Python."""
+    from align2act.core.polyline import interp_scalar
+
+    rng = np.random.default_rng(4)
+    for size in (1, 2, 7, 300):
+        xp = np.cumsum(rng.uniform(0.1, 2.0, size)) - 3.0
+        fp = rng.normal(0, 5, size)
+        fp[size // 2:] = fp[size // 2]            # a flat stretch
+        xs = np.concatenate([rng.uniform(xp[0] - 2, xp[-1] + 2, 200), xp, [np.nan, -np.inf, np.inf]])
+        want = np.interp(xs, xp, fp)
+        for fn in (interp_scalar, interp_scalar.py_func):
+            got = np.array([fn(x, xp, fp) for x in xs])
+            assert np.array_equal(got, want, equal_nan=True)
