@@ -49,12 +49,13 @@ class PathObstacles:
         g = 1 if group_lateral is None else group_lateral.shape[0]
         self.g = g
         self.n = 0
-        self.lead_lo = np.full((g, f, 0), np.inf)
-        self.lead_c = np.full((g, f, 0), -np.inf)
-        self.lead_v = np.zeros((f, 0))
         self.cap_s = None          # (S,) speed cap along the path near standing pedestrians/cyclists, or None
         if prep.agent_boxes.shape[0] and path.xy.shape[0] >= 2:
-            self._agents(prep, path, dt, steps, group_lateral)
+            self._agents(prep, path, dt, steps, group_lateral)   # sets lead_lo, lead_c, lead_v and n > 0 ...
+        if not self.n:                                            # ... or there is no agent obstacle
+            self.lead_lo = np.full((g, f, 0), np.inf)
+            self.lead_c = np.full((g, f, 0), -np.inf)
+            self.lead_v = np.zeros((f, 0))
         self.line_s = np.zeros(0)
         self.line_states = np.zeros((f, 0), int)
         if prep.stop_lines.shape[0] and path.xy.shape[0] >= 2:
@@ -73,13 +74,11 @@ class PathObstacles:
                     self.line_s = sc[ok]
                     st = states_at(prep.light_states[idx[ok]], prep.light_times, dt * np.arange(f))   # (L, F)
                     self.line_states = st.T
-        if self.n:      # drop agents that never become an obstacle: the IDM loop then skips the search
-            used = np.isfinite(self.lead_lo).any(axis=(0, 1))
-            self.lead_lo, self.lead_c, self.lead_v = self.lead_lo[:, :, used], self.lead_c[:, :, used], \
-                self.lead_v[:, used]
-            self.n = int(used.sum())
-        self.any_yellow = bool((self.line_states == _YELLOW).any())
-        self.red = self.line_states == _RED                         # (F, L)
+        if self.line_states.size:
+            self.any_yellow = bool((self.line_states == _YELLOW).any())
+            self.red = self.line_states == _RED                     # (F, L)
+        else:
+            self.any_yellow, self.red = False, np.zeros(self.line_states.shape, bool)
         self.lines_merged = False
         if self.line_s.size and not self.any_yellow:
             # red lines become stopped pseudo-agents: same IDM standstill point (front bumper stop_line_margin
@@ -106,7 +105,9 @@ class PathObstacles:
         keep = np.nonzero(near)[0]
         if keep.size == 0:
             return
-        ac, av, sizes = ac[keep], av[keep], prep.agent_sizes[keep]
+        sizes = prep.agent_sizes
+        if keep.size < near.size:
+            ac, av, sizes = ac[keep], av[keep], sizes[keep]
         n, c = ac.shape[:2]
         s, lat, _ = project_to_polyline(ac[..., :2].reshape(-1, 2), path.xy, path.cum_s,
                                        budget=FAST_PROJECTION_BUDGET)
@@ -116,41 +117,47 @@ class PathObstacles:
         ext_s, ext_lat, v = np.empty((n, c)), np.empty((n, c)), np.empty((n, c))
         s_f, lat_f, exs_f, exl_f = np.empty((n, f)), np.empty((n, f)), np.empty((n, f)), np.empty((n, f))
         valid = np.empty((n, f), np.bool_)
-        self.lead_v = np.empty((f, n))
+        lead_v = np.empty((f, n))
         _along_path(s, lat, np.ascontiguousarray(ac[..., 2]), np.ascontiguousarray(sizes, dtype=float),
                     np.ascontiguousarray(av), path.cum_s, np.ascontiguousarray(path.headings, dtype=float), i0, i1,
-                    u, tc, float(path.length + 10.0), ext_s, ext_lat, v, s_f, lat_f, exs_f, exl_f, valid,
-                    self.lead_v)
+                    u, tc, float(path.length + 10.0), ext_s, ext_lat, v, s_f, lat_f, exs_f, exl_f, valid, lead_v)
         pc = self.cfg.proposals
         vru = prep.agent_vru[keep]
-        # a pedestrian/cyclist standing (or slow along the path) near the corridor ahead: approach at a speed
-        # from which a gentle stop is possible, so that it starting to cross is not an emergency
-        edge = np.abs(lat[:, 0]) - ext_lat[:, 0] - self.half_w
-        caution = vru & av[:, 0] & (s[:, 0] > 0) & (edge < pc.vru_caution_lateral) & (np.abs(v[:, 0]) < 1.0)
-        cap = np.full(path.cum_s.size, np.inf)
-        if caution.any():
-            room = (s[caution, 0] - ext_s[caution, 0])[None, :] - path.cum_s[:, None] - self.front - pc.idm_min_gap
-            vru_cap = np.sqrt(pc.vru_caution_speed ** 2 + 2.0 * pc.vru_caution_decel * np.maximum(room, 0.0))
-            cap = np.where(path.cum_s[:, None] < s[caution, 0][None, :], vru_cap, np.inf).min(axis=1)
+        cap = None
+        if vru.any():
+            # a pedestrian/cyclist standing (or slow along the path) near the corridor ahead: approach at a speed
+            # from which a gentle stop is possible, so that it starting to cross is not an emergency
+            edge = np.abs(lat[:, 0]) - ext_lat[:, 0] - self.half_w
+            caution = vru & av[:, 0] & (s[:, 0] > 0) & (edge < pc.vru_caution_lateral) & (np.abs(v[:, 0]) < 1.0)
+            if caution.any():
+                room = (s[caution, 0] - ext_s[caution, 0])[None, :] - path.cum_s[:, None] - self.front - \
+                    pc.idm_min_gap
+                vru_cap = np.sqrt(pc.vru_caution_speed ** 2 + 2.0 * pc.vru_caution_decel * np.maximum(room, 0.0))
+                cap = np.where(path.cum_s[:, None] < s[caution, 0][None, :], vru_cap, np.inf).min(axis=1)
         occluders = prep.occluders(self.cfg)
         if occluders is not None:  # along the path as along the route: the paths here start at the ego
             # read _OCCLUDER_LEAD_M ahead (the IDM lags a falling target, and the cap is a bound, not a target),
             # and here: where the cap ends within that lead, the read-ahead alone would release the speed early
-            cap = np.minimum(cap, np.minimum(occluders.cap(path.cum_s), occluders.cap(path.cum_s + _OCCLUDER_LEAD_M)))
-        self.cap_s = cap if np.isfinite(cap).any() else None
+            occ = np.minimum(occluders.cap(path.cum_s), occluders.cap(path.cum_s + _OCCLUDER_LEAD_M))
+            cap = occ if cap is None else np.minimum(cap, occ)
+        self.cap_s = cap if cap is not None and np.isfinite(cap).any() else None
         s_lo = s_f - exs_f
         blocked = prep.blockage(self.cfg)
         if blocked is not None:  # wait for a gap far enough behind a blocker to swing out around it
             extra = max(self.cfg.proposals.blocker_gap - pc.idm_min_gap, 0.0)
             s_lo = s_lo - extra * np.isin(prep.agent_ids[keep], blocked.agent_ids)[:, None]
         gl = np.zeros((1, path.cum_s.size)) if group_lateral is None else np.ascontiguousarray(group_lateral, float)
-        self.lead_lo = np.empty((gl.shape[0], f, n))
-        self.lead_c = np.empty((gl.shape[0], f, n))
+        lead_lo, lead_c = np.empty((gl.shape[0], f, n)), np.empty((gl.shape[0], f, n))
+        used = np.empty(n, np.bool_)
         _corridor_obstacles(np.ascontiguousarray(s_f), np.ascontiguousarray(lat_f), np.ascontiguousarray(exl_f),
                             np.ascontiguousarray(s_lo), np.ascontiguousarray(valid), np.ascontiguousarray(vru),
                             path.cum_s, gl, self.half_w, int(round(pc.lookahead_vru / dt)),
-                            int(round(pc.lookahead_vehicle / dt)), self.lead_lo, self.lead_c)
-        self.n = n
+                            int(round(pc.lookahead_vehicle / dt)), lead_lo, lead_c, used)
+        # drop agents that never become an obstacle: the IDM loop then skips the search
+        if not used.all():
+            lead_lo, lead_c, lead_v = lead_lo[:, :, used], lead_c[:, :, used], lead_v[:, used]
+        self.lead_lo, self.lead_c, self.lead_v = lead_lo, lead_c, lead_v
+        self.n = lead_lo.shape[2]
 
 
 @jit
@@ -229,14 +236,16 @@ def _coarse_steps(f: int, dt: float):
 
 @jit
 def _corridor_obstacles(s_f, lat_f, exl_f, s_lo, valid, vru, cum_s, group_lateral, half_w, w_vru, w_vehicle,
-                        lead_lo, lead_c):
+                        lead_lo, lead_c, used):
     """For each candidate group g, agent n and step t (G, F, n): the agent's near edge and centre along the
     path where it is in the group's corridor (its lateral extent within half_w of the ego's offset there) now
     or within the next w steps (w_vru for pedestrians and cyclists, else w_vehicle: a crossing pedestrian or a
-    cut-in is an obstacle before it arrives), inf / -inf elsewhere (a compiled loop; also its reference). The
-    ego's offset at the agent's arc length is np.interp's, its knot found once for all groups."""
+    cut-in is an obstacle before it arrives), inf / -inf elsewhere; used (n,): agent n's near edge is finite
+    somewhere (a compiled loop; also its reference). The ego's offset at the agent's arc length is np.interp's,
+    its knot found once for all groups."""
     n_n, f_n = s_f.shape
     inside = np.empty(f_n, np.bool_)
+    used[:] = False
     knot = np.searchsorted(cum_s, s_f.ravel(), side="right").reshape(n_n, f_n) - 1
     for g in range(group_lateral.shape[0]):
         lat_g = group_lateral[g]
@@ -252,6 +261,8 @@ def _corridor_obstacles(s_f, lat_f, exl_f, s_lo, valid, vru, cum_s, group_latera
                 soon = count > 0 and valid[n, t]
                 lead_lo[g, t, n] = s_lo[n, t] if soon else np.inf
                 lead_c[g, t, n] = s_f[n, t] if soon else -np.inf
+                if np.isfinite(lead_lo[g, t, n]):
+                    used[n] = True
                 count -= inside[t]
                 if t + w + 1 < f_n:
                     count += inside[t + w + 1]
@@ -269,6 +280,13 @@ class SpeedTarget:
     own_lead: float              # m: also read own this far ahead (a proposal starting from standstill starts)
     limit_s: np.ndarray          # knots of limit(s)
     limit_v: np.ndarray
+
+
+# what the IDM loop is given for the inputs a rollout does not have (it reads them only when they are there):
+# the target table of constant targets, the speed cap, s_max (empty, so nothing can be written to it; left
+# writeable: numba compiles a read-only argument as a type of its own)
+_NONE = np.zeros(0)
+_NO_TABLE = SpeedTarget(_NONE, _NONE, _NONE, 0.0, _NONE, _NONE)
 
 
 def rollout_along(prep, path: PathFrame, v_target, steps: int, dt: float, cfg, group_lateral=None, group_of=None,
@@ -290,7 +308,7 @@ def rollout_along(prep, path: PathFrame, v_target, steps: int, dt: float, cfg, g
     else:
         vt_c = np.maximum(np.asarray(v_target, float).reshape(-1), 0.05)
         k = vt_c.size
-        v_target = SpeedTarget(np.ones(k), np.zeros(1), np.ones(1), 0.0, np.zeros(1), np.full(1, np.inf))
+        v_target = _NO_TABLE
     gk = np.zeros(k, int) if group_of is None else np.asarray(group_of, int)
     idm = shield_idm(cfg)
     hard_decel = cfg.hard_emergency_decel if hard else -cfg.accel_min
@@ -313,12 +331,12 @@ def rollout_along(prep, path: PathFrame, v_target, steps: int, dt: float, cfg, g
                        idm.gap_floor, hard_decel, max(cfg.accel_min, -hard_decel), cfg.stop_line_margin, dt,
                        -1.0 if end_stop is None else max(float(end_stop), 0.0), float(obs.front)])
     _idm_loop(s, v, a, vt_c, table, v_target.factors, v_target.own_s, v_target.own_v, v_target.own_lead,
-              v_target.limit_s, v_target.limit_v, cap is not None, path.cum_s,
-              np.zeros(path.cum_s.size) if cap is None else cap, np.ascontiguousarray(lo_g),
+              v_target.limit_s, v_target.limit_v, cap is not None, path.cum_s, _NONE if cap is None else cap,
+              np.ascontiguousarray(lo_g),
               np.ascontiguousarray(c_g), np.ascontiguousarray(gk, np.int64), np.ascontiguousarray(lead_v),
               obs.line_s if lines else np.zeros(0),
               np.ascontiguousarray(obs.line_states, np.int64), obs.any_yellow, end_stop is not None,
-              np.full(k, np.inf) if s_max is None else np.asarray(s_max, float), s_max is not None, dj_steps,
+              _NONE if s_max is None else np.asarray(s_max, float), s_max is not None, dj_steps,
               params)
     return s, v, a
 

@@ -428,8 +428,9 @@ def test_corridor_obstacles_kernel_matches_numpy():
     s_lo = s_f - rng.uniform(1, 3, (n, f))
     valid = rng.random((n, f)) > 0.1
     vru = np.array([True, False, True, False, False, True, False])
-    lo, c = np.empty((g, f, n)), np.empty((g, f, n))
-    _corridor_obstacles(s_f, lat_f, exl_f, s_lo, valid, vru, cum_s, group_lat, 1.35, 15, 5, lo, c)
+    lo, c, used = np.empty((g, f, n)), np.empty((g, f, n)), np.empty(n, bool)
+    valid[3] = False                                 # an agent never seen: never an obstacle
+    _corridor_obstacles(s_f, lat_f, exl_f, s_lo, valid, vru, cum_s, group_lat, 1.35, 15, 5, lo, c, used)
     lat_e = np.stack([np.interp(s_f, cum_s, gl) for gl in group_lat])                  # (G, n, F)
     inside = ((np.abs(lat_f[None] - lat_e) - exl_f[None]) < 1.35) & valid[None]
 
@@ -440,10 +441,14 @@ def test_corridor_obstacles_kernel_matches_numpy():
     assert 0.1 < soon.mean() < 0.9
     np.testing.assert_array_equal(lo, np.where(soon, s_lo[None], np.inf).transpose(0, 2, 1))
     np.testing.assert_array_equal(c, np.where(soon, s_f[None], -np.inf).transpose(0, 2, 1))
-    py_lo, py_c = np.empty_like(lo), np.empty_like(c)
-    _corridor_obstacles.py_func(s_f, lat_f, exl_f, s_lo, valid, vru, cum_s, group_lat, 1.35, 15, 5, py_lo, py_c)
+    np.testing.assert_array_equal(used, np.isfinite(lo).any(axis=(0, 1)))
+    assert not used.all() and used.any()
+    py_lo, py_c, py_used = np.empty_like(lo), np.empty_like(c), np.empty_like(used)
+    _corridor_obstacles.py_func(s_f, lat_f, exl_f, s_lo, valid, vru, cum_s, group_lat, 1.35, 15, 5, py_lo, py_c,
+                                py_used)
     np.testing.assert_array_equal(py_lo, lo)
     np.testing.assert_array_equal(py_c, c)
+    np.testing.assert_array_equal(py_used, used)
 
 
 def test_gradient_at_equals_numpys_gradient():
