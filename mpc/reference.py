@@ -15,7 +15,9 @@ from functools import lru_cache
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from align2act.core.gradient import gradient_into
 from align2act.core.jit import jit
+from align2act.core.polyline import interp_scalar
 
 from .config import MPCConfig
 from .types import InitialState, Reference
@@ -89,6 +91,59 @@ def _rows_clean(t, p):
             if not np.isfinite(p[i, j]):
                 return False
     return True
+
+
+@jit
+def _retimed_knots(sf, v, tf, tk, kap, vk, tau, kk, ak):
+    """The re-timed reference at the plan knots tk (N+1,), from the speed profile v (F,) along the fine grid's
+    arc lengths sf (F,) at times tf: each piece's duration 2 ds / (v0 + v1) (0 where ds <= 1e-12; the reference
+    ends at the first piece that does not finish: zero speed), zero-duration pieces collapsed, and at the knots
+    the speed vk (the profile's last beyond its end, 0 when it stopped), the original time tau at which the path
+    reaches the knot's arc length, the curvature kk there and the acceleration ak (np.gradient of vk over tk).
+    One pass with numpy's arithmetic: np.diff / np.where / np.cumsum / np.interp (interp_scalar) /
+    np.maximum.accumulate / np.gradient (gradient_into), which the tests compare it with."""
+    n = sf.size
+    tnew = np.empty(n)
+    tnew[0] = 0.0
+    cut = n - 1               # the last profile sample the reference keeps
+    acc = 0.0
+    for i in range(n - 1):
+        ds = sf[i + 1] - sf[i]
+        den = v[i + 1] + v[i]
+        # (numpy's inf or nan for a zero speed sum: a piece that does not finish either way)
+        d = 0.0 if ds <= 1e-12 else (2.0 * ds / den if den != 0.0 else np.inf)
+        if not np.isfinite(d) or d > 1e6:
+            cut = i
+            break
+        acc = d if i == 0 else acc + d
+        tnew[i + 1] = acc
+    stuck = cut < n - 1
+    # np.interp needs increasing times: keep a sample only where its time moves on from the one before it
+    m = 0
+    t_k, s_k, v_k = np.empty(cut + 1), np.empty(cut + 1), np.empty(cut + 1)
+    for i in range(cut + 1):
+        if i == 0 or tnew[i] - tnew[i - 1] > 1e-9:
+            t_k[m], s_k[m], v_k[m] = tnew[i], sf[i], v[i]
+            m += 1
+    t_k, s_k, v_k = t_k[:m], s_k[:m], v_k[:m]
+    # the path's own arc length, non-decreasing, its repeated values collapsed (tau's inverse interpolation)
+    s_inc, t_inc = np.empty(n), np.empty(n)
+    top = sf[0]
+    q = 0
+    for i in range(n):
+        prev = top
+        if sf[i] > top or sf[i] != sf[i]:     # np.maximum's running value (a nan carries on)
+            top = sf[i]
+        if i == 0 or top - prev > 1e-9:
+            s_inc[q], t_inc[q] = top, tf[i]
+            q += 1
+    s_inc, t_inc = s_inc[:q], t_inc[:q]
+    for j in range(tk.size):
+        sk = interp_scalar(tk[j], t_k, s_k)
+        vk[j] = (0.0 if stuck else v_k[m - 1]) if tk[j] > t_k[m - 1] else interp_scalar(tk[j], t_k, v_k)
+        tau[j] = interp_scalar(sk, s_inc, t_inc)
+        kk[j] = interp_scalar(tau[j], tf, kap)
+    gradient_into(vk, tk, ak)
 
 
 def _clean_rows(ref: Reference, notes: list[str]):
@@ -325,32 +380,11 @@ def prepare(ref: Reference, init: InitialState, cfg: MPCConfig) -> GridReference
                                   float(cfg.retime_yaw_rate), float(cfg.retime_decel), float(cfg.retime_accel),
                                   float(cfg.a_min), vnew)
     if retimed:
-        ds = np.diff(sf)
-        vs = vnew[1:] + vnew[:-1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            dtn = np.where(ds <= 1e-12, 0.0, 2.0 * ds / vs)
-        stuck = ~np.isfinite(dtn) | (dtn > 1e6)
-        if np.any(stuck):  # the profile reaches zero speed: the reference ends there
-            cut = int(np.argmax(stuck))
-            tnew = np.concatenate([[0.0], np.cumsum(dtn[:cut])])
-            s_lim = sf[: cut + 1]
-            v_lim = vnew[: cut + 1]
-        else:
-            tnew = np.concatenate([[0.0], np.cumsum(dtn)])
-            s_lim, v_lim = sf, vnew
-        # np.interp needs increasing xp: collapse zero-duration pieces
-        keep = np.concatenate([[True], np.diff(tnew) > 1e-9])
-        tnew, s_lim, v_lim = tnew[keep], s_lim[keep], v_lim[keep]
-        sk = np.interp(tk, tnew, s_lim)
-        vk = np.interp(tk, tnew, v_lim)
-        vk[tk > tnew[-1]] = v_lim[-1] if not np.any(stuck) else 0.0
-        # reference time at which the original path reaches sk
-        sf_inc = np.maximum.accumulate(sf)
-        uniq = np.concatenate([[True], np.diff(sf_inc) > 1e-9])
-        tau = np.interp(sk, sf_inc[uniq], tf[uniq])
-        pk, _, psik = at(tau)
-        kk = np.interp(tau, tf, kap)
-        ak_ = np.gradient(vk, tk)
+        vk, tau, kk, ak_ = np.empty(tk.size), np.empty(tk.size), np.empty(tk.size), np.empty(tk.size)
+        _retimed_knots(sf, vnew, tf, tk, kap, vk, tau, kk, ak_)
+        pf, psif = path.fine_pose()
+        pk = np.column_stack([np.interp(tau, tf, pf[:, 0]), np.interp(tau, tf, pf[:, 1])])
+        psik = np.interp(tau, tf, psif)
         notes.append("reference re-timed to respect curvature/stop/acceleration limits")
     else:
         pk, vvk, aak, psik = path.grid()

@@ -14,12 +14,13 @@ import numpy as np
 
 from align2act.core.cache import IdentityCache
 from align2act.core.geometry import bounding_box
+from align2act.core.gradient import gradient_at, uniform_spacing
 from align2act.core.idm import IDMParams
 from align2act.core.jit import jit
 from align2act.core.polyline import interp_at, interp_scalar
 
 from .geometry import FAST_PROJECTION_BUDGET, project_to_polyline
-from .motion import PathFrame, gradient_at, uniform_spacing
+from .motion import PathFrame
 from .rules.traffic_light import first_crossings, states_at
 from .types import LightState
 

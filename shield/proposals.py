@@ -15,6 +15,7 @@ import numpy as np
 
 from align2act.core.cache import IdentityCache
 from align2act.core.frames import wrap_scalar
+from align2act.core.gradient import gradient_at
 from align2act.core.jit import jit
 from align2act.core.polyline import interp_at
 from align2act.core.types import STOPPED_SPEED
@@ -32,7 +33,7 @@ from .geometry import (
     wrap_angle,
 )
 from .longitudinal import SpeedTarget, rollout_along, sample_rollout
-from .motion import PathFrame, derive_motion_batch, gradient_at
+from .motion import PathFrame, derive_motion_batch
 from .rules import traffic_light_rule
 from .rules.drivable_area import any_beyond
 from .rules.occlusion import TOLERANCE as OCCLUDER_TOLERANCE

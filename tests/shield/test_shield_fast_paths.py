@@ -451,28 +451,6 @@ def test_corridor_obstacles_kernel_matches_numpy():
     np.testing.assert_array_equal(py_used, used)
 
 
-def test_gradient_at_equals_numpys_gradient():
-    """shield.motion.gradient_at (with uniform_spacing's decision) equals np.gradient(y, x) to the bit at every
-    sample: uniform and non-uniform spacings (PathObstacles' coarse grid ends in a shorter step), two samples,
-    compiled and as plain Python, also on a strided row (the scorer's stopped-agent test reads an agent's
-    centre track)."""
-    from shield.motion import gradient_at, uniform_spacing
-
-    rng = np.random.default_rng(5)
-    grids = [0.1 * np.arange(0, 81, 5), 0.1 * np.unique(np.concatenate([np.arange(0, 80, 15), [80]])),
-             np.array([0.0, 1.0]), np.cumsum(rng.random(9))]
-    for x in grids:
-        y = rng.normal(0, 30, (4, x.size))
-        want = np.gradient(y, x, axis=1)
-        uniform = bool((np.diff(x) == x[1] - x[0]).all())
-        assert uniform_spacing(x) == uniform_spacing.py_func(x) == uniform
-        for fn in (gradient_at, gradient_at.py_func):
-            assert np.array_equal([[fn(row, x, j, uniform) for j in range(x.size)] for row in y], want)
-        track = np.stack([y, y[::-1]], axis=-1)                     # (4, C, 2): row 0's x column is y[0]
-        assert all(gradient_at(track[0, :, 0], x, j, uniform) == want[0, j] for j in range(x.size))
-    assert not uniform_spacing(grids[1]) and uniform_spacing(grids[0])
-
-
 def test_scorer_comfort_pass_equals_the_numpy_bounds():
     """The scorer's compiled comfort term equals the bound test written with numpy (nan samples: no finding)."""
     from shield.proposals import _comfort
