@@ -759,12 +759,14 @@ def plan_with_rules_multi(prep: PreparedScene, cfgs: list[ShieldConfig],
         # each set's progress is then taken relative to its own best (as if it were scored alone)
         sc = score_proposals(prep, distinct.times, distinct.poses, cfgs[batch[0]], limits=distinct.limits,
                              progress=distinct.route_s[:, -1], route_s=distinct.route_s, reference_progress=1.0)
+        placed: dict[int, np.ndarray] = {}      # the sets often choose the same candidate: placed once
         for i, cand, r in zip(batch, sets, rows):
             part = _combine(cfgs[batch[0]].proposals, sc.gate[r], sc.ttc[r], sc.speed_limit[r], sc.comfort[r],
                             sc.distance[r], max(_reference(sc.distance[r], sc.gate[r] > 0), 1.0))
             b = _best_index(cand, cfgs[i], part)
             k = int(r[b])
-            poses = full.place(slice(k, k + 1), slice(None))[0][0]
+            poses = placed[k].copy() if k in placed else full.place(slice(k, k + 1), slice(None))[0][0]
+            placed.setdefault(k, poses)
             out[i] = RulePlan(full.times, poses, full.speeds[k], full.accels[k], float(part.total[b]),
                               float(cand.lateral_offsets[b]), float(cand.speed_fractions[b]), cand, part)
         todo = [i for i in todo if i not in batch]
