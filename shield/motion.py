@@ -33,8 +33,11 @@ def derive_motion(pose0: np.ndarray, v0: float, a0: float, times: np.ndarray, po
     first jerk is nan: it would mix the measured a0 with a finite-difference estimate (off by ~25 % on a
     0.1 s grid), and continuity with the current state is the reach check's job. The one-trajectory case of
     derive_motion_batch (one compiled pass)."""
-    m = derive_motion_batch(pose0, v0, a0, times, np.asarray(poses, float)[None], min_step)
-    return Motion(m.s[0], m.speed[0], m.accel[0], m.jerk[0], m.yaw_rate[0], m.curvature[0])
+    poses = np.ascontiguousarray(poses, dtype=float)[None]
+    times = np.ascontiguousarray(times, dtype=float)
+    out = np.empty((6, 1, poses.shape[1]))
+    _motion_batch(np.asarray(pose0, float)[:3].copy(), float(v0), float(a0), times, poses, float(min_step), out)
+    return Motion(*out[:, 0])
 
 
 def interp_predictions(boxes: np.ndarray, valid: np.ndarray, pred_times: np.ndarray, times: np.ndarray):

@@ -29,11 +29,12 @@ _DEFAULT_TIMES = 0.1 * np.arange(1, 81)
 
 
 def _summary(violations: list, limit: int = 2) -> str:
-    order = sorted(violations, key=lambda v: (-int(v.level), v.time if np.isfinite(v.time) else 1e9))
+    # a finding's time is a Python float: math.isfinite, not numpy's scalar call (the summary runs at every step)
+    order = sorted(violations, key=lambda v: (-int(v.level), v.time if math.isfinite(v.time) else 1e9))
     parts = []
     for v in order[:limit]:
         who = f" agent {v.agent_id}" if v.agent_id >= 0 else ""
-        when = f" at {v.time:.1f}s" if np.isfinite(v.time) else ""
+        when = f" at {v.time:.1f}s" if math.isfinite(v.time) else ""
         tag = ((", parallel traffic" if v.rule == "collision" else "") + ", advisory") if v.advisory else ""
         parts.append(f"{v.rule} {v.level.name.lower()}{who} ({v.detail.split(' ')[0]}{tag}){when}")
     more = f" +{len(order) - limit} more" if len(order) > limit else ""
