@@ -33,11 +33,7 @@ def derive_motion(pose0: np.ndarray, v0: float, a0: float, times: np.ndarray, po
     first jerk is nan: it would mix the measured a0 with a finite-difference estimate (off by ~25 % on a
     0.1 s grid), and continuity with the current state is the reach check's job. The one-trajectory case of
     derive_motion_batch (one compiled pass)."""
-    poses = np.ascontiguousarray(poses, dtype=float)[None]
-    times = np.ascontiguousarray(times, dtype=float)
-    out = np.empty((6, 1, poses.shape[1]))
-    _motion_batch(np.asarray(pose0, float)[:3].copy(), float(v0), float(a0), times, poses, float(min_step), out)
-    return Motion(*out[:, 0])
+    return Motion(*_motion_rows(pose0, v0, a0, times, np.asarray(poses, float)[None], min_step)[:, 0])
 
 
 def interp_predictions(boxes: np.ndarray, valid: np.ndarray, pred_times: np.ndarray, times: np.ndarray):
@@ -173,12 +169,16 @@ def derive_motion_batch(pose0: np.ndarray, v0: float, a0: float, times: np.ndarr
     definitions: signed segment speeds at mid-times interpolated to the pose times, etc.). One compiled pass
     (`_motion_batch`): the scorer calls this for every candidate set, where a dozen small numpy calls cost more
     than their arithmetic."""
+    return Motion(*_motion_rows(pose0, v0, a0, times, poses, min_step))
+
+
+def _motion_rows(pose0, v0, a0, times, poses, min_step) -> np.ndarray:
+    """(6, K, T): s, speed, accel, jerk, yaw rate, curvature of poses (K, T, 3), by `_motion_batch`."""
     poses = np.ascontiguousarray(poses, dtype=float)
     times = np.ascontiguousarray(times, dtype=float)
-    k, t_n = poses.shape[:2]
-    out = np.empty((6, k, t_n))
+    out = np.empty((6,) + poses.shape[:2])
     _motion_batch(np.asarray(pose0, float)[:3].copy(), float(v0), float(a0), times, poses, float(min_step), out)
-    return Motion(*out)
+    return out
 
 
 @jit
