@@ -27,6 +27,10 @@ from ..map import MapData, polyline_arclength, polyline_headings
 from ..scenario import Scenario
 from ..types import AgentType, EgoIndex, LightState
 
+# plain ints: an array (or its element) compared with an IntEnum member takes numpy's slow path for the
+# member, several us a comparison at every simulation step
+_VEHICLE, _GREEN, _RED = int(AgentType.VEHICLE), int(LightState.GREEN), int(LightState.RED)
+
 # nuPlan's IDM agents (DESIGN §7); the lane's speed limit is the target where it has one
 NUPLAN_AGENT_IDM = IDMParams(target_speed=10.0, min_gap=1.0, headway=1.5, accel_max=1.0, decel_max=2.0)
 
@@ -187,7 +191,7 @@ class IDMAgents:
 
         self.idm_mask = np.zeros(n, bool)  # agents driven by IDM
         valid0 = tracks.valid[k0]
-        open_loop = valid0 & (tracks.types != AgentType.VEHICLE)
+        open_loop = valid0 & (tracks.types != _VEHICLE)
         occupied = [ego_box] + [_box(tracks.states[k0, j, :3], *tracks.sizes[j]) for j in np.nonzero(open_loop)[0]]
         horizon = (scenario.num_frames - k0) * scenario.dt
         chains, starts = {}, {}
@@ -195,7 +199,7 @@ class IDMAgents:
         # vehicles the scenario marks as parked (a stalled car, a double-parked truck) replay their log, as
         # vehicles off the lanes do, instead of being driven off by IDM (a departure from nuPlan's agents)
         parked = {int(i) for i in (scenario.metadata or {}).get("parked_agent_ids", ())}
-        for j in np.nonzero(valid0 & (tracks.types == AgentType.VEHICLE))[0]:
+        for j in np.nonzero(valid0 & (tracks.types == _VEHICLE))[0]:
             if int(tracks.ids[j]) in parked:
                 continue
             pose = tracks.states[k0, j, :3]
@@ -245,7 +249,7 @@ class IDMAgents:
         # What the others see of each agent: its box at the start, then its projected footprint.
         self._geom = _boxes(self.current_states()[:, :3], self.lengths, self.widths)
         # Vehicles valid at the start that could not be put on a lane: they replay.
-        is_vehicle = tracks.types == AgentType.VEHICLE
+        is_vehicle = tracks.types == _VEHICLE
         self._replay_veh = is_vehicle & valid0 & ~self.idm_mask
         # Tracks that replay the log each step (nuPlan keeps only initial vehicles: late ones never appear).
         self._log_mask = ~self.idm_mask & ~(is_vehicle & ~self.idm_mask & ~self._replay_veh)
@@ -376,7 +380,7 @@ class IDMAgents:
         while True:
             nxt = np.minimum(self._route_c + 1, cmax - 1)
             col = self._light_col[rows, nxt]
-            ok = (col < 0) | (lights[np.maximum(col, 0)] == LightState.GREEN) if len(lights) else col < 0
+            ok = (col < 0) | (lights[np.maximum(col, 0)] == _GREEN) if len(lights) else col < 0
             grow = (self.active & (self._end - self.progress < thr) & (self._route_c + 1 < cmax)
                     & (self._chain[rows, nxt] >= 0) & ok)
             if not grow.any():
@@ -438,7 +442,7 @@ class IDMAgents:
             for r in rows:
                 for c in range(max(0, int(self._route_c[r]) - 4), int(self._route_c[r]) + 1):
                     col = self._light_col[r, c]
-                    if col >= 0 and lights[col] == LightState.RED:
+                    if col >= 0 and lights[col] == _RED:
                         polys = self._stop_polys.get(int(self._chain[r, c]), [])
                         extra += polys
                         owner += [r] * len(polys)
@@ -523,7 +527,7 @@ class IDMAgents:
         k0 = self.scenario.start_index
         t = self.scenario.agents
         out_states[:] = t.states[k0]
-        out_valid[:] = t.valid[k0] & ((t.types != AgentType.VEHICLE) | self.idm_mask | self._replay_veh)
+        out_valid[:] = t.valid[k0] & ((t.types != _VEHICLE) | self.idm_mask | self._replay_veh)
         if len(self.idm_index):
             out_states[self.idm_index] = self.current_states()
 
