@@ -200,7 +200,7 @@ def _along_path(s, lat, heading, sizes, av, cum_s, path_h, i0, i1, u, tc, s_end,
         hl, hw = 0.5 * sizes[r, 0], 0.5 * sizes[r, 1]
         for j in range(c_n):
             x = s[r, j]
-            dh = heading[r, j] - interp_at(x, cum_s, path_h, np.searchsorted(cum_s, x, side="right") - 1)
+            dh = heading[r, j] - interp_scalar(x, cum_s, path_h)
             cth, sth = abs(np.cos(dh)), abs(np.sin(dh))
             ext_s[r, j] = hl * cth + hw * sth
             ext_lat[r, j] = hl * sth + hw * cth
